@@ -1,0 +1,52 @@
+# Two commands on a fresh machine: `make demo` and `make test`. Both install everything first.
+PY      ?= python3.11
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+SYSSTAMP := .sysdeps.stamp
+WORKERS ?= 2
+DEMO_DIR ?= runs/demo
+
+# System tools the tests use: C compilers, Graphviz, cppcheck, cross toolchains, can-utils.
+SYSPKGS := gcc clang graphviz cppcheck gcc-arm-none-eabi libnewlib-arm-none-eabi gcc-avr avr-libc can-utils nodejs npm
+SYSBINS := gcc clang dot cppcheck arm-none-eabi-gcc avr-gcc node npm
+
+.PHONY: install sysdeps demo test bench lint fmt clean
+
+$(SYSSTAMP):
+	@missing=""; for b in $(SYSBINS); do command -v $$b >/dev/null 2>&1 || missing="$$missing $$b"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system tools (missing:$$missing)"; \
+	  if [ "$$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(SYSPKGS) >/dev/null || exit 1; \
+	fi
+	@touch $@
+
+sysdeps: $(SYSSTAMP)
+
+$(STAMP): pyproject.toml | $(SYSSTAMP)
+	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) on PATH"; exit 1; }
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e ".[test,dev]"
+	@touch $@
+
+install: $(STAMP)
+
+demo: install
+	bash toolkit/demo.sh $(DEMO_DIR)
+
+test: install
+	$(BIN)/python -m pytest -n $(WORKERS) -q
+
+bench: install
+	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+lint: install
+	$(BIN)/ruff check .
+
+fmt: install
+	$(BIN)/ruff format .
+
+clean:
+	rm -rf $(VENV) $(SYSSTAMP) runs build *.egg-info

@@ -1,0 +1,67 @@
+"""The `toolkit` command.
+
+Deliberately thin: each subcommand lives in its own module under `toolkit.commands` and exposes
+`add_parser(subparsers)` and `run(args) -> int`. This file only wires them together so that a
+subcommand's import cost (pymunk, compilers, buses) is paid only when that subcommand runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from toolkit import __version__
+from toolkit.errors import ToolkitError
+
+# (subcommand, module, one-line help). Order is the pipeline order shown in --help.
+COMMANDS: list[tuple[str, str, str]] = [
+    ("evolve", "toolkit.commands.evolve", "evolve a controller with NEAT in the simulator"),
+    ("eval", "toolkit.commands.eval", "evaluate a champion against the heuristic on held-out seeds"),
+    ("inspect", "toolkit.commands.inspect", "show a genome's pruning report, IR and network picture"),
+    ("export", "toolkit.commands.export", "compile a genome to dependency-free C or MicroPython"),
+    ("verify", "toolkit.commands.verify", "prove the compiled target is bit-identical to neat-python"),
+    ("sitl", "toolkit.commands.sitl", "run the compiled firmware against the simulator over CAN/MAVLink"),
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="toolkit",
+        description="NEAT rover controllers: simulate, evolve, compile to firmware, verify bit-for-bit.",
+        epilog="Pipeline: toolkit evolve -> toolkit eval -> toolkit export -> toolkit verify -> toolkit sitl. "
+        "Run 'toolkit COMMAND --help' for each command's options.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module_name, help_text in COMMANDS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:
+                continue  # subcommand not built yet
+            raise
+        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip().split("\n\n")[0])
+        module.add_parser(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except ToolkitError as exc:
+        print(f"toolkit {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
