@@ -1,0 +1,1 @@
+"""Real execution targets for verification: host C, the MicroPython VM, Cortex-M (Unicorn), AVR."""

@@ -1,0 +1,250 @@
+"""What travels on the wire, derived once from the sensor layout, and its exact quantisation.
+
+Both buses, the firmware (through the rendered `fw_layout.h`) and the in-process reference take
+their numbers from here, so a SITL episode and the in-process episode that models the bus can be
+compared bit for bit. Every conversion is written so that C and Python compute the same IEEE
+doubles: products with powers of two, `floor(x + 0.5)` rounding, and one correctly rounded
+division by an exactly representable constant (IEEE guarantees the same result in both languages).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Fixed-point scales of the CAN wire: powers of two so that raw * scale is exact.
+UNIT_SCALE = 16384  # heading sin/cos, goal vector, command (v, omega): int16, 2**-14 per LSB
+HAZARD_SCALE = 32768  # hazard in [0, 1]: uint16, 2**-15 per LSB
+
+# Lockstep frame modes reported by the firmware with each command (fw_core.h, FW_MODE_*).
+MODE_FRESH, MODE_HOLD, MODE_FAILSAFE, MODE_BOOT = 0, 1, 2, 3
+MODE_NAMES = {MODE_FRESH: "FRESH", MODE_HOLD: "HOLD", MODE_FAILSAFE: "FAILSAFE", MODE_BOOT: "BOOT"}
+# Firmware states reported in the status/heartbeat.
+STATE_BOOT, STATE_OK, STATE_FAILSAFE = 0, 1, 2
+
+MAVLINK_LIDAR_SLOTS = 72  # OBSTACLE_DISTANCE.distances[72]
+MAX_BEACON_TARGETS_MAVLINK = 15  # NAMED_VALUE_INT "BEACONS": left bits 0..14, right bits 16..30
+
+
+@dataclass(frozen=True)
+class Part:
+    """One sensor message of a complete set: which inputs it carries."""
+
+    name: str
+    kind: str  # "lidar" | "compass" | "beacons" | "goal_vector" | "hazard" (mavlink: + "goal_dx"/"goal_dy")
+    first: int  # index of the first input it fills
+    count: int  # number of inputs it fills
+    chunk: int = 0  # lidar chunk index
+
+
+@dataclass(frozen=True)
+class WireLayout:
+    """The sensor layout seen as wire messages. Built from `SensorLayout.to_dict()`."""
+
+    name: str
+    n_lidar: int
+    lidar_range_m: float
+    goal_mode: str
+    num_targets: int
+    width: int
+    input_names: tuple[str, ...]
+    fd: bool = False
+    parts_can: tuple[Part, ...] = field(default=())
+    parts_mavlink: tuple[Part, ...] = field(default=())
+
+    @property
+    def lidar_range_mm(self) -> int:
+        return int(round(self.lidar_range_m * 1000.0))
+
+    @property
+    def lidar_range_cm(self) -> int:
+        return int(round(self.lidar_range_m * 100.0))
+
+    @property
+    def lidar_per_can_frame(self) -> int:
+        """Ranges per LIDAR frame: a sequence byte and a CRC byte frame the uint16 ranges."""
+        return 31 if self.fd else 3
+
+    @property
+    def compass_index(self) -> int:
+        return self.n_lidar
+
+    @property
+    def goal_index(self) -> int:
+        return self.n_lidar + 2
+
+    @property
+    def hazard_index(self) -> int:
+        return self.width - 1
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "n_lidar": self.n_lidar,
+            "lidar_range_m": self.lidar_range_m,
+            "lidar_range_mm": self.lidar_range_mm,
+            "goal_mode": self.goal_mode,
+            "num_targets": self.num_targets,
+            "width": self.width,
+            "fd": self.fd,
+            "can_parts": len(self.parts_can),
+            "mavlink_parts": len(self.parts_mavlink),
+        }
+
+
+def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
+    """Derive the wire description from a layout dict; checks it against the contract's input order."""
+    rays = int(layout.get("lidar_rays", 720))
+    sectors = layout.get("lidar_sectors")
+    n_lidar = int(sectors) if sectors else rays
+    goal_mode = str(layout.get("goal_mode", "beacons"))
+    num_targets = int(layout.get("num_targets", 0))
+    names = tuple(str(i["name"] if isinstance(i, dict) else i[0]) for i in layout.get("inputs", ()))
+    goal_width = 2 * num_targets if goal_mode == "beacons" else 2
+    width = n_lidar + 2 + goal_width + 1
+    if names and len(names) != width:
+        raise ValueError(f"layout has {len(names)} inputs, the wire expects {width} (lidar+compass+goal+hazard)")
+    if names and (names[n_lidar] != "heading_sin" or names[-1] != "hazard"):
+        raise ValueError(f"layout input order differs from the contract: {names[n_lidar]!r} .. {names[-1]!r}")
+    if goal_mode == "beacons" and num_targets > 24:
+        raise ValueError("the CAN BEACONS frame carries at most 24 targets")
+    per = 31 if fd else 3
+    parts_can: list[Part] = []
+    for k in range(math.ceil(n_lidar / per)):
+        first = k * per
+        parts_can.append(Part(f"LIDAR_{k}", "lidar", first, min(per, n_lidar - first), k))
+    parts_can.append(Part("COMPASS", "compass", n_lidar, 2))
+    if goal_mode == "beacons":
+        if num_targets:
+            parts_can.append(Part("BEACONS", "beacons", n_lidar + 2, goal_width))
+    else:
+        parts_can.append(Part("GOAL_VECTOR", "goal_vector", n_lidar + 2, 2))
+    parts_can.append(Part("HAZARD", "hazard", width - 1, 1))
+    parts_mav: list[Part] = []
+    for k in range(math.ceil(n_lidar / MAVLINK_LIDAR_SLOTS)):
+        first = k * MAVLINK_LIDAR_SLOTS
+        parts_mav.append(Part(f"OBSTACLE_DISTANCE_{k}", "lidar", first, min(MAVLINK_LIDAR_SLOTS, n_lidar - first), k))
+    parts_mav.append(Part("ATTITUDE", "compass", n_lidar, 2))
+    if goal_mode == "beacons":
+        if num_targets:
+            parts_mav.append(Part("BEACONS", "beacons", n_lidar + 2, goal_width))
+    else:
+        parts_mav.append(Part("GOAL_DX", "goal_dx", n_lidar + 2, 1))
+        parts_mav.append(Part("GOAL_DY", "goal_dy", n_lidar + 3, 1))
+    parts_mav.append(Part("HAZARD", "hazard", width - 1, 1))
+    return WireLayout(
+        name=str(layout.get("name", "layout")),
+        n_lidar=n_lidar,
+        lidar_range_m=float(layout.get("lidar_range_m", 10.0)),
+        goal_mode=goal_mode,
+        num_targets=num_targets,
+        width=width,
+        input_names=names,
+        fd=fd,
+        parts_can=tuple(parts_can),
+        parts_mavlink=tuple(parts_mav),
+    )
+
+
+# --- exact quantisation (mirrored in firmware_templates/firmware/fw_quant.h) -------------------------
+
+
+def _finite_or_zero(x: float) -> float:
+    """NaN and infinities never reach the wire: NaN becomes 0, infinities saturate (same in C)."""
+    if math.isnan(x):
+        return 0.0
+    return x
+
+
+def q_round(x: float, scale: float, lo: int, hi: int) -> int:
+    """`floor(x*scale + 0.5)` clamped to [lo, hi]; identical to `fw_q_round` in C."""
+    x = _finite_or_zero(float(x))
+    y = math.floor(x * scale + 0.5) if math.isfinite(x * scale + 0.5) else (hi if x > 0 else lo)
+    return int(min(max(y, lo), hi))
+
+
+def lidar_to_mm(x: float, wl: WireLayout) -> int:
+    return q_round(x, float(wl.lidar_range_mm), 0, wl.lidar_range_mm)
+
+
+def mm_to_lidar(mm: int, wl: WireLayout) -> float:
+    return float(mm) / float(wl.lidar_range_mm)
+
+
+def unit_to_raw(x: float) -> int:
+    return q_round(x, float(UNIT_SCALE), -UNIT_SCALE, UNIT_SCALE)
+
+
+def raw_to_unit(raw: int) -> float:
+    return float(raw) / float(UNIT_SCALE)
+
+
+def hazard_to_raw(x: float) -> int:
+    return q_round(x, float(HAZARD_SCALE), 0, HAZARD_SCALE)
+
+
+def raw_to_hazard(raw: int) -> float:
+    return float(raw) / float(HAZARD_SCALE)
+
+
+def beacon_bit(x: float) -> int:
+    return 1 if float(x) >= 0.5 else 0
+
+
+def clip_command(x: float) -> float:
+    """The firmware's command clamp: NaN -> 0, then [-1, 1]. Same as `fw_clip_unit` in C."""
+    x = float(x)
+    if math.isnan(x):
+        return 0.0
+    return min(max(x, -1.0), 1.0)
+
+
+def quantise_command(out: list[float] | tuple[float, ...]) -> tuple[int, int]:
+    """Network outputs -> the CAN command's raw (v, omega)."""
+    return unit_to_raw(clip_command(out[0])), unit_to_raw(clip_command(out[1]))
+
+
+# MAVLink carries floats: float32 rounding is the quantisation.
+def f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+def lidar_to_cm(x: float, wl: WireLayout) -> int:
+    """OBSTACLE_DISTANCE in cm; a full-range reading is sent as max_distance + 1 ("no obstacle")."""
+    x = _finite_or_zero(float(x))
+    if x >= 1.0:
+        return wl.lidar_range_cm + 1
+    return q_round(x, float(wl.lidar_range_cm), 0, wl.lidar_range_cm)
+
+
+def cm_to_lidar(cm: int, wl: WireLayout) -> float:
+    if cm > wl.lidar_range_cm:
+        return 1.0
+    return float(cm) / float(wl.lidar_range_cm)
+
+
+@dataclass(frozen=True)
+class MavScales:
+    """Physical scales of SET_POSITION_TARGET_LOCAL_NED: normalised (v, omega) * max -> m/s, rad/s."""
+
+    v_max_mps: float = 1.0
+    omega_max_rps: float = 1.0
+
+
+def mav_command(out: list[float] | tuple[float, ...], scales: MavScales) -> tuple[float, float]:
+    """Network outputs -> (vx m/s, yaw_rate rad/s) as float32 values. NED yaw rate is clockwise-positive."""
+    v = clip_command(out[0])
+    w = clip_command(out[1])
+    return f32(v * scales.v_max_mps), f32(-(w * scales.omega_max_rps))
+
+
+def mav_action(vx: float, yaw_rate: float, scales: MavScales) -> tuple[float, float]:
+    """What the rover side makes of a received SET_POSITION_TARGET_LOCAL_NED."""
+    return float(vx) / scales.v_max_mps, -(float(yaw_rate) / scales.omega_max_rps)
+
+
+def heading_to_yaw(s: float, c: float) -> float:
+    """ATTITUDE.yaw (float32 radians) from the sin/cos the simulator gives."""
+    return f32(math.atan2(float(s), float(c)))

@@ -1,0 +1,173 @@
+"""``RoverIndoor-v0``: the large indoor firefighting scenario as a Gymnasium environment.
+
+``reset(seed=S)`` builds floor number S (same seed, same floor, same episode for the same
+actions, bit for bit). Without a seed the floor number is drawn from the env's RNG.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import lru_cache
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pymunk
+
+from sim.fitness import FITNESS, TERMS, FitnessAccumulator, StagnationDetector
+from sim.layout import SensorLayout, coerce_layout
+from sim.physics import WorldPhysics
+from sim.render import render_world
+from sim.rover import SEVERE_IMPACT_SPEED, DriveLimits
+from sim.sensors import SensorSuite
+from sim.worlds.indoor import generate_indoor
+from sim.worlds.world import World
+
+
+@lru_cache(maxsize=64)
+def indoor_world(seed: int) -> World:
+    """Generated floors are cached: evolution replays the same few seeds for every genome.
+
+    Treat the returned world as read-only.
+    """
+    return generate_indoor(seed)
+
+
+class RoverIndoorEnv(gym.Env):
+    """Visit every target room, then return to the exit, within ``max_time_s`` simulated seconds."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, layout: SensorLayout | dict | None = None, control_dt: float = 0.1,
+                 max_time_s: float = 300.0, render_mode: str | None = None,
+                 allow_reverse: bool = False,
+                 world_factory: Callable[[int], World] | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unsupported render_mode {render_mode!r}")
+        self.layout = coerce_layout(layout, "indoor")
+        self.control_dt = float(control_dt)
+        self.max_time_s = float(max_time_s)
+        self.render_mode = render_mode
+        self.limits = DriveLimits(allow_reverse=allow_reverse)
+        # seed -> world; tests and later scenarios substitute their own floors here
+        self.world_factory = world_factory or indoor_world
+        low = np.array([spec.low for spec in self.layout.inputs], dtype=np.float64)
+        high = np.array([spec.high for spec in self.layout.inputs], dtype=np.float64)
+        self.observation_space = gym.spaces.Box(low, high, (self.layout.width,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float64)
+        self.world: World | None = None
+        self.physics: WorldPhysics | None = None
+        self.sensors: SensorSuite | None = None
+        self.trail: list[tuple[float, float]] = []
+
+    @property
+    def space(self) -> pymunk.Space:
+        """The pymunk space of the current episode (after ``reset``)."""
+        if self.physics is None:
+            raise RuntimeError("call reset() first")
+        return self.physics.space
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        options = options or {}
+        if "world_seed" in options:
+            world_seed = int(options["world_seed"])
+        elif seed is not None:
+            world_seed = int(seed)
+        else:
+            world_seed = int(self.np_random.integers(0, 2**31 - 1))
+        self.world = self.world_factory(world_seed)
+        self.physics = WorldPhysics(self.world, self.limits)
+        if self.sensors is None or self.sensors.world is not self.world:
+            self.sensors = SensorSuite(self.layout, self.world)
+        n = len(self.world.targets)
+        self.visited = np.zeros(n, dtype=bool)
+        self.cells = np.zeros(self.world.grid_shape, dtype=bool)
+        x, y, _ = self.physics.rover.pose
+        self.cells[self.world.cell_of(x, y)] = True
+        self.in_hazard = [zone.contains(x, y) for zone in self.world.hazards]
+        self.fitness = FitnessAccumulator(FITNESS)
+        self.stagnation = StagnationDetector(self.control_dt, FITNESS)
+        self.stagnation.reset(x, y)
+        self.steps = 0
+        self.collisions = 0
+        self.success = False
+        self.trail = [(x, y)]
+        obs = self._observe()
+        return obs, self._info(dict.fromkeys(TERMS, 0.0))
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self.physics is None:
+            raise RuntimeError("call reset() first")
+        world = self.world
+        travelled = self.physics.step(action, self.control_dt)
+        self.steps += 1
+        x, y, _ = self.physics.rover.pose
+        self.trail.append((x, y))
+
+        impacts = self.physics.rover.monitor.drain()
+        severe = any(speed >= SEVERE_IMPACT_SPEED for speed in impacts)
+        self.collisions += len(impacts)
+
+        new_targets = 0
+        for i, zone in enumerate(world.targets):
+            if not self.visited[i] and zone.contains(x, y):
+                self.visited[i] = True
+                new_targets += 1
+        returned = bool(self.visited.all()) and world.start_zone.contains(x, y)
+        self.success = self.success or returned
+
+        cell = world.cell_of(x, y)
+        new_cells = 0 if self.cells[cell] else 1
+        self.cells[cell] = True
+
+        entries = 0
+        for k, zone in enumerate(world.hazards):
+            inside = zone.contains(x, y)
+            if inside and not self.in_hazard[k]:
+                entries += 1
+            self.in_hazard[k] = inside
+
+        stuck = self.stagnation.update(x, y, new_targets > 0 or returned) and not returned
+        terms = self.fitness.step(new_targets=new_targets, returned=returned, new_cells=new_cells,
+                                  dt=self.control_dt, travelled_m=travelled, collisions=len(impacts),
+                                  hazard_entries=entries, stuck=stuck)
+        terminated = returned or severe or stuck
+        truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
+        obs = self._observe()
+        info = self._info(terms)
+        info["severe_collision"] = severe
+        info["stuck"] = stuck
+        return obs, float(sum(terms.values())), terminated, truncated, info
+
+    @property
+    def sim_time(self) -> float:
+        return self.steps * self.control_dt
+
+    def _observe(self) -> np.ndarray:
+        obs = self.sensors.observe(self.physics, self.visited)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    def _info(self, terms: dict[str, float]) -> dict[str, Any]:
+        reachable = int(self.world.reachable_cells.sum())
+        explored = int((self.cells & self.world.reachable_cells).sum())
+        return {
+            "reward_terms": dict(terms),
+            "fitness_terms": dict(self.fitness.totals),
+            "fitness": self.fitness.total,
+            "success": self.success,
+            "collisions": self.collisions,
+            "targets_visited": int(self.visited.sum()),
+            "num_targets": len(self.world.targets),
+            "area_explored": explored / reachable if reachable else 0.0,
+            "sim_time": self.sim_time,
+            "pose": self.physics.rover.pose,
+            "world_seed": self.world.seed,
+        }
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array" or self.physics is None:
+            return None
+        return render_world(self.world, pose=self.physics.rover.pose, visited=self.visited,
+                            obstacles=self.physics.obstacle_boxes(), trail=self.trail)

@@ -1,0 +1,149 @@
+"""Reference controller: the research's greedy "nearest unvisited target room, then home".
+
+It cheats on purpose (privileged map knowledge) so the results table has an upper-ish
+reference row: it reads the floor plan, plans on a 0.25 m grid that avoids debris and fire and
+prefers the middle of corridors, and follows the plan with a pursuit controller. It also knows
+where the patrolling obstacle will be and waits rather than cross in front of it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+
+from sim.worlds.grid import OccupancyGrid, distance_field, world_grid
+from sim.worlds.world import Rect, World
+
+PLAN_CLEARANCE_M = 0.42
+WALL_COMFORT_M = 0.8  # cells closer than this to a wall cost more, keeping paths centred
+LOOKAHEAD_CELLS = 4
+FRONT_CONE_RAD = math.radians(50.0)
+SLOW_SPEED = 0.25  # a hit below 0.5 m/s is a collision, not a severe one
+WAIT_HORIZON_S = (0.0, 0.5, 1.0, 1.5, 2.0)
+
+
+class GreedyRoomHeuristic:
+    """``policy(obs) -> action`` for ``RoverIndoor-v0`` that plans on the env's world directly."""
+
+    def __init__(self, env: gym.Env, speed: float = 0.8) -> None:
+        self.env = env
+        self.speed = float(speed)
+        self.world: World | None = None
+        self._goal_key: tuple[bool, ...] | None = None
+        self._field: np.ndarray | None = None
+        self._front: np.ndarray | None = None
+        self._rays = 0
+
+    def reset(self) -> None:
+        """Plan afresh for the env's current world (called by run_episode after env.reset)."""
+        base = self.env.unwrapped
+        self.world = base.world
+        grid = None
+        for clearance in (PLAN_CLEARANCE_M, 0.36):
+            grid = world_grid(self.world, clearance, block_fire=True)
+            if self._all_reachable(grid):
+                break
+        self.grid = grid
+        comfort = world_grid(self.world, WALL_COMFORT_M, block_fire=True).free
+        cost = np.where(comfort, 1.0, 3.0)
+        for obstacle in self.world.obstacles:
+            lane = Rect(min(obstacle.a[0], obstacle.b[0]) - obstacle.half_w - 0.5,
+                        min(obstacle.a[1], obstacle.b[1]) - obstacle.half_h - 0.5,
+                        max(obstacle.a[0], obstacle.b[0]) + obstacle.half_w + 0.5,
+                        max(obstacle.a[1], obstacle.b[1]) + obstacle.half_h + 0.5)
+            rows, cols = grid.cells_in(lane)
+            cost[rows, cols] += 4.0
+        self.cost = cost
+        self._goal_key = None
+        self._field = None
+
+    def _all_reachable(self, grid: OccupancyGrid) -> bool:
+        start = grid.nearest_free(*grid.cell(self.world.start[0], self.world.start[1]))
+        reach = grid.flood(start)
+        return all(reach[grid.cells_in(zone.shrunk(0.5))].any() for zone in self.world.targets)
+
+    def _goal_field(self, visited: np.ndarray) -> np.ndarray:
+        key = tuple(bool(v) for v in visited)
+        if key != self._goal_key:
+            zones = [z.shrunk(0.6) for z, done in zip(self.world.targets, visited, strict=True) if not done]
+            if not zones:
+                zone = self.world.start_zone
+                zones = [Rect(zone.x0 + 0.5, zone.y0 + 0.4, zone.x1 - 0.4, zone.y1 - 0.4)]
+            sources = []
+            for zone in zones:
+                rows, cols = self.grid.cells_in(zone)
+                rr, cc = np.nonzero(self.grid.free[rows, cols])
+                sources.extend(zip((rr + rows.start).tolist(), (cc + cols.start).tolist(), strict=True))
+            self._field = distance_field(self.grid.free, self.cost, sources)
+            self._goal_key = key
+        return self._field
+
+    def _lookahead(self, field: np.ndarray, row: int, col: int) -> tuple[int, int]:
+        rows, cols = field.shape
+        for _ in range(LOOKAHEAD_CELLS):
+            best, best_val = (row, col), field[row, col]
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    nr, nc = row + dr, col + dc
+                    if (dr or dc) and 0 <= nr < rows and 0 <= nc < cols and field[nr, nc] < best_val:
+                        best, best_val = (nr, nc), field[nr, nc]
+            if best == (row, col):
+                break
+            row, col = best
+        return row, col
+
+    def _obstacle_ahead(self, x: float, y: float, heading: float, t_now: float) -> bool:
+        for obstacle in self.world.obstacles:
+            for dt in WAIT_HORIZON_S:
+                ox, oy = obstacle.position(t_now + dt)
+                reach = min(self.speed * dt, 1.5)
+                rx, ry = x + reach * math.cos(heading), y + reach * math.sin(heading)
+                if max(abs(ox - rx) - obstacle.half_w, abs(oy - ry) - obstacle.half_h) < 0.45:
+                    return True
+        return False
+
+    def _safe_speed(self, base: gym.Env) -> float:
+        """Slow down when anything is close ahead (reads the raw LIDAR, whatever the layout)."""
+        ranges = base.sensors.lidar_ranges(base.physics)
+        if self._front is None or self._front.size == 0 or len(ranges) != self._rays:
+            self._rays = len(ranges)
+            angles = np.arange(self._rays) * (2.0 * math.pi / self._rays)
+            angles = (angles + math.pi) % (2.0 * math.pi) - math.pi
+            self._front = np.nonzero(np.abs(angles) <= FRONT_CONE_RAD)[0]
+            self._cos = np.cos(angles[self._front])
+        ahead = float(np.min(ranges[self._front] * self._cos)) - 0.25
+        return max(SLOW_SPEED, min(self.speed, 0.9 * (ahead - 0.15)))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        base = self.env.unwrapped
+        if self.world is not base.world:
+            self.reset()
+        x, y, theta = base.physics.rover.pose
+        field = self._goal_field(base.visited)
+        row, col = self.grid.cell(x, y)
+        if not np.isfinite(field[row, col]):
+            finite = np.isfinite(field)
+            rr, cc = np.nonzero(finite)
+            if rr.size == 0:
+                return np.zeros(2)
+            k = int(np.argmin((rr - row) ** 2 + (cc - col) ** 2))
+            row, col = int(rr[k]), int(cc[k])
+        tr, tc = self._lookahead(field, row, col)
+        tx, ty = self.grid.centre(tr, tc)
+        if (tr, tc) == (row, col):
+            # at the bottom of the field: head for the middle of the cell / zone
+            tx, ty = self.grid.centre(row, col)
+        bearing = math.atan2(ty - y, tx - x)
+        error = (bearing - theta + math.pi) % (2.0 * math.pi) - math.pi
+        omega = max(-1.0, min(1.0, 2.5 * error / (0.5 * math.pi)))
+        if abs(error) > 0.7:
+            v = 0.0
+        else:
+            v = self.speed * max(0.0, math.cos(error)) ** 2
+        if v > 0.0:
+            v = min(v, self._safe_speed(base))
+        if v > 0.0 and self._obstacle_ahead(x, y, theta, base.physics.time):
+            v = 0.0
+        return np.array([v / base.limits.v_max, omega])

@@ -1,0 +1,190 @@
+"""Sensor layouts: the ordered, named description of a controller's inputs.
+
+A layout travels inside every champion bundle, so the code generator, the firmware and the
+simulator all agree on what input ``i`` means without importing each other. It therefore
+serialises to plain JSON types only (``to_dict``) and rebuilds itself from them (``from_dict``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+LIDAR_RAYS = 720
+INDOOR_RANGE_M = 10.0
+OUTDOOR_RANGE_M = 20.0
+INDOOR_TARGETS = 5
+GOAL_MODES = ("beacons", "vector")
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """One controller input: its name, value range and physical meaning."""
+
+    name: str
+    low: float
+    high: float
+    unit: str
+    description: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "low": float(self.low),
+            "high": float(self.high),
+            "unit": self.unit,
+            "description": self.description,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> InputSpec:
+        return cls(
+            name=str(data["name"]),
+            low=float(data["low"]),
+            high=float(data["high"]),
+            unit=str(data["unit"]),
+            description=str(data["description"]),
+        )
+
+
+@dataclass(frozen=True)
+class SensorLayout:
+    """What a controller sees, in order: lidar, compass, goal inputs, hazard."""
+
+    name: str
+    scenario: str
+    lidar_rays: int
+    lidar_range_m: float
+    lidar_sectors: int | None
+    goal_mode: str
+    num_targets: int
+    inputs: tuple[InputSpec, ...] = field(default_factory=tuple)
+
+    @property
+    def width(self) -> int:
+        """Number of inputs, i.e. the observation length and the genome's input count."""
+        return len(self.inputs)
+
+    @property
+    def lidar_width(self) -> int:
+        """How many of the leading inputs are lidar values."""
+        return self.lidar_rays if self.lidar_sectors is None else self.lidar_sectors
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(spec.name for spec in self.inputs)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (str, int, float, None, list, dict only) for bundles."""
+        return {
+            "name": self.name,
+            "scenario": self.scenario,
+            "lidar_rays": int(self.lidar_rays),
+            "lidar_range_m": float(self.lidar_range_m),
+            "lidar_sectors": None if self.lidar_sectors is None else int(self.lidar_sectors),
+            "goal_mode": self.goal_mode,
+            "num_targets": int(self.num_targets),
+            "inputs": [spec.to_dict() for spec in self.inputs],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SensorLayout:
+        sectors = data.get("lidar_sectors")
+        return cls(
+            name=str(data["name"]),
+            scenario=str(data["scenario"]),
+            lidar_rays=int(data["lidar_rays"]),
+            lidar_range_m=float(data["lidar_range_m"]),
+            lidar_sectors=None if sectors is None else int(sectors),
+            goal_mode=str(data["goal_mode"]),
+            num_targets=int(data["num_targets"]),
+            inputs=tuple(InputSpec.from_dict(item) for item in data["inputs"]),
+        )
+
+
+def _lidar_inputs(rays: int, sectors: int | None, range_m: float) -> list[InputSpec]:
+    if sectors is None:
+        step = 360.0 / rays
+        return [
+            InputSpec(
+                f"lidar_{i:03d}",
+                0.0,
+                1.0,
+                f"fraction of {range_m:g} m",
+                f"range along the ray at {i * step:g} deg counter-clockwise from the heading",
+            )
+            for i in range(rays)
+        ]
+    width = 360.0 / sectors
+    return [
+        InputSpec(
+            f"sector_{k:02d}",
+            0.0,
+            1.0,
+            f"fraction of {range_m:g} m",
+            f"minimum range over the sector centred {k * width:g} deg counter-clockwise from the "
+            f"heading ({width:g} deg wide)",
+        )
+        for k in range(sectors)
+    ]
+
+
+def _goal_inputs(goal_mode: str, num_targets: int) -> list[InputSpec]:
+    if goal_mode == "beacons":
+        specs = []
+        for i in range(num_targets):
+            specs.append(
+                InputSpec(f"target{i}_left", 0.0, 1.0, "binary",
+                          f"1 when unvisited target {i} is within 5 m and to the left")
+            )
+            specs.append(
+                InputSpec(f"target{i}_right", 0.0, 1.0, "binary",
+                          f"1 when unvisited target {i} is within 5 m and to the right")
+            )
+        return specs
+    return [
+        InputSpec("goal_dx", -1.0, 1.0, "fraction of 10 m",
+                  "forward component of the vector to the next goal (saturates at 10 m)"),
+        InputSpec("goal_dy", -1.0, 1.0, "fraction of 10 m",
+                  "leftward component of the vector to the next goal (saturates at 10 m)"),
+    ]
+
+
+def make_layout(
+    scenario: str = "indoor",
+    lidar_sectors: int | None = 16,
+    goal_mode: str = "beacons",
+    lidar_rays: int = LIDAR_RAYS,
+    num_targets: int = INDOOR_TARGETS,
+) -> SensorLayout:
+    """Build the layout for a scenario; ``lidar_sectors=None`` keeps all rays."""
+    if goal_mode not in GOAL_MODES:
+        raise ValueError(f"goal_mode must be one of {GOAL_MODES}, got {goal_mode!r}")
+    if lidar_sectors is not None and not 1 <= lidar_sectors <= lidar_rays:
+        raise ValueError(f"lidar_sectors must be in [1, {lidar_rays}] or None, got {lidar_sectors}")
+    range_m = INDOOR_RANGE_M if scenario == "indoor" else OUTDOOR_RANGE_M
+    inputs: list[InputSpec] = _lidar_inputs(lidar_rays, lidar_sectors, range_m)
+    inputs.append(InputSpec("heading_sin", -1.0, 1.0, "", "sine of the heading (compass)"))
+    inputs.append(InputSpec("heading_cos", -1.0, 1.0, "", "cosine of the heading (compass)"))
+    inputs.extend(_goal_inputs(goal_mode, num_targets))
+    inputs.append(InputSpec("hazard", 0.0, 1.0, "level", "heat/gas level at the rover's position"))
+    lidar_tag = f"r{lidar_rays}" if lidar_sectors is None else f"s{lidar_sectors}"
+    return SensorLayout(
+        name=f"{scenario}-{lidar_tag}-{goal_mode}",
+        scenario=scenario,
+        lidar_rays=lidar_rays,
+        lidar_range_m=range_m,
+        lidar_sectors=lidar_sectors,
+        goal_mode=goal_mode,
+        num_targets=num_targets,
+        inputs=tuple(inputs),
+    )
+
+
+def coerce_layout(layout: SensorLayout | dict[str, Any] | None, scenario: str = "indoor") -> SensorLayout:
+    """Accept the three forms the env constructor takes: layout, its dict, or None (default)."""
+    if layout is None:
+        return make_layout(scenario)
+    if isinstance(layout, SensorLayout):
+        return layout
+    return SensorLayout.from_dict(layout)

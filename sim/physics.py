@@ -1,0 +1,73 @@
+"""pymunk space for a world: static walls and debris, kinematic patrolling obstacles, the rover.
+
+All static geometry is zero-radius segments, exactly the segments the fast LIDAR intersects, so
+the pymunk reference ray cast and the vectorised one see the same world.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+
+from sim.rover import DriveLimits, Rover
+from sim.worlds.world import World
+
+SUBSTEP_S = 0.025  # physics step; 2.5 cm of travel at full speed, a tenth of the body width
+
+
+class WorldPhysics:
+    """Owns the pymunk space and advances it; obstacle motion is imposed from the world's schedule."""
+
+    def __init__(self, world: World, limits: DriveLimits | None = None,
+                 pose: tuple[float, float, float] | None = None) -> None:
+        self.world = world
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.space.damping = 1.0
+        self.time = 0.0
+        static = self.space.static_body
+        self.static_shapes = []
+        for ax, ay, bx, by in world.static_segments():
+            seg = pymunk.Segment(static, (float(ax), float(ay)), (float(bx), float(by)), 0.0)
+            seg.friction = 0.3
+            seg.elasticity = 0.0
+            self.static_shapes.append(seg)
+        self.space.add(*self.static_shapes)
+        self.obstacle_bodies: list[pymunk.Body] = []
+        for obstacle in world.obstacles:
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            body.position = obstacle.position(0.0)
+            body.velocity = obstacle.velocity(0.0)
+            shape = pymunk.Poly.create_box(body, (2 * obstacle.half_w, 2 * obstacle.half_h))
+            shape.friction = 0.3
+            self.space.add(body, shape)
+            self.obstacle_bodies.append(body)
+        self.rover = Rover(self.space, pose if pose is not None else world.start, limits)
+
+    def step(self, action: np.ndarray, duration: float) -> float:
+        """Advance ``duration`` seconds under one action; returns the path length travelled."""
+        substeps = max(1, math.ceil(duration / SUBSTEP_S - 1e-9))
+        h = duration / substeps
+        self.rover.command(action, h)
+        body = self.rover.body
+        travelled = 0.0
+        for _ in range(substeps):
+            for obstacle, ob_body in zip(self.world.obstacles, self.obstacle_bodies, strict=True):
+                ob_body.position = obstacle.position(self.time)
+                ob_body.velocity = obstacle.velocity(self.time)
+            x0, y0 = body.position
+            self.space.step(h)
+            self.time += h
+            x1, y1 = body.position
+            travelled += math.hypot(x1 - x0, y1 - y0)
+        return travelled
+
+    def obstacle_boxes(self) -> np.ndarray:
+        """Current (cx, cy, half_w, half_h) of every moving obstacle, as pymunk has them."""
+        out = np.empty((len(self.obstacle_bodies), 4))
+        for k, (obstacle, body) in enumerate(zip(self.world.obstacles, self.obstacle_bodies, strict=True)):
+            x, y = body.position
+            out[k] = (x, y, obstacle.half_w, obstacle.half_h)
+        return out

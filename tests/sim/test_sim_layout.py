@@ -1,0 +1,47 @@
+import json
+
+import pytest
+
+from sim.layout import SensorLayout, make_layout
+
+
+@pytest.mark.parametrize(
+    ("sectors", "goal_mode", "width"),
+    [(16, "beacons", 16 + 2 + 10 + 1), (None, "beacons", 720 + 2 + 10 + 1), (8, "vector", 8 + 2 + 2 + 1)],
+)
+def test_width_and_order(sectors, goal_mode, width):
+    layout = make_layout("indoor", lidar_sectors=sectors, goal_mode=goal_mode)
+    assert layout.width == width
+    names = layout.names
+    lidar = layout.lidar_width
+    assert all(n.startswith("sector_" if sectors else "lidar_") for n in names[:lidar])
+    assert names[lidar:lidar + 2] == ("heading_sin", "heading_cos")
+    assert names[-1] == "hazard"
+    if goal_mode == "beacons":
+        assert names[lidar + 2:lidar + 4] == ("target0_left", "target0_right")
+        assert names[-2] == "target4_right"
+    else:
+        assert names[lidar + 2:lidar + 4] == ("goal_dx", "goal_dy")
+
+
+def test_dict_round_trip_through_json():
+    layout = make_layout("indoor", lidar_sectors=12, goal_mode="vector")
+    data = json.loads(json.dumps(layout.to_dict()))
+    assert SensorLayout.from_dict(data) == layout
+    assert make_layout(lidar_sectors=None).to_dict()["lidar_sectors"] is None
+
+
+def test_ranges_and_outdoor_range():
+    layout = make_layout()
+    assert layout.lidar_range_m == 10.0
+    assert make_layout("outdoor").lidar_range_m == 20.0
+    for spec in layout.inputs:
+        expected = (-1.0, 1.0) if spec.name.startswith("heading") else (0.0, 1.0)
+        assert (spec.low, spec.high) == expected
+
+
+def test_rejects_bad_options():
+    with pytest.raises(ValueError):
+        make_layout(goal_mode="compass")
+    with pytest.raises(ValueError):
+        make_layout(lidar_sectors=0)

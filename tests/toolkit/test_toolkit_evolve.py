@@ -1,0 +1,111 @@
+"""`toolkit evolve` end to end in the real simulator, kept tiny (a few genomes, 10 s episodes).
+
+What matters is behaviour: the champion file loads and reproduces its recorded fitness, a seeded
+run does not depend on the number of worker processes, and a resumed run equals the uninterrupted
+one.
+"""
+
+from __future__ import annotations
+
+import csv
+import shutil
+from pathlib import Path
+
+import pytest
+
+from toolkit.bundle import ChampionBundle
+from toolkit.cli import main
+from toolkit.errors import ToolkitError
+from toolkit.evaluators import (
+    HELDOUT_SEED_BASE,
+    EnvSpec,
+    evaluate_genome,
+    heldout_seeds,
+    training_seeds,
+)
+from toolkit.evolve import STATS_COLUMNS, EvolveOptions, read_stats, run_evolution
+
+
+def _genome_signature(g) -> tuple:
+    nodes = sorted((k, n.bias, n.response, n.activation, n.aggregation) for k, n in g.nodes.items())
+    conns = sorted((k, c.weight, c.enabled, c.innovation) for k, c in g.connections.items())
+    return g.key, g.fitness, nodes, conns
+
+
+def test_smoke_run_writes_a_loadable_champion_that_reproduces_its_fitness(serial_run: Path) -> None:
+    out = serial_run
+    for name in ("config.ini", "layout.json", "run.json", "stats.csv", "fitness.png", "champion.pkl",
+                 "checkpoints/neat-checkpoint-3"):
+        assert (out / name).is_file(), name
+    rows = read_stats(out / "stats.csv")
+    assert [r["generation"] for r in rows] == [0, 1, 2]
+    with (out / "stats.csv").open() as f:
+        assert next(csv.reader(f)) == STATS_COLUMNS
+    assert all(r["env_steps"] > 0 and r["num_species"] >= 1 for r in rows)
+    assert rows[-1]["champion_fitness"] == max(r["best_fitness"] for r in rows)
+
+    champ = ChampionBundle.load(out / "champion.pkl")
+    assert champ.config_text == (out / "config.ini").read_text()
+    assert champ.scenario == "indoor" and champ.seed == 3 and champ.generations == 3
+    assert "toolkit evolve" in champ.command and "--seed 3" in champ.command
+    assert len(champ.layout["inputs"]) == champ.config().genome_config.num_inputs == 29
+    assert champ.fitness == rows[-1]["champion_fitness"]
+
+    # Evaluation is a pure function of (genome, config, seeds): the champion's generation's seeds give
+    # back exactly the fitness evolution recorded, in a fresh environment.
+    gen_row = next(r for r in rows if r["best_fitness"] == champ.fitness)
+    assert gen_row["episode_seeds"] == training_seeds(3, gen_row["generation"], 2)
+    env = EnvSpec("indoor", champ.layout, max_time_s=10.0).make()
+    try:
+        fitness, steps = evaluate_genome(champ.genome, champ.config(), env, gen_row["episode_seeds"])
+    finally:
+        env.close()
+    assert fitness == champ.fitness and steps > 0
+
+
+def test_workers_do_not_change_the_result(serial_run: Path, tmp_path: Path, tiny: dict) -> None:
+    out = tmp_path / "w2"
+    run_evolution(EvolveOptions(out=out, generations=3, workers=2, **tiny))
+    a = ChampionBundle.load(serial_run / "champion.pkl")
+    b = ChampionBundle.load(out / "champion.pkl")
+    assert _genome_signature(a.genome) == _genome_signature(b.genome)
+    assert a.fitness == b.fitness
+    keys = ["generation", "best_fitness", "mean_fitness", "stdev_fitness", "num_species", "best_genome_key",
+            "episode_seeds"]
+    strip = lambda rows: [{k: r[k] for k in keys} for r in rows]  # noqa: E731
+    assert strip(read_stats(serial_run / "stats.csv")) == strip(read_stats(out / "stats.csv"))
+
+
+def test_resume_continues_exactly(serial_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "resumed"
+    shutil.copytree(serial_run, out)
+    (out / "champion.pkl").unlink()  # the checkpoint itself carries the champion so far
+    code = main(["evolve", "--resume", str(out / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
+                 "--workers", "1", "--no-progress"])
+    assert code == 0
+    a = ChampionBundle.load(serial_run / "champion.pkl")
+    b = ChampionBundle.load(out / "champion.pkl")
+    assert _genome_signature(a.genome) == _genome_signature(b.genome)
+    rows = read_stats(out / "stats.csv")
+    assert [r["generation"] for r in rows] == [0, 1, 2]
+    assert [r["best_fitness"] for r in rows] == [r["best_fitness"] for r in read_stats(serial_run / "stats.csv")]
+
+
+def test_resume_refuses_conflicting_experiment_options(serial_run: Path, capsys) -> None:
+    code = main(["evolve", "--resume", str(serial_run / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
+                 "--seed", "4", "--out", str(serial_run.parent / "elsewhere")])
+    assert code == 2
+    assert "seed=4 (checkpoint: 3)" in capsys.readouterr().err
+
+
+def test_refuses_to_overwrite_a_run(serial_run: Path, tiny: dict) -> None:
+    with pytest.raises(ToolkitError, match="already holds a run"):
+        run_evolution(EvolveOptions(out=serial_run, generations=1, workers=1, **tiny))
+
+
+def test_training_and_heldout_seeds_are_disjoint_and_deterministic() -> None:
+    train = {s for g in range(200) for s in training_seeds(7, g, 5)}
+    held = set(heldout_seeds(7, 500))
+    assert max(train) < HELDOUT_SEED_BASE <= min(held)
+    assert training_seeds(7, 4, 3) == training_seeds(7, 4, 3) != training_seeds(7, 5, 3)
+    assert heldout_seeds(1, 5) == heldout_seeds(1, 10)[:5]

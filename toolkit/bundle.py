@@ -1,0 +1,221 @@
+"""The champion bundle: one file that carries everything needed to rebuild a controller.
+
+A genome alone is not a controller: its meaning depends on the neat-python config it was evolved
+under (activation set, number of inputs, feed-forward or not) and on the sensor layout that says
+what each input is. The bundle keeps all three together with provenance (scenario, seed, command,
+toolkit version), so `eval`, `export` and `verify` can never pair a genome with the wrong config.
+
+Format (fixed in docs/contracts.md): a pickle, protocol 4, of a *plain dict* rather than of this
+dataclass, so the file holds only builtins and neat-python genome/gene classes and can be read by
+`toolkit.safe_pickle.safe_loads` (a restricted unpickler) instead of `pickle.loads`. Loading a
+bundle therefore never runs code from the file. Writes are atomic (temporary file in the same
+directory, then `os.replace`), because `toolkit evolve` rewrites the champion while it runs and an
+interrupted write must leave the previous champion intact.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import pickle
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import neat
+
+from toolkit import __version__
+from toolkit.errors import ToolkitError
+from toolkit.neat_config import config_from_text
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "ChampionBundle", "config_from_text", "make_network"]
+
+FORMAT = "rover-toolkit-champion"
+FORMAT_VERSION = 1
+PICKLE_PROTOCOL = 4
+
+# key -> accepted types, in the contract's order.
+_FIELDS: dict[str, tuple[type, ...]] = {
+    "format": (str,),
+    "format_version": (int,),
+    "genome": (neat.DefaultGenome,),
+    "config_text": (str,),
+    "layout": (dict,),
+    "scenario": (str,),
+    "seed": (int,),
+    "fitness": (float, int),
+    "toolkit_version": (str,),
+    "feed_forward": (bool,),
+    "generations": (int,),
+    "command": (str,),
+    "created": (str,),
+}
+
+
+def _now_iso() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+@dataclass
+class ChampionBundle:
+    """A champion genome with its exact config text, sensor layout and provenance."""
+
+    genome: neat.DefaultGenome
+    config_text: str
+    layout: dict[str, Any]
+    scenario: str
+    seed: int
+    fitness: float
+    feed_forward: bool = True
+    generations: int = 0
+    command: str = ""
+    toolkit_version: str = __version__
+    created: str = field(default_factory=_now_iso)
+
+    # ---- format -------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The plain dict that is pickled (contract format); numbers normalised to builtins."""
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "genome": self.genome,
+            "config_text": self.config_text,
+            "layout": self.layout,
+            "scenario": self.scenario,
+            "seed": int(self.seed),
+            "fitness": float(self.fitness),
+            "toolkit_version": self.toolkit_version,
+            "feed_forward": bool(self.feed_forward),
+            "generations": int(self.generations),
+            "command": self.command,
+            "created": self.created,
+        }
+
+    @classmethod
+    def from_dict(cls, data: object, source: str = "bundle") -> ChampionBundle:
+        """Validate a loaded dict and build the bundle; every problem is a one-line `ToolkitError`."""
+        if not isinstance(data, dict):
+            raise ToolkitError(f"{source}: not a champion bundle (a pickled {type(data).__name__}, not a dict)")
+        if data.get("format") != FORMAT:
+            raise ToolkitError(f"{source}: not a champion bundle (format {data.get('format')!r}, expected {FORMAT!r})")
+        if data.get("format_version") != FORMAT_VERSION:
+            raise ToolkitError(
+                f"{source}: bundle format_version {data.get('format_version')!r} is not supported "
+                f"(this toolkit reads version {FORMAT_VERSION})"
+            )
+        missing = [k for k in _FIELDS if k not in data]
+        if missing:
+            raise ToolkitError(f"{source}: bundle is missing {', '.join(missing)}")
+        for key, types in _FIELDS.items():
+            value = data[key]
+            if not isinstance(value, types) or (key != "feed_forward" and isinstance(value, bool) and bool not in types):
+                raise ToolkitError(f"{source}: bundle field {key!r} has type {type(value).__name__}")
+        bundle = cls(
+            genome=data["genome"],
+            config_text=data["config_text"],
+            layout=data["layout"],
+            scenario=data["scenario"],
+            seed=data["seed"],
+            fitness=float(data["fitness"]),
+            feed_forward=data["feed_forward"],
+            generations=data["generations"],
+            command=data["command"],
+            toolkit_version=data["toolkit_version"],
+            created=data["created"],
+        )
+        bundle.validate(source)
+        return bundle
+
+    def validate(self, source: str = "bundle") -> neat.Config:
+        """Check that genome, config and layout agree; return the parsed config.
+
+        Catches the mistakes that would otherwise surface as wrong actions much later: a layout whose
+        width is not the network's input count, a genome with input pins the config does not have,
+        or a feed_forward flag that disagrees with the config.
+        """
+        try:
+            config = config_from_text(self.config_text)
+        except ToolkitError as exc:
+            raise ToolkitError(f"{source}: {exc}") from None
+        gc = config.genome_config
+        if bool(gc.feed_forward) != bool(self.feed_forward):
+            raise ToolkitError(f"{source}: feed_forward={self.feed_forward} but the config says {gc.feed_forward}")
+        inputs = self.layout.get("inputs")
+        if inputs is not None and len(inputs) != gc.num_inputs:
+            raise ToolkitError(
+                f"{source}: sensor layout has {len(inputs)} inputs but the config has num_inputs={gc.num_inputs}"
+            )
+        valid_in = set(gc.input_keys)
+        outputs = set(gc.output_keys)
+        missing_out = outputs - set(self.genome.nodes)
+        if missing_out:
+            raise ToolkitError(f"{source}: genome lacks output nodes {sorted(missing_out)}")
+        for (a, b), _cg in self.genome.connections.items():
+            if a < 0 and a not in valid_in:
+                raise ToolkitError(f"{source}: genome reads input {a}, config has {gc.num_inputs} inputs")
+            if b < 0:
+                raise ToolkitError(f"{source}: genome connection {(a, b)} writes into an input pin")
+        return config
+
+    # ---- files --------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the bundle atomically: a reader sees the old file or the new one, never half of one."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = pickle.dumps(self.to_dict(), protocol=PICKLE_PROTOCOL)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(payload)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> ChampionBundle:
+        """Load and validate a bundle through the restricted unpickler (no code from the file runs)."""
+        path = Path(path)
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise ToolkitError(f"{path}: no such file") from None
+        except OSError as exc:
+            raise ToolkitError(f"{path}: cannot read ({exc.strerror})") from None
+        return cls.loads(data, source=str(path))
+
+    @classmethod
+    def loads(cls, data: bytes, source: str = "bundle") -> ChampionBundle:
+        """Like `load`, from bytes."""
+        from toolkit.safe_pickle import safe_loads  # the restricted unpickler, shared with sources.py
+
+        try:
+            obj = safe_loads(data)
+        except ToolkitError as exc:
+            raise ToolkitError(f"{source}: not a loadable champion bundle: {exc}") from None
+        except Exception as exc:  # truncated/corrupt pickle, refused global, ...
+            raise ToolkitError(f"{source}: not a loadable champion bundle ({type(exc).__name__}: {exc})") from None
+        return cls.from_dict(obj, source=source)
+
+    # ---- use ----------------------------------------------------------------------------------
+    def config(self) -> neat.Config:
+        """The neat-python config the genome was evolved under."""
+        return config_from_text(self.config_text)
+
+    def network(self, config: neat.Config | None = None) -> Any:
+        """The genome's phenotype (FeedForwardNetwork or RecurrentNetwork, as the config says)."""
+        return make_network(self.genome, config or self.config())
+
+
+def make_network(genome: neat.DefaultGenome, config: neat.Config) -> Any:
+    """neat-python's own network for `genome`: the arithmetic every compiled target must reproduce."""
+    if config.genome_config.feed_forward:
+        return neat.nn.FeedForwardNetwork.create(genome, config)
+    return neat.nn.RecurrentNetwork.create(genome, config)

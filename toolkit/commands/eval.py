@@ -1,0 +1,48 @@
+"""Evaluate a champion against the greedy heuristic on held-out layouts never used in training.
+
+Prints the research's Table 1 columns (success rate, average collisions, average time to complete,
+% area explored, average reward) for both controllers on the same seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("champion", type=Path, metavar="CHAMPION", help="champion bundle (DIR/champion.pkl from evolve)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario to evaluate in (default: the champion's; must match it)")
+    p.add_argument("--trials", type=int, default=50, metavar="N", help="held-out episodes per controller (default 50)")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="picks the held-out layouts (from a seed range training never uses; default 0)")
+    p.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: all cores)")
+    p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
+                   help="simulated seconds per episode (default: what the champion trained with)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the table and every episode as JSON")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE",
+                   help="draw both controllers' trajectories on the map of the first held-out layout (PNG)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from toolkit.evaluate import evaluate_champion, plot_trajectories, write_json
+    from toolkit.evaluators import default_workers
+
+    report = evaluate_champion(
+        args.champion,
+        scenario=args.scenario,
+        trials=args.trials,
+        seed=args.seed,
+        workers=args.workers if args.workers is not None else default_workers(),
+        max_time_s=args.max_time_s,
+        keep_trajectories=1 if args.plot else 0,
+    )
+    print(f"{report.scenario}: {len(report.seeds)} held-out layouts (seed {report.seed}), "
+          f"{report.max_time_s:g} s episodes, layout {report.layout_name}")
+    print(report.table())
+    if args.json:
+        print(f"wrote {write_json(report, args.json)}")
+    if args.plot:
+        print(f"wrote {plot_trajectories(report, args.plot)}")
+    return 0

@@ -1,0 +1,107 @@
+"""Evolve a rover controller with NEAT (neat-python 2.x) in the simulator.
+
+Writes DIR/config.ini, layout.json, run.json, stats.csv, fitness.png, checkpoints/ and
+DIR/champion.pkl (the champion bundle). A seeded run gives the same champion for any --workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from toolkit.errors import ToolkitError
+
+# Defaults for a run that is quick on a laptop yet not a one-map fluke. None = "not given", so that
+# --resume can tell a conflicting option from an omitted one.
+DEFAULTS = {
+    "scenario": "indoor",
+    "pop": 100,
+    "seed": 0,
+    "episodes": 3,
+    "lidar_sectors": 16,
+    "goal_mode": "beacons",
+    "max_time_s": 300.0,
+    "control_dt": 0.1,
+}
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    from toolkit.neat_config import available_scenarios
+
+    p.add_argument("--scenario", choices=available_scenarios() or ["indoor"], default=None,
+                   help="scenario (selects the env and the shipped neat-python config; default indoor)")
+    p.add_argument("--generations", type=int, default=10, metavar="N",
+                   help="total generations of the run, including any resumed ones (default 10)")
+    p.add_argument("--pop", type=int, default=None, metavar="N", help="population size (default 100, the research's)")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="run seed: fixes neat-python's RNG and every episode's map (default 0)")
+    p.add_argument("--workers", type=int, default=None, metavar="W",
+                   help="evaluation processes (default: all cores); does not change the result")
+    p.add_argument("--episodes", type=int, default=None, metavar="E",
+                   help="episodes per genome per generation, fitness = their mean (default 3)")
+    p.add_argument("--lidar-sectors", type=int, default=None, metavar="K", dest="lidar_sectors",
+                   help="pool the 720 LIDAR rays into K min-range sectors; 0 = all 720 rays (default 16)")
+    p.add_argument("--goal-mode", choices=["beacons", "vector"], default=None, dest="goal_mode",
+                   help="goal inputs: left/right beacons per target, or a vector to the next target (default beacons)")
+    p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
+                   help="simulated seconds per episode (default 300, the task's 5 minutes)")
+    p.add_argument("--control-dt", type=float, default=None, metavar="SECONDS", dest="control_dt",
+                   help="control period in seconds (default 0.1)")
+    p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
+                   help="write a neat-python checkpoint every N generations (default 1)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="run directory (required unless --resume, which defaults to the checkpoint's run)")
+    p.add_argument("--resume", type=Path, default=None, metavar="CHECKPOINT",
+                   help="continue from DIR/checkpoints/neat-checkpoint-G (experiment options come from it)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (still prints a summary)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from toolkit.evaluators import default_workers
+    from toolkit.evolve import EvolveOptions, run_evolution
+
+    if args.resume is not None:
+        args.resume = Path(args.resume)
+        if not args.resume.is_file():
+            raise ToolkitError(f"--resume {args.resume}: no such checkpoint file")
+        if args.out is None:
+            parent = args.resume.resolve().parent
+            args.out = parent.parent if parent.name == "checkpoints" else parent
+        _check_resume_conflicts(args)
+    elif args.out is None:
+        raise ToolkitError("--out DIR is required (where the run's files and champion.pkl go)")
+
+    opts = EvolveOptions(
+        out=args.out,
+        generations=args.generations,
+        workers=args.workers if args.workers is not None else default_workers(),
+        checkpoint_every=args.checkpoint_every,
+        resume=args.resume,
+        progress=not args.no_progress,
+        **{k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in DEFAULTS.items()},
+    )
+    result = run_evolution(opts)
+    c = result.champion
+    print(f"champion: fitness {c.fitness:.2f} (mean of {opts.episodes} training episodes), "
+          f"{len(c.genome.nodes)} nodes, {sum(1 for g in c.genome.connections.values() if g.enabled)} enabled "
+          f"connections, {c.layout.get('name', '?')} layout ({len(c.layout.get('inputs', []))} inputs)")
+    print(f"generations: {result.generations} ({result.new_generations} this run), "
+          f"{result.seconds_per_generation:.2f} s/generation, {result.env_steps} env steps, "
+          f"{result.env_steps_per_s:.0f} env steps/s with {opts.workers} worker(s)")
+    print(f"wrote {result.champion_path}, {result.out / 'stats.csv'}, {result.out / 'fitness.png'}")
+    return 0
+
+
+def _check_resume_conflicts(args: argparse.Namespace) -> None:
+    """On --resume the experiment options come from the checkpoint; an explicit different one is an error."""
+    from toolkit.checkpoints import restore_checkpoint
+
+    _, meta = restore_checkpoint(args.resume)
+    saved = meta["options"]
+    clashes = []
+    for key in DEFAULTS:
+        given = getattr(args, key)
+        if given is not None and given != saved[key]:
+            clashes.append(f"{key}={given!r} (checkpoint: {saved[key]!r})")
+    if clashes:
+        raise ToolkitError("--resume continues the checkpointed experiment; these options differ: " + ", ".join(clashes))

@@ -1,0 +1,311 @@
+"""`toolkit eval`: a champion against the greedy heuristic on held-out layouts (the research's Table 1).
+
+Held-out means the seeds come from `toolkit.evaluators.heldout_seeds`, a range training never draws
+from, so every layout here is one the champion has never seen. Champion and heuristic run on the
+*same* seeds, so the two rows differ only by the controller. The heuristic has privileged map
+knowledge: it is the reference the research compares against, not a fair opponent.
+
+Columns, averaged over trials:
+    success rate              fraction of episodes with every target visited and a return to start
+    avg collisions            collisions per episode
+    avg time to complete (s)  simulated seconds, over successful episodes only (None if none succeeded)
+    % area explored           reachable 5 m cells visited, percent
+    avg reward                the shaped fitness of the episode (what evolution maximised)
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit.bundle import ChampionBundle
+from toolkit.errors import ToolkitError
+from toolkit.evaluators import EnvSpec, GenomeEvaluator, NetworkPolicy, heldout_seeds, run_policy_episode
+
+COLUMNS = [
+    ("success_rate", "success rate"),
+    ("avg_collisions", "avg collisions"),
+    ("avg_time_to_complete_s", "avg time to complete (s)"),
+    ("area_explored_pct", "% area explored"),
+    ("avg_reward", "avg reward"),
+]
+CONTROLLERS = ("champion", "heuristic")
+
+_CONFIG_CACHE: dict[str, Any] = {}
+
+
+def _episode_record(result: Any, keep_trajectory: bool) -> dict[str, Any]:
+    rec = {
+        "success": bool(result.success),
+        "collisions": int(result.collisions),
+        "time_s": float(result.time_s),
+        "area_explored": float(result.area_explored),
+        "fitness": float(result.fitness),
+        "steps": int(result.steps),
+        "terms": {k: float(v) for k, v in dict(result.terms).items()},
+    }
+    if keep_trajectory:
+        rec["trajectory"] = np.asarray(result.trajectory, dtype=np.float64)[:, :3].tolist()
+    return rec
+
+
+def run_trial(env: Any, config_text: str, genome: Any, seed: int, keep_trajectory: bool) -> dict[str, Any]:
+    """Champion and heuristic on one held-out seed (module-level so pool workers can run it)."""
+    from sim.heuristic import GreedyRoomHeuristic
+    from toolkit.neat_config import config_from_text
+
+    config = _CONFIG_CACHE.get(config_text)
+    if config is None:
+        config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))
+    champion = run_policy_episode(env, NetworkPolicy(genome, config), seed)
+    heuristic = run_policy_episode(env, GreedyRoomHeuristic(env), seed)
+    return {
+        "seed": int(seed),
+        "champion": _episode_record(champion, keep_trajectory),
+        "heuristic": _episode_record(heuristic, keep_trajectory),
+    }
+
+
+def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """One table row from per-episode records."""
+    n = len(episodes)
+    wins = [e for e in episodes if e["success"]]
+    return {
+        "success_rate": len(wins) / n,
+        "avg_collisions": sum(e["collisions"] for e in episodes) / n,
+        "avg_time_to_complete_s": (sum(e["time_s"] for e in wins) / len(wins)) if wins else None,
+        "area_explored_pct": 100.0 * sum(e["area_explored"] for e in episodes) / n,
+        "avg_reward": sum(e["fitness"] for e in episodes) / n,
+        "successes": len(wins),
+        "episodes": n,
+    }
+
+
+@dataclass
+class EvalReport:
+    """Everything `toolkit eval` measured; `to_json()` is the --json file."""
+
+    champion_path: str
+    scenario: str
+    seed: int
+    seeds: list[int]
+    layout_name: str
+    max_time_s: float
+    rows: dict[str, dict[str, Any]]
+    trials: list[dict[str, Any]] = field(default_factory=list)
+    champion_meta: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        trials = [{k: v for k, v in t.items()} for t in self.trials]
+        for t in trials:
+            for c in CONTROLLERS:
+                t[c] = {k: v for k, v in t[c].items() if k != "trajectory"}
+        return {
+            "champion": self.champion_path,
+            "champion_meta": self.champion_meta,
+            "scenario": self.scenario,
+            "layout": self.layout_name,
+            "seed": self.seed,
+            "heldout_seeds": self.seeds,
+            "trials": len(self.seeds),
+            "max_time_s": self.max_time_s,
+            "columns": [key for key, _ in COLUMNS],
+            "column_titles": {key: title for key, title in COLUMNS},
+            "rows": self.rows,
+            "episodes": trials,
+        }
+
+    def table(self) -> str:
+        """The side-by-side table, as printed."""
+        head = ["controller"] + [title for _, title in COLUMNS]
+        body = []
+        for name in CONTROLLERS:
+            r = self.rows[name]
+            body.append([
+                name,
+                f"{100 * r['success_rate']:.0f}% ({r['successes']}/{r['episodes']})",
+                f"{r['avg_collisions']:.2f}",
+                "-" if r["avg_time_to_complete_s"] is None else f"{r['avg_time_to_complete_s']:.1f}",
+                f"{r['area_explored_pct']:.1f}",
+                f"{r['avg_reward']:.1f}",
+            ])
+        widths = [max(len(row[i]) for row in [head] + body) for i in range(len(head))]
+
+        def fmt(row: list[str]) -> str:
+            return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True)))
+
+        lines = [fmt(head), "  ".join("-" * w for w in widths)] + [fmt(row) for row in body]
+        return "\n".join(lines)
+
+
+def evaluate_champion(
+    champion_path: str | Path,
+    scenario: str | None = None,
+    trials: int = 50,
+    seed: int = 0,
+    workers: int = 1,
+    max_time_s: float | None = None,
+    keep_trajectories: int = 1,
+) -> EvalReport:
+    """Run champion and heuristic on `trials` held-out seeds; the first `keep_trajectories` keep paths."""
+    if trials < 1:
+        raise ToolkitError(f"--trials must be at least 1, got {trials}")
+    if workers < 1:
+        raise ToolkitError(f"--workers must be at least 1, got {workers}")
+    if seed < 0:
+        raise ToolkitError(f"--seed must be non-negative, got {seed}")
+    bundle = ChampionBundle.load(champion_path)
+    scenario = scenario or bundle.scenario
+    if scenario != bundle.scenario:
+        raise ToolkitError(f"{champion_path}: champion was evolved for scenario {bundle.scenario!r}, not {scenario!r}")
+    if max_time_s is None:
+        max_time_s = _bundle_max_time(bundle)
+    if not max_time_s > 0:
+        raise ToolkitError(f"--max-time must be positive, got {max_time_s}")
+    spec = EnvSpec(scenario, bundle.layout, max_time_s=float(max_time_s))
+    seeds = heldout_seeds(seed, trials)
+    tasks = [(bundle.config_text, bundle.genome, s, i < keep_trajectories) for i, s in enumerate(seeds)]
+    with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, trials)) as ev:
+        results = ev.map_env(run_trial, tasks)
+    rows = {c: summarise([r[c] for r in results]) for c in CONTROLLERS}
+    return EvalReport(
+        champion_path=str(champion_path),
+        scenario=scenario,
+        seed=seed,
+        seeds=seeds,
+        layout_name=str(bundle.layout.get("name", "?")),
+        max_time_s=float(max_time_s),
+        rows=rows,
+        trials=results,
+        champion_meta={
+            "fitness": bundle.fitness,
+            "seed": bundle.seed,
+            "generations": bundle.generations,
+            "command": bundle.command,
+            "toolkit_version": bundle.toolkit_version,
+            "nodes": len(bundle.genome.nodes),
+            "enabled_connections": sum(1 for c in bundle.genome.connections.values() if c.enabled),
+        },
+    )
+
+
+def _bundle_max_time(bundle: ChampionBundle) -> float:
+    """The episode length the champion trained with (from its command), else the task's 300 s."""
+    import shlex
+
+    try:
+        parts = shlex.split(bundle.command)
+        return float(parts[parts.index("--max-time") + 1])
+    except (ValueError, IndexError):
+        return 300.0
+
+
+def write_json(report: EvalReport, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report.to_json(), indent=1, allow_nan=False, default=_json_default) + "\n")
+    return path
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
+
+
+def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> Path:
+    """Both controllers' paths on the map of one held-out trial (walls, debris, targets, fire, start)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.patches as mpatches
+    import matplotlib.pyplot as plt
+
+    t = report.trials[trial]
+    if "trajectory" not in t["champion"]:
+        raise ToolkitError(f"trial {trial} was run without trajectories")
+    spec = EnvSpec(report.scenario, _layout_of(report), max_time_s=report.max_time_s)
+    env = spec.make()
+    try:
+        env.reset(seed=t["seed"])
+        world = getattr(env.unwrapped, "world", None)
+        space = getattr(env.unwrapped, "space", None)
+        fig, ax = plt.subplots(figsize=(9, 7), dpi=110)
+        if world is not None:
+            _draw_world(ax, world, mpatches)
+        elif space is not None:
+            _draw_space(ax, space)
+        colours = {"champion": "tab:blue", "heuristic": "tab:orange"}
+        for name in CONTROLLERS:
+            rec = t[name]
+            xy = np.asarray(rec["trajectory"], dtype=np.float64)
+            if len(xy) == 0:
+                continue
+            outcome = "success" if rec["success"] else "fail"
+            ax.plot(xy[:, 0], xy[:, 1], color=colours[name], lw=1.6,
+                    label=f"{name}: {outcome}, reward {rec['fitness']:.0f}, {rec['collisions']} coll.")
+            ax.plot(xy[-1, 0], xy[-1, 1], marker="x", color=colours[name], ms=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"{report.scenario}, held-out seed {t['seed']}")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, fontsize=8, frameon=False)
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path)
+        plt.close(fig)
+    finally:
+        env.close()
+    return path
+
+
+def _layout_of(report: EvalReport) -> dict[str, Any]:
+    return ChampionBundle.load(report.champion_path).layout
+
+
+def _rect_patch(mpatches: Any, r: Any, **kw: Any) -> Any:
+    return mpatches.Rectangle((r.x0, r.y0), r.x1 - r.x0, r.y1 - r.y0, **kw)
+
+
+def _draw_world(ax: Any, world: Any, mpatches: Any) -> None:
+    for r in getattr(world, "hazards", []):
+        ax.add_patch(_rect_patch(mpatches, r, color="tab:red", alpha=0.25, lw=0))
+    for i, r in enumerate(getattr(world, "targets", [])):
+        ax.add_patch(_rect_patch(mpatches, r, color="tab:green", alpha=0.3, lw=0))
+        ax.text(*r.centre, f"T{i}", ha="center", va="center", fontsize=8, color="darkgreen")
+    sz = getattr(world, "start_zone", None)
+    if sz is not None:
+        ax.add_patch(_rect_patch(mpatches, sz, fill=False, ec="black", ls="--", lw=1))
+    for r in getattr(world, "debris", []):
+        ax.add_patch(_rect_patch(mpatches, r, color="saddlebrown", alpha=0.7, lw=0))
+    walls = np.asarray(getattr(world, "walls", np.zeros((0, 4))))
+    for ax_, ay, bx, by in walls:
+        ax.plot([ax_, bx], [ay, by], color="black", lw=1.5)
+    for ob in getattr(world, "obstacles", []):
+        xs = [ob.a[0], ob.b[0]]
+        ys = [ob.a[1], ob.b[1]]
+        ax.plot(xs, ys, color="purple", lw=1, ls=":", alpha=0.8)
+    ax.set_xlim(-1, float(world.width) + 1)
+    ax.set_ylim(-1, float(world.height) + 1)
+
+
+def _draw_space(ax: Any, space: Any) -> None:
+    import pymunk
+
+    for shape in space.shapes:
+        if shape.body.body_type != pymunk.Body.STATIC:
+            continue
+        if isinstance(shape, pymunk.Segment):
+            a = shape.body.local_to_world(shape.a)
+            b = shape.body.local_to_world(shape.b)
+            ax.plot([a.x, b.x], [a.y, b.y], color="black", lw=1.5)
+        elif isinstance(shape, pymunk.Poly):
+            pts = [shape.body.local_to_world(v) for v in shape.get_vertices()]
+            pts.append(pts[0])
+            ax.plot([p.x for p in pts], [p.y for p in pts], color="black", lw=1)
+

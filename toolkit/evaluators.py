@@ -1,0 +1,259 @@
+"""Fitness evaluation of genomes in the simulator: episode seeds, policies, serial and process-pool runs.
+
+Reproducibility rests on one rule: **a genome's fitness is a pure function of (genome, config,
+episode seeds)**. Nothing here reads or leaves behind global random state that neat-python's
+reproduction could see, and results are assigned back in genome order. So a seeded run gives the
+same champion for any `--workers`: the evolutionary RNG lives only in the parent process and the
+workers only compute numbers that do not depend on which worker computed them.
+
+Seeds: training episodes for generation g use seeds derived from (run seed, g) in
+`[0, HELDOUT_SEED_BASE)`; held-out evaluation (`toolkit eval`) uses `[HELDOUT_SEED_BASE, 2**31)`.
+The ranges are disjoint by construction, so an eval layout is never a layout a champion trained on.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import random
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+SEED_SPACE = 2**30
+HELDOUT_SEED_BASE = 2**30  # eval seeds live in [2**30, 2**31)
+_TRAIN_TAG = 0x7E57  # domain separators for the seed derivations
+_EVAL_TAG = 0xE7A1
+
+ENV_IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
+
+
+def training_seeds(run_seed: int, generation: int, episodes: int) -> list[int]:
+    """Episode seeds of one generation: fixed by (run seed, generation), new maps every generation.
+
+    Every genome of a generation sees the same maps (a fair comparison inside the generation), and
+    the maps change between generations (no champion that has only memorised one floor plan).
+    """
+    state = np.random.SeedSequence([_TRAIN_TAG, int(run_seed), int(generation)]).generate_state(episodes, np.uint64)
+    return [int(s % SEED_SPACE) for s in state]
+
+
+def heldout_seeds(seed: int, trials: int) -> list[int]:
+    """Seeds for `toolkit eval`: a range that `training_seeds` never produces."""
+    state = np.random.SeedSequence([_EVAL_TAG, int(seed)]).generate_state(trials, np.uint64)
+    return [HELDOUT_SEED_BASE + int(s % SEED_SPACE) for s in state]
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """Everything needed to build the environment (picklable, so it can be sent to workers)."""
+
+    scenario: str
+    layout: dict[str, Any]
+    max_time_s: float = 300.0
+    control_dt: float = 0.1
+
+    def make(self, render_mode: str | None = None) -> Any:
+        """A fresh environment for this spec (imports the simulator, which registers the env ids)."""
+        import gymnasium
+
+        import sim  # noqa: F401  (registers the RoverXxx-v0 ids)
+
+        try:
+            env_id = ENV_IDS[self.scenario]
+        except KeyError:
+            from toolkit.errors import ToolkitError
+
+            raise ToolkitError(f"unknown scenario {self.scenario!r} (known: {', '.join(ENV_IDS)})") from None
+        kwargs: dict[str, Any] = {"layout": self.layout, "max_time_s": self.max_time_s, "control_dt": self.control_dt}
+        if render_mode is not None:
+            kwargs["render_mode"] = render_mode
+        return gymnasium.make(env_id, **kwargs)
+
+
+class NetworkPolicy:
+    """obs -> action through neat-python's own network; `reset()` clears recurrent state per episode.
+
+    Outputs are clipped to the action box [-1, 1]: tanh already lies there, relu/sigmoid outputs
+    may not, and the env contract takes normalised (v, omega).
+    """
+
+    def __init__(self, genome: Any, config: Any) -> None:
+        self.genome = genome
+        self.config = config
+        self.recurrent = not config.genome_config.feed_forward
+        self.net = self._build()
+
+    def _build(self) -> Any:
+        from toolkit.bundle import make_network
+
+        return make_network(self.genome, self.config)
+
+    def reset(self) -> None:
+        if self.recurrent:
+            self.net.reset()
+
+    def __call__(self, obs: Sequence[float]) -> np.ndarray:
+        out = self.net.activate([float(x) for x in obs])
+        return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0)
+
+
+def _seed_globals(seed: int) -> None:
+    """Seed the global RNGs before an episode so even a simulator that used them stays pure."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+
+
+def run_policy_episode(env: Any, policy: Callable[[Any], Any], seed: int) -> Any:
+    """One `sim.episode.run_episode`, with the global RNGs pinned to the episode seed."""
+    from sim.episode import run_episode
+
+    _seed_globals(seed)
+    return run_episode(env, policy, seed)
+
+
+def evaluate_genome(genome: Any, config: Any, env: Any, seeds: Sequence[int]) -> tuple[float, int]:
+    """(mean episode fitness over `seeds`, env steps taken). The fitness of one genome."""
+    policy = NetworkPolicy(genome, config)
+    total = 0.0
+    steps = 0
+    for seed in seeds:
+        result = run_policy_episode(env, policy, seed)
+        total += float(result.fitness)
+        steps += int(result.steps)
+    return total / len(seeds), steps
+
+
+# ---- worker processes --------------------------------------------------------------------------
+# Each worker builds the config and the environment once (pool initializer) and then only receives
+# (genome, seeds) pairs: genomes are small, configs and pymunk spaces are not.
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(config_text: str, spec: EnvSpec) -> None:
+    from toolkit.neat_config import config_from_text
+
+    _WORKER["config"] = config_from_text(config_text)
+    _WORKER["spec"] = spec
+    _WORKER["env"] = spec.make()
+
+
+def _worker_evaluate(task: tuple[Any, tuple[int, ...]]) -> tuple[float, int]:
+    genome, seeds = task
+    return evaluate_genome(genome, _WORKER["config"], _WORKER["env"], seeds)
+
+
+def _worker_call(task: tuple[Callable[..., Any], tuple[Any, ...]]) -> Any:
+    func, args = task
+    return func(_WORKER["env"], *args)
+
+
+def _context() -> multiprocessing.context.BaseContext:
+    # fork is cheap and inherits the imported sim; spawn is the portable fallback (macOS, Windows).
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    return multiprocessing.get_context(method)
+
+
+class GenomeEvaluator:
+    """neat-python fitness function: evaluates a generation serially (workers=1) or in a Pool.
+
+    `seeds_for(generation)` gives the generation's episode seeds; `generation` is set by the caller
+    before each `Population.run` step (it reads `population.generation`). Counts env steps so the
+    run can report steps per second.
+    """
+
+    def __init__(
+        self,
+        config_text: str,
+        spec: EnvSpec,
+        seeds_for: Callable[[int], list[int]],
+        workers: int = 1,
+    ) -> None:
+        if workers < 1:
+            raise ValueError("workers must be >= 1")
+        self.config_text = config_text
+        self.spec = spec
+        self.seeds_for = seeds_for
+        self.workers = workers
+        self.generation = 0
+        self.last_steps = 0
+        self.last_seeds: list[int] = []
+        self._pool: Any = None
+        self._env: Any = None
+        self._config: Any = None
+
+    # context manager: the pool must be closed even when evolution raises
+    def __enter__(self) -> GenomeEvaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+        if self._env is not None:
+            self._env.close()
+            self._env = None
+
+    def _ensure(self) -> None:
+        if self.workers > 1 and self._pool is None:
+            self._pool = _context().Pool(self.workers, initializer=_init_worker, initargs=(self.config_text, self.spec))
+        elif self.workers == 1 and self._env is None:
+            from toolkit.neat_config import config_from_text
+
+            self._config = config_from_text(self.config_text)
+            self._env = self.spec.make()
+
+    def evaluate(self, genomes: Sequence[Any], seeds: Sequence[int]) -> list[tuple[float, int]]:
+        """(fitness, steps) for each genome, in order."""
+        self._ensure()
+        seeds = tuple(int(s) for s in seeds)
+        if self._pool is not None:
+            chunk = max(1, math.ceil(len(genomes) / (self.workers * 4)))
+            return self._pool.map(_worker_evaluate, [(g, seeds) for g in genomes], chunksize=chunk)
+        # In-process: keep neat-python's `random` stream untouched by the episodes.
+        py_state, np_state = random.getstate(), np.random.get_state()
+        try:
+            return [evaluate_genome(g, self._config, self._env, seeds) for g in genomes]
+        finally:
+            random.setstate(py_state)
+            np.random.set_state(np_state)
+
+    def __call__(self, genomes: list[tuple[int, Any]], config: Any) -> None:
+        """The `Population.run` fitness function: assigns `genome.fitness` in genome order."""
+        seeds = self.seeds_for(self.generation)
+        results = self.evaluate([g for _, g in genomes], seeds)
+        for (_, genome), (fitness, _steps) in zip(genomes, results, strict=True):
+            genome.fitness = float(fitness)
+        self.last_seeds = list(seeds)
+        self.last_steps = sum(steps for _, steps in results)
+
+    def map_env(self, func: Callable[..., Any], arg_tuples: Iterable[tuple[Any, ...]]) -> list[Any]:
+        """Run `func(env, *args)` for each args tuple, in order, in this evaluator's processes.
+
+        `func` must be a module-level function (picklable). Used by `toolkit eval` to spread trials.
+        """
+        self._ensure()
+        tasks = [(func, tuple(a)) for a in arg_tuples]
+        if self._pool is not None:
+            return self._pool.map(_worker_call, tasks, chunksize=1)
+        py_state, np_state = random.getstate(), np.random.get_state()
+        try:
+            return [func(self._env, *args) for _, args in tasks]
+        finally:
+            random.setstate(py_state)
+            np.random.set_state(np_state)
+
+
+def default_workers() -> int:
+    """All cores this process may use (sched_getaffinity honours taskset/cgroups where available)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)

@@ -1,0 +1,445 @@
+"""`toolkit evolve`: a seeded neat-python run in the simulator, with its complete record on disk.
+
+A run directory holds everything needed to audit or continue it:
+
+    config.ini       the exact neat-python config text used (shipped file + num_inputs/pop_size)
+    layout.json      the sensor layout (what each network input means)
+    run.json         the resolved options, seed scheme and toolkit version
+    stats.csv        one row per generation: best/mean/stdev fitness, species, sizes, timing, seeds
+    fitness.png      best / mean / champion fitness per generation
+    champion.pkl     the best genome so far as a champion bundle (rewritten atomically as it improves)
+    checkpoints/     neat-python checkpoints (`--resume` continues from any of them)
+
+Determinism: the run seed seeds neat-python (`Population(config, seed=...)`) and derives the episode
+seeds of every generation; evaluation is a pure function of (genome, config, seeds) and results are
+assigned in genome order (see `toolkit.evaluators`), so the champion does not depend on `--workers`,
+and resuming from a checkpoint continues exactly as the uninterrupted run would have.
+
+`--generations N` is the total for the run: resuming a checkpoint of generation k runs N - k more.
+The champion is the genome with the highest training fitness (mean over that generation's episodes)
+seen in any generation; `toolkit eval` then measures it on held-out seeds.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import neat
+from neat.reporting import BaseReporter
+
+from toolkit import __version__
+from toolkit.bundle import ChampionBundle
+from toolkit.checkpoints import RunCheckpointer, restore_checkpoint
+from toolkit.errors import ToolkitError
+from toolkit.evaluators import EnvSpec, GenomeEvaluator, training_seeds
+from toolkit.neat_config import config_from_text, render_config
+
+STATS_COLUMNS = [
+    "generation",
+    "best_fitness",
+    "mean_fitness",
+    "stdev_fitness",
+    "num_species",
+    "best_genome_key",
+    "best_nodes",
+    "best_connections",
+    "champion_fitness",
+    "eval_seconds",
+    "generation_seconds",
+    "env_steps",
+    "env_steps_per_s",
+    "episode_seeds",
+]
+
+# Options that define the experiment: on --resume they come from the checkpoint and may not differ.
+RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop")
+
+
+@dataclass
+class EvolveOptions:
+    """Resolved options of one run (the command line, minus argparse)."""
+
+    out: Path
+    scenario: str = "indoor"
+    generations: int = 10
+    pop: int = 100
+    seed: int = 0
+    workers: int = 1
+    episodes: int = 3
+    lidar_sectors: int = 16  # 0 = all 720 rays
+    goal_mode: str = "beacons"
+    max_time_s: float = 300.0
+    control_dt: float = 0.1
+    checkpoint_every: int = 1
+    resume: Path | None = None
+    progress: bool = True
+
+    def command(self) -> str:
+        """A canonical command line that reproduces this run (written into run.json and the bundle)."""
+        parts = [
+            "toolkit", "evolve",
+            "--scenario", self.scenario,
+            "--generations", str(self.generations),
+            "--pop", str(self.pop),
+            "--seed", str(self.seed),
+            "--workers", str(self.workers),
+            "--episodes", str(self.episodes),
+            "--lidar-sectors", str(self.lidar_sectors),
+            "--goal-mode", self.goal_mode,
+            "--max-time", f"{self.max_time_s:g}",
+            "--control-dt", f"{self.control_dt:g}",
+            "--out", str(self.out),
+        ]
+        if self.resume is not None:
+            parts += ["--resume", str(self.resume)]
+        return shlex.join(parts)
+
+
+@dataclass
+class EvolveResult:
+    """What a finished run produced (paths and headline numbers)."""
+
+    out: Path
+    champion: ChampionBundle
+    champion_path: Path
+    generations: int
+    rows: list[dict[str, Any]] = field(default_factory=list)  # every generation of the run, resumed ones too
+    seconds: float = 0.0
+    new_generations: int = 0
+
+    @property
+    def this_run(self) -> list[dict[str, Any]]:
+        """Rows evaluated by this invocation (after a resume, only the new generations)."""
+        return self.rows[len(self.rows) - self.new_generations:] if self.new_generations else []
+
+    @property
+    def env_steps(self) -> int:
+        return sum(int(r["env_steps"]) for r in self.this_run)
+
+    @property
+    def env_steps_per_s(self) -> float:
+        """Env steps per second of evaluation wall time, all workers together."""
+        eval_s = sum(float(r["eval_seconds"]) for r in self.this_run)
+        return self.env_steps / eval_s if eval_s > 0 else 0.0
+
+    @property
+    def seconds_per_generation(self) -> float:
+        rows = self.this_run
+        return sum(float(r["generation_seconds"]) for r in rows) / max(1, len(rows))
+
+
+def make_layout_for(scenario: str, lidar_sectors: int, goal_mode: str) -> Any:
+    """The sim's sensor layout for the CLI's `--lidar-sectors` (0 = full rays) and `--goal-mode`."""
+    from sim.layout import make_layout
+
+    try:
+        return make_layout(scenario, lidar_sectors=None if lidar_sectors == 0 else lidar_sectors, goal_mode=goal_mode)
+    except ValueError as exc:
+        raise ToolkitError(str(exc)) from None
+
+
+class RunReporter(BaseReporter):
+    """Per generation: tells the evaluator which seeds to use, writes stats.csv, keeps the champion.
+
+    Not pickled into checkpoints (see `toolkit.checkpoints`), so it may hold a progress bar and files.
+    """
+
+    def __init__(self, run: _Run, start_generation: int, total: int, progress: bool) -> None:
+        self.run = run
+        self.generation = start_generation
+        self.t_start = time.perf_counter()
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=start_generation, desc="evolve", unit="gen", dynamic_ncols=True,
+                            file=sys.stderr)
+
+    def start_generation(self, generation: int) -> None:
+        self.generation = generation
+        self.run.evaluator.generation = generation
+        self.t_start = time.perf_counter()
+        self.t_eval = time.perf_counter()
+
+    def post_evaluate(self, config: Any, population: dict[int, Any], species: Any, best_genome: Any) -> None:
+        eval_s = time.perf_counter() - self.t_eval
+        fits = [g.fitness for g in population.values()]
+        mean = sum(fits) / len(fits)
+        stdev = math.sqrt(sum((f - mean) ** 2 for f in fits) / len(fits))
+        self.run.offer_champion(best_genome, self.generation)
+        steps = self.run.evaluator.last_steps
+        row = {
+            "generation": self.generation,
+            "best_fitness": best_genome.fitness,
+            "mean_fitness": mean,
+            "stdev_fitness": stdev,
+            "num_species": len(species.species),
+            "best_genome_key": best_genome.key,
+            "best_nodes": len(best_genome.nodes),
+            "best_connections": sum(1 for c in best_genome.connections.values() if c.enabled),
+            "champion_fitness": self.run.champion_fitness,
+            "eval_seconds": round(eval_s, 4),
+            "generation_seconds": None,  # filled at end_generation
+            "env_steps": steps,
+            "env_steps_per_s": round(steps / eval_s, 1) if eval_s > 0 else 0.0,
+            "episode_seeds": ";".join(str(s) for s in self.run.evaluator.last_seeds),
+        }
+        self.pending = row
+        if self.bar is not None:
+            self.bar.set_postfix(best=f"{best_genome.fitness:.1f}", mean=f"{mean:.1f}", species=len(species.species),
+                                 champ=f"{self.run.champion_fitness:.1f}", refresh=False)
+
+    def end_generation(self, config: Any, population: dict[int, Any], species_set: Any) -> None:
+        row = self.pending
+        row["generation_seconds"] = round(time.perf_counter() - self.t_start, 4)
+        self.run.append_row(row)
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+class _Run:
+    """State shared by the reporter and the checkpointer of one run."""
+
+    def __init__(self, opts: EvolveOptions, config_text: str, layout: dict[str, Any], evaluator: GenomeEvaluator,
+                 meta: dict[str, Any]) -> None:
+        self.opts = opts
+        self.config_text = config_text
+        self.layout = layout
+        self.evaluator = evaluator
+        self.meta = meta  # shared with RunCheckpointer: champion travels inside every checkpoint
+        self.rows: list[dict[str, Any]] = []
+        self.champion_genome: Any = None
+        self.champion_fitness = -math.inf
+        self.champion_generation = -1
+        self.generations_done = 0
+        champ = meta.get("champion")
+        if champ:
+            self.champion_genome = champ["genome"]
+            self.champion_fitness = float(champ["fitness"])
+            self.champion_generation = int(champ["generation"])
+        self.champion_path = opts.out / "champion.pkl"
+        self.stats_path = opts.out / "stats.csv"
+
+    def offer_champion(self, genome: Any, generation: int) -> None:
+        """Keep the best genome ever evaluated (ties keep the earlier one, like neat-python)."""
+        self.generations_done = generation + 1
+        if genome.fitness > self.champion_fitness:
+            self.champion_genome = copy.deepcopy(genome)
+            self.champion_fitness = float(genome.fitness)
+            self.champion_generation = generation
+            self.meta["champion"] = {"genome": self.champion_genome, "fitness": self.champion_fitness,
+                                     "generation": generation}
+            self.bundle().save(self.champion_path)
+        elif not self.champion_path.exists():
+            self.bundle().save(self.champion_path)
+
+    def bundle(self) -> ChampionBundle:
+        return ChampionBundle(
+            genome=self.champion_genome,
+            config_text=self.config_text,
+            layout=self.layout,
+            scenario=self.opts.scenario,
+            seed=self.opts.seed,
+            fitness=self.champion_fitness,
+            feed_forward=bool(config_from_text(self.config_text).genome_config.feed_forward),
+            generations=self.generations_done,
+            command=self.opts.command(),
+        )
+
+    def append_row(self, row: dict[str, Any]) -> None:
+        self.rows.append(row)
+        new = not self.stats_path.exists()
+        with self.stats_path.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=STATS_COLUMNS)
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+
+def read_stats(path: str | Path) -> list[dict[str, Any]]:
+    """stats.csv rows with numeric fields converted (for plots and tests)."""
+    rows = []
+    with Path(path).open(newline="") as f:
+        for r in csv.DictReader(f):
+            out: dict[str, Any] = {}
+            for k, v in r.items():
+                if k == "episode_seeds":
+                    out[k] = [int(s) for s in v.split(";") if s]
+                elif k in ("generation", "num_species", "best_genome_key", "best_nodes", "best_connections",
+                           "env_steps"):
+                    out[k] = int(v)
+                else:
+                    out[k] = float(v)
+            rows.append(out)
+    return rows
+
+
+def plot_fitness(rows: list[dict[str, Any]], path: str | Path, title: str = "") -> Path:
+    """Fitness curve PNG (matplotlib Agg: works without a display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    gens = [r["generation"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    ax.plot(gens, [r["best_fitness"] for r in rows], label="best of generation", marker=".")
+    ax.plot(gens, [r["mean_fitness"] for r in rows], label="population mean", marker=".")
+    ax.plot(gens, [r["champion_fitness"] for r in rows], label="champion so far", linestyle="--")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness (mean over episodes)")
+    ax.set_title(title or "NEAT fitness")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _check_out_dir(out: Path, resuming: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise ToolkitError(f"--out {out} exists and is not a directory")
+    if not resuming and out.is_dir() and any((out / n).exists() for n in ("stats.csv", "champion.pkl", "checkpoints")):
+        raise ToolkitError(f"--out {out} already holds a run; choose a new directory or continue it with --resume")
+
+
+def _validate(opts: EvolveOptions) -> None:
+    if opts.generations < 1:
+        raise ToolkitError(f"--generations must be at least 1, got {opts.generations}")
+    if opts.pop < 2:
+        raise ToolkitError(f"--pop must be at least 2, got {opts.pop}")
+    if opts.workers < 1:
+        raise ToolkitError(f"--workers must be at least 1, got {opts.workers}")
+    if opts.episodes < 1:
+        raise ToolkitError(f"--episodes must be at least 1, got {opts.episodes}")
+    if opts.lidar_sectors < 0:
+        raise ToolkitError(f"--lidar-sectors must be 0 (all rays) or positive, got {opts.lidar_sectors}")
+    if not opts.max_time_s > 0:
+        raise ToolkitError(f"--max-time must be positive, got {opts.max_time_s}")
+    if not opts.control_dt > 0:
+        raise ToolkitError(f"--control-dt must be positive, got {opts.control_dt}")
+    if opts.checkpoint_every < 1:
+        raise ToolkitError(f"--checkpoint-every must be at least 1, got {opts.checkpoint_every}")
+    if opts.seed < 0:
+        raise ToolkitError(f"--seed must be non-negative, got {opts.seed}")
+
+
+def run_evolution(opts: EvolveOptions) -> EvolveResult:
+    """Run (or resume) evolution as `opts` says; returns the champion and the per-generation rows."""
+    _validate(opts)
+    opts.out = Path(opts.out)
+    resuming = opts.resume is not None
+    _check_out_dir(opts.out, resuming)
+
+    if resuming:
+        pop, meta = restore_checkpoint(opts.resume)
+        run_cfg = meta["options"]
+        for key in RUN_KEYS:
+            setattr(opts, key, run_cfg[key])
+        config_text = meta["config_text"]
+        layout_dict = meta["layout"]
+        start = pop.generation
+        if start >= opts.generations:
+            raise ToolkitError(f"checkpoint is at generation {start}; --generations {opts.generations} is already done "
+                               "(it is the run's total, not the number of extra generations)")
+    else:
+        layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode)
+        layout_dict = layout.to_dict()
+        config_text = render_config(opts.scenario, num_inputs=layout.width, pop_size=opts.pop)
+        config = config_from_text(config_text)
+        pop = neat.Population(config, seed=opts.seed)
+        start = 0
+        meta = {"options": {k: getattr(opts, k) for k in RUN_KEYS}, "config_text": config_text, "layout": layout_dict,
+                "toolkit_version": __version__}
+
+    opts.out.mkdir(parents=True, exist_ok=True)
+    (opts.out / "config.ini").write_text(config_text)
+    (opts.out / "layout.json").write_text(json.dumps(layout_dict, indent=1) + "\n")
+    run_info = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()}
+    run_info.update(command=opts.command(), toolkit_version=__version__, neat_python_version=_neat_version(),
+                    seed_scheme="toolkit.evaluators.training_seeds(seed, generation, episodes)")
+    (opts.out / "run.json").write_text(json.dumps(run_info, indent=1) + "\n")
+    stats_path = opts.out / "stats.csv"
+    if resuming and stats_path.exists():  # drop rows the checkpoint does not include (they will be redone)
+        kept = [r for r in _read_raw_rows(stats_path) if int(r["generation"]) < start]
+        with stats_path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=STATS_COLUMNS)
+            w.writeheader()
+            w.writerows(kept)
+    elif stats_path.exists():
+        stats_path.unlink()
+
+    spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt))
+    seeds_for = _SeedsFor(opts.seed, opts.episodes)
+    t0 = time.perf_counter()
+    with GenomeEvaluator(config_text, spec, seeds_for, workers=opts.workers) as evaluator:
+        run = _Run(opts, config_text, layout_dict, evaluator, meta)
+        reporter = RunReporter(run, start, opts.generations, opts.progress)
+        checkpointer = RunCheckpointer(opts.out / "checkpoints", opts.checkpoint_every, meta)
+        checkpointer.last_generation_checkpoint = start
+        pop.add_reporter(reporter)
+        pop.add_reporter(checkpointer)
+        try:
+            pop.run(evaluator, opts.generations - start)
+        except neat.population.CompleteExtinctionException:
+            raise ToolkitError("every species went extinct; use a larger --pop") from None
+        finally:
+            reporter.close()
+            rows = read_stats(stats_path) if stats_path.exists() else []
+            if rows:
+                plot_fitness(rows, opts.out / "fitness.png",
+                             title=f"{opts.scenario}: pop {opts.pop}, {opts.episodes} episodes/genome, seed {opts.seed}")
+    seconds = time.perf_counter() - t0
+    champion = run.bundle()
+    champion.save(run.champion_path)
+    return EvolveResult(
+        out=opts.out,
+        champion=champion,
+        champion_path=run.champion_path,
+        generations=run.generations_done,
+        rows=rows,
+        seconds=seconds,
+        new_generations=sum(1 for r in rows if r["generation"] >= start),
+    )
+
+
+class _SeedsFor:
+    """Picklable seeds-of-generation function."""
+
+    def __init__(self, seed: int, episodes: int) -> None:
+        self.seed = seed
+        self.episodes = episodes
+
+    def __call__(self, generation: int) -> list[int]:
+        return training_seeds(self.seed, generation, self.episodes)
+
+
+def _read_raw_rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _neat_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("neat-python")
+    except PackageNotFoundError:
+        return "unknown"

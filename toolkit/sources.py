@@ -1,0 +1,478 @@
+"""Load a genome from any of the three sources the compiler accepts, and check it can be compiled.
+
+Why one loader: `inspect`, `export` and `verify` must all agree on what a file means. The three
+sources are
+
+* the toolkit's champion bundle (a dict pickle, `toolkit.bundle`), which carries its own config;
+* a plain pickled `neat.DefaultGenome` from anyone's neat-python script, plus `--config FILE`;
+* neat-python 2.x's network JSON export (`neat.export.export_network_json`).
+
+Pickles go through `toolkit.safe_pickle` (nothing in the file runs). After loading, the genome is
+checked against its config so that problems surface here as one clear line naming the gene, not
+as a wrong number in firmware: unknown or custom activation/aggregation names, connections to
+missing nodes, inputs the config does not have, cycles in a genome declared feed-forward, NaN or
+infinite weights, biases and responses.
+
+A JSON export is turned back into a `DefaultGenome` (nodes and connections inserted in the file's
+order) plus a synthesised config, so every later stage works on genome + config and neat-python's
+own `FeedForwardNetwork.create` / `RecurrentNetwork.create` stays the reference. The loader then
+checks that neat-python rebuilds exactly the network the file describes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import neat
+
+from toolkit.errors import ToolkitError
+from toolkit.neat_config import config_from_text
+from toolkit.safe_pickle import safe_loads
+
+__all__ = ["LoadedGenome", "load_source", "validate_genome", "BUILTIN_ACTIVATIONS", "BUILTIN_AGGREGATIONS"]
+
+BUNDLE_FORMAT = "rover-toolkit-champion"
+
+# The built-in function objects, by name: a config that maps a name to anything else is custom.
+BUILTIN_ACTIVATIONS: dict[str, Any] = dict(neat.activations.ActivationFunctionSet().functions)
+BUILTIN_AGGREGATIONS: dict[str, Any] = dict(neat.aggregations.AggregationFunctionSet().functions)
+
+
+@dataclass
+class LoadedGenome:
+    """A genome with the neat-python config that gives it meaning, and where it came from."""
+
+    genome: neat.DefaultGenome
+    config: neat.Config
+    config_text: str
+    layout: dict[str, Any] | None
+    feed_forward: bool
+    meta: dict[str, Any] = field(default_factory=dict)
+    kind: str = "pickle"  # "bundle" | "pickle" | "json"
+    path: str = ""
+
+    @property
+    def num_inputs(self) -> int:
+        return int(self.config.genome_config.num_inputs)
+
+    @property
+    def num_outputs(self) -> int:
+        return int(self.config.genome_config.num_outputs)
+
+    def network(self) -> Any:
+        """neat-python's own network for this genome: the reference every target must match."""
+        if self.feed_forward:
+            return neat.nn.FeedForwardNetwork.create(self.genome, self.config)
+        return neat.nn.RecurrentNetwork.create(self.genome, self.config)
+
+    def input_names(self) -> list[str] | None:
+        """Sensor names from the layout (bundle only), for reports and pictures."""
+        inputs = (self.layout or {}).get("inputs")
+        if not inputs:
+            return None
+        return [str(spec.get("name", f"in{i}")) if isinstance(spec, dict) else str(spec) for i, spec in enumerate(inputs)]
+
+
+def load_source(path: str | os.PathLike[str], config_path: str | os.PathLike[str] | None = None) -> LoadedGenome:
+    """Load `path` (bundle, pickled genome or network JSON) and validate it for compilation.
+
+    `config_path` is required for a plain pickled genome; for a bundle it overrides the bundle's own
+    config (and must agree with it on inputs, outputs and feed_forward); JSON needs none.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ToolkitError(f"cannot read {p}: {exc.strerror or exc}") from None
+    config_text = None
+    if config_path is not None:
+        try:
+            config_text = Path(config_path).read_text()
+        except OSError as exc:
+            raise ToolkitError(f"cannot read config {config_path}: {exc.strerror or exc}") from None
+
+    if data.lstrip()[:1] == b"{":
+        if config_text is not None:
+            raise ToolkitError(f"{p}: a network JSON export carries its own topology; --config is not used with it")
+        loaded = _from_json(p, data)
+    else:
+        obj = safe_loads(data)
+        if isinstance(obj, dict) and obj.get("format") == BUNDLE_FORMAT:
+            loaded = _from_bundle(p, obj, config_text)
+        elif isinstance(obj, neat.DefaultGenome):
+            if config_text is None:
+                raise ToolkitError(
+                    f"{p} is a plain pickled neat.DefaultGenome: pass --config FILE (the neat-python INI it was evolved under)"
+                )
+            config = config_from_text(config_text)
+            loaded = LoadedGenome(obj, config, config_text, None, bool(config.genome_config.feed_forward),
+                                  {"fitness": _as_float_or_none(getattr(obj, "fitness", None)), "genome_key": obj.key},
+                                  "pickle", str(p))
+        else:
+            raise ToolkitError(f"{p}: a pickled {type(obj).__name__}, not a neat.DefaultGenome or champion bundle")
+    validate_genome(loaded.genome, loaded.config, loaded.feed_forward, source=str(p))
+    return loaded
+
+
+def _as_float_or_none(x: Any) -> float | None:
+    try:
+        return None if x is None else float(x)
+    except (TypeError, ValueError):
+        return None
+
+
+def _from_bundle(p: Path, obj: dict[str, Any], config_text: str | None) -> LoadedGenome:
+    from toolkit.bundle import ChampionBundle
+
+    bundle = ChampionBundle.from_dict(obj, source=str(p))
+    config = config_from_text(bundle.config_text)
+    text = bundle.config_text
+    if config_text is not None:
+        override = config_from_text(config_text)
+        a, b = config.genome_config, override.genome_config
+        for item in ("num_inputs", "num_outputs", "feed_forward"):
+            if getattr(a, item) != getattr(b, item):
+                raise ToolkitError(f"{p}: --config has {item}={getattr(b, item)} but the bundle's config has {getattr(a, item)}")
+        config, text = override, config_text
+    meta = {k: obj.get(k) for k in ("scenario", "seed", "fitness", "toolkit_version", "generations", "command", "created")}
+    return LoadedGenome(bundle.genome, config, text, bundle.layout, bool(bundle.feed_forward), meta, "bundle", str(p))
+
+
+# ---------------------------------------------------------------------------------------------
+# network JSON (neat.export)
+# ---------------------------------------------------------------------------------------------
+
+_JSON_CONFIG = """\
+# Synthesised by toolkit.sources from a neat-python network JSON export: only the genome section's
+# topology items matter (the rest are neat-python's required items with neutral values).
+[NEAT]
+fitness_criterion      = max
+fitness_threshold      = 1.0
+pop_size               = 2
+reset_on_extinction    = False
+no_fitness_termination = True
+
+[DefaultGenome]
+num_inputs              = {num_inputs}
+num_hidden              = 0
+num_outputs             = {num_outputs}
+initial_connection      = unconnected
+feed_forward            = {feed_forward}
+compatibility_disjoint_coefficient = 1.0
+compatibility_weight_coefficient   = 0.5
+conn_add_prob           = 0.0
+conn_delete_prob        = 0.0
+node_add_prob           = 0.0
+node_delete_prob        = 0.0
+activation_default      = {act_default}
+activation_options      = {activations}
+activation_mutate_rate  = 0.0
+aggregation_default     = {agg_default}
+aggregation_options     = {aggregations}
+aggregation_mutate_rate = 0.0
+bias_init_mean          = 0.0
+bias_init_stdev         = 1.0
+bias_init_type          = gaussian
+bias_replace_rate       = 0.0
+bias_mutate_rate        = 0.0
+bias_mutate_power       = 0.0
+bias_max_value          = 1e308
+bias_min_value          = -1e308
+response_init_mean      = 1.0
+response_init_stdev     = 0.0
+response_init_type      = gaussian
+response_replace_rate   = 0.0
+response_mutate_rate    = 0.0
+response_mutate_power   = 0.0
+response_max_value      = 1e308
+response_min_value      = -1e308
+weight_max_value        = 1e308
+weight_min_value        = -1e308
+weight_init_mean        = 0.0
+weight_init_stdev       = 1.0
+weight_init_type        = gaussian
+weight_mutate_rate      = 0.0
+weight_replace_rate     = 0.0
+weight_mutate_power     = 0.0
+enabled_default         = True
+enabled_mutate_rate     = 0.0
+
+[DefaultSpeciesSet]
+compatibility_threshold = 3.0
+
+[DefaultStagnation]
+species_fitness_func = max
+max_stagnation       = 15
+species_elitism      = 0
+
+[DefaultReproduction]
+elitism            = 0
+survival_threshold = 0.2
+min_species_size   = 1
+"""
+
+
+def _json_number(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ToolkitError(f"{what} is {value!r}, not a number")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ToolkitError(f"{what} is {x!r}: NaN and infinite values cannot be compiled")
+    return x
+
+
+def _json_int(value: Any, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ToolkitError(f"{what} is {value!r}, not an integer node id")
+    return value
+
+
+def _function_name(entry: Any, kind: str, where: str) -> str:
+    if isinstance(entry, str):
+        name, custom = entry, False
+    elif isinstance(entry, dict):
+        name, custom = entry.get("name"), bool(entry.get("custom", False))
+    else:
+        raise ToolkitError(f"{where}: {kind} {entry!r} is not a name")
+    known = BUILTIN_ACTIVATIONS if kind == "activation" else BUILTIN_AGGREGATIONS
+    if custom or name not in known:
+        raise ToolkitError(
+            f"{where}: {kind} {name!r} is {'a custom function' if custom else 'not a neat-python built-in'}; "
+            f"the compiler knows only the built-ins ({', '.join(sorted(known))})"
+        )
+    return str(name)
+
+
+def _from_json(p: Path, data: bytes) -> LoadedGenome:
+    try:
+        doc = json.loads(data.decode("utf-8"), parse_constant=lambda c: float(c))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ToolkitError(f"{p}: not valid JSON: {exc}") from None
+    if not isinstance(doc, dict) or "topology" not in doc or "nodes" not in doc or "connections" not in doc:
+        raise ToolkitError(f"{p}: not a neat-python network JSON export (needs topology, nodes, connections)")
+    net_type = doc.get("network_type")
+    if net_type not in ("feedforward", "recurrent"):
+        raise ToolkitError(f"{p}: network_type {net_type!r} is not supported (only feedforward and recurrent)")
+    topo = doc["topology"]
+    try:
+        input_keys = [_json_int(k, "input key") for k in topo["input_keys"]]
+        output_keys = [_json_int(k, "output key") for k in topo["output_keys"]]
+        num_inputs, num_outputs = int(topo.get("num_inputs", len(input_keys))), int(topo.get("num_outputs", len(output_keys)))
+    except (KeyError, TypeError) as exc:
+        raise ToolkitError(f"{p}: malformed topology: {exc}") from None
+    if num_inputs != len(input_keys) or num_outputs != len(output_keys):
+        raise ToolkitError(f"{p}: topology says {num_inputs} inputs/{num_outputs} outputs but lists "
+                           f"{len(input_keys)}/{len(output_keys)} keys")
+    if input_keys != [-i - 1 for i in range(num_inputs)] or output_keys != list(range(num_outputs)):
+        raise ToolkitError(f"{p}: input keys must be -1..-{num_inputs} and output keys 0..{num_outputs - 1} "
+                           "(neat-python's convention)")
+    feed_forward = net_type == "feedforward"
+
+    genome = neat.DefaultGenome(int(doc.get("metadata", {}).get("genome_id", 0) or 0))
+    evaluated: list[int] = []
+    used_acts: set[str] = set()
+    used_aggs: set[str] = set()
+    for i, nd in enumerate(doc["nodes"]):
+        if not isinstance(nd, dict):
+            raise ToolkitError(f"{p}: node entry {i} is not an object")
+        key = _json_int(nd.get("id"), f"{p}: node entry {i} id")
+        if nd.get("type") == "input":
+            if key not in input_keys:
+                raise ToolkitError(f"{p}: input node {key} is not among the topology's input keys")
+            continue
+        if key in input_keys:
+            raise ToolkitError(f"{p}: node {key} is an input key but listed as {nd.get('type')!r}")
+        if key in genome.nodes:
+            raise ToolkitError(f"{p}: node {key} is listed twice")
+        where = f"{p}: node {key}"
+        ng = neat.genes.DefaultNodeGene(key)
+        ng.bias = _json_number(nd.get("bias"), f"{where} bias")
+        ng.response = _json_number(nd.get("response"), f"{where} response")
+        ng.activation = _function_name(nd.get("activation"), "activation", where)
+        ng.aggregation = _function_name(nd.get("aggregation"), "aggregation", where)
+        ng.time_constant = 1.0
+        used_acts.add(ng.activation)
+        used_aggs.add(ng.aggregation)
+        genome.nodes[key] = ng
+        evaluated.append(key)
+
+    links: dict[int, list[tuple[int, float]]] = {}
+    for i, cd in enumerate(doc["connections"]):
+        if not isinstance(cd, dict):
+            raise ToolkitError(f"{p}: connection entry {i} is not an object")
+        a = _json_int(cd.get("from"), f"{p}: connection {i} 'from'")
+        b = _json_int(cd.get("to"), f"{p}: connection {i} 'to'")
+        where = f"{p}: connection ({a}, {b})"
+        if b not in genome.nodes:
+            raise ToolkitError(f"{where} leads to node {b}, which is not among the evaluated nodes")
+        if a not in genome.nodes and a not in input_keys:
+            if feed_forward:
+                raise ToolkitError(f"{where} comes from missing node {a}")
+            # A recurrent export lists only evaluated nodes; a source that is never evaluated reads 0.0.
+            ghost = neat.genes.DefaultNodeGene(a)
+            ghost.bias, ghost.response, ghost.activation, ghost.aggregation, ghost.time_constant = (
+                0.0, 1.0, "identity", "sum", 1.0)
+            genome.nodes[a] = ghost
+        if (a, b) in genome.connections:
+            raise ToolkitError(f"{where} is listed twice")
+        if cd.get("enabled", True) is not True:
+            raise ToolkitError(f"{where}: exported connections are always enabled; got enabled={cd.get('enabled')!r}")
+        cg = neat.genes.DefaultConnectionGene((a, b), innovation=i)
+        cg.weight = _json_number(cd.get("weight"), f"{where} weight")
+        cg.enabled = True
+        genome.connections[(a, b)] = cg
+        links.setdefault(b, []).append((a, cg.weight))
+    for key in output_keys:
+        if key not in genome.nodes:
+            if feed_forward:
+                raise ToolkitError(f"{p}: output node {key} is missing from a feed-forward export")
+            ghost = neat.genes.DefaultNodeGene(key)  # never evaluated by RecurrentNetwork: reads 0.0
+            ghost.bias, ghost.response, ghost.activation, ghost.aggregation, ghost.time_constant = (
+                0.0, 1.0, "identity", "sum", 1.0)
+            genome.nodes[key] = ghost
+
+    acts = sorted(used_acts | {"identity"})
+    aggs = sorted(used_aggs | {"sum"})
+    text = _JSON_CONFIG.format(num_inputs=num_inputs, num_outputs=num_outputs, feed_forward=feed_forward,
+                               act_default=acts[0], activations=" ".join(acts), agg_default=aggs[0],
+                               aggregations=" ".join(aggs))
+    config = config_from_text(text)
+    meta = dict(doc.get("metadata") or {})
+    meta["format_version"] = doc.get("format_version")
+    loaded = LoadedGenome(genome, config, text, None, feed_forward, meta, "json", str(p))
+    validate_genome(genome, config, feed_forward, source=str(p))
+
+    # neat-python must rebuild exactly the network the file lists: same evaluated nodes, same links.
+    net = loaded.network()
+    rebuilt = {node: [(i, w) for i, w in lk] for node, _a, _g, _b, _r, lk in net.node_evals}
+    if set(rebuilt) != set(evaluated):
+        extra = sorted(set(rebuilt) ^ set(evaluated))
+        raise ToolkitError(f"{p}: the export's node list does not match its connections "
+                           f"(nodes {extra} differ from what neat-python would evaluate)")
+    for node in evaluated:
+        if rebuilt[node] != links.get(node, []):
+            raise ToolkitError(f"{p}: node {node}'s links cannot be reproduced by neat-python in the file's order")
+    return loaded
+
+
+# ---------------------------------------------------------------------------------------------
+# validation
+# ---------------------------------------------------------------------------------------------
+
+def _finite(value: Any, what: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        try:
+            import numpy
+
+            ok = isinstance(value, numpy.floating | numpy.integer)
+        except ImportError:  # pragma: no cover - numpy is a dependency
+            ok = False
+        if not ok:
+            raise ToolkitError(f"{what} is {value!r} ({type(value).__name__}), not a number")
+    if not math.isfinite(float(value)):
+        raise ToolkitError(f"{what} is {float(value)!r}: NaN and infinite values cannot be compiled")
+
+
+def validate_genome(genome: Any, config: neat.Config, feed_forward: bool, source: str = "genome") -> None:
+    """Check every gene the compiler will read; raise a `ToolkitError` naming the first bad gene.
+
+    Why here and not in codegen: the checks need the config (activation sets, input count), and a
+    user error must be one line from the CLI, before any code is generated.
+    """
+    gc = config.genome_config
+    input_keys = list(gc.input_keys)
+    inputs = set(input_keys)
+    nodes = getattr(genome, "nodes", None)
+    conns = getattr(genome, "connections", None)
+    if not isinstance(nodes, dict) or not isinstance(conns, dict):
+        raise ToolkitError(f"{source}: genome has no nodes/connections dicts")
+    acts = gc.activation_defs.functions
+    aggs = gc.aggregation_function_defs.functions
+    for key, ng in nodes.items():
+        where = f"{source}: node gene {key!r}"
+        if not isinstance(ng, neat.genes.DefaultNodeGene) or isinstance(key, bool) or not isinstance(key, int):
+            raise ToolkitError(f"{where} is not a neat DefaultNodeGene with an int key")
+        if ng.key != key:
+            raise ToolkitError(f"{where} carries key {ng.key!r}")
+        if key in inputs:
+            raise ToolkitError(f"{where} uses an input pin's key")
+        for attr in ("bias", "response"):
+            if not hasattr(ng, attr):
+                raise ToolkitError(f"{where} has no {attr}")
+            _finite(getattr(ng, attr), f"{where} {attr}")
+        for attr, builtin, defs in (("activation", BUILTIN_ACTIVATIONS, acts), ("aggregation", BUILTIN_AGGREGATIONS, aggs)):
+            name = getattr(ng, attr, None)
+            if not isinstance(name, str):
+                raise ToolkitError(f"{where} {attr} is {name!r}, not a name")
+            if name not in builtin:
+                raise ToolkitError(f"{where} uses {attr} {name!r}, which is not a neat-python built-in; "
+                                   f"the compiler knows only {', '.join(sorted(builtin))}")
+            if defs.get(name) is not builtin[name]:
+                raise ToolkitError(f"{where} uses {attr} {name!r}, which the config maps to a custom function")
+    for key in gc.output_keys:
+        if key not in nodes:
+            raise ToolkitError(f"{source}: output node {key} is missing from the genome")
+    for key, cg in conns.items():
+        where = f"{source}: connection gene {key!r}"
+        if not isinstance(cg, neat.genes.DefaultConnectionGene) or not (
+                isinstance(key, tuple) and len(key) == 2 and all(isinstance(k, int) and not isinstance(k, bool) for k in key)):
+            raise ToolkitError(f"{where} is not a neat DefaultConnectionGene keyed by (int, int)")
+        if cg.key != key:
+            raise ToolkitError(f"{where} carries key {cg.key!r}")
+        if not isinstance(getattr(cg, "enabled", None), bool):
+            raise ToolkitError(f"{where} enabled is {getattr(cg, 'enabled', None)!r}, not a bool")
+        _finite(getattr(cg, "weight", None), f"{where} weight")
+        a, b = key
+        if b in inputs:
+            raise ToolkitError(f"{where} writes into input pin {b}")
+        if b not in nodes:
+            raise ToolkitError(f"{where} leads to missing node {b}")
+        if a < 0 and a not in inputs:
+            raise ToolkitError(f"{where} reads input {a}, but the config has num_inputs={gc.num_inputs} "
+                               f"(inputs -1..-{gc.num_inputs}): wrong input count")
+        if a not in nodes and a not in inputs:
+            raise ToolkitError(f"{where} comes from missing node {a}")
+    if feed_forward:
+        cycle = _find_cycle([k for k, cg in conns.items() if cg.enabled])
+        if cycle:
+            genes = ", ".join(str(c) for c in cycle)
+            raise ToolkitError(f"{source}: the genome is declared feed-forward but its enabled connection genes "
+                               f"form a cycle: {genes}")
+
+
+def _find_cycle(edges: list[tuple[int, int]]) -> list[tuple[int, int]] | None:
+    """Return the connection keys of one directed cycle, or None (iterative DFS, no recursion)."""
+    succ: dict[int, list[int]] = {}
+    for a, b in edges:
+        succ.setdefault(a, []).append(b)
+    color: dict[int, int] = {}
+    for root in list(succ):
+        if color.get(root):
+            continue
+        stack: list[tuple[int, int]] = [(root, 0)]
+        path: list[int] = [root]
+        color[root] = 1
+        while stack:
+            node, i = stack[-1]
+            nxt = succ.get(node, [])
+            if i < len(nxt):
+                stack[-1] = (node, i + 1)
+                child = nxt[i]
+                if color.get(child) == 1:
+                    start = path.index(child)
+                    loop = path[start:] + [child]
+                    return [(loop[j], loop[j + 1]) for j in range(len(loop) - 1)]
+                if not color.get(child):
+                    color[child] = 1
+                    stack.append((child, 0))
+                    path.append(child)
+            else:
+                color[node] = 2
+                stack.pop()
+                path.pop()
+    return None
