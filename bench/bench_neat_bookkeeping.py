@@ -52,7 +52,9 @@ def synthetic_fitness(genomes: list[tuple[int, Any]], config: Any) -> None:
         g.fitness = math.sin(s) + 0.01 * len(g.nodes) - 0.001 * len(g.connections)
 
 
-def run_mode(fast: bool, config_factory: Any, generations: int, seed: int) -> tuple[list[float], list[float], bytes]:
+def run_mode(
+    fast: bool, config_factory: Any, generations: int, seed: int
+) -> tuple[list[float], list[float], bytes]:
     """Per-generation (cpu, wall) bookkeeping seconds and the pickled final state of one run."""
     cpu: list[float] = []
     wall: list[float] = []
@@ -88,7 +90,9 @@ def run_mode(fast: bool, config_factory: Any, generations: int, seed: int) -> tu
             (
                 sorted(pop.population.items()),
                 sorted(pop.species.genome_to_species.items()),
-                sorted((sid, s.representative.key, sorted(s.members)) for sid, s in pop.species.species.items()),
+                sorted(
+                    (sid, s.representative.key, sorted(s.members)) for sid, s in pop.species.species.items()
+                ),
                 pop.reproduction.innovation_tracker.global_counter,
             ),
             protocol=4,

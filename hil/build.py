@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import struct
 import subprocess
@@ -120,10 +121,14 @@ def mavlink_headers(build_root: Path = DEFAULT_BUILD_ROOT) -> Path:
     return out
 
 
+_TIMESTAMP = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d[^ \n]*")
+
+
 def _digest(parts: dict[str, str], extra: dict) -> str:
+    """Cache key. Generation timestamps in banners are ignored: they change nothing that runs."""
     h = hashlib.sha256()
     for name in sorted(parts):
-        h.update(name.encode() + b"\0" + parts[name].encode() + b"\0")
+        h.update(name.encode() + b"\0" + _TIMESTAMP.sub("", parts[name]).encode() + b"\0")
     for name in STATIC_SOURCES + STATIC_HEADERS + ("link_mavlink.c",):
         if (TEMPLATES / name).exists():
             h.update((TEMPLATES / name).read_bytes())

@@ -40,6 +40,7 @@ class CanSimLink:
         self.wl = wl
         self.wire = CanWire(wl)
         self.channel = channel
+        self.log_channel = channel or "udp_vcan"  # candump logs need a channel name without spaces
         if channel is not None:
             self.bus: can.BusABC = can.Bus(interface="socketcan", channel=channel, fd=True, receive_own_messages=False)
         else:
@@ -60,7 +61,7 @@ class CanSimLink:
             self.bus.set_peer(fw_port)
 
     # --- frames ------------------------------------------------------------------------------------
-    def sensor_payloads(self, obs: Any, frame: int) -> list[can.Message]:
+    def sensor_payloads(self, obs: Any, frame: int, t_ms: int = 0) -> list[can.Message]:
         return [self.wire.message(i, d) for i, d in self.wire.encode_sensors(obs, frame)]
 
     def sync_payload(self, frame: int, t_ms: int) -> can.Message:
@@ -96,6 +97,7 @@ class CanSimLink:
     def send(self, msg: can.Message) -> None:
         msg.timestamp = self.sim_time_s
         msg.is_rx = False
+        msg.channel = self.log_channel
         self.bus.send(msg)
         self.frames_sent += 1
         if self.logger:
@@ -113,6 +115,7 @@ class CanSimLink:
             self.frames_received += 1
             msg.timestamp = self.sim_time_s
             msg.is_rx = True
+            msg.channel = self.log_channel
             if self.logger:
                 self.logger(msg)
             try:

@@ -106,6 +106,10 @@ class FaultPlan:
                 p = max(p, f.value)
         return p
 
+    def any_active(self, step: int) -> bool:
+        """True when some fault still acts at `step` (a failsafe may legitimately be ongoing)."""
+        return any(f.active(step) for f in self.faults)
+
     def stopped(self, step: int) -> bool:
         return any(f.kind == "stop" and f.active(step) for f in self.faults)
 

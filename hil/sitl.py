@@ -104,6 +104,7 @@ class SitlOptions:
     gcs_port: int | None = None
     build_root: Path = DEFAULT_BUILD_ROOT
     control_dt: float = 0.1
+    episodes: int = 1  # > 1: back-to-back episodes against one firmware process (soak)
     v_max_mps: float = 1.0
     omega_max_rps: float = 1.0
 
@@ -203,9 +204,12 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
     last_action = (0.0, 0.0)
     last_cmd_ms = 0
     rover_stops = 0
+    down_steps: list[int] = []
     in_failsafe = False
     last_fresh_ms: int | None = None
     failsafe_latency_ms: list[int] = []
+    watchdog_violations: list[int] = []
+    episodes: list[dict[str, Any]] = []
     info: dict[str, Any] = {}
     rss: list[int] = []
     t_wall0 = time.monotonic()
@@ -217,33 +221,37 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         model = new_model()
         trajectory.append(list(map(float, info["pose"])))
         max_steps = opts.steps if opts.steps is not None else math.inf
-        step = 0
-        last_fresh_ms = _t_ms(info)
+        step = 0  # global step (fault windows), frame = step within the episode + 1
+        ep_start = 0
+        last_fresh_ms = None
         while step < max_steps:
             t_ms = _t_ms(info)
-            frame = step + 1
+            frame = step - ep_start + 1
             link.sim_time_s = t_ms / 1000.0
             if plan.kill_at(step):
                 proc.kill()
             if plan.restart_at(step):
                 link.attach(proc.start())
                 model = new_model()  # a fresh firmware knows nothing, and neither does its model
-            sensors = link.sensor_payloads(obs, frame)
+                last_fresh_ms = None
+            sensors = link.sensor_payloads(obs, frame, t_ms)
             sync = link.sync_payload(frame, t_ms)
             delivered = plan.deliver(step, t_ms, sensors, sync, lambda p, how: link.corrupt(p, how, plan.rng))
             alive = proc.alive()
             expect_reply = False
+            expected = None
             for o in delivered:
                 link.send(o.payload)
-                if alive:
-                    expect_reply |= link.model_rx(model, o.payload)
+                if alive and link.model_rx(model, o.payload):
+                    expect_reply = True
+                    expected = link.expected(model)  # the firmware answers at this very SYNC
             reply = link.await_reply(frame, t_ms, opts.reply_timeout_s) if (alive and expect_reply) else None
             if alive and expect_reply and reply is None:
                 timeouts += 1
             proc.check()
             if reply is not None:
                 compared += 1
-                exp, got = link.expected(model), link.observed(reply)
+                exp, got = expected, link.observed(reply)
                 if exp != got:
                     mismatches += 1
                     if first_mismatch is None:
@@ -254,17 +262,26 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                 action = reply.action
                 last_action, last_cmd_ms = action, t_ms
                 modes.append(reply.mode)
+                if last_fresh_ms is None:
+                    last_fresh_ms = t_ms  # first SYNC this firmware process saw: its boot time
+                age = t_ms - last_fresh_ms
+                # the watchdog, judged in simulated time at every SYNC the firmware received:
+                # FAILSAFE exactly when no complete set for >= deadline
+                if reply.mode != wire.MODE_FRESH and (reply.mode == wire.MODE_FAILSAFE) != (age >= opts.deadline_ms):
+                    watchdog_violations.append(step)
                 if reply.mode == wire.MODE_FRESH:
                     last_fresh_ms = t_ms
                 if reply.mode == wire.MODE_FAILSAFE and not in_failsafe:
                     in_failsafe = True
                     failsafe_events.append([step, None])
-                    failsafe_latency_ms.append(t_ms - (last_fresh_ms if last_fresh_ms is not None else 0))
+                    failsafe_latency_ms.append(age)
                 elif reply.mode == wire.MODE_FRESH and in_failsafe:
                     in_failsafe = False
                     failsafe_events[-1][1] = step
             else:
                 modes.append(None)
+                if step in plan.firmware_down_steps:
+                    down_steps.append(step)
                 # rover-side watchdog: hold the last command until the deadline, then stop
                 if t_ms - last_cmd_ms >= opts.deadline_ms:
                     if last_action != (0.0, 0.0):
@@ -285,7 +302,17 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                 if ahead > 0:
                     time.sleep(ahead)
             if terminated or truncated:
-                break
+                episodes.append({"seed": opts.seed + len(episodes), "steps": step - ep_start,
+                                 "episodes": episodes,
+        "fitness": float(info.get("fitness", 0.0)), "success": bool(info.get("success", False))})
+                if len(episodes) >= opts.episodes:
+                    break
+                # next episode, same firmware: its frame counter goes back to 1, which the
+                # firmware must read as "the simulator restarted" (reset, boot state)
+                obs, info = env.reset(seed=opts.seed + len(episodes))
+                ep_start = step
+                in_failsafe = False
+                last_fresh_ms = None
     except FirmwareError as exc:
         error = str(exc)
     finally:
@@ -307,10 +334,16 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         "fault_counts": plan.summary(),
         "failsafe_events": failsafe_events,
         "failsafe_latency_ms": failsafe_latency_ms,
-        "failsafe_within_deadline": all(x <= opts.deadline_ms + int(opts.control_dt * 1000) for x in failsafe_latency_ms),
+        "failsafe_within_deadline": not watchdog_violations,
+        "watchdog_violations": watchdog_violations[:20],
         "stopped_in_failsafe": all(actions[i] == [0.0, 0.0] for i, m in enumerate(modes) if m == wire.MODE_FAILSAFE),
         "rover_side_stops": rover_stops,
-        "control_resumed": all(e[1] is not None for e in failsafe_events) and (not modes or modes[-1] in (wire.MODE_FRESH, None)),
+        # every failsafe left again, unless the run ended inside a fault window
+        "control_resumed": all(e[1] is not None for e in failsafe_events[:-1])
+        and (not failsafe_events or failsafe_events[-1][1] is not None or plan.any_active(steps_done - 1)),
+        "stopped_while_firmware_down": all(
+            actions[i] == [0.0, 0.0] for i in down_steps if i - down_steps[0] >= opts.deadline_ms / (opts.control_dt * 1000)
+        ) if down_steps else True,
         "firmware_counters": model.counters(),
         "firmware_starts": proc.starts,
         "firmware_kills": proc.kills,
@@ -318,15 +351,17 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         "firmware_crash_status": crashed,
         "firmware_exit_status": rc,
         "firmware_rss_kib": rss,
+        "episodes": episodes,
         "fitness": float(info.get("fitness", 0.0)),
         "success": bool(info.get("success", False)),
         "wall_s": round(wall, 3),
         "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
         "error": error,
+        "signed_messages_received": getattr(link, "signed_seen", None),
         "modes": {wire.MODE_NAMES[m]: modes.count(m) for m in wire.MODE_NAMES},
     })
     bit_identical = error is None and not crashed and mismatches == 0 and timeouts == 0 and compared > 0
-    if opts.compare_inprocess and not plan.faults and error is None:
+    if opts.compare_inprocess and not plan.faults and error is None and opts.episodes == 1:
         ep = run_inprocess(ctrl, opts, steps=steps_done)
         traj = np.asarray(trajectory, dtype=np.float64)
         same_traj = ep.trajectory.shape == traj.shape and bool(np.array_equal(ep.trajectory.view(np.uint64), traj.view(np.uint64)))

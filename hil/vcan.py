@@ -127,7 +127,7 @@ class UdpCanBus(can.BusABC):
         buf, addr = self._sock.recvfrom(4096)
         if self._peer is None:
             self._peer = addr
-        msg = unpack_frame(buf, timestamp=time.time(), channel=self.channel_info)
+        msg = unpack_frame(buf, timestamp=time.time(), channel="udp_vcan")
         if msg is None:
             self.malformed_rx += 1
             return None, False
@@ -142,10 +142,15 @@ class UdpCanBus(can.BusABC):
         return [{"interface": "udp_vcan", "channel": "0"}]
 
 
-# Make `can.Bus(interface="udp_vcan")` work even before pyproject declares the entry point.
-can.interfaces.BACKENDS.setdefault("udp_vcan", ("hil.vcan", "UdpCanBus"))
-if hasattr(can.interfaces, "VALID_INTERFACES"):
-    try:
-        can.interfaces.VALID_INTERFACES = frozenset(can.interfaces.VALID_INTERFACES | {"udp_vcan"})
-    except TypeError:
-        pass
+def register() -> None:
+    """Make `can.Bus(interface="udp_vcan")` work even before pyproject declares the entry point."""
+    import can.util
+
+    can.interfaces.BACKENDS.setdefault("udp_vcan", ("hil.vcan", "UdpCanBus"))
+    for mod in (can.interfaces, can.util):
+        valid = getattr(mod, "VALID_INTERFACES", None)
+        if valid is not None and "udp_vcan" not in valid:
+            mod.VALID_INTERFACES = frozenset(valid) | {"udp_vcan"}
+
+
+register()

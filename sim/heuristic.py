@@ -21,7 +21,10 @@ WALL_COMFORT_M = 0.8  # cells closer than this to a wall cost more, keeping path
 LOOKAHEAD_CELLS = 4
 FRONT_CONE_RAD = math.radians(50.0)
 SLOW_SPEED = 0.25  # a hit below 0.5 m/s is a collision, not a severe one
-WAIT_HORIZON_S = (0.0, 0.5, 1.0, 1.5, 2.0)
+WAIT_HORIZON_S = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5)
+SIGHT_CLEARANCE_M = 0.32
+RECOVERY_S = 2.5
+MAX_WAIT_S = 3.0  # never wait long enough to be ended as stuck (5 s)
 
 
 class GreedyRoomHeuristic:
@@ -56,8 +59,14 @@ class GreedyRoomHeuristic:
             rows, cols = grid.cells_in(lane)
             cost[rows, cols] += 4.0
         self.cost = cost
+        # straight-line shortcuts are allowed through cells the body clears with a small margin
+        self.sight = world_grid(self.world, SIGHT_CLEARANCE_M, block_fire=True).free
         self._goal_key = None
         self._field = None
+        self._waiting_since: float | None = None
+        self._ignore_until = 0.0
+        self._recover_until = -10.0
+        self._recover_heading = 0.0
 
     def _all_reachable(self, grid: OccupancyGrid) -> bool:
         start = grid.nearest_free(*grid.cell(self.world.start[0], self.world.start[1]))
@@ -80,8 +89,26 @@ class GreedyRoomHeuristic:
             self._goal_key = key
         return self._field
 
-    def _lookahead(self, field: np.ndarray, row: int, col: int) -> tuple[int, int]:
+    def _lookahead(self, field: np.ndarray, row: int, col: int, x: float, y: float) -> tuple[int, int]:
+        """Farthest cell down the field, within LOOKAHEAD_CELLS, in straight sight of the rover."""
+        chain = self._descent(field, row, col)
+        for cell in reversed(chain):
+            if self._in_sight(x, y, *self.grid.centre(*cell)):
+                return cell
+        return chain[min(1, len(chain) - 1)]
+
+    def _in_sight(self, x0: float, y0: float, x1: float, y1: float) -> bool:
+        n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.08) + 1)
+        for k in range(n + 1):
+            f = k / n
+            r, c = self.grid.cell(x0 + f * (x1 - x0), y0 + f * (y1 - y0))
+            if not self.sight[r, c]:
+                return False
+        return True
+
+    def _descent(self, field: np.ndarray, row: int, col: int) -> list[tuple[int, int]]:
         rows, cols = field.shape
+        chain = [(row, col)]
         for _ in range(LOOKAHEAD_CELLS):
             best, best_val = (row, col), field[row, col]
             for dr in (-1, 0, 1):
@@ -92,13 +119,14 @@ class GreedyRoomHeuristic:
             if best == (row, col):
                 break
             row, col = best
-        return row, col
+            chain.append(best)
+        return chain
 
     def _obstacle_ahead(self, x: float, y: float, heading: float, t_now: float) -> bool:
         for obstacle in self.world.obstacles:
             for dt in WAIT_HORIZON_S:
                 ox, oy = obstacle.position(t_now + dt)
-                reach = min(self.speed * dt, 1.5)
+                reach = self.speed * dt
                 rx, ry = x + reach * math.cos(heading), y + reach * math.sin(heading)
                 if max(abs(ox - rx) - obstacle.half_w, abs(oy - ry) - obstacle.half_h) < 0.45:
                     return True
@@ -116,6 +144,24 @@ class GreedyRoomHeuristic:
         ahead = float(np.min(ranges[self._front] * self._cos)) - 0.25
         return max(SLOW_SPEED, min(self.speed, 0.9 * (ahead - 0.15)))
 
+    def _open_heading(self, base: gym.Env, bearing: float) -> float:
+        """World heading of the open direction (over 1.2 m free) closest to ``bearing``."""
+        ranges = base.sensors.lidar_ranges(base.physics)
+        theta = base.physics.rover.pose[2]
+        angles = theta + np.arange(len(ranges)) * (2.0 * math.pi / len(ranges))
+        open_ = ranges > 1.2
+        if not open_.any():
+            return float(angles[int(np.argmax(ranges))])
+        off = np.abs((angles - bearing + math.pi) % (2.0 * math.pi) - math.pi)
+        off[~open_] = np.inf
+        return float(angles[int(np.argmin(off))])
+
+    def _recover(self, base: gym.Env, theta: float) -> np.ndarray:
+        error = (self._recover_heading - theta + math.pi) % (2.0 * math.pi) - math.pi
+        omega = max(-1.0, min(1.0, 2.5 * error / (0.5 * math.pi)))
+        v = 0.3 if abs(error) < 0.25 else 0.0
+        return np.array([v / base.limits.v_max, omega])
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         base = self.env.unwrapped
         if self.world is not base.world:
@@ -130,12 +176,16 @@ class GreedyRoomHeuristic:
                 return np.zeros(2)
             k = int(np.argmin((rr - row) ** 2 + (cc - col) ** 2))
             row, col = int(rr[k]), int(cc[k])
-        tr, tc = self._lookahead(field, row, col)
+        tr, tc = self._lookahead(field, row, col, x, y)
         tx, ty = self.grid.centre(tr, tc)
-        if (tr, tc) == (row, col):
-            # at the bottom of the field: head for the middle of the cell / zone
-            tx, ty = self.grid.centre(row, col)
         bearing = math.atan2(ty - y, tx - x)
+        now = base.physics.time
+        if base.physics.rover.monitor.touching and now >= self._recover_until + 1.0:
+            # scraping something: turn towards open space near the wanted bearing, then drive out
+            self._recover_until = now + RECOVERY_S
+            self._recover_heading = self._open_heading(base, bearing)
+        if now < self._recover_until:
+            return self._recover(base, theta)
         error = (bearing - theta + math.pi) % (2.0 * math.pi) - math.pi
         omega = max(-1.0, min(1.0, 2.5 * error / (0.5 * math.pi)))
         if abs(error) > 0.7:
@@ -144,6 +194,14 @@ class GreedyRoomHeuristic:
             v = self.speed * max(0.0, math.cos(error)) ** 2
         if v > 0.0:
             v = min(v, self._safe_speed(base))
-        if v > 0.0 and self._obstacle_ahead(x, y, theta, base.physics.time):
-            v = 0.0
+        if v > 0.0 and now >= self._ignore_until and self._obstacle_ahead(x, y, theta, now):
+            if self._waiting_since is None:
+                self._waiting_since = now
+            if now - self._waiting_since < MAX_WAIT_S:
+                v = 0.0
+            else:  # waited long enough: go, and do not wait again right away
+                self._ignore_until = now + 3.0
+                self._waiting_since = None
+        elif v > 0.0:
+            self._waiting_since = None
         return np.array([v / base.limits.v_max, omega])

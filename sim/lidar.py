@@ -29,65 +29,81 @@ class FastLidar:
         self.rays = int(rays)
         self.range_m = float(range_m)
         self.static = np.ascontiguousarray(static_segments, dtype=np.float64).reshape(-1, 4)
+        self.range_m2 = self.range_m * self.range_m
         self.step = 2.0 * math.pi / self.rays
+        self.inv_step = 1.0 / self.step
         self.rel_angles = np.arange(self.rays) * self.step
+        self.cos = np.cos(self.rel_angles)
+        self.sin = np.sin(self.rel_angles)
 
     def scan(self, x: float, y: float, theta: float, dynamic_segments: np.ndarray | None = None) -> np.ndarray:
-        """Distances in metres along every ray (``range_m`` where nothing is hit)."""
+        """Distances in metres along every ray (``range_m`` where nothing is hit).
+
+        A scan is one to three thousand ray-segment pairs, so the cost is numpy call overhead:
+        the code favours few calls over few flops.
+        """
         segs = self.static if dynamic_segments is None or len(dynamic_segments) == 0 else np.concatenate(
             (self.static, dynamic_segments), axis=0)
-        ax = segs[:, 0] - x
-        ay = segs[:, 1] - y
-        ex = segs[:, 2] - segs[:, 0]
-        ey = segs[:, 3] - segs[:, 1]
+        # endpoints in the rover frame (x forward, y left): ray directions are then a fixed table
+        c, s = math.cos(theta), math.sin(theta)
+        px = segs[:, 0] - x
+        py = segs[:, 1] - y
+        qx = segs[:, 2] - x
+        qy = segs[:, 3] - y
+        ax = c * px + s * py
+        ay = c * py - s * px
+        bx = c * qx + s * qy
+        by = c * qy - s * qx
+        ex = bx - ax
+        ey = by - ay
         # drop segments wholly out of range (closest point farther than the range)
-        length2 = ex * ex + ey * ey
-        t = np.clip(-(ax * ex + ay * ey) / length2, 0.0, 1.0)
+        t = np.clip(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0, 1.0)
         cx = ax + t * ex
         cy = ay + t * ey
-        near = cx * cx + cy * cy < self.range_m * self.range_m
-        ax, ay, ex, ey = ax[near], ay[near], ex[near], ey[near]
+        near = np.flatnonzero(cx * cx + cy * cy < self.range_m2)
         out = np.full(self.rays, self.range_m)
-        if ax.size == 0:
+        if near.size == 0:
             return out
-        # angular interval each segment subtends, in units of ray index (relative to the heading)
+        ax, ay, ex, ey = ax[near], ay[near], ex[near], ey[near]
+        # angular interval each segment subtends, in units of ray index
         n = self.rays
-        ia = (np.arctan2(ay, ax) - theta) / self.step
-        ib = (np.arctan2(ay + ey, ax + ex) - theta) / self.step
+        ia = np.arctan2(ay, ax) * self.inv_step
+        ib = np.arctan2(by[near], bx[near]) * self.inv_step
         diff = np.mod(ib - ia + 0.5 * n, n) - 0.5 * n
         lo = np.where(diff >= 0.0, ia, ib)
         k0 = np.floor(lo).astype(np.int64)
         counts = np.ceil(lo + np.abs(diff)).astype(np.int64) - k0 + 1
         total = int(counts.sum())
-        seg = np.repeat(np.arange(ax.size), counts)
+        seg = np.repeat(np.arange(near.size), counts)
         first = np.cumsum(counts) - counts
-        ray = np.mod(np.repeat(k0 - first, counts) + np.arange(total), n)
-        angles = self.rel_angles[ray] + theta
-        dx = np.cos(angles)
-        dy = np.sin(angles)
+        ray = np.repeat(k0 - first, counts)
+        ray += np.arange(total)
+        ray %= n
+        dx = self.cos[ray]
+        dy = self.sin[ray]
         sex = ex[seg]
         sey = ey[seg]
-        sax = ax[seg]
-        say = ay[seg]
         den = dx * sey - dy * sex
+        # ray: t * d; segment: a + u * e;  t = (a x e) / (d x e),  u = (a x d) / (d x e)
+        axe = (ax * ey - ay * ex)[seg]
         with np.errstate(divide="ignore", invalid="ignore"):
-            tt = (sax * sey - say * sex) / den
-            uu = (sax * dy - say * dx) / den
-        hit = (tt >= 0.0) & (uu >= 0.0) & (uu <= 1.0)
+            tt = axe / den
+            uu = (ax[seg] * dy - ay[seg] * dx) / den
+        hit = (uu >= 0.0) & (uu <= 1.0) & (tt >= 0.0)
         np.minimum.at(out, ray[hit], tt[hit])
         return out
+
+
+# edge k of a box as (ax, ay, bx, by) = centre + sign * half-size, counter-clockwise
+_BOX_SIGNS = np.array([[-1, -1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, -1, -1]], dtype=np.float64)
 
 
 def box_segments(boxes: np.ndarray) -> np.ndarray:
     """Edges of axis-aligned boxes given as rows (cx, cy, half_w, half_h)."""
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    cx, cy, hw, hh = boxes.T
-    x0, x1, y0, y1 = cx - hw, cx + hw, cy - hh, cy + hh
-    edges = np.stack([
-        np.stack([x0, y0, x1, y0], axis=1), np.stack([x1, y0, x1, y1], axis=1),
-        np.stack([x1, y1, x0, y1], axis=1), np.stack([x0, y1, x0, y0], axis=1),
-    ], axis=1)
-    return edges.reshape(-1, 4)
+    centre = boxes[:, [0, 1, 0, 1]]
+    half = boxes[:, [2, 3, 2, 3]]
+    return (centre[:, None, :] + _BOX_SIGNS[None, :, :] * half[:, None, :]).reshape(-1, 4)
 
 
 def pymunk_scan(space: pymunk.Space, x: float, y: float, theta: float, rays: int = 720,
@@ -104,10 +120,15 @@ def pymunk_scan(space: pymunk.Space, x: float, y: float, theta: float, rays: int
     return out
 
 
+def sector_index(rays: int, sectors: int) -> tuple[np.ndarray, np.ndarray]:
+    """(ray order, sector starts) for ``np.minimum.reduceat``: sector 0 centred on the heading."""
+    half = int(round(rays / (2.0 * sectors)))
+    order = (np.arange(rays) - half) % rays
+    bounds = np.round(np.arange(sectors) * (rays / sectors)).astype(np.int64)
+    return order, bounds
+
+
 def pool_sectors(distances: np.ndarray, sectors: int) -> np.ndarray:
     """Minimum over ``sectors`` equal sectors, sector 0 centred on the heading, counter-clockwise."""
-    n = distances.shape[-1]
-    half = int(round(n / (2.0 * sectors)))
-    rolled = np.roll(distances, half, axis=-1)
-    bounds = np.round(np.arange(sectors) * (n / sectors)).astype(np.int64)
-    return np.minimum.reduceat(rolled, bounds, axis=-1)
+    order, bounds = sector_index(distances.shape[-1], sectors)
+    return np.minimum.reduceat(distances[..., order], bounds, axis=-1)

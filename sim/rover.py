@@ -37,11 +37,12 @@ class DriveLimits:
 
     def scale(self, action: np.ndarray) -> tuple[float, float]:
         """(v in m/s, omega in rad/s) for a normalised action; out-of-range values are clipped."""
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
-        v = float(a[0]) * self.v_max
-        if not self.allow_reverse:
-            v = max(v, 0.0)
-        return v, float(a[1]) * math.radians(self.omega_max_deg)
+        a0, a1 = (float(value) for value in np.asarray(action, dtype=np.float64).reshape(2))
+        a0 = a0 if math.isfinite(a0) else 0.0  # a NaN set-point would poison the physics
+        a1 = a1 if math.isfinite(a1) else 0.0
+        a0 = min(max(a0, 0.0 if not self.allow_reverse else -1.0), 1.0)
+        a1 = min(max(a1, -1.0), 1.0)
+        return a0 * self.v_max, a1 * math.radians(self.omega_max_deg)
 
 
 @dataclass

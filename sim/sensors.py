@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from sim.layout import SensorLayout
-from sim.lidar import FastLidar, box_segments, pool_sectors
+from sim.lidar import FastLidar, box_segments, sector_index
 from sim.physics import WorldPhysics
 from sim.worlds.world import Rect, World
 
@@ -96,6 +96,8 @@ class SensorSuite:
         self.layout = layout
         self.world = world
         self.lidar = FastLidar(world.static_segments(), layout.lidar_rays, layout.lidar_range_m)
+        if layout.lidar_sectors is not None:
+            self._order, self._bounds = sector_index(layout.lidar_rays, layout.lidar_sectors)
 
     def lidar_ranges(self, physics: WorldPhysics) -> np.ndarray:
         """Raw ranges in metres for every ray (moving obstacles where pymunk has them now)."""
@@ -106,9 +108,10 @@ class SensorSuite:
     def observe(self, physics: WorldPhysics, visited: np.ndarray) -> np.ndarray:
         layout = self.layout
         x, y, theta = physics.rover.pose
-        ranges = self.lidar_ranges(physics) / layout.lidar_range_m
+        ranges = self.lidar_ranges(physics)
         if layout.lidar_sectors is not None:
-            ranges = pool_sectors(ranges, layout.lidar_sectors)
+            ranges = np.minimum.reduceat(ranges[self._order], self._bounds)
+        ranges /= layout.lidar_range_m  # every range is in [0, range_m]: no clipping needed
         parts = [ranges, np.array(compass(theta))]
         if layout.goal_mode == "beacons":
             parts.append(beacons(x, y, theta, self.world.targets, visited))

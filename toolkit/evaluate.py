@@ -249,11 +249,19 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
             ax.plot(xy[:, 0], xy[:, 1], color=colours[name], lw=1.6,
                     label=f"{name}: {outcome}, reward {rec['fitness']:.0f}, {rec['collisions']} coll.")
             ax.plot(xy[-1, 0], xy[-1, 1], marker="x", color=colours[name], ms=9)
+        first = np.asarray(t["champion"]["trajectory"], dtype=np.float64)
+        if len(first):
+            ax.plot(first[0, 0], first[0, 1], "ko", ms=5, label="start / exit")
+        if world is not None:
+            for colour, alpha, text in (("tab:green", 0.3, "target room"), ("tab:red", 0.25, "fire"),
+                                        ("saddlebrown", 0.7, "debris")):
+                ax.add_patch(mpatches.Rectangle((0, 0), 0, 0, color=colour, alpha=alpha, lw=0, label=text))
+            ax.plot([], [], color="purple", ls=":", label="moving obstacle path")
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_title(f"{report.scenario}, held-out seed {t['seed']}")
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=2, fontsize=8, frameon=False)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=3, fontsize=8, frameon=False)
         fig.tight_layout()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -189,17 +189,29 @@ class GenomeEvaluator:
     def __enter__(self) -> GenomeEvaluator:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(terminate=exc_type is not None)
 
-    def close(self) -> None:
+    def close(self, terminate: bool = False) -> None:
+        """Stop the workers; `terminate` (after an error or Ctrl-C) does not wait for running tasks."""
         if self._pool is not None:
-            self._pool.close()
+            if terminate:
+                self._pool.terminate()
+            else:
+                self._pool.close()
             self._pool.join()
             self._pool = None
         if self._env is not None:
             self._env.close()
             self._env = None
+
+    def start(self) -> None:
+        """Start the worker processes (or the in-process env) now rather than at the first evaluation.
+
+        `toolkit evolve` calls this before it creates the progress bar: forking while tqdm's monitor
+        thread may hold a lock is the classic way to deadlock a child process.
+        """
+        self._ensure()
 
     def _ensure(self) -> None:
         if self.workers > 1 and self._pool is None:

@@ -29,6 +29,7 @@ import math
 import shlex
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -341,8 +342,12 @@ def _validate(opts: EvolveOptions) -> None:
         raise ToolkitError(f"--seed must be non-negative, got {opts.seed}")
 
 
-def run_evolution(opts: EvolveOptions) -> EvolveResult:
-    """Run (or resume) evolution as `opts` says; returns the champion and the per-generation rows."""
+def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvaluator] | None = None) -> EvolveResult:
+    """Run (or resume) evolution as `opts` says; returns the champion and the per-generation rows.
+
+    `make_evaluator(config_text, spec, seeds_for, workers=...)` may supply another evaluator with
+    `GenomeEvaluator`'s interface (e.g. `toolkit.dask_evaluator`); the default is the process pool.
+    """
     _validate(opts)
     opts.out = Path(opts.out)
     resuming = opts.resume is not None
@@ -389,7 +394,9 @@ def run_evolution(opts: EvolveOptions) -> EvolveResult:
     spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt))
     seeds_for = _SeedsFor(opts.seed, opts.episodes)
     t0 = time.perf_counter()
-    with GenomeEvaluator(config_text, spec, seeds_for, workers=opts.workers) as evaluator:
+    factory = make_evaluator or GenomeEvaluator
+    with factory(config_text, spec, seeds_for, workers=opts.workers) as evaluator:
+        evaluator.start()
         run = _Run(opts, config_text, layout_dict, evaluator, meta)
         reporter = RunReporter(run, start, opts.generations, opts.progress)
         checkpointer = RunCheckpointer(opts.out / "checkpoints", opts.checkpoint_every, meta)

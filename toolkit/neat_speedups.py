@@ -49,10 +49,16 @@ from __future__ import annotations
 
 import functools
 import gc
+import random as _stdlib_random
+import sys
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from itertools import count
+from math import cos as _cos
+from math import log as _log
+from math import sin as _sin
+from math import sqrt as _sqrt
 from operator import attrgetter
 from typing import Any
 
@@ -96,9 +102,11 @@ _ORIG_BASE_COPY = BaseGene.copy
 _ORIG_BASE_MUTATE = BaseGene.mutate
 _ORIG_FLOAT_MUTATE = FloatAttribute.mutate_value
 _ORIG_FLOAT_CLAMP = FloatAttribute.clamp
+_ORIG_FLOAT_INIT = FloatAttribute.init_value
 _ORIG_BOOL_MUTATE = BoolAttribute.mutate_value
 
 _new_object = object.__new__
+_TWOPI = _stdlib_random.TWOPI
 _get_weight = attrgetter("weight")
 _get_enabled = attrgetter("enabled")
 
@@ -134,6 +142,7 @@ def _fast_conn_class(cls: type) -> bool:
             and attrs[1].name == "enabled"
             and FloatAttribute.mutate_value is _ORIG_FLOAT_MUTATE
             and FloatAttribute.clamp is _ORIG_FLOAT_CLAMP
+            and FloatAttribute.init_value is _ORIG_FLOAT_INIT
             and BoolAttribute.mutate_value is _ORIG_BOOL_MUTATE
         )
         _fast_conn_class_cache[cls] = ok
@@ -162,6 +171,20 @@ def _reaches(succ: dict[Any, list[Any]], start: Any, target: Any) -> bool:
     return False
 
 
+_parent_cache: dict[int, tuple[Any, dict[int, Any], set[int]]] | None = None
+
+
+def _parent_maps(
+    cache: dict[int, tuple[Any, dict[int, Any], set[int]]], parent: Any
+) -> tuple[dict[int, Any], set[int]]:
+    entry = cache.get(id(parent))
+    if entry is None or entry[0] is not parent:
+        innovations = {cg.innovation: cg for cg in parent.connections.values()}
+        entry = (parent, innovations, set(innovations.keys()))
+        cache[id(parent)] = entry  # holding `parent` keeps its id() from being reused
+    return entry[1], entry[2]
+
+
 def fast_configure_crossover(
     self: DefaultGenome, genome1: DefaultGenome, genome2: DefaultGenome, config: Any
 ) -> None:
@@ -176,19 +199,34 @@ def fast_configure_crossover(
     else:
         parent1, parent2 = genome2, genome1
 
-    parent1_innovations = {cg.innovation: cg for cg in parent1.connections.values()}
-    parent2_innovations = {cg.innovation: cg for cg in parent2.connections.values()}
-    # Built exactly as neat builds it: the iteration order of this set decides the order of the
-    # random() draws and of the child's connection dict.
-    all_innovations = set(parent1_innovations.keys()) | set(parent2_innovations.keys())
+    cache = _parent_cache
+    if cache is None:
+        parent1_innovations = {cg.innovation: cg for cg in parent1.connections.values()}
+        parent2_innovations = {cg.innovation: cg for cg in parent2.connections.values()}
+        # Built exactly as neat builds it: the iteration order of this set decides the order of the
+        # random() draws and of the child's connection dict.
+        all_innovations = set(parent1_innovations.keys()) | set(parent2_innovations.keys())
+    else:
+        # Inside reproduce(): parents are last generation's genomes and never change while it runs,
+        # so their {innovation: gene} maps and key sets are built once, not once per child. A cached
+        # set has the same contents *and* hash-table layout as a freshly built one, so the union
+        # below iterates in the same order as neat's `set(...) | set(...)`.
+        parent1_innovations, keys1 = _parent_maps(cache, parent1)
+        parent2_innovations, keys2 = _parent_maps(cache, parent2)
+        if keys2 is keys1:
+            # `s | s` is a plain copy (CPython short-cuts it), while neat's `set(x) | set(x)` merges
+            # into a resized table: a different iteration order. Give the union a distinct operand.
+            keys2 = set(parent2_innovations.keys())
+        all_innovations = keys1 | keys2
 
     rnd = neat.genes.random  # the very function BaseGene.crossover draws from
     feed_forward = config.feed_forward
     conns = self.connections
-    succ: dict[Any, list[Any]] = {}
-    if feed_forward:
-        for a, b in conns:
-            succ.setdefault(a, []).append(b)
+    # creates_cycle(list(conns), (i, o)) <=> i == o or i is reachable from o. Reachability can only
+    # leave o if o is the source of some connection, so we track sources and build the successor
+    # map only when a query needs it (never, for a genome of direct input->output connections).
+    sources = {a for a, _ in conns} if feed_forward else set()
+    succ: dict[Any, list[Any]] | None = None
 
     fast_cls: type | None = None  # last class that passed _fast_conn_class (saves a call per gene)
     for innovation_num in all_innovations:
@@ -234,16 +272,18 @@ def fast_configure_crossover(
         key = new_gene.key
         if feed_forward:
             i, o = key
-            # creates_cycle(list(conns), key) <=> i == o or i reachable from o; o without
-            # successors (every output node, in a direct-connected genome) answers at once.
-            if i == o or (o in succ and _reaches(succ, o, i)):
+            if i == o:
                 continue
-            if key not in conns:
-                lst = succ.get(i)
-                if lst is None:
-                    succ[i] = [o]
-                else:
-                    lst.append(o)
+            if o in sources:
+                if succ is None:
+                    succ = {}
+                    for a, b in conns:
+                        succ.setdefault(a, []).append(b)
+                if _reaches(succ, o, i):
+                    continue
+            if succ is not None and key not in conns:
+                succ.setdefault(i, []).append(o)
+            sources.add(i)
         conns[key] = new_gene
 
     # Node genes: few of them, so neat's own per-gene methods (exactness for free).
@@ -307,6 +347,26 @@ def fast_mutate(self: DefaultGenome, config: Any) -> None:
         ng.mutate(config)
 
 
+def _inline_gauss_source() -> Any:
+    """The ``random.Random`` instance behind ``neat.attributes.gauss``, if its gauss may be inlined.
+
+    ``Random.gauss`` is pure Python (stdlib ``random.py``); inlining its body saves a call per
+    mutated weight. Allowed only for an exact ``random.Random`` whose ``gauss`` is the stdlib one, on
+    CPython 3.11 (the project's Python, whose code we copied), and only when neat's ``random`` is
+    that instance's ``random`` -- then the draws are literally the same calls. Else: None.
+    """
+    gauss = neat.attributes.gauss
+    inst = getattr(gauss, "__self__", None)
+    if (
+        sys.version_info[:2] == (3, 11)
+        and type(inst) is _stdlib_random.Random
+        and getattr(gauss, "__func__", None) is _stdlib_random.Random.gauss
+        and neat.attributes.random == inst.random
+    ):
+        return inst
+    return None
+
+
 def _mutate_connections(connections: dict[Any, Any], config: Any) -> None:
     """Mutate every connection gene in dict order, inlined for neat's own connection class."""
     fast_cls: type | None = None
@@ -322,18 +382,23 @@ def _mutate_connections(connections: dict[Any, Any], config: Any) -> None:
     w_attr, e_attr = fast_cls._gene_attributes
     rnd = neat.attributes.random
     gauss = neat.attributes.gauss
+    inst = _inline_gauss_source()
     w_mutate_rate = getattr(config, w_attr.mutate_rate_name)
     w_mutate_power = getattr(config, w_attr.mutate_power_name)
     w_replace_rate = getattr(config, w_attr.replace_rate_name)
     w_replace_cut = w_replace_rate + w_mutate_rate  # neat: `r < replace_rate + mutate_rate`
     w_min = getattr(config, w_attr.min_value_name)
     w_max = getattr(config, w_attr.max_value_name)
+    w_init_mean = getattr(config, w_attr.init_mean_name)
+    w_init_stdev = getattr(config, w_attr.init_stdev_name)
+    w_init_type = getattr(config, w_attr.init_type_name).lower()
+    w_init_gauss = ("gauss" in w_init_type) or ("normal" in w_init_type)
+    w_init = w_attr.init_value
     e_rate = getattr(config, e_attr.mutate_rate_name)
     e_rate_if_true = e_rate
     e_rate_if_true += getattr(config, e_attr.rate_to_false_add_name)
     e_rate_if_false = e_rate
     e_rate_if_false += getattr(config, e_attr.rate_to_true_add_name)
-    w_init = w_attr.init_value
 
     for cg in connections.values():
         if cg.__class__ is not fast_cls:
@@ -341,16 +406,41 @@ def _mutate_connections(connections: dict[Any, Any], config: Any) -> None:
             continue
         r = rnd()
         if r < w_mutate_rate:
+            if inst is None:
+                v = cg.weight + gauss(0.0, w_mutate_power)
+            else:  # Random.gauss(0.0, w_mutate_power), CPython 3.11's body verbatim
+                z = inst.gauss_next
+                inst.gauss_next = None
+                if z is None:
+                    x2pi = rnd() * _TWOPI
+                    g2rad = _sqrt(-2.0 * _log(1.0 - rnd()))
+                    z = _cos(x2pi) * g2rad
+                    inst.gauss_next = _sin(x2pi) * g2rad
+                v = cg.weight + (0.0 + z * w_mutate_power)
             # neat: max(min(v, max_value), min_value). min(a, b) is b only if b < a, and max(m, lo)
             # is lo only if lo > m, so these conditionals return the same object, NaN included.
-            v = cg.weight + gauss(0.0, w_mutate_power)
             if w_max < v:
                 v = w_max
             if w_min > v:
                 v = w_min
             cg.weight = v
         elif r < w_replace_cut:
-            cg.weight = w_init(config)
+            if w_init_gauss and inst is not None:  # FloatAttribute.init_value, gaussian branch
+                z = inst.gauss_next
+                inst.gauss_next = None
+                if z is None:
+                    x2pi = rnd() * _TWOPI
+                    g2rad = _sqrt(-2.0 * _log(1.0 - rnd()))
+                    z = _cos(x2pi) * g2rad
+                    inst.gauss_next = _sin(x2pi) * g2rad
+                v = w_init_mean + z * w_init_stdev
+                if w_max < v:
+                    v = w_max
+                if w_min > v:
+                    v = w_min
+                cg.weight = v
+            else:
+                cg.weight = w_init(config)
         mutate_rate = e_rate_if_true if cg.enabled else e_rate_if_false
         if mutate_rate > 0:
             if rnd() < mutate_rate:
@@ -511,21 +601,30 @@ class FastGenomeDistanceCache(GenomeDistanceCache):
 # --------------------------------------------------------------------------------------------------
 
 
-@functools.wraps(_ORIG_REPRODUCE)
-def gc_paused_reproduce(self: Any, *args: Any, **kwargs: Any) -> Any:
-    """``DefaultReproduction.reproduce`` with Python's cyclic GC paused for its duration.
+_pause_gc = True
 
-    A generation at 730 inputs allocates ~150k gene objects; each 700 allocations trigger a young
-    collection and every few dozen of those a full-heap scan over the ~300k live genes, which costs
-    about as much as the (sped-up) reproduction itself. Genes form no reference cycles, so nothing
-    needs the cyclic collector here; it resumes (and catches up once) as soon as reproduce returns.
-    Results are unaffected: the collector never changes values or random draws.
+
+@functools.wraps(_ORIG_REPRODUCE)
+def fast_reproduce(self: Any, *args: Any, **kwargs: Any) -> Any:
+    """``DefaultReproduction.reproduce`` with a per-call parent cache and (optionally) the GC paused.
+
+    The parent cache lets ``fast_configure_crossover`` index each parent once per generation. The GC
+    pause: a generation at 730 inputs allocates ~150k gene objects; every 700 allocations trigger a
+    young collection and every few dozen of those a full-heap scan over the ~300k live genes, which
+    costs about as much as the sped-up reproduction itself. Genes form no reference cycles, so the
+    cyclic collector has nothing to find here; it resumes (and catches up once) when reproduce
+    returns. Neither changes any value or random draw.
     """
+    global _parent_cache
+    previous = _parent_cache
+    _parent_cache = {}
     was_enabled = gc.isenabled()
-    gc.disable()
+    if _pause_gc:
+        gc.disable()
     try:
         return _ORIG_REPRODUCE(self, *args, **kwargs)
     finally:
+        _parent_cache = previous
         if was_enabled:
             gc.enable()
 
@@ -539,9 +638,9 @@ def install(force: bool = False, pause_gc: bool = True) -> bool:
     """Patch neat-python in this process; returns True if it changed anything (idempotent).
 
     Patched: ``DefaultGenome.configure_crossover``, ``DefaultGenome.mutate``, the
-    ``GenomeDistanceCache`` name that ``DefaultSpeciesSet.speciate`` looks up at call time and, with
-    ``pause_gc``, ``DefaultReproduction.reproduce`` (wrapped, see ``gc_paused_reproduce``). Only the
-    main (reproducing) process needs it; fitness-evaluation workers do not.
+    ``GenomeDistanceCache`` name that ``DefaultSpeciesSet.speciate`` looks up at call time and
+    ``DefaultReproduction.reproduce`` (wrapped, see ``fast_reproduce``; ``pause_gc`` pauses the cyclic
+    GC inside it). Only the main (reproducing) process needs it; evaluation workers do not.
     """
     if not force and getattr(neat, "__version__", None) != VERIFIED_NEAT_VERSION:
         raise RuntimeError(
@@ -550,11 +649,12 @@ def install(force: bool = False, pause_gc: bool = True) -> bool:
         )
     if is_installed():
         return False
+    global _pause_gc
+    _pause_gc = bool(pause_gc)
     DefaultGenome.configure_crossover = fast_configure_crossover
     DefaultGenome.mutate = fast_mutate
     neat.species.GenomeDistanceCache = FastGenomeDistanceCache
-    if pause_gc:
-        neat.reproduction.DefaultReproduction.reproduce = gc_paused_reproduce
+    neat.reproduction.DefaultReproduction.reproduce = fast_reproduce
     _fast_conn_class_cache.clear()
     return True
 
@@ -575,7 +675,7 @@ def uninstall() -> bool:
 def installed(enabled: bool = True, pause_gc: bool = True) -> Iterator[None]:
     """Context manager: speed-ups active inside (if ``enabled``), previous state restored after."""
     was = is_installed()
-    was_reproduce = neat.reproduction.DefaultReproduction.reproduce
+    was_pause_gc = _pause_gc
     uninstall()
     if enabled:
         install(pause_gc=pause_gc)
@@ -584,7 +684,7 @@ def installed(enabled: bool = True, pause_gc: bool = True) -> Iterator[None]:
     finally:
         uninstall()
         if was:
-            install(pause_gc=was_reproduce is gc_paused_reproduce)
+            install(pause_gc=was_pause_gc)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -78,6 +78,9 @@ class RoverIndoorEnv(gym.Env):
         else:
             world_seed = int(self.np_random.integers(0, 2**31 - 1))
         self.world = self.world_factory(world_seed)
+        if len(self.world.targets) != self.layout.num_targets:
+            raise ValueError(f"world has {len(self.world.targets)} targets, layout "
+                             f"{self.layout.name!r} expects {self.layout.num_targets}")
         self.physics = WorldPhysics(self.world, self.limits)
         if self.sensors is None or self.sensors.world is not self.world:
             self.sensors = SensorSuite(self.layout, self.world)
@@ -86,6 +89,8 @@ class RoverIndoorEnv(gym.Env):
         self.cells = np.zeros(self.world.grid_shape, dtype=bool)
         x, y, _ = self.physics.rover.pose
         self.cells[self.world.cell_of(x, y)] = True
+        self.explored = int(self.world.reachable_cells[self.world.cell_of(x, y)])
+        self.reachable = int(self.world.reachable_cells.sum())
         self.in_hazard = [zone.contains(x, y) for zone in self.world.hazards]
         self.fitness = FitnessAccumulator(FITNESS)
         self.stagnation = StagnationDetector(self.control_dt, FITNESS)
@@ -120,7 +125,9 @@ class RoverIndoorEnv(gym.Env):
 
         cell = world.cell_of(x, y)
         new_cells = 0 if self.cells[cell] else 1
-        self.cells[cell] = True
+        if new_cells:
+            self.cells[cell] = True
+            self.explored += int(world.reachable_cells[cell])
 
         entries = 0
         for k, zone in enumerate(world.hazards):
@@ -146,12 +153,11 @@ class RoverIndoorEnv(gym.Env):
         return self.steps * self.control_dt
 
     def _observe(self) -> np.ndarray:
-        obs = self.sensors.observe(self.physics, self.visited)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        # every sensor is in its declared range by construction (ranges <= range_m, sin/cos,
+        # binary beacons, a norm-capped goal vector, a clamped heat level)
+        return self.sensors.observe(self.physics, self.visited)
 
     def _info(self, terms: dict[str, float]) -> dict[str, Any]:
-        reachable = int(self.world.reachable_cells.sum())
-        explored = int((self.cells & self.world.reachable_cells).sum())
         return {
             "reward_terms": dict(terms),
             "fitness_terms": dict(self.fitness.totals),
@@ -160,7 +166,7 @@ class RoverIndoorEnv(gym.Env):
             "collisions": self.collisions,
             "targets_visited": int(self.visited.sum()),
             "num_targets": len(self.world.targets),
-            "area_explored": explored / reachable if reachable else 0.0,
+            "area_explored": self.explored / self.reachable if self.reachable else 0.0,
             "sim_time": self.sim_time,
             "pose": self.physics.rover.pose,
             "world_seed": self.world.seed,

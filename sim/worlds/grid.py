@@ -157,6 +157,8 @@ def world_grid(world: World, clearance: float = ROVER_CLEARANCE_M, block_fire: b
     """Free space of a world for the rover's centre, optionally with fire zones blocked."""
     grid = OccupancyGrid(world.width, world.height, resolution)
     grid.block_segments(world.static_segments(), clearance)
+    for rect in world.debris:  # solid, not just its outline
+        grid.block_rect(rect.x0 - clearance, rect.y0 - clearance, rect.x1 + clearance, rect.y1 + clearance)
     if block_fire:
         for zone in world.hazards:
             grid.block_rect(zone.x0 - 0.1, zone.y0 - 0.1, zone.x1 + 0.1, zone.y1 + 0.1)

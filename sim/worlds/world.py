@@ -59,28 +59,32 @@ class MovingObstacle:
     b: tuple[float, float]
     speed: float
     phase_m: float = 0.0
+    length: float = field(init=False, repr=False, compare=False)
+    unit: tuple[float, float] = field(init=False, repr=False, compare=False)
 
-    @property
-    def length(self) -> float:
-        return float(np.hypot(self.b[0] - self.a[0], self.b[1] - self.a[1]))
+    def __post_init__(self) -> None:
+        length = float(np.hypot(self.b[0] - self.a[0], self.b[1] - self.a[1]))
+        # derived once: position() runs every physics substep
+        object.__setattr__(self, "length", length)
+        object.__setattr__(self, "unit", ((self.b[0] - self.a[0]) / length, (self.b[1] - self.a[1]) / length))
 
-    def _unit(self) -> tuple[float, float]:
+    def state(self, t: float) -> tuple[float, float, float, float]:
+        """(x, y, vx, vy) at time t."""
         length = self.length
-        return ((self.b[0] - self.a[0]) / length, (self.b[1] - self.a[1]) / length)
+        s = (self.phase_m + self.speed * t) % (2.0 * length)
+        ux, uy = self.unit
+        if s < length:
+            return (self.a[0] + ux * s, self.a[1] + uy * s, self.speed * ux, self.speed * uy)
+        along = 2.0 * length - s
+        return (self.a[0] + ux * along, self.a[1] + uy * along, -self.speed * ux, -self.speed * uy)
 
     def position(self, t: float) -> tuple[float, float]:
-        length = self.length
-        s = (self.phase_m + self.speed * t) % (2.0 * length)
-        along = s if s < length else 2.0 * length - s
-        ux, uy = self._unit()
-        return (self.a[0] + ux * along, self.a[1] + uy * along)
+        x, y, _, _ = self.state(t)
+        return (x, y)
 
     def velocity(self, t: float) -> tuple[float, float]:
-        length = self.length
-        s = (self.phase_m + self.speed * t) % (2.0 * length)
-        sign = 1.0 if s < length else -1.0
-        ux, uy = self._unit()
-        return (sign * self.speed * ux, sign * self.speed * uy)
+        _, _, vx, vy = self.state(t)
+        return (vx, vy)
 
 
 @dataclass(frozen=True)

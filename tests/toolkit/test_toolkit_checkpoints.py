@@ -67,3 +67,20 @@ def test_checkpointing_does_not_change_the_run(tmp_path: Path, indoor_text: str)
     ckpt.add_reporter(RunCheckpointer(tmp_path, 1, {}))
     ckpt.run(_fitness, 5)
     assert _state(ckpt) == _state(plain)
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"cbuiltins\neval\n(S'1+1'\ntR.",  # a builtin that is not on the list
+        b"cneat.checkpoint\npickle\n.",  # a module imported into a neat module
+        b"cneat.population\nrandom\n.",
+        b"cneat.activations\nActivationFunctionSet.add\n.",  # dotted names (attribute access)
+        b"cneat.export\nexport_network_json\n.",  # a neat function outside the node-function modules
+    ],
+)
+def test_allowlist_refuses_globals_outside_it(payload: bytes, tmp_path: Path) -> None:
+    p = tmp_path / "neat-checkpoint-1"
+    p.write_bytes(gzip.compress(payload))
+    with pytest.raises(ToolkitError, match="not on the allowlist"):
+        restore_checkpoint(p)

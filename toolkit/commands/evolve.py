@@ -53,6 +53,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="run directory (required unless --resume, which defaults to the checkpoint's run)")
     p.add_argument("--resume", type=Path, default=None, metavar="CHECKPOINT",
                    help="continue from DIR/checkpoints/neat-checkpoint-G (experiment options come from it)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="evaluate on a running Dask scheduler (e.g. tcp://host:8786) instead of a local pool")
+    p.add_argument("--dask-local", type=int, default=None, metavar="N", dest="dask_local",
+                   help="evaluate on a local Dask cluster of N worker processes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (still prints a summary)")
 
 
@@ -80,7 +84,14 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         **{k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in DEFAULTS.items()},
     )
-    result = run_evolution(opts)
+    factory = None
+    if args.dask is not None or args.dask_local is not None:
+        import functools
+
+        from toolkit.dask_evaluator import make_evaluator  # only imported (and needs dask) when asked for
+
+        factory = functools.partial(make_evaluator, dask_address=args.dask, dask_local=args.dask_local)
+    result = run_evolution(opts, make_evaluator=factory)
     c = result.champion
     print(f"champion: fitness {c.fitness:.2f} (mean of {opts.episodes} training episodes), "
           f"{len(c.genome.nodes)} nodes, {sum(1 for g in c.genome.connections.values() if g.enabled)} enabled "

@@ -1,0 +1,248 @@
+"""The simulator's end of the MAVLink link: pymavlink encodes and parses, UDP on 127.0.0.1.
+
+Message mapping (also in link_mavlink.c and docs/sitl.md): OBSTACLE_DISTANCE for the lidar (body
+FRD, clockwise, several messages with increment_f/angle_offset), ATTITUDE.yaw for the heading,
+NAMED_VALUE_INT "BEACONS"/"SIM_SYNC", NAMED_VALUE_FLOAT "GOAL_DX"/"GOAL_DY"/"HAZARD". Commands
+come back as SET_POSITION_TARGET_LOCAL_NED (body frame, vx + yaw_rate). The simulator is MAVLink
+system 51; the firmware is the vehicle, system 1, component 1 (autopilot).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import random
+import select
+import socket
+import time
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav2
+
+from hil import wire
+from hil.build import MAVLINK_SIM_SYSID, mavlink_increment, mavlink_lidar_chunks
+from hil.can_link import Reply
+from hil.core_model import CoreModel
+
+SITL_KEY = hashlib.sha256(b"rover-toolkit-sitl").digest()  # same key as link_mavlink.c
+SIM_LINK_ID = 2
+TYPE_MASK = 0x05C7
+_COUNTER_NAMES = {
+    "FW_MALF": "malformed", "FW_GAPS": "gaps", "FW_DUPS": "duplicates",
+    "FW_STALE": "stale", "FW_RST": "restarts", "FW_FSCNT": "failsafe_count",
+}
+
+
+def _name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode(errors="replace")
+    return str(raw).rstrip("\0")
+
+
+def quantise_observation_mavlink(obs: Any, wl: wire.WireLayout) -> list[float]:
+    """The inputs the firmware assembles from one intact MAVLink exchange (closed form)."""
+    out = [0.0] * wl.width
+    for i in range(wl.n_lidar):
+        out[i] = wire.cm_to_lidar(wire.lidar_to_cm(obs[i], wl), wl)
+    c = wl.compass_index
+    yaw = wire.heading_to_yaw(obs[c], obs[c + 1])
+    out[c], out[c + 1] = math.sin(yaw), math.cos(yaw)
+    g = wl.goal_index
+    if wl.goal_mode == "beacons":
+        for j in range(2 * wl.num_targets):
+            out[g + j] = float(wire.beacon_bit(obs[g + j]))
+    else:
+        out[g], out[g + 1] = wire.f32(obs[g]), wire.f32(obs[g + 1])
+    out[wl.hazard_index] = wire.f32(obs[wl.hazard_index])
+    return out
+
+
+class MavlinkSimLink:
+    """Harness side of the MAVLink link for one firmware."""
+
+    bus_name = "mavlink"
+
+    def __init__(self, wl: wire.WireLayout, scales: wire.MavScales, sign: bool = False, log_path: str | None = None) -> None:
+        if wl.goal_mode == "beacons" and wl.num_targets > wire.MAX_BEACON_TARGETS_MAVLINK:
+            raise ValueError(f"MAVLink BEACONS carries at most {wire.MAX_BEACON_TARGETS_MAVLINK} targets")
+        self.wl, self.scales, self.sign = wl, scales, sign
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.peer: tuple[str, int] | None = None
+        self.tx = mav2.MAVLink(None, srcSystem=MAVLINK_SIM_SYSID, srcComponent=0)
+        self.rx = mav2.MAVLink(None, srcSystem=MAVLINK_SIM_SYSID, srcComponent=0)
+        self.rx.robust_parsing = True
+        if sign:
+            self.tx.signing.secret_key = SITL_KEY
+            self.tx.signing.link_id = SIM_LINK_ID
+            self.tx.signing.timestamp = 1
+            self.tx.signing.sign_outgoing = True
+            self.rx.signing.secret_key = SITL_KEY
+            self.rx.signing.link_id = SIM_LINK_ID
+            self.rx.signing.timestamp = 1
+        self.chunks = mavlink_lidar_chunks(wl)
+        self.increment = mavlink_increment(wl)
+        self.log = open(log_path, "wb") if log_path else None  # noqa: SIM115 - a .tlog-like raw capture
+        self.sim_time_s = 0.0
+        self.frames_sent = 0
+        self.frames_received = 0
+        self.heartbeats_seen = 0
+        self.signed_seen = 0
+
+    def firmware_args(self) -> list[str]:
+        return ["--local-port", "0", "--remote-port", str(self.port)]
+
+    def attach(self, fw_port: int | None) -> None:
+        if fw_port is not None:
+            self.peer = ("127.0.0.1", fw_port)
+            hb = self.tx.heartbeat_encode(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, mav2.MAV_STATE_ACTIVE)
+            self._raw_send(hb.pack(self.tx))
+
+    # --- frames ------------------------------------------------------------------------------------
+    def sensor_payloads(self, obs: Any, frame: int, t_ms: int) -> list[bytes]:
+        wl, tx = self.wl, self.tx
+        out: list[bytes] = []
+        for ch in self.chunks:
+            dist = [65535] * 72
+            for s in range(ch["count"]):
+                dist[ch["count"] - 1 - s] = wire.lidar_to_cm(obs[ch["first"] + s], wl)
+            m = tx.obstacle_distance_encode(
+                t_ms * 1000, mav2.MAV_DISTANCE_SENSOR_LASER, dist, 0, 0, wl.lidar_range_cm,
+                increment_f=self.increment, angle_offset=ch["offset"], frame=mav2.MAV_FRAME_BODY_FRD,
+            )
+            out.append(m.pack(tx))
+        c = wl.compass_index
+        yaw = wire.heading_to_yaw(obs[c], obs[c + 1])
+        out.append(tx.attitude_encode(t_ms, 0.0, 0.0, yaw, 0.0, 0.0, 0.0).pack(tx))
+        g = wl.goal_index
+        if wl.goal_mode == "beacons":
+            if wl.num_targets:
+                bits = 0
+                for t in range(wl.num_targets):
+                    bits |= wire.beacon_bit(obs[g + 2 * t]) << t
+                    bits |= wire.beacon_bit(obs[g + 2 * t + 1]) << (16 + t)
+                out.append(tx.named_value_int_encode(t_ms, b"BEACONS", bits).pack(tx))
+        else:
+            out.append(tx.named_value_float_encode(t_ms, b"GOAL_DX", float(obs[g])).pack(tx))
+            out.append(tx.named_value_float_encode(t_ms, b"GOAL_DY", float(obs[g + 1])).pack(tx))
+        out.append(tx.named_value_float_encode(t_ms, b"HAZARD", float(obs[wl.hazard_index])).pack(tx))
+        return out
+
+    def sync_payload(self, frame: int, t_ms: int) -> bytes:
+        return self.tx.named_value_int_encode(t_ms, b"SIM_SYNC", frame).pack(self.tx)
+
+    def corrupt(self, payload: bytes, how: str, rng: random.Random) -> bytes:
+        data = bytearray(payload)
+        if how == "crc":  # a payload bit: the CRC-16 catches every single-bit error
+            end = len(data) - 2 - (13 if self.sign else 0)
+            pos = rng.randrange(10, max(11, end))
+            data[pos] ^= 1 << rng.randrange(8)
+            return bytes(data)
+        return bytes(data[:-1])  # truncated: the length byte no longer matches
+
+    def model_rx(self, model: CoreModel, payload: bytes) -> bool:
+        """Apply a delivered datagram to the model as link_mavlink.c does. True if a reply is due."""
+        parser = mav2.MAVLink(None)
+        parser.robust_parsing = True
+        if self.sign:
+            parser.signing.secret_key = SITL_KEY
+            parser.signing.link_id = 1
+        try:
+            msgs = parser.parse_buffer(payload) or []
+        except Exception:
+            msgs = []
+        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        if len(good) != len(msgs) or parser.buf_len() > 0 or not msgs:
+            model.malformed += 1
+            return False
+        due = False
+        wl = self.wl
+        for m in good:
+            t = m.get_type()
+            if t == "OBSTACLE_DISTANCE":
+                k = next((i for i, ch in enumerate(self.chunks) if wire.f32(ch["offset"]) == m.angle_offset), None)
+                if k is None or m.frame != mav2.MAV_FRAME_BODY_FRD or m.max_distance != wl.lidar_range_cm:
+                    model.malformed += 1
+                    continue
+                ch = self.chunks[k]
+                vals = [wire.cm_to_lidar(m.distances[ch["count"] - 1 - s], wl) for s in range(ch["count"])]
+                model.part(k, m.time_usec // 1000, ch["first"], vals)
+            elif t == "ATTITUDE":
+                y = float(m.yaw)
+                model.part(len(self.chunks), m.time_boot_ms, wl.compass_index, [math.sin(y), math.cos(y)])
+            elif t == "NAMED_VALUE_INT":
+                name = _name(m.name)
+                if name == "SIM_SYNC":
+                    due = model.sync(m.value & 0xFFFFFFFF, m.time_boot_ms, m.time_boot_ms) or due
+                elif name == "BEACONS":
+                    bits = m.value & 0xFFFFFFFF
+                    vals = []
+                    for i in range(wl.num_targets):
+                        vals += [float((bits >> i) & 1), float((bits >> (16 + i)) & 1)]
+                    model.part(len(self.chunks) + 1, m.time_boot_ms, wl.goal_index, vals)
+            elif t == "NAMED_VALUE_FLOAT":
+                name = _name(m.name)
+                idx = {p.name: i for i, p in enumerate(wl.parts_mavlink)}
+                if name in idx:
+                    p = wl.parts_mavlink[idx[name]]
+                    model.part(idx[name], m.time_boot_ms, p.first, [float(m.value)])
+        return due
+
+    def _raw_send(self, data: bytes) -> None:
+        if self.peer is not None:
+            self.sock.sendto(data, self.peer)
+        if self.log:
+            self.log.write(data)
+
+    def send(self, payload: bytes) -> None:
+        self._raw_send(payload)
+        self.frames_sent += 1
+
+    def await_reply(self, frame: int, t_ms: int, timeout_s: float) -> Reply | None:
+        deadline = time.monotonic() + timeout_s
+        cmd: Any = None
+        counters: dict[str, int] = {}
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            r, _, _ = select.select([self.sock], [], [], left)
+            if not r:
+                continue
+            data, _addr = self.sock.recvfrom(65536)
+            self.frames_received += 1
+            if self.log:
+                self.log.write(data)
+            for m in self.rx.parse_buffer(data) or []:
+                self.signed_seen += bool(getattr(m, "_signed", False))
+                t = m.get_type()
+                if t == "HEARTBEAT":
+                    self.heartbeats_seen += 1
+                elif t == "SET_POSITION_TARGET_LOCAL_NED" and m.time_boot_ms == t_ms:
+                    cmd = m
+                elif t == "NAMED_VALUE_INT" and m.time_boot_ms == t_ms:
+                    name = _name(m.name)
+                    if name in _COUNTER_NAMES:
+                        counters[_COUNTER_NAMES[name]] = int(m.value)
+                    elif name == "FW_MODE" and cmd is not None:
+                        vx, yaw = float(cmd.vx), float(cmd.yaw_rate)
+                        return Reply(
+                            mode=m.value & 0xFF, command=(vx.hex(), yaw.hex()),
+                            action=wire.mav_action(vx, yaw, self.scales), state=(m.value >> 8) & 0xFF, counters=counters,
+                        )
+
+    def expected(self, model: CoreModel) -> tuple[int, tuple[str, str], int, dict[str, int]]:
+        vx, yaw = wire.mav_command((model.cmd_v, model.cmd_w), self.scales)
+        return model.mode, (vx.hex(), yaw.hex()), model.state, {k: min(v, 2**31 - 1) for k, v in model.counters().items()}
+
+    @staticmethod
+    def observed(r: Reply) -> tuple[int, tuple[Any, Any], int, dict[str, int]]:
+        return (r.mode, r.command, r.state, r.counters)
+
+    def close(self) -> None:
+        if self.log:
+            self.log.close()
+            self.log = None
+        self.sock.close()

@@ -1,0 +1,70 @@
+"""Shared fixtures for the SITL tests: a real champion bundle, compiled by the real genome compiler.
+
+The shipped champion (champions/*.pkl) is used when present; otherwise a deterministic one is bred
+here from neat-python itself (a seeded population, mutated), saved through toolkit.bundle, so the
+tests always exercise the same loader, compiler and firmware path a user's champion takes.
+"""
+
+from __future__ import annotations
+
+import random
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _bred_champion(path: Path, feed_forward: bool = True, seed: int = 8) -> Path:
+    import neat
+
+    from sim.layout import make_layout
+    from toolkit.bundle import ChampionBundle
+    from toolkit.neat_config import config_from_text, render_config
+
+    layout = make_layout("indoor").to_dict()
+    text = render_config("indoor", num_inputs=len(layout["inputs"]), pop_size=4)
+    if not feed_forward:
+        text = re.sub(r"(?m)^feed_forward\s*=.*$", "feed_forward = False", text)
+    config = config_from_text(text)
+    pop = neat.Population(config, seed=seed)
+    genome = sorted(pop.population.values(), key=lambda g: g.key)[0]
+    rng_state = random.getstate()
+    random.seed(seed)
+    for _ in range(25):
+        genome.mutate(config.genome_config)
+    random.setstate(rng_state)
+    ChampionBundle(genome, text, layout, "indoor", seed, 0.0, feed_forward=feed_forward).save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def champion_path(tmp_path_factory) -> Path:
+    shipped = sorted((REPO / "champions").glob("*.pkl"))
+    if shipped:
+        return shipped[0]
+    return _bred_champion(tmp_path_factory.mktemp("champion") / "champion.pkl")
+
+
+@pytest.fixture(scope="session")
+def recurrent_champion_path(tmp_path_factory) -> Path:
+    return _bred_champion(tmp_path_factory.mktemp("champion_rnn") / "champion.pkl", feed_forward=False, seed=3)
+
+
+@pytest.fixture(scope="session")
+def build_root(tmp_path_factory) -> Path:
+    """One firmware build cache per test session (each build is compiled once, then reused)."""
+    return tmp_path_factory.mktemp("hil-build")
+
+
+@pytest.fixture(scope="session")
+def controller(champion_path):
+    from hil.sitl import controller_from_source
+
+    return controller_from_source(champion_path)
+
+
+def have(tool: str) -> bool:
+    return shutil.which(tool) is not None

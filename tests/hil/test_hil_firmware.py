@@ -1,0 +1,96 @@
+"""The firmware process on its own: a MAVLink peer nobody here wrote sees the vehicle, garbage
+never crashes it, and in real-time mode its wall-clock watchdog stops the rover by itself."""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from hil import wire
+from hil.build import build_firmware
+from hil.can_db import CanWire
+from hil.firmware import FirmwareProcess
+from hil.vcan import UdpCanBus
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture(scope="module")
+def wl(controller):
+    return wire.wire_layout(controller.layout)
+
+
+def test_ground_station_sees_a_ground_rover(controller, build_root, wl):
+    fw = build_firmware(controller.sources, wl, "mavlink", build_root=build_root)
+    gcs_port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
+    proc = FirmwareProcess(fw.exe, ["--local-port", "0", "--gcs-port", str(gcs_port), "--heartbeat-ms", "100"])
+    try:
+        proc.start()
+        hb = gcs.wait_heartbeat(timeout=10)
+        assert hb is not None
+        assert hb.type == mavutil.mavlink.MAV_TYPE_GROUND_ROVER
+        assert gcs.target_system == 1
+        st = gcs.recv_match(type="SYS_STATUS", blocking=True, timeout=5)
+        assert st is not None
+        assert hb.get_srcSystem() == 1 and hb.system_status == mavutil.mavlink.MAV_STATE_BOOT
+    finally:
+        proc.stop()
+        gcs.close()
+    assert not proc.crashes
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_garbage_datagrams_are_counted_never_crash(controller, build_root, wl, bus):
+    fw = build_firmware(controller.sources, wl, bus, build_root=build_root)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    proc = FirmwareProcess(fw.exe, ["--local-port", "0", "--remote-port", str(sink.getsockname()[1])])
+    try:
+        port = proc.start()
+        rng = random.Random(4)
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for _ in range(3000):
+            n = rng.choice([0, 1, 15, 16, 17, 71, 72, 73, rng.randrange(300)])
+            tx.sendto(os.urandom(n) if n else b"", ("127.0.0.1", port))
+        time.sleep(0.3)
+        assert proc.alive()
+    finally:
+        rc = proc.stop()
+    assert rc == 0 and not proc.crashes
+
+
+def test_realtime_wall_clock_watchdog_stops_the_rover(controller, build_root, wl):
+    """With the simulator silent the firmware cannot see simulated time pass; on a board its own
+    clock must still stop the rover. In real-time mode it sends a zero FAILSAFE command itself."""
+    fw = build_firmware(controller.sources, wl, "can", build_root=build_root)
+    w = CanWire(wl)
+    bus = UdpCanBus("0")
+    proc = FirmwareProcess(fw.exe, ["--local-port", "0", "--remote-port", str(bus.port), "--wall-deadline-ms", "200"])
+    try:
+        bus.set_peer(proc.start())
+        for i, d in (*w.encode_sensors([0.5] * wl.width, 1), w.encode_sync(1, 0)):
+            bus.send(w.message(i, d))
+        t0 = time.monotonic()
+        modes = []
+        while time.monotonic() - t0 < 3 and wire.MODE_FAILSAFE not in modes:
+            m = bus.recv(timeout=0.5)
+            if m is not None and m.arbitration_id == 0x080:
+                modes.append(w.decode_reply(m.arbitration_id, bytes(m.data))[1]["MODE"])
+        elapsed = time.monotonic() - t0
+        assert modes[0] == wire.MODE_FRESH and modes[-1] == wire.MODE_FAILSAFE
+        assert 0.15 < elapsed < 2.0
+    finally:
+        proc.stop()
+        bus.shutdown()

@@ -1,0 +1,102 @@
+"""SITL episodes of the champion over CAN and MAVLink: bit for bit against neat-python, and the
+whole episode identical to the in-process run that models the bus quantisation."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+
+import can
+import pytest
+
+from hil.sitl import SitlOptions, controller_from_source, run_sitl
+
+STEPS = 120
+
+
+def opts(build_root, **kw) -> SitlOptions:
+    return SitlOptions(build_root=build_root, **{"steps": STEPS, "seed": 0, **kw})
+
+
+def assert_identical(r: dict) -> None:
+    assert r["error"] is None, r["error"]
+    assert r["first_mismatch"] is None, r["first_mismatch"]
+    assert r["compared_steps"] == r["steps"] > 20
+    assert r["inprocess"]["trajectory_identical"] and r["inprocess"]["actions_identical"]
+    assert r["inprocess"]["fitness_identical"] and r["fitness"] == r["inprocess"]["fitness"]
+    assert r["bit_identical"] is True
+    assert not r["firmware_crashed"] and r["firmware_exit_status"] == 0
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_sitl_matches_in_process_bit_for_bit(controller, build_root, bus):
+    r = run_sitl(controller, opts(build_root, bus=bus))
+    assert_identical(r)
+    assert r["modes"]["FRESH"] == r["steps"]
+    assert r["frames_dropped"] == 0 and r["failsafe_events"] == []
+
+
+def test_can_fd_frames(controller, build_root):
+    r = run_sitl(controller, opts(build_root, fd=True, steps=60))
+    assert_identical(r)
+    assert r["layout"]["can_parts"] == 4  # one 64-byte LIDAR frame carries all 16 sectors
+
+
+def test_recurrent_champion_over_both_buses(recurrent_champion_path, build_root):
+    ctrl = controller_from_source(recurrent_champion_path)
+    for bus in ("can", "mavlink"):
+        assert_identical(run_sitl(ctrl, opts(build_root, bus=bus, steps=80)))
+
+
+def test_mavlink_signing_with_fixed_key(controller, build_root):
+    r = run_sitl(controller, opts(build_root, bus="mavlink", sign=True, steps=60))
+    assert_identical(r)
+    assert r["signed_messages_received"] >= 8 * r["steps"]  # every reply message carries a signature
+
+
+def test_cli_writes_report_and_a_candump_log_the_dbc_decodes(champion_path, tmp_path):
+    report, log = tmp_path / "report.json", tmp_path / "bus.log"
+    proc = subprocess.run(
+        [sys.executable, "-m", "toolkit.cli", "sitl", str(champion_path), "--bus", "can", "--steps", "40",
+         "--report", str(report), "--log", str(log)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(report.read_text())
+    for key in ("bit_identical", "steps", "frames_sent", "frames_dropped", "failsafe_events", "fitness", "success"):
+        assert key in r
+    assert r["bit_identical"] and r["steps"] == 40
+    frames = list(can.LogReader(str(log)))
+    assert len(frames) == r["frames_sent"] + r["frames_received"]
+    import cantools
+
+    db = cantools.database.load_file(str(__import__("pathlib").Path(r["firmware"]).parent / "rover_can.dbc"))
+    names = {db.get_message_by_frame_id(m.arbitration_id).name for m in frames}
+    assert {"SIM_SYNC", "LIDAR_0", "COMMAND", "STATUS", "COUNTERS"} <= names
+    cmd = next(m for m in frames if m.arbitration_id == db.get_message_by_name("COMMAND").frame_id)
+    assert set(db.decode_message(cmd.arbitration_id, bytes(cmd.data))) >= {"V", "OMEGA", "MODE"}
+
+
+def test_cli_rejects_a_bad_fault_spec(champion_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "toolkit.cli", "sitl", str(champion_path), "--fault", "explode:1"],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert proc.returncode == 2 and "unknown fault" in proc.stderr
+
+
+def _has_socketcan(channel: str) -> bool:
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        s.bind((channel,))
+        s.close()
+        return True
+    except (AttributeError, OSError):
+        return False
+
+
+@pytest.mark.skipif(not _has_socketcan("vcan0"), reason="no SocketCAN vcan0 on this machine (no kernel modules)")
+def test_socketcan_vcan0(controller, build_root):
+    assert_identical(run_sitl(controller, opts(build_root, channel="vcan0", steps=60)))

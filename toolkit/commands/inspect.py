@@ -1,0 +1,45 @@
+"""Show what the compiler makes of a genome: pruning report, IR as JSON and a network picture.
+
+The IR is the ordered list of node evaluations, each with its links in neat-python's own order,
+which is the order every target computes in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from toolkit.errors import ToolkitError
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    from toolkit.commands.export import add_source_arguments
+
+    add_source_arguments(p)
+    p.add_argument("--graph", type=Path, default=None, metavar="FILE",
+                   help="write a Graphviz picture of the pruned network (.png, .svg, .pdf, or .dot source)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="also write the pruning report and IR to FILE as one JSON document")
+
+
+def run(args: argparse.Namespace) -> int:
+    from codegen.graph import render_picture, to_dot
+    from toolkit.commands.export import load_and_compile
+
+    loaded, program = load_and_compile(args.path, args.config)
+    print(f"source: {args.path} ({loaded.kind}, {'feed-forward' if loaded.feed_forward else 'recurrent'})")
+    print(program.report.summary())
+    doc = {"pruning": program.report.to_dict(), "ir": program.to_dict()}
+    print("ir:")
+    print(json.dumps(doc["ir"], indent=2))
+    if args.json:
+        args.json.write_text(json.dumps(doc, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    if args.graph:
+        try:
+            render_picture(to_dot(program, loaded.input_names()), args.graph)
+        except (RuntimeError, ValueError, OSError) as exc:
+            raise ToolkitError(str(exc)) from None
+        print(f"wrote {args.graph}")
+    return 0
