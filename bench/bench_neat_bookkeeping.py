@@ -9,7 +9,10 @@ populations and species (pickled) before printing the ratio. Target: >= 10x.
 Times are process CPU seconds (`time.process_time`): the benchmark machine is shared, and CPU
 time of this process is what the speed-up changes; wall seconds are printed beside them.
 
-    python bench/bench_neat_bookkeeping.py [--generations 4] [--inputs 730] [--pop 100] [--seed 1]
+    python bench/bench_neat_bookkeeping.py [--generations 4] [--inputs 730] [--pop 100] [--seed 1] [--strict]
+
+Exit status 1 if the two runs differ in any byte (always) or, with --strict, if the ratio is
+below the target (not by default: on a loaded shared machine a ratio is a measurement, not a bug).
 """
 
 from __future__ import annotations
@@ -106,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inputs", type=int, default=730)
     ap.add_argument("--pop", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--strict", action="store_true", help="exit 1 when the ratio misses the target too")
     args = ap.parse_args(argv)
 
     def factory() -> neat.Config:
@@ -134,7 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         f"ratio (median cpu): {ratio:.1f}x   (median wall: {wall_ratio:.1f}x)   target >= {TARGET:g}x: "
         f"{'PASS' if ratio >= TARGET else 'FAIL'}"
     )
-    return 0 if identical else 1
+    if not identical:
+        return 1
+    return 1 if args.strict and ratio < TARGET else 0
 
 
 if __name__ == "__main__":

@@ -48,7 +48,12 @@ def main() -> int:
             n += ep.steps
             seed += 1
         rows.append((f"in-process ({bus} quantisation)", n, time.perf_counter() - t0))
-    base = {b: s / w for (label, s, w) in rows if label.startswith("in-process") for b in [label.split("(")[1].split()[0]]}
+    base = {
+        b: s / w
+        for (label, s, w) in rows
+        if label.startswith("in-process")
+        for b in [label.split("(")[1].split()[0]]
+    }
     print(f"{'run':36s} {'steps':>7s} {'wall s':>8s} {'steps/s':>9s} {'vs in-process':>14s}")
     for label, steps, wall in rows:
         rate = steps / wall

@@ -113,6 +113,22 @@ class Program:
     def aggregations(self) -> set[str]:
         return {n.aggregation for n in self.nodes}
 
+    def constant_nodes(self) -> list[int]:
+        """Positions of feed-forward nodes that read no input, directly or through other nodes.
+
+        Orphan nodes (no links) and what only they feed compute the same value every activation.
+        Recurrent programs have none: there a node's links read the previous activation.
+        """
+        if self.recurrent:
+            return []
+        const: list[int] = []
+        is_const: set[int] = set()
+        for pos, n in enumerate(self.nodes):
+            if all(lk.source.kind == "node" and lk.source.index in is_const for lk in n.links):
+                is_const.add(pos)
+                const.append(pos)
+        return const
+
     def state_nodes(self) -> list[int]:
         """Positions of nodes whose previous value some link reads (recurrent programs only)."""
         if not self.recurrent:

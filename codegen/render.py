@@ -99,14 +99,21 @@ def _context(program: Program, name: str, target: str, trace: bool) -> dict[str,
             return lit(0.0)
         if program.recurrent:
             return f"{name}_state[{slot[ref.index]}]" if target == "c" else f"_state[{slot[ref.index]}]"
-        return f"v{ref.index}"
+        return var(ref.index)
+
+    constant = set(program.constant_nodes()) if target == "c" else set()
+    const_slot = {pos: i for i, pos in enumerate(sorted(constant))}
+
+    def var(pos: int) -> str:
+        return f"{name}_const[{const_slot[pos]}]" if pos in constant else f"v{pos}"
 
     nodes = []
     for pos, n in enumerate(program.nodes):
         nodes.append({
             "pos": pos,
             "key": n.key,
-            "var": f"v{pos}",
+            "var": var(pos),
+            "constant": pos in constant,
             "activation": n.activation,
             "aggregation": n.aggregation,
             "bias": lit(n.bias),
@@ -117,7 +124,7 @@ def _context(program: Program, name: str, target: str, trace: bool) -> dict[str,
         })
     outputs = []
     for ref in program.outputs:
-        outputs.append(lit(0.0) if ref.kind == "zero" else f"v{ref.index}")
+        outputs.append(lit(0.0) if ref.kind == "zero" else var(ref.index))
     return {
         "name": name,
         "NAME": name.upper(),
@@ -142,7 +149,50 @@ def _context(program: Program, name: str, target: str, trace: bool) -> dict[str,
         "uses_inputs": any(lk.source.kind == "input" for n in program.nodes for lk in n.links),
         "trace": trace,
         "num_nodes": len(program.nodes),
+        "constants": [nodes[pos] for pos in sorted(constant)],
+        "schedule": _schedule(program, nodes, constant),
     }
+
+
+INTERLEAVE_MAX = 8  # accumulators in flight at once (x86-64 and AArch64 have >= 16 FP registers)
+
+
+def _schedule(program: Program, nodes: list[dict[str, Any]], constant: set[int]) -> list[dict[str, Any]]:
+    """Evaluation steps for the non-constant nodes of the C target.
+
+    Why: a bit-exact sum is a chain of dependent adds (no reassociation), so one long sum runs at
+    the add latency. Sums of *independent* nodes (same dependency level: they read only inputs,
+    constants and earlier levels; in a recurrent program every node reads only the previous
+    state) are interleaved statement by statement so their chains overlap. Each sum still adds its
+    own terms strictly left to right, so no bit changes; other aggregations run one node at a time.
+    """
+    level: dict[int, int] = {}
+    for pos, n in enumerate(program.nodes):
+        if pos in constant:
+            continue
+        lv = 1
+        if not program.recurrent:
+            for lk in n.links:
+                if lk.source.kind == "node" and lk.source.index not in constant:
+                    lv = max(lv, level[lk.source.index] + 1)
+        level[pos] = lv
+    steps: list[dict[str, Any]] = []
+    for lv in sorted(set(level.values())):
+        members = [pos for pos in level if level[pos] == lv]
+        chains = [pos for pos in members if program.nodes[pos].aggregation in ("sum", "mean")
+                  and len(program.nodes[pos].links) >= 2]
+        singles = [pos for pos in members if pos not in chains]
+        for i in range(0, len(chains), INTERLEAVE_MAX):
+            group = chains[i:i + INTERLEAVE_MAX]
+            if len(group) == 1:
+                singles.insert(0, group[0])
+                continue
+            longest = max(len(program.nodes[p].links) for p in group)
+            rows = [[(f"s{p}", nodes[p]["terms"][j]) for p in group if len(program.nodes[p].links) > j]
+                    for j in range(1, longest)]
+            steps.append({"kind": "group", "nodes": [nodes[p] for p in group], "rows": rows})
+        steps.extend({"kind": "single", "node": nodes[p]} for p in singles)
+    return steps
 
 
 def render(program: Program, target: str, name: str = "controller", trace: bool = False) -> dict[str, str]:
@@ -159,11 +209,16 @@ def render(program: Program, target: str, name: str = "controller", trace: bool 
     if target == "c":
         return {
             f"{name}.h": env.get_template("controller.h.j2").render(ctx),
-            f"{name}.c": env.get_template("controller.c.j2").render(ctx),
+            f"{name}.c": _tidy(env.get_template("controller.c.j2").render(ctx)),
         }
     if trace:
         raise ValueError("trace rendering exists only for the C target")
     return {f"{name}.py": env.get_template("micropython_controller.py.j2").render(ctx)}
+
+
+def _tidy(text: str) -> str:
+    """Drop the blank lines Jinja macro calls leave inside blocks (before deeper-indented code or `}`)."""
+    return re.sub(r"\n[ \t]*\n(?=( {8,}\S| {4}\}))", "\n", text)
 
 
 def render_harness(program: Program, name: str = "controller", trace: bool = False) -> str:

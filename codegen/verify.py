@@ -597,6 +597,7 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
                      compilers: Sequence[str] = (), opt_levels: Sequence[str] = DEFAULT_OPT_LEVELS,
                      seed: int = 0, random_count: int = 500, ranges: Sequence[tuple[float, float]] | None = None,
                      env_factory: Callable[[], Any] | None = None, steps: int = 300, episode_seed: int | None = None,
+                     episodes: int = 1,
                      strict_nan: bool = False, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
     """Build `target`, run open loop (and closed loop when `env_factory` is given); return the report."""
     workdir = Path(workdir)
@@ -633,13 +634,15 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
             raise ValueError(f"unknown target {target!r}")
 
         traces: list[tuple[str, list[list[float]]]] = []
-        ref_episode = None
+        ref_episodes: list[tuple[int, EpisodeRecord]] = []
         ep_seed = seed if episode_seed is None else episode_seed
         if env_factory is not None:
-            log(f"closed loop: reference episode (neat-python), seed {ep_seed}, up to {steps} steps")
-            ref_episode = _reference_episode(make_reference, env_factory, ep_seed, steps)
-            if ref_episode.observations:
-                traces.append(("sim-trace", ref_episode.observations))
+            for k in range(max(episodes, 1)):
+                log(f"closed loop: reference episode (neat-python), seed {ep_seed + k}, up to {steps} steps")
+                rec = _reference_episode(make_reference, env_factory, ep_seed + k, steps)
+                ref_episodes.append((ep_seed + k, rec))
+                if rec.observations:
+                    traces.append((f"sim-trace-{ep_seed + k}", rec.observations))
         sequences = default_sequences(program, seed, random_count, ranges, traces)
         report["open_loop"] = {"sequences": {n: len(s) for n, s in sequences}}
         log("open loop: " + ", ".join(f"{len(s)} {n}" for n, s in sequences) + f" vectors on {len(targets)} build(s)")
@@ -665,19 +668,25 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
                 log(first.describe())
             report["targets"].append(entry)
 
-        if env_factory is not None and ref_episode is not None:
-            cl: dict[str, Any] = {"seed": ep_seed, "steps_requested": steps,
-                                  "reference_steps": len(ref_episode.actions), "reference_ended": ref_episode.ended,
-                                  "targets": []}
+        if env_factory is not None and ref_episodes:
+            cl: dict[str, Any] = {"episodes": [], "steps_requested": steps,
+                                  "reference_steps": sum(len(r.actions) for _s, r in ref_episodes), "targets": []}
+            for ep, ref_episode in ref_episodes:
+                cl["episodes"].append({"seed": ep, "reference_steps": len(ref_episode.actions),
+                                       "reference_ended": ref_episode.ended})
             for tgt, entry in zip(targets, report["targets"], strict=True):
-                log(f"closed loop: {tgt.label()}")
-                rec = run_closed_loop(env_factory, tgt.activate, tgt.reset, ep_seed, max(len(ref_episode.actions), 1))
-                diff = compare_episodes(ref_episode, rec, strict_nan)
-                one = {"target": tgt.label(), "steps": len(rec.actions), "identical": diff is None}
-                if diff is not None:
+                one: dict[str, Any] = {"target": tgt.label(), "steps": 0, "identical": True}
+                for ep, ref_episode in ref_episodes:
+                    log(f"closed loop: {tgt.label()}, seed {ep}")
+                    rec = run_closed_loop(env_factory, tgt.activate, tgt.reset, ep, max(len(ref_episode.actions), 1))
+                    one["steps"] += len(rec.actions)
+                    diff = compare_episodes(ref_episode, rec, strict_nan)
+                    if diff is None:
+                        continue
                     all_ok = False
                     step, what = diff
-                    one.update({"first_difference_step": step, "differs_in": what})
+                    one.update({"identical": False, "episode_seed": ep, "first_difference_step": step,
+                                "differs_in": what})
                     if step < len(ref_episode.observations) and step < len(rec.observations):
                         one["inputs_hex"] = [hexbits(v) for v in rec.observations[step]]
                         one["neat_hex"] = [hexbits(v) for v in ref_episode.outputs[step]]
@@ -690,15 +699,17 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
                                     program, make_reference, tb, rec.observations, step)
                             except (BuildError, RuntimeError) as exc:
                                 one["first_differing_node"] = {"error": str(exc)}
-                    log(f"MISMATCH (closed loop) on {tgt.label()}: step {step}, {what} differ\n"
+                    log(f"MISMATCH (closed loop) on {tgt.label()}: episode seed {ep}, step {step}, {what} differ\n"
                         f"  inputs: {' '.join(one.get('inputs_hex', [])[:64])}\n"
                         f"  neat:   {' '.join(one.get('neat_hex', []))}\n"
-                        f"  target: {' '.join(one.get('target_hex', []))}")
+                        f"  target: {' '.join(one.get('target_hex', []))}\n"
+                        f"  first differing node: {one.get('first_differing_node')}")
+                    break
                 entry["closed_loop"] = one
                 cl["targets"].append(one)
             report["closed_loop"] = cl
         report["bit_identical"] = all_ok
-        report["steps"] = len(ref_episode.actions) if ref_episode is not None else 0
+        report["steps"] = sum(len(r.actions) for _s, r in ref_episodes)
         return report
     finally:
         for t in targets:

@@ -65,7 +65,9 @@ def mavlink_lidar_chunks(wl: WireLayout) -> list[dict]:
         if part.kind != "lidar":
             continue
         offset = (360.0 - (part.first + part.count - 1) * inc) % 360.0
-        out.append({"first": part.first, "count": part.count, "offset": offset, "offset_hex": _f32_hex(offset)})
+        out.append(
+            {"first": part.first, "count": part.count, "offset": offset, "offset_hex": _f32_hex(offset)}
+        )
     return out
 
 
@@ -76,7 +78,9 @@ def mavlink_increment(wl: WireLayout) -> float:
 def render_layout_sources(wl: WireLayout, scales: wire.MavScales) -> dict[str, str]:
     """The layout-specific sources: fw_layout.h, link_can.c and the DBC."""
     env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATES)), undefined=jinja2.StrictUndefined, keep_trailing_newline=True
+        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
     )
     chunks = mavlink_lidar_chunks(wl)
     layout_h = env.get_template("fw_layout.h.j2").render(
@@ -107,13 +111,28 @@ def mavlink_headers(build_root: Path = DEFAULT_BUILD_ROOT) -> Path:
     import pymavlink
 
     xml = Path(pymavlink.__file__).parent / "dialects" / "v20" / "common.xml"
-    key = hashlib.sha256(xml.read_bytes() + pymavlink.__version__.encode() if hasattr(pymavlink, "__version__") else xml.read_bytes()).hexdigest()[:12]
+    key = hashlib.sha256(
+        xml.read_bytes() + pymavlink.__version__.encode()
+        if hasattr(pymavlink, "__version__")
+        else xml.read_bytes()
+    ).hexdigest()[:12]
     out = build_root / f"mavlink-c-{key}"
     if (out / "common" / "mavlink.h").exists():
         return out
     build_root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=build_root, prefix="mavgen-"))
-    _run([sys.executable, "-m", "pymavlink.tools.mavgen", "--lang=C", "--wire-protocol=2.0", f"--output={tmp}", str(xml)], tmp)
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pymavlink.tools.mavgen",
+            "--lang=C",
+            "--wire-protocol=2.0",
+            f"--output={tmp}",
+            str(xml),
+        ],
+        tmp,
+    )
     try:
         os.replace(tmp, out)
     except OSError:

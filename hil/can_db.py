@@ -34,17 +34,29 @@ IDS = {
 }
 
 
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for b in range(256):
+        crc = b
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8 = _crc8_table()
+
+
 def crc8(can_id: int, data: bytes | bytearray) -> int:
     """CRC-8 SAE J1850 (poly 0x1D, init/xorout 0xFF) over the id's two bytes and `data`.
 
     Including the id makes a frame that arrives under the wrong id fail, as AUTOSAR E2E does with
-    its data id. Mirrors `fw_crc8` in C.
+    its data id. Mirrors `fw_crc8` in C (bitwise there, table-driven here: same function).
     """
-    crc = 0xFF
-    for b in (can_id & 0xFF, (can_id >> 8) & 0x07, *data):
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    crc = _CRC8[0xFF ^ (can_id & 0xFF)]
+    crc = _CRC8[crc ^ ((can_id >> 8) & 0x07)]
+    for b in data:
+        crc = _CRC8[crc ^ b]
     return crc ^ 0xFF
 
 
@@ -100,7 +112,11 @@ class CanWire:
         return IDS["LIDAR_BASE"] + part.chunk if part.kind == "lidar" else IDS[part.name]
 
     def _encode(self, name_or_id: int | str, raw: dict[str, int]) -> tuple[int, bytes]:
-        msg = self.db.get_message_by_name(name_or_id) if isinstance(name_or_id, str) else self.db.get_message_by_frame_id(name_or_id)
+        msg = (
+            self.db.get_message_by_name(name_or_id)
+            if isinstance(name_or_id, str)
+            else self.db.get_message_by_frame_id(name_or_id)
+        )
         raw = dict(raw)
         raw["CRC"] = 0
         data = bytearray(msg.encode(raw, scaling=False))
@@ -108,7 +124,13 @@ class CanWire:
         return msg.frame_id, bytes(data)
 
     def message(self, can_id: int, data: bytes) -> can.Message:
-        return can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=len(data) > 8, bitrate_switch=len(data) > 8)
+        return can.Message(
+            arbitration_id=can_id,
+            data=data,
+            is_extended_id=False,
+            is_fd=len(data) > 8,
+            bitrate_switch=len(data) > 8,
+        )
 
     # -- simulator -> firmware -------------------------------------------------------------------
     def encode_sensors(self, obs, frame: int) -> list[tuple[int, bytes]]:
@@ -160,7 +182,9 @@ class CanWire:
         raw = self.db.decode_message(can_id, data, scaling=False, decode_choices=False)
         wl = self.wl
         if part.kind == "lidar":
-            vals = [wire.mm_to_lidar(min(int(raw[f"R{r}"]), wl.lidar_range_mm), wl) for r in range(part.count)]
+            vals = [
+                wire.mm_to_lidar(min(int(raw[f"R{r}"]), wl.lidar_range_mm), wl) for r in range(part.count)
+            ]
         elif part.kind == "compass":
             vals = [wire.raw_to_unit(int(raw["HEADING_SIN"])), wire.raw_to_unit(int(raw["HEADING_COS"]))]
         elif part.kind == "beacons":

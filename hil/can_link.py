@@ -42,7 +42,9 @@ class CanSimLink:
         self.channel = channel
         self.log_channel = channel or "udp_vcan"  # candump logs need a channel name without spaces
         if channel is not None:
-            self.bus: can.BusABC = can.Bus(interface="socketcan", channel=channel, fd=True, receive_own_messages=False)
+            self.bus: can.BusABC = can.Bus(
+                interface="socketcan", channel=channel, fd=True, receive_own_messages=False
+            )
         else:
             self.bus = UdpCanBus("0", fd=True)
         self.logger: Any = can.Logger(log_path) if log_path else None
@@ -76,8 +78,12 @@ class CanSimLink:
         else:  # a wrong DLC: one byte short or (classic) a stray byte too many is not representable
             data = data[:-1]
         return can.Message(
-            arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=False, is_fd=msg.is_fd,
-            bitrate_switch=msg.bitrate_switch, check=False,
+            arbitration_id=msg.arbitration_id,
+            data=bytes(data),
+            is_extended_id=False,
+            is_fd=msg.is_fd,
+            bitrate_switch=msg.bitrate_switch,
+            check=False,
         )
 
     def model_rx(self, model: CoreModel, msg: can.Message) -> bool:
@@ -136,8 +142,12 @@ class CanSimLink:
                     action=(wire.raw_to_unit(c["V"]), wire.raw_to_unit(c["OMEGA"])),
                     state=s["STATE"],
                     counters={
-                        "malformed": k["MALFORMED"], "gaps": k["GAPS"], "duplicates": k["DUPLICATES"],
-                        "stale": s["STALE"], "restarts": s["RESTARTS"], "failsafe_count": s["FAILSAFE_COUNT"],
+                        "malformed": k["MALFORMED"],
+                        "gaps": k["GAPS"],
+                        "duplicates": k["DUPLICATES"],
+                        "stale": s["STALE"],
+                        "restarts": s["RESTARTS"],
+                        "failsafe_count": s["FAILSAFE_COUNT"],
                     },
                 )
         return None
@@ -145,7 +155,14 @@ class CanSimLink:
     def expected(self, model: CoreModel) -> tuple[int, tuple[int, int], int, dict[str, int]]:
         """The reply the firmware must give, as wire values (counters saturate like the C)."""
         c = model.counters()
-        sat = {"malformed": 65535, "gaps": 65535, "duplicates": 65535, "stale": 255, "restarts": 255, "failsafe_count": 65535}
+        sat = {
+            "malformed": 65535,
+            "gaps": 65535,
+            "duplicates": 65535,
+            "stale": 255,
+            "restarts": 255,
+            "failsafe_count": 65535,
+        }
         return (
             model.mode,
             (wire.unit_to_raw(model.cmd_v), wire.unit_to_raw(model.cmd_w)),

@@ -35,7 +35,9 @@ class Fault:
         return step >= self.start and (self.end is None or step < self.end)
 
     def describe(self) -> str:
-        win = f"@{self.start}-{self.end}" if self.end is not None else (f"@{self.start}" if self.start else "")
+        win = (
+            f"@{self.start}-{self.end}" if self.end is not None else (f"@{self.start}" if self.start else "")
+        )
         val = f":{self.value:g}" if self.kind not in ("stop", "kill") else ""
         return f"{self.kind}{val}{win}"
 
@@ -47,7 +49,9 @@ def parse_faults(specs: list[str] | None) -> list[Fault]:
             head, _, window = item.partition("@")
             kind, _, value = head.partition(":")
             if kind not in KINDS:
-                raise FaultSpecError(f"unknown fault {kind!r} in {item!r}; expected one of {', '.join(KINDS)}")
+                raise FaultSpecError(
+                    f"unknown fault {kind!r} in {item!r}; expected one of {', '.join(KINDS)}"
+                )
             start, end = 0, None
             if window:
                 a, dash, b = window.partition("-")
@@ -144,7 +148,12 @@ class FaultPlan:
         p_drop, p_dup, p_cor = self._p("drop", step), self._p("dup", step), self._p("corrupt", step)
         for o in frames:
             # the same number of draws per frame whatever the outcome keeps plans comparable
-            r_drop, r_dup, r_cor, r_how = self.rng.random(), self.rng.random(), self.rng.random(), self.rng.random()
+            r_drop, r_dup, r_cor, r_how = (
+                self.rng.random(),
+                self.rng.random(),
+                self.rng.random(),
+                self.rng.random(),
+            )
             if r_drop < p_drop:
                 self.dropped += 1
                 continue

@@ -41,7 +41,13 @@ def build_fuzzer(fw: Firmware, out_dir: Path, cc: str = "clang") -> Path:
         raise BuildError(f"{cc} not found: libFuzzer needs clang")
     out_dir.mkdir(parents=True, exist_ok=True)
     src = fw.src_dir
-    srcs = [src / "fw_core.c", src / "fw_main.c", src / "controller.c", TEMPLATES / "fuzz_link.c", TEMPLATES / "hal_fuzz.c"]
+    srcs = [
+        src / "fw_core.c",
+        src / "fw_main.c",
+        src / "controller.c",
+        TEMPLATES / "fuzz_link.c",
+        TEMPLATES / "hal_fuzz.c",
+    ]
     flags = ["-g", "-O1", "-std=c99", "-ffp-contract=off", "-I", str(src), "-I", str(TEMPLATES)]
     if fw.bus == "can":
         srcs += [src / "link_can.c", src / "rover_can.c"]
@@ -52,20 +58,32 @@ def build_fuzzer(fw: Firmware, out_dir: Path, cc: str = "clang") -> Path:
         srcs += [src / "link_mavlink.c"]
         flags += ["-DFW_BUS_MAVLINK", "-isystem", str(mavlink_headers(fw.src_dir.parent))]
     exe = out_dir / f"fuzz_{fw.bus}"
-    proc = subprocess.run([cc, *SAN, *flags, *map(str, srcs), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [cc, *SAN, *flags, *map(str, srcs), "-o", str(exe), "-lm"], capture_output=True, text=True
+    )
     if proc.returncode != 0:
         raise BuildError(proc.stdout + proc.stderr)
     return exe
 
 
-def run_fuzzer(exe: Path, bus: str, seconds: int = 5, workdir: Path | None = None, extra: list[str] | None = None) -> FuzzResult:
+def run_fuzzer(
+    exe: Path, bus: str, seconds: int = 5, workdir: Path | None = None, extra: list[str] | None = None
+) -> FuzzResult:
     """A bounded run: -max_total_time, on a scratch corpus seeded from the committed one."""
     work = Path(workdir or tempfile.mkdtemp(prefix=f"fuzz-{bus}-"))
     scratch = work / "corpus"
     scratch.mkdir(parents=True, exist_ok=True)
     seeds = CORPUS / bus
-    cmd = [str(exe), str(scratch), str(seeds), f"-max_total_time={seconds}", "-max_len=1024",
-           "-print_final_stats=1", f"-artifact_prefix={work}/", *(extra or [])]
+    cmd = [
+        str(exe),
+        str(scratch),
+        str(seeds),
+        f"-max_total_time={seconds}",
+        "-max_len=1024",
+        "-print_final_stats=1",
+        f"-artifact_prefix={work}/",
+        *(extra or []),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 60)
     text = proc.stdout + proc.stderr
     runs = 0
@@ -134,11 +152,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bus", choices=("can", "mavlink"), default="can")
     ap.add_argument("--seconds", type=int, default=60)
-    ap.add_argument("--seed-corpus", action="store_true", help="rewrite hil/fuzz/corpus/<bus>/seed_* from real traffic")
+    ap.add_argument(
+        "--seed-corpus", action="store_true", help="rewrite hil/fuzz/corpus/<bus>/seed_* from real traffic"
+    )
     args = ap.parse_args(argv)
-    from sim.layout import make_layout
-
     from hil.build import build_firmware
+    from sim.layout import make_layout
 
     layout = make_layout("indoor").to_dict()
     wl = wire.wire_layout(layout)

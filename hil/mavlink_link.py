@@ -14,6 +14,7 @@ import math
 import random
 import select
 import socket
+import struct
 import time
 from typing import Any
 
@@ -28,8 +29,12 @@ SITL_KEY = hashlib.sha256(b"rover-toolkit-sitl").digest()  # same key as link_ma
 SIM_LINK_ID = 2
 TYPE_MASK = 0x05C7
 _COUNTER_NAMES = {
-    "FW_MALF": "malformed", "FW_GAPS": "gaps", "FW_DUPS": "duplicates",
-    "FW_STALE": "stale", "FW_RST": "restarts", "FW_FSCNT": "failsafe_count",
+    "FW_MALF": "malformed",
+    "FW_GAPS": "gaps",
+    "FW_DUPS": "duplicates",
+    "FW_STALE": "stale",
+    "FW_RST": "restarts",
+    "FW_FSCNT": "failsafe_count",
 }
 
 
@@ -62,7 +67,9 @@ class MavlinkSimLink:
 
     bus_name = "mavlink"
 
-    def __init__(self, wl: wire.WireLayout, scales: wire.MavScales, sign: bool = False, log_path: str | None = None) -> None:
+    def __init__(
+        self, wl: wire.WireLayout, scales: wire.MavScales, sign: bool = False, log_path: str | None = None
+    ) -> None:
         if wl.goal_mode == "beacons" and wl.num_targets > wire.MAX_BEACON_TARGETS_MAVLINK:
             raise ValueError(f"MAVLink BEACONS carries at most {wire.MAX_BEACON_TARGETS_MAVLINK} targets")
         self.wl, self.scales, self.sign = wl, scales, sign
@@ -84,7 +91,8 @@ class MavlinkSimLink:
             self.rx.signing.timestamp = 1
         self.chunks = mavlink_lidar_chunks(wl)
         self.increment = mavlink_increment(wl)
-        self.log = open(log_path, "wb") if log_path else None  # noqa: SIM115 - a .tlog-like raw capture
+        # a .tlog (MAVProxy's format: 8-byte big-endian microseconds, then one packet), simulated time
+        self.log = open(log_path, "wb") if log_path else None
         self.sim_time_s = 0.0
         self.frames_sent = 0
         self.frames_received = 0
@@ -97,7 +105,9 @@ class MavlinkSimLink:
     def attach(self, fw_port: int | None) -> None:
         if fw_port is not None:
             self.peer = ("127.0.0.1", fw_port)
-            hb = self.tx.heartbeat_encode(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, mav2.MAV_STATE_ACTIVE)
+            hb = self.tx.heartbeat_encode(
+                mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, mav2.MAV_STATE_ACTIVE
+            )
             self._raw_send(hb.pack(self.tx))
 
     # --- frames ------------------------------------------------------------------------------------
@@ -109,8 +119,15 @@ class MavlinkSimLink:
             for s in range(ch["count"]):
                 dist[ch["count"] - 1 - s] = wire.lidar_to_cm(obs[ch["first"] + s], wl)
             m = tx.obstacle_distance_encode(
-                t_ms * 1000, mav2.MAV_DISTANCE_SENSOR_LASER, dist, 0, 0, wl.lidar_range_cm,
-                increment_f=self.increment, angle_offset=ch["offset"], frame=mav2.MAV_FRAME_BODY_FRD,
+                t_ms * 1000,
+                mav2.MAV_DISTANCE_SENSOR_LASER,
+                dist,
+                0,
+                0,
+                wl.lidar_range_cm,
+                increment_f=self.increment,
+                angle_offset=ch["offset"],
+                frame=mav2.MAV_FRAME_BODY_FRD,
             )
             out.append(m.pack(tx))
         c = wl.compass_index
@@ -162,7 +179,9 @@ class MavlinkSimLink:
         for m in good:
             t = m.get_type()
             if t == "OBSTACLE_DISTANCE":
-                k = next((i for i, ch in enumerate(self.chunks) if wire.f32(ch["offset"]) == m.angle_offset), None)
+                k = next(
+                    (i for i, ch in enumerate(self.chunks) if wire.f32(ch["offset"]) == m.angle_offset), None
+                )
                 if k is None or m.frame != mav2.MAV_FRAME_BODY_FRD or m.max_distance != wl.lidar_range_cm:
                     model.malformed += 1
                     continue
@@ -190,11 +209,25 @@ class MavlinkSimLink:
                     model.part(idx[name], m.time_boot_ms, p.first, [float(m.value)])
         return due
 
+    def _log(self, data: bytes) -> None:
+        """Append every packet of a datagram to the tlog; bytes that are no packet are skipped."""
+        if not self.log:
+            return
+        stamp = struct.pack(">Q", int(round(self.sim_time_s * 1e6)))
+        parser = mav2.MAVLink(None)  # per datagram: a truncated packet must not swallow the next one
+        parser.robust_parsing = True
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:
+            msgs = []
+        for m in msgs:
+            if m.get_type() != "BAD_DATA":
+                self.log.write(stamp + bytes(m.get_msgbuf()))
+
     def _raw_send(self, data: bytes) -> None:
         if self.peer is not None:
             self.sock.sendto(data, self.peer)
-        if self.log:
-            self.log.write(data)
+        self._log(data)
 
     def send(self, payload: bytes) -> None:
         self._raw_send(payload)
@@ -213,8 +246,7 @@ class MavlinkSimLink:
                 continue
             data, _addr = self.sock.recvfrom(65536)
             self.frames_received += 1
-            if self.log:
-                self.log.write(data)
+            self._log(data)
             for m in self.rx.parse_buffer(data) or []:
                 self.signed_seen += bool(getattr(m, "_signed", False))
                 t = m.get_type()
@@ -229,13 +261,21 @@ class MavlinkSimLink:
                     elif name == "FW_MODE" and cmd is not None:
                         vx, yaw = float(cmd.vx), float(cmd.yaw_rate)
                         return Reply(
-                            mode=m.value & 0xFF, command=(vx.hex(), yaw.hex()),
-                            action=wire.mav_action(vx, yaw, self.scales), state=(m.value >> 8) & 0xFF, counters=counters,
+                            mode=m.value & 0xFF,
+                            command=(vx.hex(), yaw.hex()),
+                            action=wire.mav_action(vx, yaw, self.scales),
+                            state=(m.value >> 8) & 0xFF,
+                            counters=counters,
                         )
 
     def expected(self, model: CoreModel) -> tuple[int, tuple[str, str], int, dict[str, int]]:
         vx, yaw = wire.mav_command((model.cmd_v, model.cmd_w), self.scales)
-        return model.mode, (vx.hex(), yaw.hex()), model.state, {k: min(v, 2**31 - 1) for k, v in model.counters().items()}
+        return (
+            model.mode,
+            (vx.hex(), yaw.hex()),
+            model.state,
+            {k: min(v, 2**31 - 1) for k, v in model.counters().items()},
+        )
 
     @staticmethod
     def observed(r: Reply) -> tuple[int, tuple[Any, Any], int, dict[str, int]]:

@@ -58,8 +58,14 @@ class Controller:
     name: str = "controller"
 
 
-def controller_from_genome(genome: Any, config: Any, feed_forward: bool, layout: dict[str, Any],
-                           scenario: str = "indoor", max_time_s: float = 300.0) -> Controller:
+def controller_from_genome(
+    genome: Any,
+    config: Any,
+    feed_forward: bool,
+    layout: dict[str, Any],
+    scenario: str = "indoor",
+    max_time_s: float = 300.0,
+) -> Controller:
     """Compile a genome with the real genome compiler (codegen) into controller.h/.c."""
     from codegen.ir import compile_genome
     from codegen.render import render
@@ -69,7 +75,9 @@ def controller_from_genome(genome: Any, config: Any, feed_forward: bool, layout:
     sources = {k: v for k, v in files.items() if k in ("controller.h", "controller.c")}
     if set(sources) != {"controller.h", "controller.c"}:
         raise RuntimeError(f"codegen rendered {sorted(files)}, expected controller.h and controller.c")
-    return Controller(sources, lambda: ReferenceNet(genome, config, feed_forward), layout, scenario, max_time_s)
+    return Controller(
+        sources, lambda: ReferenceNet(genome, config, feed_forward), layout, scenario, max_time_s
+    )
 
 
 def controller_from_source(path: str | Path, config_path: str | Path | None = None) -> Controller:
@@ -122,7 +130,9 @@ def make_link(wl: wire.WireLayout, opts: SitlOptions) -> Any:
         return CanSimLink(wl, channel=opts.channel, log_path=opts.log)
     from hil.mavlink_link import MavlinkSimLink
 
-    return MavlinkSimLink(wl, wire.MavScales(opts.v_max_mps, opts.omega_max_rps), sign=opts.sign, log_path=opts.log)
+    return MavlinkSimLink(
+        wl, wire.MavScales(opts.v_max_mps, opts.omega_max_rps), sign=opts.sign, log_path=opts.log
+    )
 
 
 class QuantisedPolicy:
@@ -156,7 +166,9 @@ def run_inprocess(ctrl: Controller, opts: SitlOptions, steps: int | None = None)
     wl = wire.wire_layout(ctrl.layout, fd=opts.fd)
     env = make_env(ctrl, opts)
     try:
-        policy = QuantisedPolicy(ctrl.make_reference(), wl, opts.bus, wire.MavScales(opts.v_max_mps, opts.omega_max_rps))
+        policy = QuantisedPolicy(
+            ctrl.make_reference(), wl, opts.bus, wire.MavScales(opts.v_max_mps, opts.omega_max_rps)
+        )
         return run_episode(env, policy, opts.seed, max_steps=steps)
     finally:
         env.close()
@@ -184,13 +196,26 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
     ref = ctrl.make_reference()
 
     def new_model() -> CoreModel:
-        return CoreModel(wl.width, len(wl.parts_can if opts.bus == "can" else wl.parts_mavlink), opts.deadline_ms,
-                         ref.activate, ref.reset)
+        return CoreModel(
+            wl.width,
+            len(wl.parts_can if opts.bus == "can" else wl.parts_mavlink),
+            opts.deadline_ms,
+            ref.activate,
+            ref.reset,
+        )
 
     report: dict[str, Any] = {
-        "bus": opts.bus, "transport": ("socketcan:" + opts.channel) if opts.channel else ("udp_vcan" if opts.bus == "can" else "udp"),
-        "fd": opts.fd, "seed": opts.seed, "scenario": ctrl.scenario, "faults": [f.describe() for f in plan.faults],
-        "deadline_ms": opts.deadline_ms, "realtime": opts.realtime, "firmware": str(fw.exe),
+        "bus": opts.bus,
+        "transport": ("socketcan:" + opts.channel)
+        if opts.channel
+        else ("udp_vcan" if opts.bus == "can" else "udp"),
+        "fd": opts.fd,
+        "seed": opts.seed,
+        "scenario": ctrl.scenario,
+        "faults": [f.describe() for f in plan.faults],
+        "deadline_ms": opts.deadline_ms,
+        "realtime": opts.realtime,
+        "firmware": str(fw.exe),
         "layout": wl.to_dict(),
     }
     model = new_model()
@@ -210,6 +235,7 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
     failsafe_latency_ms: list[int] = []
     watchdog_violations: list[int] = []
     episodes: list[dict[str, Any]] = []
+    ep_start = 0
     info: dict[str, Any] = {}
     rss: list[int] = []
     t_wall0 = time.monotonic()
@@ -222,7 +248,6 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         trajectory.append(list(map(float, info["pose"])))
         max_steps = opts.steps if opts.steps is not None else math.inf
         step = 0  # global step (fault windows), frame = step within the episode + 1
-        ep_start = 0
         last_fresh_ms = None
         while step < max_steps:
             t_ms = _t_ms(info)
@@ -256,8 +281,11 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                     mismatches += 1
                     if first_mismatch is None:
                         first_mismatch = {
-                            "step": step, "expected": repr(exp), "firmware": repr(got),
-                            "inputs": model.last_inputs, "outputs": model.last_outputs,
+                            "step": step,
+                            "expected": repr(exp),
+                            "firmware": repr(got),
+                            "inputs": model.last_inputs,
+                            "outputs": model.last_outputs,
                         }
                 action = reply.action
                 last_action, last_cmd_ms = action, t_ms
@@ -267,7 +295,9 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                 age = t_ms - last_fresh_ms
                 # the watchdog, judged in simulated time at every SYNC the firmware received:
                 # FAILSAFE exactly when no complete set for >= deadline
-                if reply.mode != wire.MODE_FRESH and (reply.mode == wire.MODE_FAILSAFE) != (age >= opts.deadline_ms):
+                if reply.mode != wire.MODE_FRESH and (reply.mode == wire.MODE_FAILSAFE) != (
+                    age >= opts.deadline_ms
+                ):
                     watchdog_violations.append(step)
                 if reply.mode == wire.MODE_FRESH:
                     last_fresh_ms = t_ms
@@ -302,9 +332,14 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                 if ahead > 0:
                     time.sleep(ahead)
             if terminated or truncated:
-                episodes.append({"seed": opts.seed + len(episodes), "steps": step - ep_start,
-                                 "episodes": episodes,
-        "fitness": float(info.get("fitness", 0.0)), "success": bool(info.get("success", False))})
+                episodes.append(
+                    {
+                        "seed": opts.seed + len(episodes),
+                        "steps": step - ep_start,
+                        "fitness": float(info.get("fitness", 0.0)),
+                        "success": bool(info.get("success", False)),
+                    }
+                )
                 if len(episodes) >= opts.episodes:
                     break
                 # next episode, same firmware: its frame counter goes back to 1, which the
@@ -313,6 +348,16 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                 ep_start = step
                 in_failsafe = False
                 last_fresh_ms = None
+        if steps_done > ep_start and (not episodes or sum(e["steps"] for e in episodes) < steps_done):
+            episodes.append(
+                {
+                    "seed": opts.seed + len(episodes),
+                    "steps": steps_done - ep_start,
+                    "fitness": float(info.get("fitness", 0.0)),
+                    "success": bool(info.get("success", False)),
+                    "complete": False,
+                }
+            )
     except FirmwareError as exc:
         error = str(exc)
     finally:
@@ -322,54 +367,72 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         link.close()
         env.close()
     wall = time.monotonic() - t_wall0
-    report.update({
-        "steps": steps_done,
-        "compared_steps": compared,
-        "mismatched_steps": mismatches,
-        "first_mismatch": first_mismatch,
-        "reply_timeouts": timeouts,
-        "frames_sent": link.frames_sent,
-        "frames_received": link.frames_received,
-        "frames_dropped": plan.dropped,
-        "fault_counts": plan.summary(),
-        "failsafe_events": failsafe_events,
-        "failsafe_latency_ms": failsafe_latency_ms,
-        "failsafe_within_deadline": not watchdog_violations,
-        "watchdog_violations": watchdog_violations[:20],
-        "stopped_in_failsafe": all(actions[i] == [0.0, 0.0] for i, m in enumerate(modes) if m == wire.MODE_FAILSAFE),
-        "rover_side_stops": rover_stops,
-        # every failsafe left again, unless the run ended inside a fault window
-        "control_resumed": all(e[1] is not None for e in failsafe_events[:-1])
-        and (not failsafe_events or failsafe_events[-1][1] is not None or plan.any_active(steps_done - 1)),
-        "stopped_while_firmware_down": all(
-            actions[i] == [0.0, 0.0] for i in down_steps if i - down_steps[0] >= opts.deadline_ms / (opts.control_dt * 1000)
-        ) if down_steps else True,
-        "firmware_counters": model.counters(),
-        "firmware_starts": proc.starts,
-        "firmware_kills": proc.kills,
-        "firmware_crashed": bool(crashed),
-        "firmware_crash_status": crashed,
-        "firmware_exit_status": rc,
-        "firmware_rss_kib": rss,
-        "episodes": episodes,
-        "fitness": float(info.get("fitness", 0.0)),
-        "success": bool(info.get("success", False)),
-        "wall_s": round(wall, 3),
-        "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
-        "error": error,
-        "signed_messages_received": getattr(link, "signed_seen", None),
-        "modes": {wire.MODE_NAMES[m]: modes.count(m) for m in wire.MODE_NAMES},
-    })
+    report.update(
+        {
+            "steps": steps_done,
+            "compared_steps": compared,
+            "mismatched_steps": mismatches,
+            "first_mismatch": first_mismatch,
+            "reply_timeouts": timeouts,
+            "frames_sent": link.frames_sent,
+            "frames_received": link.frames_received,
+            "frames_dropped": plan.dropped,
+            "fault_counts": plan.summary(),
+            "failsafe_events": failsafe_events,
+            "failsafe_latency_ms": failsafe_latency_ms,
+            "failsafe_within_deadline": not watchdog_violations,
+            "watchdog_violations": watchdog_violations[:20],
+            "stopped_in_failsafe": all(
+                actions[i] == [0.0, 0.0] for i, m in enumerate(modes) if m == wire.MODE_FAILSAFE
+            ),
+            "rover_side_stops": rover_stops,
+            # every failsafe left again, unless the run ended inside a fault window
+            "control_resumed": all(e[1] is not None for e in failsafe_events[:-1])
+            and (
+                not failsafe_events or failsafe_events[-1][1] is not None or plan.any_active(steps_done - 1)
+            ),
+            "stopped_while_firmware_down": all(
+                actions[i] == [0.0, 0.0]
+                for i in down_steps
+                if i - down_steps[0] >= opts.deadline_ms / (opts.control_dt * 1000)
+            )
+            if down_steps
+            else True,
+            "firmware_counters": model.counters(),
+            "firmware_starts": proc.starts,
+            "firmware_kills": proc.kills,
+            "firmware_crashed": bool(crashed),
+            "firmware_crash_status": crashed,
+            "firmware_exit_status": rc,
+            "firmware_rss_kib": rss,
+            "episodes": episodes,
+            "fitness": float(info.get("fitness", 0.0)),
+            "success": bool(info.get("success", False)),
+            "wall_s": round(wall, 3),
+            "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
+            "error": error,
+            "signed_messages_received": getattr(link, "signed_seen", None),
+            "modes": {wire.MODE_NAMES[m]: modes.count(m) for m in wire.MODE_NAMES},
+        }
+    )
     bit_identical = error is None and not crashed and mismatches == 0 and timeouts == 0 and compared > 0
     if opts.compare_inprocess and not plan.faults and error is None and opts.episodes == 1:
         ep = run_inprocess(ctrl, opts, steps=steps_done)
         traj = np.asarray(trajectory, dtype=np.float64)
-        same_traj = ep.trajectory.shape == traj.shape and bool(np.array_equal(ep.trajectory.view(np.uint64), traj.view(np.uint64)))
-        same_actions = bool(np.array_equal(np.asarray(actions, dtype=np.float64).view(np.uint64), ep.actions.view(np.uint64)))
+        same_traj = ep.trajectory.shape == traj.shape and bool(
+            np.array_equal(ep.trajectory.view(np.uint64), traj.view(np.uint64))
+        )
+        same_actions = bool(
+            np.array_equal(np.asarray(actions, dtype=np.float64).view(np.uint64), ep.actions.view(np.uint64))
+        )
         same_fit = float(ep.fitness).hex() == float(report["fitness"]).hex()
         report["inprocess"] = {
-            "fitness": float(ep.fitness), "success": bool(ep.success), "steps": int(ep.steps),
-            "trajectory_identical": same_traj, "actions_identical": same_actions, "fitness_identical": same_fit,
+            "fitness": float(ep.fitness),
+            "success": bool(ep.success),
+            "steps": int(ep.steps),
+            "trajectory_identical": same_traj,
+            "actions_identical": same_actions,
+            "fitness_identical": same_fit,
         }
         bit_identical = bit_identical and same_traj and same_actions and same_fit
     report["bit_identical"] = bool(bit_identical)

@@ -20,7 +20,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bus", choices=("can", "mavlink"), default="can")
     ap.add_argument("--steps", type=int, default=100_000)
     ap.add_argument("--fault", action="append", default=None)
-    ap.add_argument("--rss-growth-kib", type=int, default=256, help="allowed RSS growth, first to last sample")
+    ap.add_argument(
+        "--rss-growth-kib", type=int, default=256, help="allowed RSS growth, first to last sample"
+    )
     args = ap.parse_args(argv)
     from pathlib import Path
 
@@ -31,17 +33,36 @@ def main(argv: list[str] | None = None) -> int:
         print("no champion: pass PATH or put one in champions/", file=sys.stderr)
         return 2
     ctrl = controller_from_source(source)
-    r = run_sitl(ctrl, SitlOptions(bus=args.bus, steps=args.steps, episodes=10**9, faults=args.fault or DEFAULT_FAULTS))
+    r = run_sitl(
+        ctrl, SitlOptions(bus=args.bus, steps=args.steps, episodes=10**9, faults=args.fault or DEFAULT_FAULTS)
+    )
     rss = r["firmware_rss_kib"]
     growth = (rss[-1] - rss[0]) if len(rss) >= 2 else 0
-    ok = (r["error"] is None and not r["firmware_crashed"] and r["reply_timeouts"] == 0
-          and r["mismatched_steps"] == 0 and r["steps"] == args.steps and growth <= args.rss_growth_kib)
-    print(json.dumps({
-        "ok": ok, "steps": r["steps"], "episodes": len(r["episodes"]), "steps_per_s": r["steps_per_s"],
-        "rss_kib_first_last": [rss[0], rss[-1]] if rss else None, "rss_growth_kib": growth,
-        "reply_timeouts": r["reply_timeouts"], "mismatched_steps": r["mismatched_steps"],
-        "fault_counts": r["fault_counts"], "firmware_counters": r["firmware_counters"],
-    }, indent=2))
+    ok = (
+        r["error"] is None
+        and not r["firmware_crashed"]
+        and r["reply_timeouts"] == 0
+        and r["mismatched_steps"] == 0
+        and r["steps"] == args.steps
+        and growth <= args.rss_growth_kib
+    )
+    print(
+        json.dumps(
+            {
+                "ok": ok,
+                "steps": r["steps"],
+                "episodes": len(r["episodes"]),
+                "steps_per_s": r["steps_per_s"],
+                "rss_kib_first_last": [rss[0], rss[-1]] if rss else None,
+                "rss_growth_kib": growth,
+                "reply_timeouts": r["reply_timeouts"],
+                "mismatched_steps": r["mismatched_steps"],
+                "fault_counts": r["fault_counts"],
+                "firmware_counters": r["firmware_counters"],
+            },
+            indent=2,
+        )
+    )
     return 0 if ok else 1
 
 

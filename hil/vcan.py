@@ -13,9 +13,9 @@ Without a remote port, frames go to whoever sent the last one (the firmware anno
 from __future__ import annotations
 
 import select
-import time
 import socket
 import struct
+import time
 from typing import Any
 
 import can
@@ -45,7 +45,11 @@ def pack_frame(msg: can.Message) -> bytes:
         can_id |= CAN_ERR_FLAG
     data = bytes(msg.data)
     if msg.is_fd:
-        flags = CANFD_FDF | (CANFD_BRS if msg.bitrate_switch else 0) | (CANFD_ESI if msg.error_state_indicator else 0)
+        flags = (
+            CANFD_FDF
+            | (CANFD_BRS if msg.bitrate_switch else 0)
+            | (CANFD_ESI if msg.error_state_indicator else 0)
+        )
         return struct.pack(_CANFD_FMT, can_id, len(data), flags, data.ljust(64, b"\0"))
     return struct.pack(_CAN_FMT, can_id, len(data), data.ljust(8, b"\0"))
 
@@ -84,7 +88,9 @@ def unpack_frame(buf: bytes, timestamp: float = 0.0, channel: Any = None) -> can
 class UdpCanBus(can.BusABC):
     """Point-to-point virtual CAN over UDP loopback carrying SocketCAN frame bytes."""
 
-    def __init__(self, channel: Any = "0", remote_port: int | None = None, fd: bool = True, **kwargs: Any) -> None:
+    def __init__(
+        self, channel: Any = "0", remote_port: int | None = None, fd: bool = True, **kwargs: Any
+    ) -> None:
         text = str(channel)
         local, _, remote = text.partition(">")
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -105,7 +105,9 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
     goal_width = 2 * num_targets if goal_mode == "beacons" else 2
     width = n_lidar + 2 + goal_width + 1
     if names and len(names) != width:
-        raise ValueError(f"layout has {len(names)} inputs, the wire expects {width} (lidar+compass+goal+hazard)")
+        raise ValueError(
+            f"layout has {len(names)} inputs, the wire expects {width} (lidar+compass+goal+hazard)"
+        )
     if names and (names[n_lidar] != "heading_sin" or names[-1] != "hazard"):
         raise ValueError(f"layout input order differs from the contract: {names[n_lidar]!r} .. {names[-1]!r}")
     if goal_mode == "beacons" and num_targets > 24:
@@ -125,7 +127,9 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
     parts_mav: list[Part] = []
     for k in range(math.ceil(n_lidar / MAVLINK_LIDAR_SLOTS)):
         first = k * MAVLINK_LIDAR_SLOTS
-        parts_mav.append(Part(f"OBSTACLE_DISTANCE_{k}", "lidar", first, min(MAVLINK_LIDAR_SLOTS, n_lidar - first), k))
+        parts_mav.append(
+            Part(f"OBSTACLE_DISTANCE_{k}", "lidar", first, min(MAVLINK_LIDAR_SLOTS, n_lidar - first), k)
+        )
     parts_mav.append(Part("ATTITUDE", "compass", n_lidar, 2))
     if goal_mode == "beacons":
         if num_targets:

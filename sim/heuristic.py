@@ -24,7 +24,8 @@ SLOW_SPEED = 0.25  # a hit below 0.5 m/s is a collision, not a severe one
 WAIT_HORIZON_S = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5)
 SIGHT_CLEARANCE_M = 0.32
 RECOVERY_S = 2.5
-MAX_WAIT_S = 3.0  # never wait long enough to be ended as stuck (5 s)
+STAGNATION_WARNING_S = 1.0
+MAX_WAIT_S = 2.0  # never wait long enough to be ended as stuck (5 s)
 
 
 class GreedyRoomHeuristic:
@@ -122,10 +123,10 @@ class GreedyRoomHeuristic:
             chain.append(best)
         return chain
 
-    def _obstacle_ahead(self, x: float, y: float, heading: float, t_now: float) -> bool:
-        for obstacle in self.world.obstacles:
+    def _obstacle_ahead(self, x: float, y: float, heading: float, clocks: list[float]) -> bool:
+        for obstacle, clock in zip(self.world.obstacles, clocks, strict=True):
             for dt in WAIT_HORIZON_S:
-                ox, oy = obstacle.position(t_now + dt)
+                ox, oy = obstacle.position(clock + dt)
                 reach = self.speed * dt
                 rx, ry = x + reach * math.cos(heading), y + reach * math.sin(heading)
                 if max(abs(ox - rx) - obstacle.half_w, abs(oy - ry) - obstacle.half_h) < 0.45:
@@ -143,6 +144,16 @@ class GreedyRoomHeuristic:
             self._cos = np.cos(angles[self._front])
         ahead = float(np.min(ranges[self._front] * self._cos)) - 0.25
         return max(SLOW_SPEED, min(self.speed, 0.9 * (ahead - 0.15)))
+
+    def _about_to_stagnate(self, base: gym.Env, x: float, y: float) -> bool:
+        """True when, a second from now, the env would see under 0.5 m of travel in 5 s."""
+        detector = base.stagnation
+        history = detector.history
+        warning = max(1, int(round(STAGNATION_WARNING_S / base.control_dt)))
+        if detector.steps_since_goal < detector.window - warning or not history:
+            return False
+        x0, y0 = history[min(warning, len(history) - 1)]
+        return math.hypot(x - x0, y - y0) < detector.min_displacement + 0.15
 
     def _open_heading(self, base: gym.Env, bearing: float) -> float:
         """World heading of the open direction (over 1.2 m free) closest to ``bearing``."""
@@ -194,7 +205,10 @@ class GreedyRoomHeuristic:
             v = self.speed * max(0.0, math.cos(error)) ** 2
         if v > 0.0:
             v = min(v, self._safe_speed(base))
-        if v > 0.0 and now >= self._ignore_until and self._obstacle_ahead(x, y, theta, now):
+        urgent = self._about_to_stagnate(base, x, y)
+        if urgent and v == 0.0:
+            v = SLOW_SPEED  # keep moving, even on a wide turn: being ended as stuck is worse
+        if v > 0.0 and not urgent and now >= self._ignore_until and self._obstacle_ahead(x, y, theta, base.physics.obstacle_clocks):
             if self._waiting_since is None:
                 self._waiting_since = now
             if now - self._waiting_since < MAX_WAIT_S:

@@ -57,7 +57,7 @@ class FastLidar:
         ex = bx - ax
         ey = by - ay
         # drop segments wholly out of range (closest point farther than the range)
-        t = np.clip(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+        t = np.minimum(np.maximum(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
         cx = ax + t * ex
         cy = ay + t * ey
         near = np.flatnonzero(cx * cx + cy * cy < self.range_m2)

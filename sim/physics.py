@@ -1,7 +1,10 @@
 """pymunk space for a world: static walls and debris, kinematic patrolling obstacles, the rover.
 
 All static geometry is zero-radius segments, exactly the segments the fast LIDAR intersects, so
-the pymunk reference ray cast and the vectorised one see the same world.
+the pymunk reference ray cast and the vectorised one see the same world. Moving obstacles are
+kinematic boxes that follow their schedule and pause while the rover is in their way, like a
+patrol robot with a bumper: a kinematic body would otherwise shove the rover along the
+hallway, which no real cart does.
 """
 
 from __future__ import annotations
@@ -15,6 +18,12 @@ from sim.rover import DriveLimits, Rover
 from sim.worlds.world import World
 
 SUBSTEP_S = 0.025  # physics step; 2.5 cm of travel at full speed, a tenth of the body width
+OBSTACLE_STANDOFF_M = 0.05  # a patrolling box stops this far short of the rover
+
+
+def _would_touch(bb: pymunk.BB, x: float, y: float, half_w: float, half_h: float) -> bool:
+    """Does the box centred at (x, y) overlap the rover's bounding box?"""
+    return bb.left < x + half_w and bb.right > x - half_w and bb.bottom < y + half_h and bb.top > y - half_h
 
 
 class WorldPhysics:
@@ -46,6 +55,8 @@ class WorldPhysics:
             self.obstacle_bodies.append(body)
         self.rover = Rover(self.space, pose if pose is not None else world.start, limits)
         self._obstacle_pairs = list(zip(world.obstacles, self.obstacle_bodies, strict=True))
+        # each obstacle runs on its own schedule clock, which stops while it waits for the rover
+        self.obstacle_clocks = [0.0] * len(world.obstacles)
         self._boxes: np.ndarray | None = None
 
     def step(self, action: np.ndarray, duration: float) -> float:
@@ -60,11 +71,22 @@ class WorldPhysics:
         body = self.rover.body
         x0, y0 = body.position
         pairs = self._obstacle_pairs
+        clocks = self.obstacle_clocks
+        rover_shape = self.rover.shape
         for _ in range(substeps):
-            for obstacle, ob_body in pairs:
-                x, y, vx, vy = obstacle.state(self.time)
-                ob_body.position = (x, y)
+            if pairs:
+                rover_bb = rover_shape.bb
+            for k, (obstacle, ob_body) in enumerate(pairs):
+                x, y, vx, vy = obstacle.state(clocks[k] + h)
+                if _would_touch(rover_bb, x, y, obstacle.half_w + OBSTACLE_STANDOFF_M,
+                                obstacle.half_h + OBSTACLE_STANDOFF_M):
+                    # a patrol robot with a bumper: it waits while the rover is in its way
+                    ob_body.velocity = (0.0, 0.0)
+                    continue
+                px, py, _, _ = obstacle.state(clocks[k])
+                ob_body.position = (px, py)
                 ob_body.velocity = (vx, vy)
+                clocks[k] += h
             self.space.step(h)
             self.time += h
         x1, y1 = body.position

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sim.rover import ROVER_LENGTH_M, ROVER_WIDTH_M
 from sim.worlds.world import Rect, World
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 PIXELS_PER_M = 10
 
@@ -101,3 +105,36 @@ def render_world(world: World, pose: tuple[float, float, float] | None = None,
         canvas.oriented_box(x, y, theta, ROVER_LENGTH_M, ROVER_WIDTH_M, COLOURS["rover"])
         canvas.line(x, y, x + 0.5 * math.cos(theta), y + 0.5 * math.sin(theta), COLOURS["wall"])
     return canvas.img
+
+
+def draw_world(ax: Axes, world: World, trajectory: np.ndarray | None = None,
+               visited: Sequence[bool] | None = None) -> None:
+    """Draw a world (and optionally an (N, >=2) trajectory) on a matplotlib Axes, metres as units.
+
+    For evaluation plots; matplotlib is imported by the caller's choice of Axes, not here.
+    """
+    from matplotlib.patches import Rectangle
+
+    def box(rect: Rect, colour: tuple[int, int, int], **kwargs: object) -> None:
+        ax.add_patch(Rectangle((rect.x0, rect.y0), rect.x1 - rect.x0, rect.y1 - rect.y0,
+                               facecolor=np.array(colour) / 255.0, edgecolor="none", **kwargs))
+
+    box(world.start_zone, COLOURS["start"])
+    for i, zone in enumerate(world.targets):
+        done = visited is not None and bool(visited[i])
+        box(zone, COLOURS["visited" if done else "target"])
+    for zone in world.hazards:
+        box(zone, COLOURS["fire"])
+    for rect in world.debris:
+        box(rect, COLOURS["debris"])
+    for ax_, ay_, bx_, by_ in world.walls:
+        ax.plot([ax_, bx_], [ay_, by_], color="black", linewidth=1.5)
+    for obstacle in world.obstacles:
+        (x0, y0), (x1, y1) = obstacle.a, obstacle.b
+        ax.plot([x0, x1], [y0, y1], color=np.array(COLOURS["obstacle"]) / 255.0, linestyle=":", linewidth=1)
+    if trajectory is not None and len(trajectory):
+        traj = np.asarray(trajectory)
+        ax.plot(traj[:, 0], traj[:, 1], color=np.array(COLOURS["rover"]) / 255.0, linewidth=1)
+    ax.set_xlim(0.0, world.width)
+    ax.set_ylim(0.0, world.height)
+    ax.set_aspect("equal")

@@ -31,15 +31,12 @@ import itertools
 import json
 import logging
 import pickle
-import random
 import sys
 import threading
 import uuid
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict
 from typing import Any
-
-import numpy as np
 
 from toolkit.errors import ToolkitError
 from toolkit.evaluators import EnvSpec, GenomeEvaluator, evaluate_genome
@@ -113,114 +110,159 @@ def worker_versions() -> dict[str, str]:
 # ---- client side ---------------------------------------------------------------------------------
 
 
-class _DaskClient:
-    """A `distributed.Client` on a scheduler address, or on a LocalCluster we own (and close)."""
+class _DaskSession:
+    """A `distributed.Client` (on a scheduler address, or on a LocalCluster it owns). Lives in the
+    bridge process only; see `_DaskClient` for why."""
 
     def __init__(
-        self,
-        address: str | None = None,
-        n_workers: int | None = None,
-        client: Any = None,
-        check_versions: bool = True,
-        timeout: str = "30s",
+        self, address: str | None, n_workers: int | None, check_versions: bool, timeout: str
     ) -> None:
-        if sum(x is not None for x in (address, n_workers, client)) != 1:
-            raise ValueError("give exactly one of address, n_workers, client")
-        if n_workers is not None and n_workers < 1:
-            raise ToolkitError(f"--dask-local needs at least 1 worker, got {n_workers}")
-        self.address = address
-        self.n_workers = n_workers
-        self.check_versions = check_versions
-        self.timeout = timeout
-        self._client = client
-        self._own_client = client is None
-        self._cluster: Any = None
-
-    @property
-    def client(self) -> Any:
-        if self._client is None:
-            self._client = self._connect()
-        return self._client
-
-    def _connect(self) -> Any:
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - depends on the install
             raise ToolkitError('Dask is not installed: pip install "dask[distributed]==2026.8.0"') from exc
-        if self.n_workers is not None:
+        self.cluster: Any = None
+        if n_workers is not None:
             # processes=True: pymunk and the GIL; one thread each: episodes seed the global RNGs.
-            self._cluster = LocalCluster(
-                n_workers=self.n_workers,
+            self.cluster = LocalCluster(
+                n_workers=n_workers,
                 processes=True,
                 threads_per_worker=1,
                 dashboard_address=None,
                 silence_logs=logging.WARNING,
             )
-            client = Client(self._cluster)
+            self.client = Client(self.cluster)
         else:
             try:
-                client = Client(self.address, timeout=self.timeout)
+                self.client = Client(address, timeout=timeout)
             except OSError as exc:
-                raise ToolkitError(f"--dask {self.address}: cannot reach the scheduler ({exc})") from None
-        if self.check_versions:
-            self._check(client)
-        return client
+                raise ToolkitError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+        if check_versions:
+            _check_versions(self.client)
 
-    def _check(self, client: Any) -> None:
-        mine = worker_versions()
-        theirs = client.run(worker_versions)
-        bad = {w: v for w, v in theirs.items() if v != mine}
-        if bad:
-            w, v = next(iter(bad.items()))
-            diff = ", ".join(f"{k} {v.get(k)} (here {mine[k]})" for k in mine if v.get(k) != mine[k])
-            client.close()
-            raise ToolkitError(
-                f"Dask worker {w} differs from this process: {diff}; results would not be identical"
-            )
-
-    def map_ordered(self, func: Callable[..., Any], items: Sequence[Any], **kwargs: Any) -> list[Any]:
-        """[func(item, **kwargs) for item in items] on the cluster, results in the order of `items`."""
-        if not items:
-            return []
-        # Dask draws from the *global* `random` in this process (message compression sampling, comm
-        # back-off jitter, gather's worker choice; the LocalCluster scheduler runs here too), and
-        # that is neat-python's evolutionary stream. Restore it afterwards, exactly as the
-        # in-process serial path does: evaluation must leave no trace on evolution.
-        py_state, np_state = random.getstate(), np.random.get_state()
-        try:
-            return self._map(func, items, kwargs)
-        finally:
-            random.setstate(py_state)
-            np.random.set_state(np_state)
-
-    def _map(self, func: Callable[..., Any], items: Sequence[Any], kwargs: dict[str, Any]) -> list[Any]:
-        client = self.client
+    def map_ordered(self, func: Callable[..., Any], items: list[Any], kwargs: dict[str, Any]) -> list[Any]:
         batch = uuid.uuid4().hex
-        # Explicit unique keys: genomes are not hashed for deduplication (pure=False semantics), and
-        # two equal-looking genomes are still two tasks.
+        # Explicit unique keys and pure=False: genomes are not hashed for deduplication, and two
+        # equal-looking genomes are still two tasks.
         keys = [f"{getattr(func, '__name__', 'task')}-{batch}-{i}" for i in range(len(items))]
-        futures = client.map(func, list(items), key=keys, pure=False, **kwargs)
+        futures = self.client.map(func, items, key=keys, pure=False, **kwargs)
         try:
-            return client.gather(futures)
+            return self.client.gather(futures)  # in the order of `futures`, i.e. of `items`
         finally:
             for f in futures:
                 f.release()
 
     def close(self) -> None:
-        if self._client is not None and self._own_client:
-            self._client.close()
-        self._client = None
-        if self._cluster is not None:
-            self._cluster.close()
-            self._cluster = None
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _check_versions(client: Any) -> None:
+    mine = worker_versions()
+    theirs = client.run(worker_versions)
+    bad = {w: v for w, v in theirs.items() if v != mine}
+    if bad:
+        w, v = next(iter(bad.items()))
+        diff = ", ".join(f"{k} {v.get(k)} (here {mine[k]})" for k in mine if v.get(k) != mine[k])
+        client.close()
+        raise ToolkitError(
+            f"Dask worker {w} differs from this process: {diff}; results would not be identical"
+        )
+
+
+# ---- bridge process: holds the Dask client so that this process never imports distributed -------
+_BRIDGE: dict[str, Any] = {}
+
+
+def _bridge_call(op: str, spec: tuple[Any, ...], payload: Any = None) -> Any:
+    """Runs in the bridge process: connect on first use, then `map` / `address` / `close`."""
+    session = _BRIDGE.get("session")
+    if op == "close":
+        if session is not None:
+            session.close()
+            _BRIDGE.clear()
+        return None
+    if session is None:
+        session = _BRIDGE["session"] = _DaskSession(*spec)
+    if op == "address":
+        return session.client.scheduler.address
+    if op == "map":
+        func, items, kwargs = payload
+        return session.map_ordered(func, items, kwargs)
+    raise ValueError(op)
+
+
+class _DaskClient:
+    """Dask from this process's point of view: a separate *bridge* process owns the Dask client
+    (and, for `--dask-local`, the LocalCluster and its scheduler).
+
+    Why a bridge: Dask draws from the *global* `random` in whatever process runs its client and
+    scheduler (gather's worker choice, `dask.sizeof` sampling of large objects, message
+    compression sampling, connection back-off), from its IO-loop thread, at moments of its own
+    choosing -- and the global `random` is neat-python's evolutionary stream. Saving/restoring
+    the state around each generation is not enough (measured: the IO-loop thread still draws
+    after `gather` returns, and runs diverged). With the client in another process, nothing
+    Dask does can touch this process's RNG, so a seeded run is exactly the serial run.
+    """
+
+    def __init__(
+        self,
+        address: str | None = None,
+        n_workers: int | None = None,
+        check_versions: bool = True,
+        timeout: str = "30s",
+    ) -> None:
+        if (address is None) == (n_workers is None):
+            raise ValueError("give exactly one of address, n_workers")
+        if n_workers is not None and n_workers < 1:
+            raise ToolkitError(f"--dask-local needs at least 1 worker, got {n_workers}")
+        self.address = address
+        self.n_workers = n_workers
+        self.spec = (address, n_workers, check_versions, timeout)
+        self._executor: Any = None
+
+    def _call(self, op: str, payload: Any = None) -> Any:
+        if self._executor is None:
+            import concurrent.futures
+            import multiprocessing
+
+            # spawn: a clean interpreter (no forked locks or threads of ours); not daemonic, so a
+            # LocalCluster may start its worker processes from it.
+            self._executor = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn")
+            )
+        return self._executor.submit(_bridge_call, op, self.spec, payload).result()
+
+    def connect(self) -> None:
+        """Connect now (start the LocalCluster) instead of at the first evaluation."""
+        self._call("address")
+
+    def scheduler_address(self) -> str:
+        """The scheduler's address (for a LocalCluster: where other clients can connect)."""
+        return str(self._call("address"))
+
+    def map_ordered(self, func: Callable[..., Any], items: Sequence[Any], **kwargs: Any) -> list[Any]:
+        """[func(item, **kwargs) for item in items] on the cluster, results in the order of `items`."""
+        if not items:
+            return []
+        return list(self._call("map", (func, list(items), kwargs)))
+
+    def close(self) -> None:
+        if self._executor is not None:
+            try:
+                self._call("close")
+            finally:
+                self._executor.shutdown(wait=True)
+                self._executor = None
 
 
 class DaskGenomeEvaluator(GenomeEvaluator):
     """`toolkit.evaluators.GenomeEvaluator` whose work runs on a Dask cluster instead of a Pool.
 
     Same constructor arguments as `GenomeEvaluator` (minus `workers`) plus where the cluster is:
-    `address` (a running scheduler), `n_workers` (a LocalCluster of that many processes, created on
-    first use and closed by `close()`), or an existing `client`. Same `evaluate`, `__call__`,
+    `address` (a running scheduler) or `n_workers` (a LocalCluster of that many processes, created
+    on first use and closed by `close()`). Same `evaluate`, `__call__`, `start`,
     `map_env`, `generation`, `last_steps`, `last_seeds`, context manager.
     """
 
@@ -231,22 +273,17 @@ class DaskGenomeEvaluator(GenomeEvaluator):
         seeds_for: Callable[[int], list[int]],
         address: str | None = None,
         n_workers: int | None = None,
-        client: Any = None,
         check_versions: bool = True,
         timeout: str = "30s",
     ) -> None:
         super().__init__(config_text, spec, seeds_for, workers=1)
         self.dask = _DaskClient(
-            address=address,
-            n_workers=n_workers,
-            client=client,
-            check_versions=check_versions,
-            timeout=timeout,
+            address=address, n_workers=n_workers, check_versions=check_versions, timeout=timeout
         )
         self.workers = n_workers or 0  # informational: the cluster decides how many really work
 
     def _ensure(self) -> None:
-        self.dask.client  # noqa: B018  (connects, or starts the LocalCluster, on first use)
+        self.dask.connect()  # `start()` (inherited) calls this: connect before the progress bar exists
 
     def evaluate(self, genomes: Sequence[Any], seeds: Sequence[int]) -> list[tuple[float, int]]:
         """(fitness, steps) for each genome, in order."""
@@ -282,13 +319,10 @@ class DaskParallelEvaluator:
         eval_function: Callable[[Any, Any], float],
         address: str | None = None,
         n_workers: int | None = None,
-        client: Any = None,
         check_versions: bool = False,
     ) -> None:
         self.eval_function = eval_function
-        self.dask = _DaskClient(
-            address=address, n_workers=n_workers, client=client, check_versions=check_versions
-        )
+        self.dask = _DaskClient(address=address, n_workers=n_workers, check_versions=check_versions)
 
     def __enter__(self) -> DaskParallelEvaluator:
         return self

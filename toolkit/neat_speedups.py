@@ -465,20 +465,19 @@ class _ConnArrays:
         self.codes = np.fromiter(map(intern.setdefault, connections, counter), np.int64, n)
         values = connections.values()
         self.weights = np.fromiter(map(_get_weight, values), np.float64, n)
-        self.enabled = np.fromiter(map(_get_enabled, values), np.bool_, n)
+        self.enabled = np.fromiter(map(_get_enabled, values), np.float64, n)
         self.perm = np.argsort(self.codes, kind="stable")
         self.sorted_codes = self.codes[self.perm]
 
 
 def _conn_arrays_ok(connections: dict[Any, Any]) -> bool:
-    """Vectorised distance is exact only for neat's own gene distance on float weights / bool flags."""
-    values = connections.values()
-    classes = set(map(type, values))
-    if not all(_fast_conn_class(c) for c in classes):
-        return False
-    return set(map(type, map(_get_weight, values))) <= {float} and set(
-        map(type, map(_get_enabled, values))
-    ) <= {bool}
+    """Vectorised distance is exact only for neat's own connection-gene class and its distance.
+
+    Values need no per-gene type check: weights and flags are converted to float64, which is exact
+    for bool/int/float (what neat stores: floats and bools), so ``abs(w1 - w2)`` and
+    ``e1 != e2`` on the arrays give what Python gives on the objects.
+    """
+    return all(_fast_conn_class(c) for c in set(map(type, connections.values())))
 
 
 def _connection_term(a: _ConnArrays, b: _ConnArrays, weight_coeff: float) -> tuple[float, int]:

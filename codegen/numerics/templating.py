@@ -28,6 +28,6 @@ def environment() -> jinja2.Environment:
     )
 
 
-def render(name: str, **context: object) -> str:
-    """Render template ``name`` (path relative to ``firmware_templates/``)."""
-    return environment().get_template(name).render(**context)
+def render(template: str, **context: object) -> str:
+    """Render ``template`` (path relative to ``firmware_templates/``)."""
+    return environment().get_template(template).render(**context)

@@ -103,9 +103,10 @@ static void heartbeat_msgs(fw_t *fw)
     mavlink_msg_heartbeat_pack_chan(FW_SYSID, FW_COMPID, FW_CHAN, &m, MAV_TYPE_GROUND_ROVER, MAV_AUTOPILOT_GENERIC,
                                     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_GUIDED_ENABLED, mode, status);
     put(&m);
-    mavlink_msg_sys_status_pack_chan(FW_SYSID, FW_COMPID, FW_CHAN, &m, 0, 0, 0, 0, 0, -1, -1,
+    /* voltage/current/remaining unknown; errors_comm = malformed frames */
+    mavlink_msg_sys_status_pack_chan(FW_SYSID, FW_COMPID, FW_CHAN, &m, 0, 0, 0, 0, UINT16_MAX, -1, -1, 0,
                                      (uint16_t)(fw->core.malformed > 65535u ? 65535u : fw->core.malformed),
-                                     0, 0, 0, 0, 0, 0, 0, 0);
+                                     0, 0, 0, 0, 0, 0, 0);
     put(&m);
 }
 

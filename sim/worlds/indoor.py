@@ -140,7 +140,11 @@ def _sample(rng: np.random.Generator, seed: int) -> tuple[World, _Passages, bool
 
 
 def _patrol(world: World, rng: np.random.Generator, lane_top: bool) -> MovingObstacle:
-    """A box patrolling the longest debris-free stretch of hallway east of the start area."""
+    """A box patrolling the longest debris-free stretch of hallway east of the start area.
+
+    Its turning points stay clear of debris and of the east end, so it never pins the rover
+    against a dead end.
+    """
     hall = world.hallway
     cuts = sorted((d.x0, d.x1) for d in world.debris if d.y0 <= hall.y0 + 1e-9 and d.y1 >= hall.y1 - 1e-9)
     lo = START_ZONE_LENGTH_M + 4.0
@@ -150,7 +154,7 @@ def _patrol(world: World, rng: np.random.Generator, lane_top: bool) -> MovingObs
         if c0 > cursor:
             stretches.append((cursor, c0))
         cursor = max(cursor, c1)
-    stretches.append((cursor, WIDTH_M))
+    stretches.append((cursor, WIDTH_M - 2.5))  # never trap the rover in the hallway's dead end
     a, b = max(stretches, key=lambda s: s[1] - s[0])
     a, b = a + 0.6, b - 0.6
     y = hall.y1 - 0.1 - OBSTACLE_HALF_M if lane_top else hall.y0 + 0.1 + OBSTACLE_HALF_M

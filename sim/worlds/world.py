@@ -49,8 +49,9 @@ class Rect:
 class MovingObstacle:
     """A box patrolling back and forth between ``a`` and ``b`` at constant speed.
 
-    The position is a triangle wave in time, so any process (physics, planner, plot) can ask
-    where the obstacle is at time t without simulating it.
+    The position is a triangle wave of the obstacle's schedule clock, so any process (physics,
+    planner, plot) can ask where it is at clock value t without simulating it. The physics
+    stops the clock while the rover stands in the box's way (see ``sim.physics``).
     """
 
     half_w: float

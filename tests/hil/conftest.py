@@ -17,14 +17,20 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _bred_champion(path: Path, feed_forward: bool = True, seed: int = 8) -> Path:
+def _bred_champion(
+    path: Path,
+    feed_forward: bool = True,
+    seed: int = 8,
+    lidar_sectors: int | None = 16,
+    goal_mode: str = "beacons",
+) -> Path:
     import neat
 
     from sim.layout import make_layout
     from toolkit.bundle import ChampionBundle
     from toolkit.neat_config import config_from_text, render_config
 
-    layout = make_layout("indoor").to_dict()
+    layout = make_layout("indoor", lidar_sectors=lidar_sectors, goal_mode=goal_mode).to_dict()
     text = render_config("indoor", num_inputs=len(layout["inputs"]), pop_size=4)
     if not feed_forward:
         text = re.sub(r"(?m)^feed_forward\s*=.*$", "feed_forward = False", text)
@@ -50,7 +56,25 @@ def champion_path(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def recurrent_champion_path(tmp_path_factory) -> Path:
-    return _bred_champion(tmp_path_factory.mktemp("champion_rnn") / "champion.pkl", feed_forward=False, seed=3)
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_rnn") / "champion.pkl", feed_forward=False, seed=3
+    )
+
+
+@pytest.fixture(scope="session")
+def full_lidar_champion_path(tmp_path_factory) -> Path:
+    """A champion over all 720 lidar rays: many LIDAR frames / OBSTACLE_DISTANCE messages per step."""
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_720") / "champion.pkl", seed=2, lidar_sectors=None
+    )
+
+
+@pytest.fixture(scope="session")
+def vector_champion_path(tmp_path_factory) -> Path:
+    """A champion of the goal-vector layout (GOAL_VECTOR frame, NAMED_VALUE_FLOAT GOAL_DX/DY)."""
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_vec") / "champion.pkl", seed=8, goal_mode="vector"
+    )
 
 
 @pytest.fixture(scope="session")

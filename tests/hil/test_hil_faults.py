@@ -12,8 +12,18 @@ DEADLINE = 200
 
 
 def run(controller, build_root, bus: str, *faults: str, steps: int = 100) -> dict:
-    r = run_sitl(controller, SitlOptions(bus=bus, steps=steps, seed=1, faults=list(faults), build_root=build_root,
-                                         deadline_ms=DEADLINE, reply_timeout_s=2.0))
+    r = run_sitl(
+        controller,
+        SitlOptions(
+            bus=bus,
+            steps=steps,
+            seed=1,
+            faults=list(faults),
+            build_root=build_root,
+            deadline_ms=DEADLINE,
+            reply_timeout_s=2.0,
+        ),
+    )
     assert r["error"] is None, r["error"]
     assert not r["firmware_crashed"], r["firmware_crash_status"]
     assert r["reply_timeouts"] == 0  # lockstep never stalled waiting for an answer that was due
@@ -72,8 +82,15 @@ def test_kill_and_restart_firmware(controller, build_root, bus):
 
 
 def test_all_faults_together_end_with_a_report(controller, build_root):
-    r = run(controller, build_root, "can", "drop:0.05,dup:0.05,corrupt:0.05", "stop@40-55", "kill@70-75",
-            steps=100)
+    r = run(
+        controller,
+        build_root,
+        "can",
+        "drop:0.05,dup:0.05,corrupt:0.05",
+        "stop@40-55",
+        "kill@70-75",
+        steps=100,
+    )
     assert r["steps"] > 0 and "failsafe_events" in r
 
 

@@ -35,7 +35,9 @@ def test_ground_station_sees_a_ground_rover(controller, build_root, wl):
     fw = build_firmware(controller.sources, wl, "mavlink", build_root=build_root)
     gcs_port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
-    proc = FirmwareProcess(fw.exe, ["--local-port", "0", "--gcs-port", str(gcs_port), "--heartbeat-ms", "100"])
+    proc = FirmwareProcess(
+        fw.exe, ["--local-port", "0", "--gcs-port", str(gcs_port), "--heartbeat-ms", "100"]
+    )
     try:
         proc.start()
         hb = gcs.wait_heartbeat(timeout=10)
@@ -77,7 +79,9 @@ def test_realtime_wall_clock_watchdog_stops_the_rover(controller, build_root, wl
     fw = build_firmware(controller.sources, wl, "can", build_root=build_root)
     w = CanWire(wl)
     bus = UdpCanBus("0")
-    proc = FirmwareProcess(fw.exe, ["--local-port", "0", "--remote-port", str(bus.port), "--wall-deadline-ms", "200"])
+    proc = FirmwareProcess(
+        fw.exe, ["--local-port", "0", "--remote-port", str(bus.port), "--wall-deadline-ms", "200"]
+    )
     try:
         bus.set_peer(proc.start())
         for i, d in (*w.encode_sensors([0.5] * wl.width, 1), w.encode_sync(1, 0)):

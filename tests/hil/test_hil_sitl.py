@@ -36,6 +36,16 @@ def test_sitl_matches_in_process_bit_for_bit(controller, build_root, bus):
     assert_identical(r)
     assert r["modes"]["FRESH"] == r["steps"]
     assert r["frames_dropped"] == 0 and r["failsafe_events"] == []
+    json.dumps(r)  # the report is plain JSON
+
+
+def test_back_to_back_episodes_are_seen_as_simulator_restarts(controller, build_root):
+    """Frame counter back to 1 on one firmware process = the simulator restarted: reset, go on."""
+    r = run_sitl(controller, opts(build_root, steps=700, episodes=3))
+    json.dumps(r)
+    assert r["error"] is None and r["first_mismatch"] is None and r["reply_timeouts"] == 0
+    assert len(r["episodes"]) == 3 and sum(e["steps"] for e in r["episodes"]) == r["steps"]
+    assert r["firmware_counters"]["restarts"] == 2 and r["firmware_starts"] == 1
 
 
 def test_can_fd_frames(controller, build_root):
@@ -50,6 +60,63 @@ def test_recurrent_champion_over_both_buses(recurrent_champion_path, build_root)
         assert_identical(run_sitl(ctrl, opts(build_root, bus=bus, steps=80)))
 
 
+@pytest.mark.parametrize("bus,fd", [("can", True), ("mavlink", False)])
+def test_full_720_ray_layout(full_lidar_champion_path, build_root, bus, fd):
+    ctrl = controller_from_source(full_lidar_champion_path)
+    r = run_sitl(ctrl, opts(build_root, bus=bus, fd=fd, steps=25))
+    assert_identical(r)
+    assert r["layout"]["n_lidar"] == 720
+    assert r["layout"]["mavlink_parts"] == 10 + 3 and r["layout"]["can_parts"] == (24 if fd else 240) + 3
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_goal_vector_layout(vector_champion_path, build_root, bus):
+    ctrl = controller_from_source(vector_champion_path)
+    assert ctrl.layout["goal_mode"] == "vector"
+    assert_identical(run_sitl(ctrl, opts(build_root, bus=bus, steps=40)))
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+def test_firmware_builds_pedantic_clean(controller, tmp_path, cc):
+    import shutil
+
+    from hil import wire
+    from hil.build import build_firmware
+
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} not installed")
+    for bus in ("can", "mavlink"):
+        fw = build_firmware(
+            controller.sources,
+            wire.wire_layout(controller.layout),
+            bus,
+            cc=cc,
+            extra_cflags=("-Wpedantic",),
+            build_root=tmp_path,
+        )
+        assert fw.exe.exists()
+
+
+def test_realtime_mode_paces_at_wall_clock(controller, build_root):
+    r = run_sitl(controller, opts(build_root, steps=15, realtime=True, compare_inprocess=False))
+    assert r["error"] is None and not r["firmware_crashed"] and r["steps"] == 15
+    assert r["wall_s"] >= 1.4  # 15 steps of 100 ms simulated time
+
+
+def test_mavlink_tlog_reads_back_with_pymavlink(controller, build_root, tmp_path):
+    from pymavlink import mavutil
+
+    tlog = tmp_path / "run.tlog"
+    r = run_sitl(controller, opts(build_root, bus="mavlink", steps=25, log=str(tlog)))
+    assert_identical(r)
+    log = mavutil.mavlink_connection(str(tlog))
+    types: dict[str, int] = {}
+    while (m := log.recv_match()) is not None:
+        types[m.get_type()] = types.get(m.get_type(), 0) + 1
+    assert types["SET_POSITION_TARGET_LOCAL_NED"] == 25 and types["OBSTACLE_DISTANCE"] == 25
+    assert types["HEARTBEAT"] >= 2  # both directions
+
+
 def test_mavlink_signing_with_fixed_key(controller, build_root):
     r = run_sitl(controller, opts(build_root, bus="mavlink", sign=True, steps=60))
     assert_identical(r)
@@ -59,13 +126,36 @@ def test_mavlink_signing_with_fixed_key(controller, build_root):
 def test_cli_writes_report_and_a_candump_log_the_dbc_decodes(champion_path, tmp_path):
     report, log = tmp_path / "report.json", tmp_path / "bus.log"
     proc = subprocess.run(
-        [sys.executable, "-m", "toolkit.cli", "sitl", str(champion_path), "--bus", "can", "--steps", "40",
-         "--report", str(report), "--log", str(log)],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "toolkit.cli",
+            "sitl",
+            str(champion_path),
+            "--bus",
+            "can",
+            "--steps",
+            "40",
+            "--report",
+            str(report),
+            "--log",
+            str(log),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     r = json.loads(report.read_text())
-    for key in ("bit_identical", "steps", "frames_sent", "frames_dropped", "failsafe_events", "fitness", "success"):
+    for key in (
+        "bit_identical",
+        "steps",
+        "frames_sent",
+        "frames_dropped",
+        "failsafe_events",
+        "fitness",
+        "success",
+    ):
         assert key in r
     assert r["bit_identical"] and r["steps"] == 40
     frames = list(can.LogReader(str(log)))
@@ -82,7 +172,9 @@ def test_cli_writes_report_and_a_candump_log_the_dbc_decodes(champion_path, tmp_
 def test_cli_rejects_a_bad_fault_spec(champion_path):
     proc = subprocess.run(
         [sys.executable, "-m", "toolkit.cli", "sitl", str(champion_path), "--fault", "explode:1"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 2 and "unknown fault" in proc.stderr
 
@@ -97,6 +189,8 @@ def _has_socketcan(channel: str) -> bool:
         return False
 
 
-@pytest.mark.skipif(not _has_socketcan("vcan0"), reason="no SocketCAN vcan0 on this machine (no kernel modules)")
+@pytest.mark.skipif(
+    not _has_socketcan("vcan0"), reason="no SocketCAN vcan0 on this machine (no kernel modules)"
+)
 def test_socketcan_vcan0(controller, build_root):
     assert_identical(run_sitl(controller, opts(build_root, channel="vcan0", steps=60)))

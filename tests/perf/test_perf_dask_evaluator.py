@@ -3,22 +3,30 @@ champion, for a pure synthetic fitness and for a tiny real evolution in the simu
 
 from __future__ import annotations
 
+import os
 import pickle
 from typing import Any
 
 import neat
 import pytest
-from conftest import config_text, load_config
-from perf_synthetic import reset_observation_sum, synthetic_fitness, synthetic_fitness_of
+from perf_synthetic import (
+    config_text,
+    load_config,
+    reset_observation_sum,
+    synthetic_fitness,
+    synthetic_fitness_of,
+    worker_pid,
+)
 
 from toolkit.errors import ToolkitError
 
 distributed = pytest.importorskip("distributed")
+pytestmark = pytest.mark.slow  # one LocalCluster start-up (~5 s on 2 cores)
 
 from toolkit.dask_evaluator import (  # noqa: E402
     DaskGenomeEvaluator,
     DaskParallelEvaluator,
-    _DaskClient,
+    _check_versions,
     make_evaluator,
     worker_versions,
 )
@@ -48,7 +56,7 @@ def dask_evaluator(real_setup: tuple[str, EnvSpec]) -> Any:
     assert isinstance(ev, DaskGenomeEvaluator)
     with ev:
         yield ev
-    assert ev.dask._cluster is None and ev.dask._client is None
+    assert ev.dask._executor is None  # bridge process (and its LocalCluster) gone
 
 
 def _run(text: str, fitness: Any, generations: int, seed: int) -> tuple[list[bytes], Any]:
@@ -71,21 +79,17 @@ def _run(text: str, fitness: Any, generations: int, seed: int) -> tuple[list[byt
 def test_synthetic_population_identical_on_dask(dask_evaluator: Any) -> None:
     text = config_text(num_inputs=12, pop=24, threshold=2.0)
     serial_states, serial_best = _run(text, synthetic_fitness, 4, seed=8)
-    par = DaskParallelEvaluator(synthetic_fitness_of, client=dask_evaluator.dask.client)
-    dask_states, dask_best = _run(text, par.evaluate, 4, seed=8)
-    par.close()  # a borrowed client stays open
-    assert dask_evaluator.dask.client.status == "running"
+    # A second client (its own bridge process) on the module's LocalCluster, as `--dask ADDRESS` does.
+    with DaskParallelEvaluator(synthetic_fitness_of, address=dask_evaluator.dask.scheduler_address()) as par:
+        dask_states, dask_best = _run(text, par.evaluate, 4, seed=8)
     assert dask_states == serial_states
     assert pickle.dumps(dask_best) == pickle.dumps(serial_best)
     assert len(set(serial_states)) == len(serial_states)  # generations really differ
 
 
-def test_work_is_spread_over_the_workers(dask_evaluator: Any) -> None:
-    client = dask_evaluator.dask.client
-    assert len(client.scheduler_info()["workers"]) == 2
-    assert set(client.run(worker_versions).values()) == {tuple(worker_versions().items())} or all(
-        v == worker_versions() for v in client.run(worker_versions).values()
-    )
+def test_work_runs_in_worker_processes(dask_evaluator: Any) -> None:
+    pids = dask_evaluator.map_env(worker_pid, [(i,) for i in range(6)])
+    assert len(pids) == 6 and os.getpid() not in pids
 
 
 class _GenerationSetter(neat.reporting.BaseReporter):
@@ -139,7 +143,7 @@ def test_make_evaluator_choices(real_setup: tuple[str, EnvSpec]) -> None:
     plain = make_evaluator(text, spec, _seeds_for, workers=2)
     assert type(plain) is GenomeEvaluator and plain.workers == 2
     remote = make_evaluator(text, spec, _seeds_for, dask_address="tcp://127.0.0.1:1")
-    assert isinstance(remote, DaskGenomeEvaluator) and remote.dask._client is None  # lazy: no connect yet
+    assert isinstance(remote, DaskGenomeEvaluator) and remote.dask._executor is None  # lazy: no connect yet
     with pytest.raises(ToolkitError, match="mutually exclusive"):
         make_evaluator(text, spec, _seeds_for, dask_address="tcp://x:1", dask_local=2)
     with pytest.raises(ToolkitError, match="at least 1 worker"):
@@ -168,5 +172,21 @@ def test_version_mismatch_is_refused() -> None:
 
     fake = FakeClient()
     with pytest.raises(ToolkitError, match=r"tcp://w2 differs.*pymunk 0.0.1"):
-        _DaskClient(address="tcp://x:1")._check(fake)
+        _check_versions(fake)
     assert fake.closed
+
+
+def test_toolkit_evolve_dask_gives_the_serial_champion(dask_evaluator: Any, tmp_path: Any) -> None:
+    """End to end through `toolkit.evolve.run_evolution`, wired the way `toolkit evolve --dask` wires it."""
+    import functools
+
+    from toolkit.evolve import EvolveOptions, run_evolution
+
+    tiny = dict(generations=2, pop=6, episodes=1, max_time_s=4.0, seed=3, progress=False)
+    serial = run_evolution(EvolveOptions(out=tmp_path / "serial", workers=1, **tiny))
+    factory = functools.partial(make_evaluator, dask_address=dask_evaluator.dask.scheduler_address())
+    dask = run_evolution(EvolveOptions(out=tmp_path / "dask", workers=1, **tiny), make_evaluator=factory)
+    assert pickle.dumps(dask.champion.genome) == pickle.dumps(serial.champion.genome)
+    assert dask.champion.fitness == serial.champion.fitness
+    assert [r["best_fitness"] for r in dask.rows] == [r["best_fitness"] for r in serial.rows]
+    assert [r["env_steps"] for r in dask.rows] == [r["env_steps"] for r in serial.rows]

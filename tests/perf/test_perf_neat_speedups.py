@@ -13,9 +13,9 @@ from typing import Any
 import neat
 import numpy as np
 import pytest
-from conftest import config_text, load_config, synthetic_fitness
 from neat.genes import DefaultConnectionGene
 from neat.genome import DefaultGenome
+from perf_synthetic import config_text, load_config, synthetic_fitness
 
 from toolkit import neat_speedups as ns
 
@@ -322,3 +322,17 @@ def test_sparse_initial_connection_rejects_nonsense() -> None:
         ns.sparse_initial_connection("fs_neat", 0.5)
     with pytest.raises(ValueError):
         ns.sparse_initial_connection("dense")
+
+
+def test_distance_exact_for_int_weights_and_flags(varied: tuple[list[Any], neat.Config]) -> None:
+    """No per-gene type checks: int weights and 0/1/2 flags must still give neat's exact answer."""
+    genomes, config = varied
+    gc = config.genome_config
+    a, b = copy.deepcopy(genomes[2]), copy.deepcopy(genomes[3])
+    for n, c in enumerate(a.connections.values()):
+        c.weight = int(round(c.weight * 3))
+        c.enabled = (0, 1, 2, True, False)[n % 5]
+    for c in b.connections.values():
+        c.enabled = int(c.enabled)
+    for x, y in ((a, b), (b, a), (a, a)):
+        assert bits(ns.fast_distance(x, y, gc)) == bits(ns._ORIG_GENOME_DISTANCE(x, y, gc))

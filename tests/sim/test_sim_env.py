@@ -148,3 +148,37 @@ def test_layout_target_count_must_match_world():
     env = RoverIndoorEnv(layout=make_layout(num_targets=3))
     with pytest.raises(ValueError):
         env.reset(seed=0)
+
+
+def test_fifty_hertz_control_and_reverse():
+    world = box_world(20.0, 10.0, targets=[Rect(15, 8, 16, 9)], start=(5.0, 5.0, 0.0))
+    layout = make_layout(lidar_sectors=4, num_targets=1)
+    env = RoverIndoorEnv(layout=layout, world_factory=lambda seed: world, control_dt=0.02,
+                         allow_reverse=True)
+    env.reset(seed=0)
+    for _ in range(50):
+        *_, info = env.step(np.array([1.0, 0.0]))
+    assert info["sim_time"] == pytest.approx(1.0) and info["pose"][0] == pytest.approx(6.0, abs=1e-9)
+    for _ in range(25):
+        *_, info = env.step(np.array([-1.0, 0.0]))
+    assert info["pose"][0] == pytest.approx(5.5, abs=1e-9)
+    assert info["fitness_terms"]["distance"] == pytest.approx(-0.5 * 1.5)
+
+
+def test_draw_world_on_matplotlib_axes(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim.episode import run_episode
+    from sim.render import draw_world
+
+    env = RoverIndoorEnv(max_time_s=3.0)
+    result = run_episode(env, lambda obs: np.array([1.0, 0.1]), seed=1)
+    fig, ax = plt.subplots()
+    draw_world(ax, env.world, result.trajectory, env.visited)
+    fig.savefig(tmp_path / "map.png")
+    plt.close(fig)
+    assert (tmp_path / "map.png").stat().st_size > 1000
+    assert len(ax.lines) >= len(env.world.walls)

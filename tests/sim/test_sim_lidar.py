@@ -51,14 +51,14 @@ def test_out_of_range_reads_full_range():
 def test_fast_matches_pymunk_on_random_maps_and_poses():
     rng = np.random.default_rng(7)
     worst = 0.0
-    for seed in range(12):
+    for seed in range(25):
         world = indoor_world(seed)
         physics = WorldPhysics(world)
         for _ in range(int(rng.integers(1, 30))):  # move the patrolling box somewhere
             physics.step(np.array([0.0, 0.0]), 0.1)
         lidar = FastLidar(world.static_segments(), 720, 10.0)
         dynamic = box_segments(physics.obstacle_boxes())
-        for _ in range(6):
+        for _ in range(8):
             x, y, theta = rng.uniform(0.3, 39.7), rng.uniform(0.3, 29.7), rng.uniform(-math.pi, math.pi)
             fast = lidar.scan(x, y, theta, dynamic)
             slow = pymunk_scan(physics.space, x, y, theta, 720, 10.0)

@@ -29,6 +29,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sources", type=Path, default=None, metavar="DIR",
                    help="verify the files already exported into DIR (default: render them afresh)")
     p.add_argument("--steps", type=int, default=300, metavar="N", help="closed-loop steps (default 300; 0 = no closed loop)")
+    p.add_argument("--episodes", type=int, default=3, metavar="K",
+                   help="closed-loop episodes (seeds S, S+1, ...; default 3)")
     p.add_argument("--scenario", default=None, metavar="S",
                    help="simulator scenario for traces and closed loop (default: the bundle's, else indoor)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed for random inputs and the episode (default 0)")
@@ -133,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
             report = run_verification(program, make_reference, args.target, work, name=args.name, sources=sources,
                                       compilers=compilers, opt_levels=opt_levels, seed=args.seed,
                                       random_count=args.random_count, ranges=_ranges(layout),
-                                      env_factory=env_factory, steps=args.steps, strict_nan=args.strict_nan, log=log)
+                                      env_factory=env_factory, steps=args.steps, episodes=args.episodes,
+                                      strict_nan=args.strict_nan, log=log)
         except BuildError as exc:
             raise ToolkitError(str(exc)) from None
     report["source"] = {"path": str(args.path), "kind": loaded.kind, "feed_forward": loaded.feed_forward}
@@ -151,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
     compared = sum(t["open_loop"]["compared"] for t in report["targets"])
     if report["bit_identical"]:
         cl = report.get("closed_loop")
-        cl_text = f", closed loop {cl['reference_steps']} steps identical" if cl else ""
+        cl_text = (f", closed loop {len(cl['episodes'])} episode(s), {cl['reference_steps']} steps identical"
+                   if cl else "")
         print(f"bit-identical: {n_targets} build(s), {compared} open-loop comparisons{cl_text}")
         return 0
     print("NOT bit-identical (see above" + (f" and {args.report}" if args.report else "") + ")")

@@ -1,0 +1,148 @@
+"""Run one program in a numeric mode on every real target and compare bit patterns.
+
+Why one module: the claim "host C, emulated Cortex-M4 and the MicroPython VM give identical bits"
+is checked by feeding the *same* traces (converted once per mode: float32 rounding, Q
+quantisation) to each target and to the mode's Python reference, and comparing IEEE bit patterns
+(NaN matches NaN: IEEE-754 leaves a NaN result's sign and payload unspecified, and WebAssembly
+and x86 really do differ there) or exact integers. ``toolkit verify --numeric`` uses these
+functions; the footprint report uses ``codegen.targets.cortex_m``.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from codegen.ir import Program
+from codegen.numerics import fixed as fx
+from codegen.numerics.render_modes import ModeSpec, reference, render_c, render_micropython
+from codegen.numerics.templating import render as render_template
+from codegen.targets import host
+
+Trace = Sequence[Sequence[float]]
+
+
+def convert_traces(traces: Sequence[Trace], spec: ModeSpec) -> list[list[list[Any]]]:
+    """float64 traces -> the mode's input values (np.float32 / Q ints / floats)."""
+    if spec.numeric == "float32":
+        with np.errstate(over="ignore"):
+            return [[[np.float32(x) for x in v] for v in t] for t in traces]
+    if spec.numeric == "fixed":
+        return [[[fx.quantize(float(x), spec.frac_bits) for x in v] for v in t] for t in traces]
+    return [[[float(x) for x in v] for v in t] for t in traces]
+
+
+def word(v: Any, spec: ModeSpec) -> str:
+    """One value as the harness/bit-comparison word: hex bit pattern or decimal int."""
+    if spec.numeric == "float64":
+        return "%016x" % struct.unpack("<Q", struct.pack("<d", float(v)))[0]
+    if spec.numeric == "float32":
+        return "%08x" % int(np.float32(v).view(np.uint32))
+    return str(int(v))
+
+
+def same(a: Any, b: Any, spec: ModeSpec) -> bool:
+    """Bit identity, with every NaN equal to every NaN."""
+    if spec.numeric != "fixed" and a != a and b != b:
+        return True
+    return word(a, spec) == word(b, spec)
+
+
+def reference_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[Sequence[Any]]]) -> list[list[list[Any]]]:
+    """The mode's Python reference over already-converted traces (reset before each)."""
+    ref = reference(program, spec)
+    out = []
+    with np.errstate(all="ignore"):
+        for t in traces:
+            ref.reset()
+            out.append([ref.activate(v) for v in t])
+    return out
+
+
+def _parse_words(words: Sequence[str], spec: ModeSpec) -> list[Any]:
+    if spec.numeric == "float64":
+        return [struct.unpack("<d", struct.pack("<Q", int(w, 16)))[0] for w in words]
+    if spec.numeric == "float32":
+        return [np.uint32(int(w, 16)).view(np.float32) for w in words]
+    return [int(w) for w in words]
+
+
+def host_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[Sequence[Any]]], *,
+                 cc: str = "gcc", opt: str = "-O2", name: str = "controller",
+                 extra_flags: Sequence[str] = ()) -> list[list[list[Any]]]:
+    """Build the mode's C with the host compiler and run the traces through it."""
+    files = render_c(program, spec, name)
+    files["harness.c"] = render_template("numerics/harness_host.c.j2", name=name, NAME=name.upper(),
+                                         numeric=spec.numeric, T=spec.ctype)
+    flags = ["-Wdouble-promotion"] if spec.numeric == "float32" else []
+    lines = []
+    for t in traces:
+        lines.append("R")
+        lines += [" ".join(word(x, spec) for x in v) for v in t]
+    text = host.build_and_run(files, [f"{name}.c", "harness.c"], "\n".join(lines) + "\n", cc=cc, opt=opt,
+                              extra_flags=[*flags, *extra_flags])
+    out: list[list[list[Any]]] = []
+    for line in text.splitlines():
+        if line == "T":
+            out.append([])
+        elif line.startswith("O"):
+            out[-1].append(_parse_words(line.split()[1:], spec))
+    return out
+
+
+def vm_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[Sequence[Any]]], *, mpy: bool = False,
+               measure_alloc: bool = False) -> tuple[list[list[list[Any]]], int | None]:
+    """Run the mode's MicroPython module in the real VM (optionally as .mpy)."""
+    from codegen.targets import micropython_vm as vm
+
+    src = render_micropython(program, spec)["controller.py"]
+    module: str | bytes = vm.compile_mpy(src) if mpy else src
+    run = vm.run_traces(module, traces, fixed=spec.numeric == "fixed", mpy=mpy, measure_alloc=measure_alloc)
+    return run.outputs, run.heap_bytes
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """First difference between two targets' outputs."""
+
+    trace: int
+    step: int
+    output: int
+    a: str
+    b: str
+
+    def __str__(self) -> str:
+        return f"trace {self.trace} step {self.step} output {self.output}: {self.a} != {self.b}"
+
+
+def first_mismatch(a: list[list[list[Any]]], b: list[list[list[Any]]], spec: ModeSpec) -> Mismatch | None:
+    """None when identical (same shape, same bits)."""
+    if len(a) != len(b):
+        return Mismatch(-1, -1, -1, f"{len(a)} traces", f"{len(b)} traces")
+    for ti, (ta, tb) in enumerate(zip(a, b, strict=True)):
+        if len(ta) != len(tb):
+            return Mismatch(ti, -1, -1, f"{len(ta)} steps", f"{len(tb)} steps")
+        for si, (va, vb) in enumerate(zip(ta, tb, strict=True)):
+            for oi, (x, y) in enumerate(zip(va, vb, strict=True)):
+                if not same(x, y, spec):
+                    return Mismatch(ti, si, oi, word(x, spec), word(y, spec))
+    return None
+
+
+def max_abs_deviation(program: Program, spec: ModeSpec, traces: Sequence[Trace],
+                      float64_outputs: Sequence[Sequence[Sequence[float]]]) -> list[float]:
+    """Per-output max |mode - float64| over the traces (fixed outputs dequantised)."""
+    outs = reference_outputs(program, spec, convert_traces(traces, spec))
+    dev = [0.0] * program.num_outputs
+    for t_mode, t_ref in zip(outs, float64_outputs, strict=True):
+        for v_mode, v_ref in zip(t_mode, t_ref, strict=True):
+            for i, (m, r) in enumerate(zip(v_mode, v_ref, strict=True)):
+                mv = fx.dequantize(m, spec.frac_bits) if spec.numeric == "fixed" else float(m)
+                d = abs(mv - float(r))
+                if d > dev[i] or d != d:
+                    dev[i] = d
+    return dev

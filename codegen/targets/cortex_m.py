@@ -1,0 +1,274 @@
+"""Cross-compile controllers for Cortex-M and AVR; execute Cortex-M ELFs in Unicorn.
+
+Why emulate: "verified" should mean verified on the target's instruction set, FPU and soft-float
+library (libgcc's double routines on an M4F, no FPU at all on an M0). The harness is linked with a
+tiny startup (``firmware_templates/boards/cortex_m``); the host writes inputs into a RAM section
+that the startup never touches, runs from the reset vector to ``harness_done`` and reads outputs
+back, so no semihosting or UART model is needed. The same run counts instructions per
+``<name>_activate`` call (Unicorn code hook) and the stack it uses (SP low-water mark, and a
+painted-stack high-water mark for the whole program).
+
+Boards: ``cortex-m4`` (M4F: ``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16``),
+``cortex-m0`` (``-mcpu=cortex-m0 -mthumb``, soft float; meant for fixed point). AVR ATmega328P is
+build-and-size only (``avr_build``).
+"""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from codegen.numerics.templating import TEMPLATE_ROOT, render
+from codegen.targets.errors import TargetError
+
+BOARD_FLAGS: dict[str, tuple[str, ...]] = {
+    "cortex-m4": ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"),
+    "cortex-m0": ("-mcpu=cortex-m0", "-mthumb", "-mfloat-abi=soft"),
+}
+COMMON_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-ffunction-sections",
+                "-fdata-sections", "-fno-common")
+AVR_FLAGS = ("-mmcu=atmega328p", "-std=c99", "-Os", "-Wall", "-Wextra", "-Werror", "-ffunction-sections",
+             "-fdata-sections")
+_BOARD_DIR = TEMPLATE_ROOT / "boards" / "cortex_m"
+FLASH_BASE, FLASH_SIZE = 0x00000000, 1 << 20
+RAM_BASE, RAM_SIZE = 0x20000000, 256 << 10
+SCS_BASE, SCS_SIZE = 0xE000E000, 0x1000
+_PAINT = 0xA5
+
+
+def toolchain_available(board: str = "cortex-m4") -> bool:
+    """True when the cross compiler for ``board`` is on PATH (and Unicorn imports, for Cortex-M)."""
+    if board == "avr":
+        return shutil.which("avr-gcc") is not None
+    if shutil.which("arm-none-eabi-gcc") is None:
+        return False
+    try:
+        import elftools  # noqa: F401
+        import unicorn  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Bytes of one object/program: flash = text (incl. rodata) + data; RAM = data + bss."""
+
+    text: int
+    data: int
+    bss: int
+
+    @property
+    def flash(self) -> int:
+        return self.text + self.data
+
+    @property
+    def ram(self) -> int:
+        return self.data + self.bss
+
+
+def size_of(path: Path, tool: str = "arm-none-eabi-size") -> Footprint:
+    """Berkeley ``size`` of an object or ELF."""
+    proc = subprocess.run([tool, "-B", str(path)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise TargetError(f"{tool} failed: {proc.stderr}")
+    text, data, bss = (int(x) for x in proc.stdout.splitlines()[1].split()[:3])
+    return Footprint(text, data, bss)
+
+
+def _run(cmd: list[str]) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise TargetError(f"{cmd[0]} failed:\n{' '.join(cmd)}\n{proc.stderr}")
+
+
+@dataclass
+class Build:
+    """A linked harness ELF plus the controller's own footprint."""
+
+    board: str
+    elf: Path
+    controller_object: Footprint  # controller.o alone
+    linked_delta: Footprint  # harness ELF minus the same harness without the controller
+    symbols: dict[str, tuple[int, int]] = field(default_factory=dict)  # name -> (address, size)
+    ctype: str = "double"
+
+
+def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name: str = "controller",
+          max_steps: int = 256, opt: str = "-O2") -> Build:
+    """Cross-compile ``files`` (controller sources) with the harness and startup for ``board``."""
+    if board not in BOARD_FLAGS:
+        raise TargetError(f"unknown board {board!r} (choose from {', '.join(BOARD_FLAGS)})")
+    if shutil.which("arm-none-eabi-gcc") is None:
+        raise TargetError("arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for fname, text in files.items():
+        (out_dir / fname).write_text(text)
+    (out_dir / "harness.c").write_text(render("boards/cortex_m/harness_mcu.c.j2", name=name, NAME=name.upper(),
+                                              T=ctype, max_steps=max_steps))
+    cc = "arm-none-eabi-gcc"
+    flags = [*BOARD_FLAGS[board], *[f for f in COMMON_FLAGS if f != "-O2"], opt, "-I", str(out_dir)]
+    ldflags = ["--specs=nano.specs", "--specs=nosys.specs", "-nostartfiles", "-Wl,--gc-sections",
+               "-T", str(_BOARD_DIR / "link.ld")]
+    objs = {}
+    for src, obj in ((out_dir / f"{name}.c", out_dir / f"{name}.o"), (out_dir / "harness.c", out_dir / "harness.o"),
+                     (_BOARD_DIR / "startup.c", out_dir / "startup.o")):
+        _run([cc, *flags, "-c", str(src), "-o", str(obj)])
+        objs[src.name] = obj
+    _run([cc, *flags, "-DHARNESS_BASELINE", "-c", str(out_dir / "harness.c"), "-o", str(out_dir / "base.o")])
+    elf = out_dir / "harness.elf"
+    base = out_dir / "baseline.elf"
+    _run([cc, *flags, *ldflags, str(objs[f"{name}.c"]), str(objs["harness.c"]), str(objs["startup.c"]),
+          "-o", str(elf), "-lm"])
+    _run([cc, *flags, *ldflags, str(out_dir / "base.o"), str(objs["startup.c"]), "-o", str(base), "-lm"])
+    full, zero = size_of(elf), size_of(base)
+    delta = Footprint(full.text - zero.text, full.data - zero.data, full.bss - zero.bss)
+    return Build(board, elf, size_of(objs[f"{name}.c"]), delta, _symbols(elf), ctype)
+
+
+def _symbols(elf: Path) -> dict[str, tuple[int, int]]:
+    from elftools.elf.elffile import ELFFile
+    from elftools.elf.sections import SymbolTableSection
+
+    out: dict[str, tuple[int, int]] = {}
+    with elf.open("rb") as fh:
+        ef = ELFFile(fh)
+        for sec in ef.iter_sections():
+            if isinstance(sec, SymbolTableSection):
+                for sym in sec.iter_symbols():
+                    if sym.name and sym["st_info"]["type"] in ("STT_FUNC", "STT_OBJECT", "STT_NOTYPE"):
+                        out[sym.name] = (sym["st_value"], sym["st_size"])
+    return out
+
+
+def _segments(elf: Path) -> list[tuple[int, bytes]]:
+    from elftools.elf.elffile import ELFFile
+
+    segs = []
+    with elf.open("rb") as fh:
+        ef = ELFFile(fh)
+        for seg in ef.iter_segments():
+            if seg["p_type"] == "PT_LOAD" and seg["p_filesz"]:
+                segs.append((seg["p_paddr"], seg.data()))
+    return segs
+
+
+@dataclass
+class RunResult:
+    """Outputs (raw words per step) and measurements of one emulated run."""
+
+    outputs: list[list[Any]]
+    instructions_per_call: list[int]
+    stack_activate: int  # bytes below SP-at-entry used inside <name>_activate
+    stack_total: int  # painted-stack high-water mark of the whole run
+    total_instructions: int
+
+
+_FMT = {"double": ("<d", 8), "float": ("<f", 4), "int32_t": ("<i", 4)}
+
+
+def run(b: Build, traces: Sequence[Sequence[Sequence[Any]]], num_inputs: int, num_outputs: int, *,
+        name: str = "controller", count: bool = True, max_instructions: int = 200_000_000) -> list[RunResult]:
+    """Execute ``traces`` (each: reset, then one activate per vector) in Unicorn; one result per trace."""
+    from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
+    from unicorn.arm_const import (UC_ARM_REG_LR, UC_ARM_REG_PC, UC_ARM_REG_SP, UC_CPU_ARM_CORTEX_M0,
+                                   UC_CPU_ARM_CORTEX_M4)
+
+    fmt, width = _FMT[b.ctype]
+    sym = b.symbols
+    for need in ("harness_steps", "harness_reset", "harness_in", "harness_out", "harness_done", "Reset_Handler",
+                 f"{name}_activate", "_estack", "_ebss"):
+        if need not in sym:
+            raise TargetError(f"symbol {need} missing from {b.elf}")
+    results = []
+    for trace in traces:
+        steps = len(trace)
+        cap = sym["harness_reset"][1]
+        if steps > cap:
+            raise TargetError(f"trace of {steps} steps exceeds harness capacity {cap}")
+        uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+        uc.ctl_set_cpu_model(UC_CPU_ARM_CORTEX_M4 if b.board == "cortex-m4" else UC_CPU_ARM_CORTEX_M0)
+        uc.mem_map(FLASH_BASE, FLASH_SIZE)
+        uc.mem_map(RAM_BASE, RAM_SIZE)
+        uc.mem_map(SCS_BASE, SCS_SIZE)
+        for addr, data in _segments(b.elf):
+            uc.mem_write(addr, data)
+        stack_top = sym["_estack"][0]
+        stack_floor = (sym["_heap_start"][0] if "_heap_start" in sym else sym["_ebss"][0] + 0x4000)
+        uc.mem_write(stack_floor, bytes([_PAINT]) * (stack_top - stack_floor))
+        ni, no = max(num_inputs, 1), max(num_outputs, 1)
+        uc.mem_write(sym["harness_steps"][0], struct.pack("<I", steps))
+        uc.mem_write(sym["harness_reset"][0], bytes([1] + [0] * (steps - 1)))
+        blob = b"".join(struct.pack(fmt, v) for vec in trace for v in (list(vec) + [0] * (ni - len(vec))))
+        uc.mem_write(sym["harness_in"][0], blob)
+        counts: list[int] = []
+        state = {"on": False, "ret": 0, "n": 0, "sp0": 0, "spmin": 0, "total": 0}
+        act = sym[f"{name}_activate"][0] & ~1
+
+        def hook(u: Any, address: int, size: int, user: Any) -> None:
+            state["total"] += 1
+            if state["on"]:
+                if address == state["ret"]:
+                    state["on"] = False
+                    counts.append(state["n"])
+                else:
+                    state["n"] += 1
+                    sp = u.reg_read(UC_ARM_REG_SP)
+                    if sp < state["spmin"]:
+                        state["spmin"] = sp
+            elif address == act:
+                state["on"] = True
+                state["ret"] = u.reg_read(UC_ARM_REG_LR) & ~1
+                state["n"] = 1
+                state["sp0"] = state["spmin"] = u.reg_read(UC_ARM_REG_SP)
+                state.setdefault("spuse", 0)
+
+        if count:
+            uc.hook_add(UC_HOOK_CODE, hook)
+        uc.reg_write(UC_ARM_REG_SP, stack_top)
+        entry = sym["Reset_Handler"][0] | 1
+        try:
+            uc.emu_start(entry, sym["harness_done"][0] & ~1, count=max_instructions)
+        except UcError as exc:
+            pc = uc.reg_read(UC_ARM_REG_PC)
+            raise TargetError(f"Unicorn fault at pc=0x{pc:08x}: {exc}") from exc
+        pc = uc.reg_read(UC_ARM_REG_PC)
+        if pc != sym["harness_done"][0] & ~1:
+            raise TargetError(f"emulation stopped at 0x{pc:08x}, not harness_done (instruction limit?)")
+        raw = bytes(uc.mem_read(sym["harness_out"][0], steps * no * width))
+        outs = [[struct.unpack_from(fmt, raw, (i * no + j) * width)[0] for j in range(num_outputs)]
+                for i in range(steps)]
+        stack = bytes(uc.mem_read(stack_floor, stack_top - stack_floor))
+        used = next((i for i, c in enumerate(stack) if c != _PAINT), len(stack))
+        results.append(RunResult(outs, counts, state["sp0"] - state["spmin"] if counts else 0,
+                                 (stack_top - stack_floor) - used, state["total"]))
+    return results
+
+
+def avr_build(files: dict[str, str], out_dir: Path, name: str = "controller") -> Footprint:
+    """Compile the (fixed-point) controller for ATmega328P with avr-gcc and return its size."""
+    if shutil.which("avr-gcc") is None:
+        raise TargetError("avr-gcc not found (Debian: gcc-avr avr-libc)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for fname, text in files.items():
+        (out_dir / fname).write_text(text)
+    obj = out_dir / f"{name}.avr.o"
+    _run(["avr-gcc", *AVR_FLAGS, "-I", str(out_dir), "-c", str(out_dir / f"{name}.c"), "-o", str(obj)])
+    return size_of(obj, "avr-size")
+
+
+def build_and_run(files: dict[str, str], board: str, traces: Sequence[Sequence[Sequence[Any]]], num_inputs: int,
+                  num_outputs: int, *, ctype: str, name: str = "controller", count: bool = True,
+                  opt: str = "-O2") -> tuple[Build, list[RunResult]]:
+    """Build in a temporary directory and run every trace."""
+    steps = max((len(t) for t in traces), default=1)
+    with tempfile.TemporaryDirectory(prefix=f"rover-{board}-") as tmp:
+        b = build(files, board, Path(tmp), ctype=ctype, name=name, max_steps=max(steps, 1), opt=opt)
+        res = run(b, traces, num_inputs, num_outputs, name=name, count=count)
+        return b, res

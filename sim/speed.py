@@ -1,0 +1,74 @@
+"""Measure the simulator's speed: ``python -m sim.speed``.
+
+Prints env steps per second for the full 720-ray layout and a 16-sector layout, and the time of
+one 720-ray scan with the fast caster against pymunk's per-ray queries. CPU time is reported
+(``time.process_time``) so other load on a shared machine disturbs the figures less.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from sim.envs.indoor import RoverIndoorEnv, indoor_world
+from sim.layout import make_layout
+from sim.lidar import FastLidar, box_segments, pymunk_scan
+from sim.physics import WorldPhysics
+
+
+def env_steps_per_second(lidar_sectors: int | None, goal_mode: str = "beacons", steps: int = 4000,
+                         seeds: int = 5) -> float:
+    """Steps/s of a wandering policy, episode resets included (they are part of the cost)."""
+    env = RoverIndoorEnv(layout=make_layout(lidar_sectors=lidar_sectors, goal_mode=goal_mode))
+    rng = np.random.default_rng(0)
+    actions = np.column_stack([np.full(steps, 0.7), rng.uniform(-0.3, 0.3, steps)])
+    for seed in range(seeds):  # build and cache the floors outside the timing
+        indoor_world(seed)
+    env.reset(seed=0)
+    episode = 0
+    start = time.process_time()
+    for action in actions:
+        _obs, _r, terminated, truncated, _info = env.step(action)
+        if terminated or truncated:
+            episode += 1
+            env.reset(seed=episode % seeds)
+    return steps / (time.process_time() - start)
+
+
+def scan_times(poses: int = 300, reference_poses: int = 20) -> tuple[float, float]:
+    """(fast, pymunk) seconds per 720-ray scan over random poses on floor 1."""
+    world = indoor_world(1)
+    physics = WorldPhysics(world)
+    lidar = FastLidar(world.static_segments(), 720, 10.0)
+    dynamic = box_segments(physics.obstacle_boxes())
+    rng = np.random.default_rng(1)
+    sample = np.column_stack([rng.uniform(1, 39, poses), rng.uniform(1, 29, poses), rng.uniform(-3, 3, poses)])
+    start = time.process_time()
+    for x, y, theta in sample:
+        lidar.scan(x, y, theta, dynamic)
+    fast = (time.process_time() - start) / poses
+    start = time.process_time()
+    for x, y, theta in sample[:reference_poses]:
+        pymunk_scan(physics.space, x, y, theta, 720, 10.0)
+    slow = (time.process_time() - start) / reference_poses
+    return fast, slow
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=4000)
+    args = parser.parse_args(argv)
+    fast, slow = scan_times()
+    print(f"lidar 720-ray scan: fast {fast * 1e6:.0f} us, pymunk per-ray {slow * 1e6:.0f} us "
+          f"({slow / fast:.0f}x)")
+    for sectors, goal in ((None, "beacons"), (16, "beacons"), (16, "vector")):
+        rate = env_steps_per_second(sectors, goal, args.steps)
+        label = "720 rays" if sectors is None else f"{sectors} sectors"
+        print(f"env steps/s ({label}, {goal}): {rate:.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
