@@ -24,6 +24,12 @@ $(SYSSTAMP):
 
 sysdeps: $(SYSSTAMP)
 
+# The real MicroPython VM (WebAssembly build, runs under Node) used by verification.
+NODESTAMP := node_modules/.installed
+$(NODESTAMP): package.json package-lock.json | $(SYSSTAMP)
+	npm ci --no-audit --no-fund --silent
+	@touch $@
+
 $(STAMP): pyproject.toml | $(SYSSTAMP)
 	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) on PATH"; exit 1; }
 	$(PY) -m venv $(VENV)
@@ -31,7 +37,7 @@ $(STAMP): pyproject.toml | $(SYSSTAMP)
 	$(BIN)/python -m pip install -q -e ".[test,dev]"
 	@touch $@
 
-install: $(STAMP)
+install: $(STAMP) $(NODESTAMP)
 
 demo: install
 	bash toolkit/demo.sh $(DEMO_DIR)

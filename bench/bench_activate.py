@@ -16,6 +16,7 @@ import argparse
 import random
 import sys
 import tempfile
+import time
 import timeit
 from pathlib import Path
 
@@ -61,7 +62,9 @@ def wide_genome(num_inputs: int = 730, num_outputs: int = 2, links: int = 822, s
 
 
 def neat_ns(net, vec, number: int) -> float:
-    best = min(timeit.repeat(lambda: net.activate(vec), number=number, repeat=5))
+    # CPU time, not wall time: on a shared machine a descheduled process would count as slow. The C
+    # harness measures CLOCK_THREAD_CPUTIME_ID for the same reason.
+    best = min(timeit.repeat(lambda: net.activate(vec), number=number, repeat=5, timer=time.thread_time))
     return best / number * 1e9
 
 

@@ -3,8 +3,9 @@
 Bookkeeping = everything `neat.Population.run` does besides fitness evaluation: `reproduce`
 (stagnation, spawn counts, crossover, mutation) and `speciate` (compatibility distances). Both
 modes run the same seeded population for the same generations in this one process, with and
-without `toolkit.neat_speedups`, and the script checks that they produced byte-identical
-populations and species (pickled) before printing the ratio. Target: >= 10x.
+without `toolkit.neat_speedups`, interleaved generation by generation (same machine load), and
+the script checks that they produced byte-identical populations, species and RNG state (pickled)
+before printing the ratio. Target: >= 10x.
 
 Times are process CPU seconds (`time.process_time`): the benchmark machine is shared, and CPU
 time of this process is what the speed-up changes; wall seconds are printed beside them.
@@ -21,6 +22,7 @@ import argparse
 import math
 import os
 import pickle
+import random
 import statistics
 import sys
 import tempfile
@@ -55,41 +57,60 @@ def synthetic_fitness(genomes: list[tuple[int, Any]], config: Any) -> None:
         g.fitness = math.sin(s) + 0.01 * len(g.nodes) - 0.001 * len(g.connections)
 
 
-def run_mode(
-    fast: bool, config_factory: Any, generations: int, seed: int
-) -> tuple[list[float], list[float], bytes]:
-    """Per-generation (cpu, wall) bookkeeping seconds and the pickled final state of one run."""
-    cpu: list[float] = []
-    wall: list[float] = []
-    with neat_speedups.installed(fast):
-        config = config_factory()
-        pop = neat.Population(config, seed=seed)
-        acc = {"cpu": 0.0, "wall": 0.0}
+class Run:
+    """One seeded population in one mode, advanced a generation at a time.
 
-        def timed(fn: Any) -> Any:
-            def inner(*args: Any, **kwargs: Any) -> Any:
-                c0, w0 = time.process_time(), time.perf_counter()
-                try:
-                    return fn(*args, **kwargs)
-                finally:
-                    acc["cpu"] += time.process_time() - c0
-                    acc["wall"] += time.perf_counter() - w0
+    The two modes are interleaved generation by generation so that both see the same machine load
+    (this box is shared). They still share nothing: each keeps its own copy of the global `random`
+    state (neat's only RNG), restored before and saved after each of its generations, so each run
+    is exactly the run it would be alone.
+    """
 
-            return inner
+    def __init__(self, fast: bool, config_factory: Any, seed: int) -> None:
+        self.fast = fast
+        self.cpu: list[float] = []
+        self.wall: list[float] = []
+        self._acc = {"cpu": 0.0, "wall": 0.0}
+        saved = random.getstate()
+        with neat_speedups.installed(fast):
+            self.pop = neat.Population(config_factory(), seed=seed)
+            # Instance attributes shadow the class methods; they are bound now, inside the mode.
+            self.pop.reproduction.reproduce = self._timed(self.pop.reproduction.reproduce)
+            self.pop.species.speciate = self._timed(self.pop.species.speciate)
+        self.rng = random.getstate()
+        random.setstate(saved)
 
-        # Instance attributes shadow the (possibly patched) class methods: we time what runs.
-        pop.reproduction.reproduce = timed(pop.reproduction.reproduce)
-        pop.species.speciate = timed(pop.species.speciate)
+    def _timed(self, fn: Any) -> Any:
+        acc = self._acc
 
-        class PerGeneration(neat.reporting.BaseReporter):
-            def end_generation(self, config: Any, population: Any, species_set: Any) -> None:
-                cpu.append(acc["cpu"])
-                wall.append(acc["wall"])
-                acc["cpu"] = acc["wall"] = 0.0
+        def inner(*args: Any, **kwargs: Any) -> Any:
+            c0, w0 = time.process_time(), time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                acc["cpu"] += time.process_time() - c0
+                acc["wall"] += time.perf_counter() - w0
 
-        pop.add_reporter(PerGeneration())
-        pop.run(synthetic_fitness, generations)
-        state = pickle.dumps(
+        return inner
+
+    def step(self) -> None:
+        """One generation: evaluate (synthetic), reproduce, speciate; record bookkeeping seconds."""
+        saved = random.getstate()
+        random.setstate(self.rng)
+        try:
+            with neat_speedups.installed(self.fast):
+                self._acc["cpu"] = self._acc["wall"] = 0.0
+                self.pop.run(synthetic_fitness, 1)
+                self.cpu.append(self._acc["cpu"])
+                self.wall.append(self._acc["wall"])
+        finally:
+            self.rng = random.getstate()
+            random.setstate(saved)
+
+    def state(self) -> bytes:
+        """Everything evolution produced, pickled: populations, species, innovation counter, RNG."""
+        pop = self.pop
+        return pickle.dumps(
             (
                 sorted(pop.population.items()),
                 sorted(pop.species.genome_to_species.items()),
@@ -97,10 +118,10 @@ def run_mode(
                     (sid, s.representative.key, sorted(s.members)) for sid, s in pop.species.species.items()
                 ),
                 pop.reproduction.innovation_tracker.global_counter,
+                self.rng,
             ),
             protocol=4,
         )
-    return cpu, wall, state
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,9 +140,12 @@ def main(argv: list[str] | None = None) -> int:
         f"neat-python {neat.__version__}: pop {args.pop}, {args.inputs} inputs, 2 outputs, full_direct, "
         f"{args.generations} generations, seed {args.seed} (indoor.ini)"
     )
-    base_cpu, base_wall, base_state = run_mode(False, factory, args.generations, args.seed)
-    fast_cpu, fast_wall, fast_state = run_mode(True, factory, args.generations, args.seed)
-    identical = base_state == fast_state
+    base, fast = Run(False, factory, args.seed), Run(True, factory, args.seed)
+    for _ in range(args.generations):
+        base.step()
+        fast.step()
+    identical = base.state() == fast.state()
+    base_cpu, base_wall, fast_cpu, fast_wall = base.cpu, base.wall, fast.cpu, fast.wall
 
     def row(name: str, cpu: list[float], wall: list[float]) -> str:
         return (

@@ -15,7 +15,7 @@ from codegen.ir import Program
 
 
 def _q(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
 
 
 def to_dot(program: Program, input_names: Sequence[str] | None = None) -> str:
@@ -29,7 +29,7 @@ def to_dot(program: Program, input_names: Sequence[str] | None = None) -> str:
     lines.append("  }")
     outputs = {ref.key: j for j, ref in enumerate(program.outputs)}
     for pos, n in enumerate(program.nodes):
-        label = f"{n.key}\\n{n.activation}({n.aggregation})\\nb={n.bias:.3g} r={n.response:.3g}"
+        label = f"{n.key}\n{n.activation}({n.aggregation})\nb={n.bias:.3g} r={n.response:.3g}"
         if n.key in outputs:
             label = f"out[{outputs[n.key]}] " + label
         shape = "doubleoctagon" if n.key in outputs else ("box" if n.links else "box, style=dashed")

@@ -39,11 +39,24 @@ class GreedyRoomHeuristic:
         self._field: np.ndarray | None = None
         self._front: np.ndarray | None = None
         self._rays = 0
+        self._physics: object | None = None
 
     def reset(self) -> None:
-        """Plan afresh for the env's current world (called by run_episode after env.reset)."""
+        """Start an episode on the env's current world (run_episode calls it after env.reset)."""
         base = self.env.unwrapped
-        self.world = base.world
+        if self.world is not base.world:
+            self._plan_world(base.world)
+        self._physics = base.physics
+        self._goal_key = None
+        self._field = None
+        self._waiting_since: float | None = None
+        self._ignore_until = 0.0
+        self._recover_until = -10.0
+        self._recover_heading = 0.0
+
+    def _plan_world(self, world: World) -> None:
+        """Grids and costs that depend only on the floor plan (kept while the world repeats)."""
+        self.world = world
         grid = None
         for clearance in (PLAN_CLEARANCE_M, 0.36):
             grid = world_grid(self.world, clearance, block_fire=True)
@@ -62,12 +75,6 @@ class GreedyRoomHeuristic:
         self.cost = cost
         # straight-line shortcuts are allowed through cells the body clears with a small margin
         self.sight = world_grid(self.world, SIGHT_CLEARANCE_M, block_fire=True).free
-        self._goal_key = None
-        self._field = None
-        self._waiting_since: float | None = None
-        self._ignore_until = 0.0
-        self._recover_until = -10.0
-        self._recover_heading = 0.0
 
     def _all_reachable(self, grid: OccupancyGrid) -> bool:
         start = grid.nearest_free(*grid.cell(self.world.start[0], self.world.start[1]))
@@ -175,7 +182,7 @@ class GreedyRoomHeuristic:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         base = self.env.unwrapped
-        if self.world is not base.world:
+        if self._physics is not base.physics:  # the env was reset without telling us
             self.reset()
         x, y, theta = base.physics.rover.pose
         field = self._goal_field(base.visited)
@@ -205,17 +212,21 @@ class GreedyRoomHeuristic:
             v = self.speed * max(0.0, math.cos(error)) ** 2
         if v > 0.0:
             v = min(v, self._safe_speed(base))
-        urgent = self._about_to_stagnate(base, x, y)
-        if urgent and v == 0.0:
-            v = SLOW_SPEED  # keep moving, even on a wide turn: being ended as stuck is worse
-        if v > 0.0 and not urgent and now >= self._ignore_until and self._obstacle_ahead(x, y, theta, base.physics.obstacle_clocks):
-            if self._waiting_since is None:
-                self._waiting_since = now
-            if now - self._waiting_since < MAX_WAIT_S:
-                v = 0.0
-            else:  # waited long enough: go, and do not wait again right away
-                self._ignore_until = now + 3.0
-                self._waiting_since = None
-        elif v > 0.0:
-            self._waiting_since = None
+        if self._about_to_stagnate(base, x, y):
+            v = max(v, SLOW_SPEED)  # keep moving, even on a wide turn: being ended as stuck is worse
+        elif v > 0.0 and self._should_wait(base, x, y, theta, now):
+            v = 0.0
         return np.array([v / base.limits.v_max, omega])
+
+    def _should_wait(self, base: gym.Env, x: float, y: float, theta: float, now: float) -> bool:
+        """Let the patrolling box pass, but never for more than MAX_WAIT_S at a time."""
+        if now < self._ignore_until or not self._obstacle_ahead(x, y, theta, base.physics.obstacle_clocks):
+            self._waiting_since = None
+            return False
+        if self._waiting_since is None:
+            self._waiting_since = now
+        if now - self._waiting_since < MAX_WAIT_S:
+            return True
+        self._ignore_until = now + 3.0  # waited long enough: go, and do not wait again right away
+        self._waiting_since = None
+        return False

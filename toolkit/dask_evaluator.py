@@ -10,14 +10,19 @@ Identical champion to the serial run, because nothing here changes *what* is com
   `toolkit.evaluators` -- so it does not matter which worker computes it;
 * results are gathered in the order the genomes were submitted (`Client.gather` on the list of
   futures), and assigned back in genome order by the inherited `GenomeEvaluator.__call__`;
-* the evolutionary RNG lives only in this process; workers never send random state back;
+* the evolutionary RNG lives only in this process, and Dask never runs here: the Dask client (and,
+  for `--dask-local`, the whole LocalCluster) lives in a separate *bridge* process, because Dask
+  draws from the global `random` -- neat-python's stream -- from its own IO thread (see
+  `_DaskClient`); live neat configs are shipped as detached copies (see `_detached_config`);
 * each worker process evaluates one genome at a time (a process-wide lock), because episodes seed
   the *global* `random` / `numpy.random` (see `toolkit.evaluators._seed_globals`) and two threads
   of one worker would race on them. Run workers with `--nthreads 1`; the lock makes more threads
   safe, merely useless.
 
 Workers need this package and the same neat-python / pymunk / numpy versions (checked on connect,
-because a different pymunk would give different episodes). Start a cluster with e.g.
+because a different pymunk would give different episodes). The bridge is started with the `spawn`
+method, so a script that builds an evaluator must guard its entry point with
+`if __name__ == "__main__":` (the `toolkit` command does). Start a cluster with e.g.
 
     dask scheduler                                  # prints tcp://HOST:8786
     dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1
@@ -248,13 +253,25 @@ class _DaskClient:
             return []
         return list(self._call("map", (func, list(items), kwargs)))
 
-    def close(self) -> None:
-        if self._executor is not None:
-            try:
-                self._call("close")
-            finally:
-                self._executor.shutdown(wait=True)
-                self._executor = None
+    def close(self, terminate: bool = False) -> None:
+        """Close the Dask client (and LocalCluster) in the bridge, then the bridge.
+
+        `terminate` (after an error or Ctrl-C, as `GenomeEvaluator.close` has it): a map may still
+        be running in the bridge, and a polite close would queue behind it, so the bridge process is
+        terminated instead; a LocalCluster's nannies notice their parent is gone and exit.
+        """
+        executor, self._executor = self._executor, None
+        if executor is None:
+            return
+        if terminate:
+            for proc in list(getattr(executor, "_processes", {}).values()):
+                proc.terminate()
+            executor.shutdown(wait=False, cancel_futures=True)
+            return
+        try:
+            executor.submit(_bridge_call, "close", self.spec).result()
+        finally:
+            executor.shutdown(wait=True)
 
 
 class DaskGenomeEvaluator(GenomeEvaluator):
@@ -303,10 +320,10 @@ class DaskGenomeEvaluator(GenomeEvaluator):
             spec=self.spec,
         )
 
-    def close(self, *args: Any, **kwargs: Any) -> None:
+    def close(self, terminate: bool = False) -> None:
         """Close the Dask client (and the LocalCluster we started), then the base class's resources."""
-        self.dask.close()
-        super().close(*args, **kwargs)
+        self.dask.close(terminate=terminate)
+        super().close(terminate=terminate)
 
 
 class DaskParallelEvaluator:

@@ -6,9 +6,10 @@ evaluation*. Profiling neat-python 2.0.0 (see docs/performance.md) shows where:
 
 * ``DefaultGenome.configure_crossover`` calls ``creates_cycle(list(self.connections), key)`` once per
   inherited gene of a feed-forward genome. That rebuilds a list of all genes so far and scans it, so a
-  child costs O(genes^2): ~85% of the bookkeeping time.
+  child costs O(genes^2): ~88% of the bookkeeping time (not the distance, as first assumed).
 * Per-gene ``mutate`` / ``crossover`` / ``copy`` go through generic attribute machinery
-  (``getattr``/``setattr`` by name, one method call per attribute per gene).
+  (``getattr``/``setattr`` by name, one method call per attribute per gene, pure-Python ``gauss``).
+* ~150k new gene objects per generation make the cyclic GC scan the whole heap repeatedly.
 * ``DefaultGenome.distance`` makes one Python method call per homologous gene.
 
 Every replacement here computes *exactly* what neat-python computes, with the same random-number
@@ -17,12 +18,14 @@ distances (tests/perf/ checks this against the unpatched library, including pick
 
 * crossover: ``creates_cycle(connections, (i, o))`` is true iff ``i == o`` or ``i`` is reachable from
   ``o`` over the connections present so far (its fix-point loop computes exactly that reachability,
-  whatever the order). We keep an incremental successor map instead of rescanning a list, and inline
-  the connection-gene crossover/copy (same ``random()`` calls: one per attribute, then the 75% disable
-  draw only when a parent gene is disabled).
+  whatever the order). We track which nodes have outgoing connections and build a successor map only
+  when a query can leave ``o``, instead of rescanning a list; the connection-gene crossover/copy is
+  inlined (same ``random()`` calls: one per attribute, then the 75% disable draw only when a parent
+  gene is disabled); inside ``reproduce`` each parent's ``{innovation: gene}`` map is built once.
 * mutate: the structural part is neat's code verbatim; the per-connection attribute mutation is
-  inlined with the same comparisons, the same ``random()``/``gauss()`` calls and the same clamp
-  expression. Replacement draws still call the attribute's own ``init_value``.
+  inlined with the same comparisons, the same ``random()`` draws (CPython 3.11's ``Random.gauss``
+  body inlined on the very same instance) and the same clamp.
+* reproduce runs with the cyclic GC paused (``install(pause_gc=False)`` to keep it running).
 * distance: node terms are neat's own per-gene method calls (there are few nodes). Connection terms
   are vectorised: per-gene ``abs(w1 - w2)``, ``+ 1.0`` where ``enabled`` differs (``x + 0.0 == x`` for
   the non-negative ``x`` that ``abs`` returns, so adding the 0/1 mask is exact), ``* coefficient``,
@@ -36,7 +39,8 @@ methods); anything else (a user gene class, a subclass overriding ``distance``) 
 neat-python's code, so the patch never changes semantics, it only loses speed.
 
 Trade-off: ``install()`` patches neat-python *classes* process-wide (``DefaultGenome.configure_crossover``,
-``DefaultGenome.mutate`` and the ``GenomeDistanceCache`` used by ``DefaultSpeciesSet.speciate``).
+``DefaultGenome.mutate``, ``DefaultReproduction.reproduce`` and the ``GenomeDistanceCache`` used by
+``DefaultSpeciesSet.speciate``).
 That keeps genomes plain ``neat.DefaultGenome`` objects (champion bundles and ``toolkit.safe_pickle``
 are untouched, and the INI keeps its ``[DefaultGenome]`` section -- neat-python reads the section
 named after the genome class, so a ``FastGenome`` subclass would force a different config file and a
@@ -177,6 +181,7 @@ _parent_cache: dict[int, tuple[Any, dict[int, Any], set[int]]] | None = None
 def _parent_maps(
     cache: dict[int, tuple[Any, dict[int, Any], set[int]]], parent: Any
 ) -> tuple[dict[int, Any], set[int]]:
+    """A parent's ``{innovation: gene}`` map and its key set, built as neat builds them, once per reproduce."""
     entry = cache.get(id(parent))
     if entry is None or entry[0] is not parent:
         innovations = {cg.innovation: cg for cg in parent.connections.values()}
@@ -675,10 +680,10 @@ def installed(enabled: bool = True, pause_gc: bool = True) -> Iterator[None]:
     """Context manager: speed-ups active inside (if ``enabled``), previous state restored after."""
     was = is_installed()
     was_pause_gc = _pause_gc
-    uninstall()
-    if enabled:
-        install(pause_gc=pause_gc)
     try:
+        uninstall()
+        if enabled:
+            install(pause_gc=pause_gc)
         yield
     finally:
         uninstall()

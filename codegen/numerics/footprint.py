@@ -31,6 +31,7 @@ class Row:
     label: str
     board: str
     mode: str
+    opt: str
     weights: int
     flash: int
     ram: int
@@ -39,16 +40,16 @@ class Row:
 
 
 def measure(label: str, files: dict[str, str], board: str, mode: str, weights: int, num_inputs: int,
-            num_outputs: int, ctype: str, steps: int = 8, seed: int = 0) -> Row:
+            num_outputs: int, ctype: str, steps: int = 8, seed: int = 0, opt: str = "-O2") -> Row:
     """Build ``files`` for ``board``, run ``steps`` activations, report the worst-case numbers."""
     rng = random.Random(seed)
     traces = [[[rng.uniform(-1, 1) for _ in range(num_inputs)] for _ in range(steps)]]
     spec = {"float": ModeSpec("float32", "portable"), "double": ModeSpec("float64", "portable"),
             "int32_t": ModeSpec("fixed")}[ctype]
     with tempfile.TemporaryDirectory(prefix="rover-fp-") as tmp:
-        b = cortex_m.build(files, board, Path(tmp), ctype=ctype, max_steps=steps)
+        b = cortex_m.build(files, board, Path(tmp), ctype=ctype, max_steps=steps, opt=opt)
         (res,) = cortex_m.run(b, convert_traces(traces, spec), num_inputs, num_outputs)
-    return Row(label, board, mode, weights, b.linked_delta.flash, b.linked_delta.ram, res.stack_activate,
+    return Row(label, board, mode, opt, weights, b.linked_delta.flash, b.linked_delta.ram, res.stack_activate,
                max(res.instructions_per_call))
 
 
@@ -80,36 +81,54 @@ def mlp_files(num_inputs: int, hidden: tuple[int, ...] = (256, 256, 256), num_ou
     return {f"{name}.h": header, f"{name}.c": src, "portable_mathf.h": render_header("float32")}, weights
 
 
-def table(num_inputs: int = 21, with_mlp: bool = True) -> list[Row]:
-    """The rows of docs/numerics.md's footprint table."""
-    prog = champion_like(num_inputs)
+REFERENCE_GENOME = Path(__file__).resolve().parents[2] / "tests" / "data" / "reference-genomes" / "bipedal-walker"
+
+
+def reference_genome() -> Program:
+    """neat-python's BipedalWalker winner (24 inputs, 4 outputs): a real evolved ~50-weight genome."""
+    from codegen.ir import compile_genome
+    from toolkit.sources import load_source
+
+    src = load_source(REFERENCE_GENOME / "winner-feedforward.pickle", REFERENCE_GENOME / "config-feedforward")
+    return compile_genome(src.genome, src.config.genome_config, src.feed_forward)
+
+
+def weight_count(prog: Program) -> int:
+    """Connection weights plus each node's bias and response."""
+    return prog.num_links + 2 * len(prog.nodes)
+
+
+def table(prog: Program | None = None, label: str = "NEAT genome", with_mlp: bool = True) -> list[Row]:
+    """The rows of docs/numerics.md's footprint table (default genome: the BipedalWalker winner)."""
+    prog = prog or reference_genome()
     rows = []
-    for board, spec in (("cortex-m4", ModeSpec("float32", "portable")), ("cortex-m4", ModeSpec("fixed")),
-                        ("cortex-m0", ModeSpec("fixed"))):
-        rows.append(measure("NEAT genome", render_c(prog, spec), board, spec.label(), prog.num_links + 2 * len(prog.nodes),
-                            prog.num_inputs, prog.num_outputs, spec.ctype))
+    for board, spec, opt in (("cortex-m4", ModeSpec("float32", "portable"), "-O2"),
+                             ("cortex-m4", ModeSpec("float32", "portable"), "-Os"),
+                             ("cortex-m4", ModeSpec("float64", "portable"), "-Os"),
+                             ("cortex-m4", ModeSpec("fixed"), "-Os"), ("cortex-m0", ModeSpec("fixed"), "-Os")):
+        rows.append(measure(label, render_c(prog, spec), board, spec.label(), weight_count(prog),
+                            prog.num_inputs, prog.num_outputs, spec.ctype, opt=opt))
     if with_mlp:
-        files, w = mlp_files(num_inputs)
-        rows.append(measure("dense MLP 3x256", files, "cortex-m4", "float32 portable", w, num_inputs, 2, "float",
-                            steps=2))
+        files, w = mlp_files(prog.num_inputs, num_outputs=prog.num_outputs)
+        rows.append(measure("dense MLP 3x256", files, "cortex-m4", "float32 portable", w, prog.num_inputs,
+                            prog.num_outputs, "float", steps=2, opt="-Os"))
     return rows
 
 
 def markdown(rows: list[Row]) -> str:
     """The table as GitHub markdown."""
-    out = ["| controller | board | numeric | weights | flash (B) | RAM (B) | stack (B) | instructions/step |",
-           "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
-    out += [f"| {r.label} | {r.board} | {r.mode} | {r.weights} | {r.flash} | {r.ram} | {r.stack} | {r.instructions} |"
-            for r in rows]
+    out = ["| controller | board | numeric | opt | weights | flash (B) | RAM (B) | stack (B) | instructions/step |",
+           "| --- | --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    out += [f"| {r.label} | {r.board} | {r.mode} | {r.opt} | {r.weights} | {r.flash} | {r.ram} | {r.stack} "
+            f"| {r.instructions} |" for r in rows]
     return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--inputs", type=int, default=21, help="sensor inputs (default: 16 lidar sectors + 5)")
     ap.add_argument("--no-mlp", action="store_true", help="skip the (slow to emulate) dense MLP")
     args = ap.parse_args(argv)
-    print(markdown(table(args.inputs, not args.no_mlp)))
+    print(markdown(table(with_mlp=not args.no_mlp)))
     return 0
 
 

@@ -65,3 +65,52 @@ def grid(lo: float, hi: float, n: int) -> list[float]:
     """n evenly spaced points in [lo, hi] (dense sweep of an activation-relevant range)."""
     step = (hi - lo) / (n - 1)
     return [lo + i * step for i in range(n)]
+
+
+def accuracy_table(points: int = 1_000_001, points32: int = 200_001, seed: int = 11) -> list[SweepResult]:
+    """The dense sweep of docs/numerics.md: portable math vs the host libm (``python -m codegen.numerics.ulp``)."""
+    import ctypes
+    import ctypes.util
+    import random
+
+    import numpy as np
+
+    from codegen.numerics import portable_math as pm
+    from codegen.numerics import portable_math32 as pm32
+
+    rng = random.Random(seed)
+    n = points
+    rows = [
+        sweep("exp", pm.exp, math.exp, grid(-60, 60, n)),
+        sweep("exp (elu/selu tail)", pm.exp, math.exp, grid(-745, 0, n // 4)),
+        sweep("tanh", pm.tanh, math.tanh, grid(-60, 60, n)),
+        sweep("tanh", pm.tanh, math.tanh, grid(-3, 3, n)),
+        sweep("sin", pm.sin, math.sin, grid(-60, 60, n)),
+        sweep("log (log activation)", pm.log, math.log, [10 ** rng.uniform(-7, 300) for _ in range(n // 2)]),
+        sweep("log (softplus, 1+e^z)", pm.log, math.log, [1.0 + math.exp(z) for z in grid(-60, 60, n // 2)]),
+        sweep("cube", pm.cube, lambda x: x ** 3, grid(-1000, 1000, n // 2)),
+    ]
+    lib = ctypes.CDLL(ctypes.util.find_library("m"))
+
+    def libm32(name: str) -> Callable[[float], float]:
+        f = getattr(lib, name)
+        f.restype = ctypes.c_float
+        f.argtypes = [ctypes.c_float]
+        return lambda x: f(float(x))
+
+    g32 = [np.float32(x) for x in grid(-60, 60, points32)]
+    rows += [
+        sweep("expf", pm32.exp, libm32("expf"), g32, bits=32),
+        sweep("tanhf", pm32.tanh, libm32("tanhf"), g32, bits=32),
+        sweep("sinf", pm32.sin, libm32("sinf"), g32, bits=32),
+        sweep("logf", pm32.log, libm32("logf"), [np.float32(10 ** rng.uniform(-7, 38)) for _ in range(points32)],
+              bits=32),
+    ]
+    return rows
+
+
+if __name__ == "__main__":
+    print("| function | range | points | max ulp vs libm | results not bit-identical |")
+    print("| --- | --- | ---: | ---: | ---: |")
+    for r in accuracy_table():
+        print(f"| {r.name} | [{r.lo:.4g}, {r.hi:.4g}] | {r.count} | {r.max_ulp} | {100 * r.mismatches / r.count:.2f}% |")

@@ -39,9 +39,9 @@ def convert_traces(traces: Sequence[Trace], spec: ModeSpec) -> list[list[list[An
 def word(v: Any, spec: ModeSpec) -> str:
     """One value as the harness/bit-comparison word: hex bit pattern or decimal int."""
     if spec.numeric == "float64":
-        return "%016x" % struct.unpack("<Q", struct.pack("<d", float(v)))[0]
+        return f'{struct.unpack("<Q", struct.pack("<d", float(v)))[0]:016x}'
     if spec.numeric == "float32":
-        return "%08x" % int(np.float32(v).view(np.uint32))
+        return f"{int(np.float32(v).view(np.uint32)):08x}"
     return str(int(v))
 
 
@@ -146,3 +146,96 @@ def max_abs_deviation(program: Program, spec: ModeSpec, traces: Sequence[Trace],
                 if d > dev[i] or d != d:
                     dev[i] = d
     return dev
+
+
+@dataclass
+class ModeReport:
+    """Outcome of ``verify_mode``: which targets ran, whether all were bit-identical, and why not."""
+
+    mode: str
+    targets: list[str]
+    steps: int
+    bit_identical: bool
+    mismatches: dict[str, str]
+    deviation_from_float64: list[float] | None = None
+    measurements: dict[str, dict[str, int]] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mode": self.mode, "targets": self.targets, "steps": self.steps, "bit_identical": self.bit_identical,
+                "mismatches": self.mismatches, "deviation_from_float64": self.deviation_from_float64,
+                "measurements": self.measurements}
+
+
+def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
+                compilers: Sequence[str] = ("gcc", "clang"), boards: Sequence[str] = ("cortex-m4",),
+                micropython_vm: bool = True, mpy: bool = True,
+                float64_outputs: Sequence[Sequence[Sequence[float]]] | None = None) -> ModeReport:
+    """Open-loop verification of one numeric mode on every requested real target.
+
+    ``traces`` are float64 input vectors (reset before each trace); they are converted once for the
+    mode. Targets: host C per compiler, each Cortex-M board in Unicorn (float64 runs without the
+    instruction counter: soft-float doubles are slow to emulate), and the MicroPython VM for
+    float64-portable and fixed (``mpy`` also loads the mpy-cross bytecode). ``float64_outputs``
+    (e.g. neat-python's) adds the per-output max abs deviation.
+    """
+    from codegen.targets import cortex_m
+    from codegen.targets import micropython_vm as mpvm
+
+    conv = convert_traces(traces, spec)
+    ref = reference_outputs(program, spec, conv)
+    ran: list[str] = []
+    bad: dict[str, str] = {}
+    meas: dict[str, dict[str, int]] = {}
+    for cc in compilers:
+        if host.available_compilers().count(cc):
+            ran.append(f"host-{cc}")
+            mm = first_mismatch(ref, host_outputs(program, spec, conv, cc=cc), spec)
+            if mm:
+                bad[f"host-{cc}"] = str(mm)
+    for board in boards:
+        if board == "host":
+            continue
+        b, res = cortex_m.build_and_run(render_c(program, spec), board, conv, program.num_inputs,
+                                        program.num_outputs, ctype=spec.ctype, count=spec.numeric != "float64")
+        ran.append(board)
+        mm = first_mismatch(ref, [r.outputs for r in res], spec)
+        if mm:
+            bad[board] = str(mm)
+        calls = [n for r in res for n in r.instructions_per_call]
+        meas[board] = {"flash": b.linked_delta.flash, "ram": b.linked_delta.ram,
+                       "stack": max(r.stack_activate for r in res),
+                       "instructions_max": max(calls) if calls else -1}
+    if micropython_vm and spec.numeric != "float32" and not (spec.numeric == "float64" and spec.math == "libm"):
+        for as_mpy in (False, True) if mpy else (False,):
+            label = "micropython-vm" + ("-mpy" if as_mpy else "")
+            ran.append(label)
+            got, heap = vm_outputs(program, spec, conv, mpy=as_mpy, measure_alloc=spec.numeric == "fixed")
+            mm = first_mismatch(ref, got, spec)
+            if mm:
+                bad[label] = str(mm)
+            if heap:
+                bad[label + "-heap"] = f"activate_into allocated {heap} bytes"
+        _ = mpvm  # imported for availability errors to surface from run_traces
+    dev = max_abs_deviation(program, spec, traces, float64_outputs) if float64_outputs is not None else None
+    return ModeReport(spec.label(), ran, sum(len(t) for t in traces), not bad, bad, dev, meas)
+
+
+class ModePolicy:
+    """obs -> action through the mode's bit-exact reference, for closed-loop checks in the simulator.
+
+    Float32 inputs are rounded to binary32, fixed-point ones quantised to Q; outputs come back as
+    Python floats. ``reset()`` clears recurrent state, like the compiled controller's.
+    """
+
+    def __init__(self, program: Program, spec: ModeSpec):
+        self.spec = spec
+        self.ref = reference(program, spec)
+
+    def reset(self) -> None:
+        self.ref.reset()
+
+    def __call__(self, obs: Sequence[float]) -> list[float]:
+        if self.spec.numeric == "fixed":
+            return self.ref.dequantize(self.ref.activate(self.ref.quantize_inputs(obs)))
+        with np.errstate(all="ignore"):
+            return [float(v) for v in self.ref.activate(list(obs))]

@@ -176,79 +176,85 @@ _FMT = {"double": ("<d", 8), "float": ("<f", 4), "int32_t": ("<i", 4)}
 def run(b: Build, traces: Sequence[Sequence[Sequence[Any]]], num_inputs: int, num_outputs: int, *,
         name: str = "controller", count: bool = True, max_instructions: int = 200_000_000) -> list[RunResult]:
     """Execute ``traces`` (each: reset, then one activate per vector) in Unicorn; one result per trace."""
-    from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
-    from unicorn.arm_const import (UC_ARM_REG_LR, UC_ARM_REG_PC, UC_ARM_REG_SP, UC_CPU_ARM_CORTEX_M0,
-                                   UC_CPU_ARM_CORTEX_M4)
-
-    fmt, width = _FMT[b.ctype]
     sym = b.symbols
     for need in ("harness_steps", "harness_reset", "harness_in", "harness_out", "harness_done", "Reset_Handler",
                  f"{name}_activate", "_estack", "_ebss"):
         if need not in sym:
             raise TargetError(f"symbol {need} missing from {b.elf}")
-    results = []
-    for trace in traces:
-        steps = len(trace)
-        cap = sym["harness_reset"][1]
-        if steps > cap:
-            raise TargetError(f"trace of {steps} steps exceeds harness capacity {cap}")
-        uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
-        uc.ctl_set_cpu_model(UC_CPU_ARM_CORTEX_M4 if b.board == "cortex-m4" else UC_CPU_ARM_CORTEX_M0)
-        uc.mem_map(FLASH_BASE, FLASH_SIZE)
-        uc.mem_map(RAM_BASE, RAM_SIZE)
-        uc.mem_map(SCS_BASE, SCS_SIZE)
-        for addr, data in _segments(b.elf):
-            uc.mem_write(addr, data)
-        stack_top = sym["_estack"][0]
-        stack_floor = (sym["_heap_start"][0] if "_heap_start" in sym else sym["_ebss"][0] + 0x4000)
-        uc.mem_write(stack_floor, bytes([_PAINT]) * (stack_top - stack_floor))
-        ni, no = max(num_inputs, 1), max(num_outputs, 1)
-        uc.mem_write(sym["harness_steps"][0], struct.pack("<I", steps))
-        uc.mem_write(sym["harness_reset"][0], bytes([1] + [0] * (steps - 1)))
-        blob = b"".join(struct.pack(fmt, v) for vec in trace for v in (list(vec) + [0] * (ni - len(vec))))
-        uc.mem_write(sym["harness_in"][0], blob)
-        counts: list[int] = []
-        state = {"on": False, "ret": 0, "n": 0, "sp0": 0, "spmin": 0, "total": 0}
-        act = sym[f"{name}_activate"][0] & ~1
+    return [_run_one(b, trace, num_inputs, num_outputs, name, count, max_instructions) for trace in traces]
 
-        def hook(u: Any, address: int, size: int, user: Any) -> None:
-            state["total"] += 1
-            if state["on"]:
-                if address == state["ret"]:
-                    state["on"] = False
-                    counts.append(state["n"])
-                else:
-                    state["n"] += 1
-                    sp = u.reg_read(UC_ARM_REG_SP)
-                    if sp < state["spmin"]:
-                        state["spmin"] = sp
-            elif address == act:
-                state["on"] = True
-                state["ret"] = u.reg_read(UC_ARM_REG_LR) & ~1
-                state["n"] = 1
-                state["sp0"] = state["spmin"] = u.reg_read(UC_ARM_REG_SP)
-                state.setdefault("spuse", 0)
 
-        if count:
-            uc.hook_add(UC_HOOK_CODE, hook)
-        uc.reg_write(UC_ARM_REG_SP, stack_top)
-        entry = sym["Reset_Handler"][0] | 1
-        try:
-            uc.emu_start(entry, sym["harness_done"][0] & ~1, count=max_instructions)
-        except UcError as exc:
-            pc = uc.reg_read(UC_ARM_REG_PC)
-            raise TargetError(f"Unicorn fault at pc=0x{pc:08x}: {exc}") from exc
-        pc = uc.reg_read(UC_ARM_REG_PC)
-        if pc != sym["harness_done"][0] & ~1:
-            raise TargetError(f"emulation stopped at 0x{pc:08x}, not harness_done (instruction limit?)")
-        raw = bytes(uc.mem_read(sym["harness_out"][0], steps * no * width))
-        outs = [[struct.unpack_from(fmt, raw, (i * no + j) * width)[0] for j in range(num_outputs)]
-                for i in range(steps)]
-        stack = bytes(uc.mem_read(stack_floor, stack_top - stack_floor))
-        used = next((i for i, c in enumerate(stack) if c != _PAINT), len(stack))
-        results.append(RunResult(outs, counts, state["sp0"] - state["spmin"] if counts else 0,
-                                 (stack_top - stack_floor) - used, state["total"]))
-    return results
+def _run_one(b: Build, trace: Sequence[Sequence[Any]], num_inputs: int, num_outputs: int, name: str, count: bool,
+             max_instructions: int) -> RunResult:
+    from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
+    from unicorn.arm_const import (
+        UC_ARM_REG_LR,
+        UC_ARM_REG_PC,
+        UC_ARM_REG_SP,
+        UC_CPU_ARM_CORTEX_M0,
+        UC_CPU_ARM_CORTEX_M4,
+    )
+
+    fmt, width = _FMT[b.ctype]
+    sym = b.symbols
+    steps = len(trace)
+    cap = sym["harness_reset"][1]
+    if steps > cap:
+        raise TargetError(f"trace of {steps} steps exceeds harness capacity {cap}")
+    uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+    uc.ctl_set_cpu_model(UC_CPU_ARM_CORTEX_M4 if b.board == "cortex-m4" else UC_CPU_ARM_CORTEX_M0)
+    uc.mem_map(FLASH_BASE, FLASH_SIZE)
+    uc.mem_map(RAM_BASE, RAM_SIZE)
+    uc.mem_map(SCS_BASE, SCS_SIZE)  # CPACR lives here: the startup enables the FPU through it
+    for addr, data in _segments(b.elf):
+        uc.mem_write(addr, data)
+    stack_top = sym["_estack"][0]
+    stack_floor = sym["_heap_start"][0] if "_heap_start" in sym else sym["_ebss"][0] + 0x4000
+    uc.mem_write(stack_floor, bytes([_PAINT]) * (stack_top - stack_floor))
+    ni, no = max(num_inputs, 1), max(num_outputs, 1)
+    uc.mem_write(sym["harness_steps"][0], struct.pack("<I", steps))
+    uc.mem_write(sym["harness_reset"][0], bytes([1] + [0] * (steps - 1)))
+    blob = b"".join(struct.pack(fmt, v) for vec in trace for v in (list(vec) + [0] * (ni - len(vec))))
+    uc.mem_write(sym["harness_in"][0], blob)
+    counts: list[int] = []
+    state = {"on": False, "ret": 0, "n": 0, "sp0": 0, "spmin": 0, "total": 0}
+    act = sym[f"{name}_activate"][0] & ~1
+
+    def hook(u: Any, address: int, size: int, user: Any) -> None:
+        state["total"] += 1
+        if state["on"]:
+            if address == state["ret"]:
+                state["on"] = False
+                counts.append(state["n"])
+            else:
+                state["n"] += 1
+                sp = u.reg_read(UC_ARM_REG_SP)
+                if sp < state["spmin"]:
+                    state["spmin"] = sp
+        elif address == act:
+            state["on"] = True
+            state["ret"] = u.reg_read(UC_ARM_REG_LR) & ~1
+            state["n"] = 1
+            state["sp0"] = state["spmin"] = u.reg_read(UC_ARM_REG_SP)
+
+    if count:
+        uc.hook_add(UC_HOOK_CODE, hook)
+    uc.reg_write(UC_ARM_REG_SP, stack_top)
+    done = sym["harness_done"][0] & ~1
+    try:
+        uc.emu_start(sym["Reset_Handler"][0] | 1, done, count=max_instructions)
+    except UcError as exc:
+        raise TargetError(f"Unicorn fault at pc=0x{uc.reg_read(UC_ARM_REG_PC):08x}: {exc}") from exc
+    pc = uc.reg_read(UC_ARM_REG_PC)
+    if pc != done:
+        raise TargetError(f"emulation stopped at 0x{pc:08x}, not harness_done (instruction limit?)")
+    raw = bytes(uc.mem_read(sym["harness_out"][0], steps * no * width))
+    outs = [[struct.unpack_from(fmt, raw, (i * no + j) * width)[0] for j in range(num_outputs)]
+            for i in range(steps)]
+    stack = bytes(uc.mem_read(stack_floor, stack_top - stack_floor))
+    used = next((i for i, c in enumerate(stack) if c != _PAINT), len(stack))
+    return RunResult(outs, counts, state["sp0"] - state["spmin"] if counts else 0,
+                     (stack_top - stack_floor) - used, state["total"])
 
 
 def avr_build(files: dict[str, str], out_dir: Path, name: str = "controller") -> Footprint:

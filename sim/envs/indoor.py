@@ -120,7 +120,8 @@ class RoverIndoorEnv(gym.Env):
             if not self.visited[i] and zone.contains(x, y):
                 self.visited[i] = True
                 new_targets += 1
-        returned = bool(self.visited.all()) and world.start_zone.contains(x, y)
+        # the return bonus is paid once, even if a caller keeps stepping after success
+        returned = not self.success and bool(self.visited.all()) and world.start_zone.contains(x, y)
         self.success = self.success or returned
 
         cell = world.cell_of(x, y)

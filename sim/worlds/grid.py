@@ -81,31 +81,36 @@ class OccupancyGrid:
         return int(rows[k]), int(cols[k])
 
     def flood(self, seed: tuple[int, int]) -> np.ndarray:
-        """Cells 4-connected to ``seed`` through free space (vectorised dilation)."""
+        """Cells 4-connected to ``seed`` through free space.
+
+        Alternates "fill every horizontal run touched" and "fill every vertical run touched";
+        that converges in about as many rounds as the paths have turns, instead of one round
+        per cell of path length.
+        """
         reach = np.zeros_like(self.free)
         if not self.free[seed]:
             return reach
+        rows_ids = _run_ids(self.free)
+        cols_ids = np.ascontiguousarray(_run_ids(self.free.T).T)
         reach[seed] = True
-        free = self.free
+        count = 1
         while True:
-            grown = reach.copy()
-            grown[1:, :] |= reach[:-1, :]
-            grown[:-1, :] |= reach[1:, :]
-            grown[:, 1:] |= reach[:, :-1]
-            grown[:, :-1] |= reach[:, 1:]
-            grown &= free
-            if np.array_equal(grown, reach):
+            for ids in (rows_ids, cols_ids):
+                touched = np.zeros(int(ids.max()) + 1, dtype=bool)
+                touched[ids[reach]] = True
+                touched[0] = False  # id 0 marks blocked cells
+                reach = touched[ids]
+            new_count = int(np.count_nonzero(reach))
+            if new_count == count:
                 return reach
-            # take several steps per comparison: the loop is bound by the path length in cells
-            reach = grown
-            for _ in range(7):
-                grown = reach.copy()
-                grown[1:, :] |= reach[:-1, :]
-                grown[:-1, :] |= reach[1:, :]
-                grown[:, 1:] |= reach[:, :-1]
-                grown[:, :-1] |= reach[:, 1:]
-                grown &= free
-                reach = grown
+            count = new_count
+
+
+def _run_ids(free: np.ndarray) -> np.ndarray:
+    """Label each horizontal run of free cells with a unique id > 0 (0 for blocked cells)."""
+    starts = free.copy()
+    starts[:, 1:] &= ~free[:, :-1]
+    return np.cumsum(starts.ravel()).reshape(free.shape) * free
 
 
 _NEIGHBOURS = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),

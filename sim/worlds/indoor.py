@@ -6,10 +6,11 @@ makes debris in the hallway or in a doorway survivable. Five rooms are targets (
 one other room may burn, a corridor stretch may burn along one wall, debris blocks passages,
 and a box patrols along the hallway. The rover starts at the exit at the west end.
 
-Solvability is checked, not hoped for: after sampling, a flood fill on a 0.25 m grid (walls and
-debris inflated by the rover's clearance, fire blocked) must connect the start with every
-target zone. A debris piece that breaks it is moved elsewhere (three tries) or dropped; as a
-last resort all debris and fire go, which leaves a floor where every room opens onto the hallway.
+Solvability is checked, not hoped for: a flood fill on a 0.25 m grid (walls and debris inflated
+by the rover's clearance, fire blocked) must connect the start with every target zone. Fire is
+checked first (a corridor fire that covers a needed door is dropped), then debris is added one
+piece at a time; a piece that cuts a target off is moved elsewhere (three tries) or dropped. A
+floor with no debris and no fire is always solvable: every room opens onto the hallway.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ class _Passages:
         return Rect(dx, self.hallway.y0, dx + 0.8, self.hallway.y1)
 
 
-def _sample(rng: np.random.Generator, seed: int) -> tuple[World, _Passages, bool]:
+def _sample(rng: np.random.Generator, seed: int) -> tuple[World, _Passages, bool, Rect | None]:
     hall_w = float(rng.uniform(2.6, 3.4))
     hall_c = float(rng.uniform(13.5, 16.5))
     hy0, hy1 = hall_c - hall_w / 2, hall_c + hall_w / 2
@@ -85,7 +86,7 @@ def _sample(rng: np.random.Generator, seed: int) -> tuple[World, _Passages, bool
     rooms: list[Rect] = []
     hall_doors: list[tuple[float, float, float]] = []  # (x0, x1, wall y)
     side_doors: list[tuple[float, float, float]] = []  # (y0, y1, wall x)
-    for side, (ry0, ry1, wall_y) in enumerate(((hy1, HEIGHT_M, hy1), (0.0, hy0, hy0))):
+    for ry0, ry1, wall_y in ((hy1, HEIGHT_M, hy1), (0.0, hy0, hy0)):
         base = np.array([10.0, 20.0, 30.0]) + rng.uniform(-2.0, 2.0, size=3)
         xs = [0.0, *base.tolist(), WIDTH_M]
         gaps = []
@@ -102,7 +103,6 @@ def _sample(rng: np.random.Generator, seed: int) -> tuple[World, _Passages, bool
                 divider_gaps.append((d0, d1))
                 side_doors.append((d0, d1, xs[i]))
             walls.extend(_wall_with_gaps(xs[i], ry0, ry1, divider_gaps, horizontal=False))
-        del side
 
     order = rng.permutation(len(rooms))
     target_ids = sorted(int(i) for i in order[:NUM_TARGETS])
@@ -120,11 +120,16 @@ def _sample(rng: np.random.Generator, seed: int) -> tuple[World, _Passages, bool
 
     # the obstacle lane and any corridor fire hug the same hallway wall, leaving the other side free
     lane_top = bool(rng.random() < 0.5)
+    corridor_fire = None
     if rng.random() < 0.5:
         length = float(rng.uniform(2.0, 3.5))
         fx = float(rng.uniform(8.0, WIDTH_M - 4.0 - length))
         depth = hall_w * float(rng.uniform(0.35, 0.45))
-        hazards.append(Rect(fx, hy1 - depth, fx + length, hy1) if lane_top else Rect(fx, hy0, fx + length, hy0 + depth))
+        if lane_top:
+            corridor_fire = Rect(fx, hy1 - depth, fx + length, hy1)
+        else:
+            corridor_fire = Rect(fx, hy0, fx + length, hy0 + depth)
+        hazards.append(corridor_fire)
 
     passages = _Passages(side_doors, hall_doors, hallway)
     debris = [passages.sample_debris(rng) for _ in range(int(rng.integers(1, 4)))]
@@ -136,7 +141,7 @@ def _sample(rng: np.random.Generator, seed: int) -> tuple[World, _Passages, bool
         debris=debris, rooms=room_records, targets=targets, hazards=hazards, start=start,
         start_zone=start_zone, obstacles=[], hallway=hallway,
     )
-    return world, passages, lane_top
+    return world, passages, lane_top, corridor_fire
 
 
 def _patrol(world: World, rng: np.random.Generator, lane_top: bool) -> MovingObstacle:
@@ -190,25 +195,30 @@ def _exploration_cells(world: World) -> np.ndarray:
 def generate_indoor(seed: int) -> World:
     """The indoor floor for ``seed``: deterministic, and solvable without crossing fire."""
     rng = np.random.default_rng([seed, 0x1D00])
-    world, passages, lane_top = _sample(rng, seed)
-    attempts = 1
-    retries = 0
-    while not _solvable(world):
-        attempts += 1
-        if attempts > 20:
+    world, passages, lane_top, corridor_fire = _sample(rng, seed)
+    debris, world.debris = world.debris, []
+    checks = 1
+    # fire first: with no debris the hallway connects every door, unless the corridor fire
+    # covers one
+    if not _solvable(world) and corridor_fire is not None:
+        world.hazards = [zone for zone in world.hazards if zone is not corridor_fire]
+        checks += 1
+    if not _solvable(world):
+        world.hazards = []
+        world.rooms = [Room(r.name, r.rect, r.zone, r.is_target, False) for r in world.rooms]
+        checks += 1
+        if not _solvable(world):
             raise RuntimeError(f"indoor world {seed} is not solvable even without debris and fire")
-        if world.debris:
-            # the newest piece broke it: put it somewhere else a few times, then drop it
-            world.debris = world.debris[:-1]
-            if retries < 3:
-                world.debris.append(passages.sample_debris(rng))
-                retries += 1
-            else:
-                retries = 0
-        else:
-            world.hazards = []
-            world.rooms = [Room(r.name, r.rect, r.zone, r.is_target, False) for r in world.rooms]
-    world.generation_attempts = attempts
+    # then debris, piece by piece: one that cuts a target off is moved (three tries) or dropped
+    for piece in debris:
+        for _ in range(4):
+            world.debris.append(piece)
+            checks += 1
+            if _solvable(world):
+                break
+            world.debris.pop()
+            piece = passages.sample_debris(rng)
+    world.generation_attempts = checks
     world.obstacles = [_patrol(world, rng, lane_top)]
     world.reachable_cells = _exploration_cells(world)
     return world

@@ -136,7 +136,7 @@ def test_verify_detects_a_one_ulp_change(tmp_path: Path, capsys: pytest.CaptureF
 def test_verify_names_the_first_differing_node(tmp_path: Path) -> None:
     """A trace build rendered from a *different* program pinpoints the node that differs."""
     import neat
-    from helpers import config, genome
+    from codegen_helpers import config, genome
 
     from codegen.ir import compile_genome
     from codegen.verify import NeatReference, build_c, first_differing_node
@@ -161,7 +161,7 @@ def test_cli_subprocess_exit_codes(tmp_path: Path) -> None:
 
 
 def _sim_bundle(tmp_path: Path, feed_forward: bool, seed: int) -> Path:
-    from zoo import make_genome, zoo_config_text
+    from codegen_zoo import make_genome, zoo_config_text
 
     from toolkit.bundle import ChampionBundle
     from toolkit.neat_config import config_from_text

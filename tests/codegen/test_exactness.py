@@ -11,7 +11,7 @@ from pathlib import Path
 
 import neat
 import pytest
-from helpers import config, genome
+from codegen_helpers import config, genome
 
 from codegen.ir import UnsupportedInterpreter, compile_genome
 from codegen.render import render
@@ -159,7 +159,7 @@ def test_python_312_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_generated_c_uses_only_allowed_headers_and_no_allocation() -> None:
-    from zoo import make_genome
+    from codegen_zoo import make_genome
 
     g, cfg = make_genome(3, False)
     c = render(compile_genome(g, cfg.genome_config, False), "c", "rover_nn")
@@ -173,3 +173,40 @@ def test_generated_c_uses_only_allowed_headers_and_no_allocation() -> None:
     assert "void rover_nn_activate(const double *in, double *out);" in src
     assert "#define ROVER_NN_NUM_INPUTS" in src and "rover_nn_used_inputs[ROVER_NN_NUM_USED_INPUTS]" in src
     assert BASE_FLAGS[:5] == ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+
+
+def test_where_neat_raises_overflow_the_targets_return_inf(tmp_path: Path) -> None:
+    cfg = config(1, 2)
+    g = genome([(0, "square", "sum", 0.0, 1.0), (1, "cube", "sum", 0.0, 1.0)], [(-1, 0, 1.0), (-1, 1, 1.0)])
+    net = neat.nn.FeedForwardNetwork.create(g, cfg)
+    with pytest.raises(OverflowError):
+        net.activate([-1e200])
+    prog = compile_genome(g, cfg.genome_config)
+    path = tmp_path / "m.py"
+    path.write_text(render(prog, "micropython")["controller.py"])
+    targets = [CTarget(build_c(prog, tmp_path, cc, "-O2"), 2) for cc in find_compilers()] + [PyTarget(path)]
+    try:
+        for t in targets:
+            assert t.activate([-1e200]) == [math.inf, -math.inf]
+            assert t.activate([1e120]) == [1e240, math.inf]
+    finally:
+        for t in targets:
+            t.close()
+
+
+def test_cppcheck_finds_nothing_in_generated_c(tmp_path: Path) -> None:
+    import shutil
+    import subprocess
+
+    from codegen_zoo import make_genome
+
+    if not shutil.which("cppcheck"):
+        pytest.skip("cppcheck not installed")
+    for seed, ff in ((1, True), (2, False)):
+        g, cfg = make_genome(seed, ff)
+        files = render(compile_genome(g, cfg.genome_config, ff), "c", f"g{seed}")
+        for name, text in files.items():
+            (tmp_path / name).write_text(text)
+    proc = subprocess.run(["cppcheck", "--std=c99", "--enable=warning,portability,performance", "--error-exitcode=1",
+                           "--inline-suppr", "--quiet", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr

@@ -6,7 +6,7 @@ import random
 from pathlib import Path
 
 import neat
-from helpers import config, genome
+from codegen_helpers import config, genome
 
 from codegen.ir import compile_genome
 from codegen.prune import prune

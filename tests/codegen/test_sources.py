@@ -9,8 +9,8 @@ from pathlib import Path
 
 import neat
 import pytest
-from helpers import config, genome
-from zoo import zoo_config_text
+from codegen_helpers import config, genome
+from codegen_zoo import zoo_config_text
 
 from toolkit.errors import ToolkitError
 from toolkit.sources import load_source, validate_genome

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import neat
 import pytest
-from multi import build_multi, run_multi
-from zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, make_genome, zoo_config_text
+from codegen_multi import build_multi, run_multi
+from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, make_genome, zoo_config_text
 
 from codegen.ir import Program, compile_genome
 from codegen.render import render

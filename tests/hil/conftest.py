@@ -78,9 +78,13 @@ def vector_champion_path(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def build_root(tmp_path_factory) -> Path:
-    """One firmware build cache per test session (each build is compiled once, then reused)."""
-    return tmp_path_factory.mktemp("hil-build")
+def build_root() -> Path:
+    """The repository's firmware build cache (build/hil, git-ignored), shared by xdist workers:
+    builds are keyed by the hash of every input and land atomically, so a cached build is exactly
+    what a fresh one would be."""
+    from hil.build import DEFAULT_BUILD_ROOT
+
+    return DEFAULT_BUILD_ROOT
 
 
 @pytest.fixture(scope="session")

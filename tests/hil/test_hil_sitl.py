@@ -4,6 +4,7 @@ whole episode identical to the in-process run that models the bus quantisation."
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import subprocess
 import sys
@@ -78,8 +79,6 @@ def test_goal_vector_layout(vector_champion_path, build_root, bus):
 
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
 def test_firmware_builds_pedantic_clean(controller, tmp_path, cc):
-    import shutil
-
     from hil import wire
     from hil.build import build_firmware
 
@@ -194,3 +193,27 @@ def _has_socketcan(channel: str) -> bool:
 )
 def test_socketcan_vcan0(controller, build_root):
     assert_identical(run_sitl(controller, opts(build_root, channel="vcan0", steps=60)))
+
+
+@pytest.mark.skipif(
+    not all(shutil.which(t) for t in ("log2asc", "asc2log")), reason="can-utils not installed"
+)
+def test_can_utils_read_our_logs(controller, build_root, tmp_path):
+    """Tools nobody here wrote (can-utils) accept the candump .log and the .asc the harness writes."""
+    for suffix in (".log", ".asc"):
+        path = tmp_path / f"run{suffix}"
+        r = run_sitl(controller, opts(build_root, steps=25, log=str(path)))
+        assert_identical(r)
+        total = r["frames_sent"] + r["frames_received"]
+        if suffix == ".log":
+            out = tmp_path / "conv.asc"
+            subprocess.run(["log2asc", "-I", str(path), "-O", str(out), "udp_vcan"], check=True, timeout=30)
+            lines = [ln for ln in out.read_text().splitlines() if " d " in ln]
+        else:
+            out = tmp_path / "conv.log"
+            subprocess.run(
+                ["asc2log", "-I", str(path), "-O", str(out)], check=True, timeout=30, capture_output=True
+            )
+            lines = [ln for ln in out.read_text().splitlines() if "#" in ln]
+        assert len(lines) == total
+        assert any(" 80 " in ln or " 080#" in ln or "080#" in ln for ln in lines)  # COMMAND frames

@@ -18,8 +18,8 @@ import pytest
 from codegen.numerics import portable_math as pm
 from codegen.numerics import portable_math32 as pm32
 from codegen.numerics.portable_c import render_header
-from codegen.targets import host
 from codegen.numerics.ulp import grid, sweep, ulp_distance
+from codegen.targets import host
 
 FUNCS = ("exp", "log", "tanh", "sin", "cube")
 
@@ -52,11 +52,11 @@ int main(void) {
 
 
 def _b64(v: float) -> str:
-    return "%016x" % struct.unpack("<Q", struct.pack("<d", v))[0]
+    return f'{struct.unpack("<Q", struct.pack("<d", v))[0]:016x}'
 
 
 def _b32(v: np.float32) -> str:
-    return "%08x" % int(np.float32(v).view(np.uint32))
+    return f"{int(np.float32(v).view(np.uint32)):08x}"
 
 
 @pytest.fixture(scope="module")

@@ -190,3 +190,18 @@ def test_toolkit_evolve_dask_gives_the_serial_champion(dask_evaluator: Any, tmp_
     assert dask.champion.fitness == serial.champion.fitness
     assert [r["best_fitness"] for r in dask.rows] == [r["best_fitness"] for r in serial.rows]
     assert [r["env_steps"] for r in dask.rows] == [r["env_steps"] for r in serial.rows]
+
+
+def test_terminate_kills_the_bridge_only(dask_evaluator: Any) -> None:
+    """close(terminate=True) (GenomeEvaluator.__exit__ after an error) must not hang or hurt the cluster."""
+    text = config_text(num_inputs=4, pop=6)
+    par = DaskParallelEvaluator(synthetic_fitness_of, address=dask_evaluator.dask.scheduler_address())
+    par.evaluate(
+        [(g.key, g) for g in neat.Population(load_config(text), seed=1).population.values()],
+        load_config(text),
+    )
+    bridge = next(iter(par.dask._executor._processes.values()))
+    par.dask.close(terminate=True)
+    bridge.join(timeout=10)
+    assert not bridge.is_alive()
+    assert dask_evaluator.map_env(worker_pid, [(0,)])  # the module's cluster still works

@@ -64,3 +64,25 @@ def test_moving_obstacle_schedule_is_a_triangle_wave():
         x0, _ = obstacle.position(t)
         x1, _ = obstacle.position(t + 0.01)
         assert abs((x1 - x0) / 0.01) <= obstacle.speed + 1e-9
+
+
+def test_run_flood_equals_breadth_first_search():
+    from collections import deque
+
+    from sim.worlds.grid import OccupancyGrid
+
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        grid = OccupancyGrid(6.0, 4.0, 0.25)
+        grid.free = rng.random(grid.free.shape) < 0.62
+        seed = tuple(int(v) for v in np.argwhere(grid.free)[0])
+        expected = np.zeros_like(grid.free)
+        expected[seed] = True
+        queue = deque([seed])
+        while queue:
+            r, c = queue.popleft()
+            for nr, nc in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+                if 0 <= nr < grid.rows and 0 <= nc < grid.cols and grid.free[nr, nc] and not expected[nr, nc]:
+                    expected[nr, nc] = True
+                    queue.append((nr, nc))
+        assert np.array_equal(grid.flood(seed), expected)

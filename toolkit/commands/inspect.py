@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 from pathlib import Path
 
 from toolkit.errors import ToolkitError
@@ -28,18 +30,23 @@ def run(args: argparse.Namespace) -> int:
     from toolkit.commands.export import load_and_compile
 
     loaded, program = load_and_compile(args.path, args.config)
-    print(f"source: {args.path} ({loaded.kind}, {'feed-forward' if loaded.feed_forward else 'recurrent'})")
-    print(program.report.summary())
     doc = {"pruning": program.report.to_dict(), "ir": program.to_dict()}
-    print("ir:")
-    print(json.dumps(doc["ir"], indent=2))
     if args.json:
         args.json.write_text(json.dumps(doc, indent=2) + "\n")
-        print(f"wrote {args.json}")
     if args.graph:
         try:
             render_picture(to_dot(program, loaded.input_names()), args.graph)
         except (RuntimeError, ValueError, OSError) as exc:
             raise ToolkitError(str(exc)) from None
-        print(f"wrote {args.graph}")
+    try:
+        print(f"source: {args.path} ({loaded.kind}, {'feed-forward' if loaded.feed_forward else 'recurrent'})")
+        print(program.report.summary())
+        print("ir:")
+        print(json.dumps(doc["ir"], indent=2))
+        for written in (args.json, args.graph):
+            if written:
+                print(f"wrote {written}")
+        sys.stdout.flush()
+    except BrokenPipeError:  # `toolkit inspect X | head`: the reader left early, not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0

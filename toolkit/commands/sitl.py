@@ -91,7 +91,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hil.build import BuildError
     from hil.faults import FaultSpecError, parse_faults
+    from hil.firmware import FirmwareError
     from hil.sitl import SitlOptions, controller_from_source, run_sitl
 
     try:
@@ -119,7 +121,10 @@ def run(args: argparse.Namespace) -> int:
         sign=args.sign,
         gcs_port=args.gcs_port,
     )
-    report = run_sitl(ctrl, opts)
+    try:
+        report = run_sitl(ctrl, opts)
+    except (BuildError, FirmwareError) as exc:
+        raise ToolkitError(f"firmware: {exc}") from None
     report["source"] = str(args.source)
     text = json.dumps(report, indent=2, default=str)
     if args.report:

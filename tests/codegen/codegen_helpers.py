@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import neat
-from zoo import zoo_config_text
+from codegen_zoo import zoo_config_text
 
 from toolkit.neat_config import config_from_text
 
