@@ -11,7 +11,7 @@ DEMO_DIR ?= runs/demo
 SYSPKGS := gcc clang graphviz cppcheck gcc-arm-none-eabi libnewlib-arm-none-eabi gcc-avr avr-libc can-utils nodejs npm
 SYSBINS := gcc clang dot cppcheck arm-none-eabi-gcc avr-gcc node npm
 
-.PHONY: install sysdeps demo test bench lint fmt clean
+.PHONY: install sysdeps demo test bench lint fmt clean fuzz soak
 
 $(SYSSTAMP):
 	@missing=""; for b in $(SYSBINS); do command -v $$b >/dev/null 2>&1 || missing="$$missing $$b"; done; \
@@ -47,6 +47,15 @@ test: install
 
 bench: install
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# Longer libFuzzer runs of the firmware's frame decoders (make test runs a few seconds of each).
+fuzz: install
+	$(BIN)/python -m hil.fuzz --bus can --seconds 300
+	$(BIN)/python -m hil.fuzz --bus mavlink --seconds 300
+
+# 100k lockstep SITL steps with faults: firmware RSS must stay flat, no unplanned frame loss.
+soak: install
+	$(BIN)/python -m hil.soak --steps 100000
 
 lint: install
 	$(BIN)/ruff check .

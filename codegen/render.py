@@ -107,6 +107,10 @@ def _context(program: Program, name: str, target: str, trace: bool) -> dict[str,
     def var(pos: int) -> str:
         return f"{name}_const[{const_slot[pos]}]" if pos in constant else f"v{pos}"
 
+    # Positions whose value something reads (a pruned program reads every node; hand-built IR may not).
+    read = {lk.source.index for n in program.nodes for lk in n.links if lk.source.kind == "node"}
+    read |= {ref.index for ref in program.outputs if ref.kind == "node"}
+
     nodes = []
     for pos, n in enumerate(program.nodes):
         nodes.append({
@@ -114,6 +118,7 @@ def _context(program: Program, name: str, target: str, trace: bool) -> dict[str,
             "key": n.key,
             "var": var(pos),
             "constant": pos in constant,
+            "unread": pos not in read,
             "activation": n.activation,
             "aggregation": n.aggregation,
             "bias": lit(n.bias),

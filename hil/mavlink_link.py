@@ -115,7 +115,9 @@ class MavlinkSimLink:
         wl, tx = self.wl, self.tx
         out: list[bytes] = []
         if frame % 10 == 1:  # HEARTBEAT both ways: the simulator's at 1 Hz of simulated time
-            hb = tx.heartbeat_encode(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, mav2.MAV_STATE_ACTIVE)
+            hb = tx.heartbeat_encode(
+                mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, mav2.MAV_STATE_ACTIVE
+            )
             out.append(hb.pack(tx))
         for ch in self.chunks:
             dist = [65535] * 72

@@ -77,8 +77,7 @@ class FloatFormat:
         """C99 hex-float literal (exact), with the ``f`` suffix for binary32."""
         if value != value or value in (math.inf, -math.inf):
             raise ValueError("non-finite constant")
-        text = float(value).hex()
-        return text + ("f" if self.ctype == "float" else "")
+        return trim_hex(float(value).hex()) + ("f" if self.ctype == "float" else "")
 
 
 def _split_parts(value: Fraction, bits: int, parts: int, last_bits: int) -> list[Fraction]:
@@ -164,6 +163,14 @@ F64 = _make("f64", 53, 1023, "double", k_bits=11, sin_k_bits=20,
             exp_deg=14, log_terms=11, sin_deg=19, cos_deg=20)
 F32 = _make("f32", 24, 127, "float", k_bits=8, sin_k_bits=8,
             exp_deg=8, log_terms=5, sin_deg=13, cos_deg=12)
+
+
+def trim_hex(text: str) -> str:
+    """``float.hex()`` without trailing zero hex digits (``0x1.8000000000000p+1`` -> ``0x1.8p+1``)."""
+    mant, _, exp = text.partition("p")
+    if "." in mant:
+        mant = mant.rstrip("0").rstrip(".")
+    return f"{mant}p{exp}"
 
 
 def f32(x: float) -> float:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from codegen.ir import Program
-from codegen.numerics.constants import f32
+from codegen.numerics.constants import f32, trim_hex
 from codegen.numerics.portable_c import render_header
 from codegen.numerics.render_modes import ModeSpec, render_c
 from codegen.numerics.sample_programs import random_program
@@ -67,8 +67,8 @@ def mlp_files(num_inputs: int, hidden: tuple[int, ...] = (256, 256, 256), num_ou
     layers = []
     weights = 0
     for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
-        w = [[f32(rng.gauss(0, 0.05)).hex() + "f" for _ in range(n_in)] for _ in range(n_out)]
-        b = [f32(rng.gauss(0, 0.05)).hex() + "f" for _ in range(n_out)]
+        w = [[trim_hex(f32(rng.gauss(0, 0.05)).hex()) + "f" for _ in range(n_in)] for _ in range(n_out)]
+        b = [trim_hex(f32(rng.gauss(0, 0.05)).hex()) + "f" for _ in range(n_out)]
         w = [[x if not x.startswith("-") else f"({x})" for x in row] for row in w]
         b = [x if not x.startswith("-") else f"({x})" for x in b]
         layers.append({"n_in": n_in, "n_out": n_out, "w": w, "b": b})

@@ -31,7 +31,7 @@ from codegen.ir import Program, Ref
 from codegen.numerics import fixed as fx
 from codegen.numerics import portable_math as pm
 from codegen.numerics import portable_math32 as pm32
-from codegen.numerics.constants import f32
+from codegen.numerics.constants import f32, trim_hex
 from codegen.numerics.portable_c import render_header
 from codegen.numerics.templating import render as render_template
 from codegen.targets.errors import UnsupportedError
@@ -109,7 +109,7 @@ class _Lang:
             return self.ilit(fx.quantize(x, self.spec.frac_bits))
         if n == "float32":
             v = f32(x)
-            text = v.hex() + "f" if self.lang == "c" else repr(v)
+            text = trim_hex(v.hex()) + "f" if self.lang == "c" else repr(v)
         else:
             text = float(x).hex() if self.lang == "c" else repr(float(x))
         return f"({text})" if text.startswith("-") else text

@@ -25,6 +25,7 @@ def random_program(seed: int, activations: Sequence[str], aggregations: Sequence
         cands: list[Ref] = [Ref("input", -1 - i, i) for i in range(num_inputs)]
         if recurrent:
             cands += [Ref("node", 0, j) for j in range(total)]
+            cands.append(Ref("zero", 10_000 + pos))  # a node neat-python never evaluates: reads 0
         else:
             cands += [Ref("node", 0, j) for j in range(pos)]
         k = 0 if (pos % 7 == 3) else min(len(cands), rng.randint(1, fan_in))  # some orphans
@@ -39,8 +40,9 @@ def random_program(seed: int, activations: Sequence[str], aggregations: Sequence
                              else lk.source, lk.weight) for lk in n.links)) for n in nodes]
     outputs = [Ref("node", nodes[num_hidden + i].key, num_hidden + i) for i in range(num_outputs)]
     used = sorted({lk.source.index for n in nodes for lk in n.links if lk.source.kind == "input"})
-    return Program(recurrent, [-1 - i for i in range(num_inputs)], list(range(num_outputs)), nodes, outputs, used,
-                   {"neat_python": "sample", "implementation": "CPython", "python": "3.11"})
+    return Program(recurrent=recurrent, input_keys=[-1 - i for i in range(num_inputs)],
+                   output_keys=list(range(num_outputs)), nodes=nodes, outputs=outputs, used_inputs=used,
+                   reference={"neat_python": "sample", "implementation": "CPython", "python": "3.11"})
 
 
 def dense_mlp(num_inputs: int, hidden: Sequence[int] = (256, 256, 256), num_outputs: int = 2, seed: int = 0,
@@ -62,5 +64,6 @@ def dense_mlp(num_inputs: int, hidden: Sequence[int] = (256, 256, 256), num_outp
             if not last:
                 key += 1
         prev = cur
-    return Program(False, [-1 - i for i in range(num_inputs)], list(range(num_outputs)), nodes, prev,
-                   list(range(num_inputs)), {"neat_python": "mlp", "implementation": "CPython", "python": "3.11"})
+    return Program(recurrent=False, input_keys=[-1 - i for i in range(num_inputs)],
+                   output_keys=list(range(num_outputs)), nodes=nodes, outputs=prev, used_inputs=list(range(num_inputs)),
+                   reference={"neat_python": "mlp", "implementation": "CPython", "python": "3.11"})

@@ -258,15 +258,29 @@ def _run_one(b: Build, trace: Sequence[Sequence[Any]], num_inputs: int, num_outp
 
 
 def avr_build(files: dict[str, str], out_dir: Path, name: str = "controller") -> Footprint:
-    """Compile the (fixed-point) controller for ATmega328P with avr-gcc and return its size."""
+    """Compile and link the (fixed-point) controller for ATmega328P with avr-gcc and return its size.
+
+    Linked (with a main that calls it) because on AVR const data lands in RAM unless it is in
+    PROGMEM: only the linked image shows the real RAM use.
+    """
     if shutil.which("avr-gcc") is None:
         raise TargetError("avr-gcc not found (Debian: gcc-avr avr-libc)")
     out_dir.mkdir(parents=True, exist_ok=True)
     for fname, text in files.items():
         (out_dir / fname).write_text(text)
-    obj = out_dir / f"{name}.avr.o"
-    _run(["avr-gcc", *AVR_FLAGS, "-I", str(out_dir), "-c", str(out_dir / f"{name}.c"), "-o", str(obj)])
-    return size_of(obj, "avr-size")
+    main = out_dir / "avr_main.c"
+    buffers = (f'#include "{name}.h"\n'
+               f"static volatile int32_t in_[{name.upper()}_NUM_INPUTS > 0 ? {name.upper()}_NUM_INPUTS : 1];\n"
+               f"int32_t out_[{name.upper()}_NUM_OUTPUTS > 0 ? {name.upper()}_NUM_OUTPUTS : 1];\n")
+    main.write_text(buffers + f"int main(void) {{ {name}_reset(); {name}_activate((const int32_t *)in_, out_); "
+                    f"return (int)out_[0]; }}\n")
+    elf, base = out_dir / f"{name}.avr.elf", out_dir / "avr_base.elf"
+    (out_dir / "avr_base.c").write_text(buffers + "int main(void) { out_[0] = in_[0]; return (int)out_[0]; }\n")
+    _run(["avr-gcc", *AVR_FLAGS, "-I", str(out_dir), str(out_dir / f"{name}.c"), str(main), "-Wl,--gc-sections",
+          "-o", str(elf)])
+    _run(["avr-gcc", *AVR_FLAGS, "-I", str(out_dir), str(out_dir / "avr_base.c"), "-o", str(base)])
+    full, zero = size_of(elf, "avr-size"), size_of(base, "avr-size")
+    return Footprint(full.text - zero.text, full.data - zero.data, full.bss - zero.bss)
 
 
 def build_and_run(files: dict[str, str], board: str, traces: Sequence[Sequence[Sequence[Any]]], num_inputs: int,

@@ -210,3 +210,27 @@ def test_cppcheck_finds_nothing_in_generated_c(tmp_path: Path) -> None:
     proc = subprocess.run(["cppcheck", "--std=c99", "--enable=warning,portability,performance", "--error-exitcode=1",
                            "--inline-suppr", "--quiet", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_interleaved_independent_sums_stay_exact(tmp_path: Path) -> None:
+    rng = random.Random(11)
+    n_in, n_out, n_hid = 30, 3, 10
+    cfg = config(n_in, n_out)
+    nodes = [(k, "tanh", "sum" if k % 3 else "mean", rng.gauss(0, 1), rng.gauss(1, 0.3)) for k in range(n_out)]
+    nodes += [(100 + h, "identity", "sum", rng.gauss(0, 1), 1.0) for h in range(n_hid)]
+    conns = [(-(i + 1), 100 + h, rng.gauss(0, 1)) for h in range(n_hid) for i in rng.sample(range(n_in), 20)]
+    conns += [(100 + h, k, rng.gauss(0, 1)) for k in range(n_out) for h in range(n_hid)]
+    conns += [(-(i + 1), k, rng.gauss(0, 1)) for k in range(n_out) for i in range(0, n_in, 3)]
+    rng.shuffle(conns)
+    g = genome(nodes, conns)
+    prog = compile_genome(g, cfg.genome_config)
+    c = render(prog, "c")["controller.c"]
+    assert c.count("independent sums interleaved") == 3  # 8 + 2 hidden sums, then the 3 outputs
+    seq = [[rng.gauss(0, 10) for _ in range(n_in)] for _ in range(300)]
+    targets = [CTarget(build_c(prog, tmp_path, cc, opt), n_out) for cc in find_compilers() for opt in ("-O0", "-O3")]
+    try:
+        res = open_loop(prog, _ff_reference(g, cfg), targets, [("wide", seq)], strict_nan=True)
+        assert all(r.identical and r.compared == 300 for r in res)
+    finally:
+        for t in targets:
+            t.close()

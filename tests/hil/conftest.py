@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import random
 import re
-import shutil
 from pathlib import Path
 
 import pytest
@@ -92,7 +91,3 @@ def controller(champion_path):
     from hil.sitl import controller_from_source
 
     return controller_from_source(champion_path)
-
-
-def have(tool: str) -> bool:
-    return shutil.which(tool) is not None

@@ -22,9 +22,11 @@ def run(controller, build_root, bus: str, *faults: str, steps: int = 100) -> dic
             build_root=build_root,
             deadline_ms=DEADLINE,
             reply_timeout_s=2.0,
+            episodes=10**6,  # a collision ends an episode, not the run: always `steps` steps
         ),
     )
     assert r["error"] is None, r["error"]
+    assert r["steps"] == steps
     assert not r["firmware_crashed"], r["firmware_crash_status"]
     assert r["reply_timeouts"] == 0  # lockstep never stalled waiting for an answer that was due
     # every answer the firmware gave, mode, command and counters, is what the model of the

@@ -42,7 +42,10 @@ def test_sitl_matches_in_process_bit_for_bit(controller, build_root, bus):
 
 def test_back_to_back_episodes_are_seen_as_simulator_restarts(controller, build_root):
     """Frame counter back to 1 on one firmware process = the simulator restarted: reset, go on."""
-    r = run_sitl(controller, opts(build_root, steps=700, episodes=3))
+    import dataclasses
+
+    short = dataclasses.replace(controller, max_time_s=4.0)  # episodes of at most 40 steps
+    r = run_sitl(short, opts(build_root, steps=200, episodes=3))
     json.dumps(r)
     assert r["error"] is None and r["first_mismatch"] is None and r["reply_timeouts"] == 0
     assert len(r["episodes"]) == 3 and sum(e["steps"] for e in r["episodes"]) == r["steps"]

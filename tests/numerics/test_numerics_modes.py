@@ -86,6 +86,13 @@ def test_cortex_m_equals_reference(spec: ModeSpec, board: str) -> None:
     got = [r.outputs for r in res]
     assert vm_.first_mismatch(ref, got, spec) is None, vm_.first_mismatch(ref, got, spec)
     assert b.controller_object.flash > 0
+    soft = sorted(n for n in b.symbols if n.startswith(("__aeabi_d", "__aeabi_f", "__adddf3", "__addsf3")))
+    if spec.numeric == "float32":
+        assert not soft, f"float32 on the M4F must use the FPU only (no double, no soft float): {soft}"
+    elif spec.numeric == "fixed":
+        assert not soft, f"fixed point must be integer-only: {soft}"
+    else:
+        assert any(n.startswith("__aeabi_d") for n in soft), "float64 on M4F is libgcc soft double"
     if spec.numeric != "float64":
         assert all(len(r.instructions_per_call) == steps for r in res)
         assert res[0].stack_activate > 0 and res[0].stack_total >= res[0].stack_activate

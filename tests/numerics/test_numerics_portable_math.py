@@ -72,7 +72,7 @@ def inputs32() -> list[np.float32]:
 
 
 @pytest.mark.parametrize("cc", host.available_compilers())
-@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+@pytest.mark.parametrize("opt", ["-O0", "-O2", "-O3"])
 def test_c_float64_bits_equal_python(cc: str, opt: str, inputs64: list[float]) -> None:
     files = {"portable_math.h": render_header("float64"), "h.c": _HARNESS64}
     out = host.build_and_run(files, ["h.c"], "\n".join(_b64(x) for x in inputs64), cc=cc, opt=opt,
@@ -85,7 +85,7 @@ def test_c_float64_bits_equal_python(cc: str, opt: str, inputs64: list[float]) -
 
 
 @pytest.mark.parametrize("cc", host.available_compilers())
-@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+@pytest.mark.parametrize("opt", ["-O0", "-O2", "-O3"])
 def test_c_float32_bits_equal_numpy(cc: str, opt: str, inputs32: list[np.float32]) -> None:
     files = {"portable_mathf.h": render_header("float32"), "h.c": _HARNESS32}
     out = host.build_and_run(files, ["h.c"], "\n".join(_b32(x) for x in inputs32), cc=cc, opt=opt,

@@ -1,0 +1,61 @@
+"""Ready-to-build firmware projects around a rendered controller (``toolkit export --project DIR``).
+
+Why generated: a user should go from a verified genome to firmware without writing glue. The
+project holds the controller sources (any numeric mode), a control loop (``main.c``) that talks to
+the robot through a four-function HAL (``hal.h``), a Makefile, and, for microcontroller boards,
+an Arduino sketch folder and a PlatformIO ``platformio.ini``. The host project builds and runs on
+the development machine: it reads sensor lines on stdin and prints ``v omega`` lines.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from codegen.ir import Program
+from codegen.numerics.render_modes import ModeSpec, render_c
+from codegen.numerics.templating import TEMPLATE_ROOT, render
+from codegen.targets.errors import TargetError
+
+BOARDS = ("host", "cortex-m4", "avr")
+_PIO = {"cortex-m4": ("ststm32", "nucleo_f401re", "nucleo_f401re"), "avr": ("atmelavr", "uno", "uno")}
+
+
+def write_project(program: Program, spec: ModeSpec, board: str, out_dir: Path, name: str = "controller") -> list[Path]:
+    """Write the project for ``board`` into ``out_dir``; returns the files written."""
+    if board not in BOARDS:
+        raise TargetError(f"unknown board {board!r} for a project (choose from {', '.join(BOARDS)})")
+    if board == "avr" and spec.numeric != "fixed":
+        raise TargetError("the AVR project needs --numeric fixed (ATmega328P has no FPU; double is 32-bit there)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    controller = render_c(program, spec, name)
+    ctx = {"name": name, "NAME": name.upper(), "board": board, "mode": spec.label(), "numeric": spec.numeric,
+           "T": spec.ctype, "value_doc": {"fixed": f"Q{31 - spec.frac_bits}.{spec.frac_bits} integers",
+                                          "float32": "floats", "float64": "doubles"}[spec.numeric]}
+    files: dict[str, str] = dict(controller)
+    files["hal.h"] = render("boards/project/hal.h.j2", **ctx)
+    files["main.c"] = render("boards/project/main.c.j2", **ctx)
+    files["Makefile"] = render("boards/project/Makefile.j2", **ctx)
+    if board == "host":
+        files["hal_host.c"] = render("boards/project/hal_host.c.j2", **ctx)
+    else:
+        files["hal_mcu.c"] = render("boards/project/hal_mcu.c.j2", **ctx)
+        platform, pio_board, env = _PIO[board]
+        files["platformio.ini"] = render("boards/project/platformio.ini.j2", pio_platform=platform,
+                                         pio_board=pio_board, pio_env=env, **ctx)
+        sketch = f"arduino/{name}/"
+        files[sketch + f"{name}.ino"] = render("boards/project/sketch.ino.j2", **ctx)
+        for fname, text in controller.items():
+            files[sketch + fname] = text
+    written = []
+    for fname, text in files.items():
+        path = out_dir / fname
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        written.append(path)
+    if board == "cortex-m4":
+        for fname in ("startup.c", "link.ld"):
+            dst = out_dir / fname
+            shutil.copyfile(TEMPLATE_ROOT / "boards" / "cortex_m" / fname, dst)
+            written.append(dst)
+    return written

@@ -1,0 +1,56 @@
+"""Firmware projects: the host project builds and runs in CI; MCU projects cross-build."""
+
+from __future__ import annotations
+
+import random
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from codegen.numerics import footprint
+from codegen.numerics.render_modes import ModeSpec, reference
+from codegen.targets import project
+from codegen.targets.errors import TargetError
+
+
+@pytest.fixture(scope="module")
+def walker():  # noqa: ANN201
+    return footprint.reference_genome()
+
+
+@pytest.mark.parametrize("spec", [ModeSpec("float64", "portable"), ModeSpec("fixed")], ids=["float64", "fixed"])
+def test_host_project_builds_and_runs(walker, spec: ModeSpec, tmp_path: Path) -> None:  # noqa: ANN001
+    project.write_project(walker, spec, "host", tmp_path)
+    subprocess.run(["make", "-s", "-C", str(tmp_path)], check=True, capture_output=True)
+    rng = random.Random(3)
+    steps = [[round(rng.uniform(-1, 1), 6) for _ in range(24)] for _ in range(5)]
+    out = subprocess.run([str(tmp_path / "controller_host")], input="\n".join(" ".join(map(str, s)) for s in steps),
+                         capture_output=True, text=True, check=True).stdout.splitlines()
+    ref = reference(walker, spec)
+    assert len(out) == len(steps)
+    for line, s in zip(out, steps, strict=True):
+        want = ref.activate(ref.quantize_inputs(s)) if spec.numeric == "fixed" else ref.activate(s)
+        if spec.numeric == "fixed":
+            want = ref.dequantize(want)
+        assert [float(w) for w in line.split()] == [float(w) for w in want]
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing")
+def test_cortex_m4_project_builds(walker, tmp_path: Path) -> None:  # noqa: ANN001
+    files = project.write_project(walker, ModeSpec("float32", "portable"), "cortex-m4", tmp_path)
+    assert (tmp_path / "platformio.ini").is_file() and (tmp_path / "arduino/controller/controller.ino") in files
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "controller.elf").is_file()
+
+
+@pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="avr-gcc missing")
+def test_avr_project_builds_fixed_only(walker, tmp_path: Path) -> None:  # noqa: ANN001
+    with pytest.raises(TargetError, match="fixed"):
+        project.write_project(walker, ModeSpec("float32", "portable"), "avr", tmp_path / "no")
+    project.write_project(walker, ModeSpec("fixed"), "avr", tmp_path)
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "controller.elf" in proc.stdout or (tmp_path / "controller.elf").is_file()
