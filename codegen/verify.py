@@ -104,7 +104,8 @@ def build_c(program: Program, workdir: Path, compiler: str, opt: str = "-O2", na
     rendered from `program`. A trace build (diagnosis only) is always rendered with node tracing.
     """
     flags = [*BASE_FLAGS, opt, *extra_flags]
-    tag = f"{compiler}{opt}{'-trace' if trace else ''}{''.join(extra_flags)}".replace("=", "_").replace("/", "_")
+    tag = f"{compiler}{opt}{'-trace' if trace else ''}{''.join(extra_flags)}"
+    tag = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in tag)[:80]
     d = Path(workdir) / f"build-{tag}"
     d.mkdir(parents=True, exist_ok=True)
     files = render(program, "c", name, trace=True) if trace else (sources or render(program, "c", name))
@@ -597,7 +598,7 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
                      compilers: Sequence[str] = (), opt_levels: Sequence[str] = DEFAULT_OPT_LEVELS,
                      seed: int = 0, random_count: int = 500, ranges: Sequence[tuple[float, float]] | None = None,
                      env_factory: Callable[[], Any] | None = None, steps: int = 300, episode_seed: int | None = None,
-                     episodes: int = 1,
+                     episodes: int = 1, extra_flags: Sequence[str] = (),
                      strict_nan: bool = False, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
     """Build `target`, run open loop (and closed loop when `env_factory` is given); return the report."""
     workdir = Path(workdir)
@@ -616,7 +617,7 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
             for cc in compilers:
                 for opt in opt_levels:
                     try:
-                        b = build_c(program, workdir, cc, opt, name, sources)
+                        b = build_c(program, workdir, cc, opt, name, sources, extra_flags=extra_flags)
                     except BuildError as exc:
                         report["build_errors"].append(str(exc))
                         log(f"build failed: {cc} {opt}")
@@ -659,7 +660,8 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
                 if isinstance(tgt, CTarget):
                     try:
                         tb = build_c(program, workdir, tgt.build.compiler,
-                                     next(f for f in tgt.build.flags if f.startswith("-O")), name, trace=True)
+                                     next(f for f in tgt.build.flags if f.startswith("-O")), name, trace=True,
+                                     extra_flags=extra_flags)
                         first.first_node = first_differing_node(program, make_reference, tb,
                                                                 seq_by_name[first.sequence], first.step)
                     except (BuildError, RuntimeError) as exc:
@@ -694,7 +696,8 @@ def run_verification(program: Program, make_reference: Callable[[], NeatReferenc
                         if isinstance(tgt, CTarget) and what in ("outputs", "actions"):
                             try:
                                 tb = build_c(program, workdir, tgt.build.compiler,
-                                             next(f for f in tgt.build.flags if f.startswith("-O")), name, trace=True)
+                                             next(f for f in tgt.build.flags if f.startswith("-O")), name,
+                                             trace=True, extra_flags=extra_flags)
                                 one["first_differing_node"] = first_differing_node(
                                     program, make_reference, tb, rec.observations, step)
                             except (BuildError, RuntimeError) as exc:

@@ -234,3 +234,32 @@ def test_interleaved_independent_sums_stay_exact(tmp_path: Path) -> None:
     finally:
         for t in targets:
             t.close()
+
+
+def _cpu_has_fma() -> bool:
+    try:
+        return " fma " in f" {Path('/proc/cpuinfo').read_text()} ".replace("\n", " ")
+    except OSError:
+        return False
+
+
+def test_fma_contraction_is_the_hazard_the_flags_prevent(tmp_path: Path) -> None:
+    """With FMA hardware, gnu99 + -ffp-contract=fast changes bits; the required flags do not."""
+    if not _cpu_has_fma() or "gcc" not in find_compilers():
+        pytest.skip("needs gcc and an FMA-capable CPU")
+    from codegen_zoo import make_genome
+
+    g, cfg = make_genome(4, True, num_inputs=12, num_outputs=3)
+    prog = compile_genome(g, cfg.genome_config)
+    rng = random.Random(4)
+    seq = [[rng.gauss(0, 3) for _ in range(12)] for _ in range(400)]
+    ok = CTarget(build_c(prog, tmp_path, "gcc", "-O2", extra_flags=["-march=native"]), 3)
+    bad = CTarget(build_c(prog, tmp_path, "gcc", "-O2", extra_flags=["-march=native", "-std=gnu99",
+                                                                      "-ffp-contract=fast"]), 3)
+    try:
+        good_res, bad_res = open_loop(prog, _ff_reference(g, cfg), [ok, bad], [("fma", seq)])
+        assert good_res.identical
+        assert not bad_res.identical
+    finally:
+        ok.close()
+        bad.close()

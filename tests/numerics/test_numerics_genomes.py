@@ -71,3 +71,21 @@ def test_walker_footprint_meets_m4f_targets(walker) -> None:  # noqa: ANN001
                             prog.num_inputs, prog.num_outputs, "float", opt="-Os")
     assert footprint.weight_count(prog) < 60
     assert row.flash < 2048 and row.ram + row.stack < 256 and row.instructions < 2000, row
+
+
+def test_verify_mode_api_reports_identity_and_measurements(walker) -> None:  # noqa: ANN001
+    prog, net = walker
+    traces = _traces(6)
+    f64 = [[net.activate(v) for v in t] for t in traces]
+    boards = ("cortex-m0",) if cortex_m.toolchain_available("cortex-m0") else ()
+    rep = vm_.verify_mode(prog, ModeSpec("fixed", frac_bits=14), traces, compilers=("gcc",), boards=boards,
+                          micropython_vm=mpvm.available(), mpy=False, float64_outputs=f64).to_dict()
+    assert rep["bit_identical"] and not rep["mismatches"], rep
+    assert "host-gcc" in rep["targets"] and rep["steps"] == 6
+    assert max(rep["deviation_from_float64"]) < 0.05
+    if boards:
+        assert rep["measurements"]["cortex-m0"]["instructions_max"] > 0
+    policy = vm_.ModePolicy(prog, ModeSpec("float32", "portable"))
+    policy.reset()
+    action = policy(traces[0][0])
+    assert len(action) == 4 and all(isinstance(a, float) for a in action)

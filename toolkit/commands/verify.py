@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import tempfile
 from pathlib import Path
@@ -40,6 +41,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="C compilers to build with (default: all of gcc, clang found)")
     p.add_argument("--opt-levels", default="-O0,-O1,-O2,-O3", metavar="LIST",
                    help="optimisation levels to build at (default -O0,-O1,-O2,-O3)")
+    p.add_argument("--cflags", default="", metavar="FLAGS",
+                   help="extra compiler flags appended to -std=c99 -Wall -Wextra -Wpedantic -Werror "
+                        "-ffp-contract=off -O<n>, e.g. --cflags=-march=native")
     p.add_argument("--strict-nan", action="store_true",
                    help="also require NaN results to carry identical sign/payload bits")
     p.add_argument("--report", type=Path, default=None, metavar="FILE", help="write the JSON report here")
@@ -134,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             report = run_verification(program, make_reference, args.target, work, name=args.name, sources=sources,
                                       compilers=compilers, opt_levels=opt_levels, seed=args.seed,
+                                      extra_flags=shlex.split(args.cflags),
                                       random_count=args.random_count, ranges=_ranges(layout),
                                       env_factory=env_factory, steps=args.steps, episodes=args.episodes,
                                       strict_nan=args.strict_nan, log=log)
