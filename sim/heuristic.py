@@ -142,7 +142,7 @@ class GreedyRoomHeuristic:
 
     def _safe_speed(self, base: gym.Env) -> float:
         """Slow down when anything is close ahead (reads the raw LIDAR, whatever the layout)."""
-        ranges = base.sensors.lidar_ranges(base.physics)
+        ranges = base.sensors.last_ranges
         if self._front is None or self._front.size == 0 or len(ranges) != self._rays:
             self._rays = len(ranges)
             angles = np.arange(self._rays) * (2.0 * math.pi / self._rays)

@@ -5,9 +5,10 @@ Two implementations that must agree (tests check 1 mm on every ray):
 * ``FastLidar`` — the one the env uses. Vectorised numpy ray casting against the world's
   segment list. Each segment is only tested against the rays inside the angle it subtends from
   the rover (plus one ray either side), and segments farther than the range are dropped, so a
-  scan costs a few thousand ray-segment tests instead of rays x segments.
-* ``pymunk_scan`` — the reference: one ``space.segment_query_first`` per ray, about 3-4 ms a
-  scan, far too slow for evolution but independent of the fast code.
+  scan costs one to three thousand ray-segment tests instead of rays x segments: about 75 us
+  for 720 rays on the indoor floors (``python -m sim.speed``).
+* ``pymunk_scan`` — the reference: one ``space.segment_query_first`` per ray, about 2 ms a
+  scan (25-30x slower), far too slow for evolution but independent of the fast code.
 
 Ray 0 points along the heading; ray k is k * 360/rays degrees counter-clockwise from it.
 """

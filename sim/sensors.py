@@ -98,6 +98,7 @@ class SensorSuite:
         self.lidar = FastLidar(world.static_segments(), layout.lidar_rays, layout.lidar_range_m)
         if layout.lidar_sectors is not None:
             self._order, self._bounds = sector_index(layout.lidar_rays, layout.lidar_sectors)
+        self.last_ranges: np.ndarray | None = None
 
     def lidar_ranges(self, physics: WorldPhysics) -> np.ndarray:
         """Raw ranges in metres for every ray (moving obstacles where pymunk has them now)."""
@@ -108,10 +109,12 @@ class SensorSuite:
     def observe(self, physics: WorldPhysics, visited: np.ndarray) -> np.ndarray:
         layout = self.layout
         x, y, theta = physics.rover.pose
-        ranges = self.lidar_ranges(physics)
+        raw = self.lidar_ranges(physics)
+        self.last_ranges = raw  # kept for privileged users (the heuristic): no second scan
         if layout.lidar_sectors is not None:
-            ranges = np.minimum.reduceat(ranges[self._order], self._bounds)
-        ranges /= layout.lidar_range_m  # every range is in [0, range_m]: no clipping needed
+            ranges = np.minimum.reduceat(raw[self._order], self._bounds) / layout.lidar_range_m
+        else:
+            ranges = raw / layout.lidar_range_m  # every range is in [0, range_m]: no clipping needed
         parts = [ranges, np.array(compass(theta))]
         if layout.goal_mode == "beacons":
             parts.append(beacons(x, y, theta, self.world.targets, visited))

@@ -8,7 +8,6 @@ centre can be without touching anything static. Fire zones can be treated as blo
 from __future__ import annotations
 
 import heapq
-import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -118,69 +117,44 @@ _NEIGHBOURS = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
                (-1, -1, 2 ** 0.5), (-1, 1, 2 ** 0.5), (1, -1, 2 ** 0.5), (1, 1, 2 ** 0.5)]
 
 
-class GridGraph:
-    """8-connected graph of the free cells, weighted by ``cost``; built once, searched often.
-
-    A step costs its length times the mean cost of its two cells. Diagonal steps are allowed
-    only when both adjacent straight cells are free, so a path never cuts a wall corner.
-    """
-
-    def __init__(self, free: np.ndarray, cost: np.ndarray) -> None:
-        rows, cols = free.shape
-        self.shape = (rows, cols)
-        self.free = free
-        padded = np.zeros((rows + 2, cols + 2), dtype=bool)
-        padded[1:-1, 1:-1] = free
-        cpad = np.ones((rows + 2, cols + 2))
-        cpad[1:-1, 1:-1] = cost
-        index = np.arange(rows * cols).reshape(rows, cols)
-        edges_from, edges_to, weights = [], [], []
-        for dr, dc, step in _NEIGHBOURS:
-            ok = free & padded[1 + dr:rows + 1 + dr, 1 + dc:cols + 1 + dc]
-            if dr and dc:
-                ok &= padded[1 + dr:rows + 1 + dr, 1:-1] & padded[1:-1, 1 + dc:cols + 1 + dc]
-            src = index[ok]
-            edges_from.append(src)
-            edges_to.append(src + dr * cols + dc)
-            weights.append(step * 0.5 * (cost[ok] + cpad[1 + dr:rows + 1 + dr, 1 + dc:cols + 1 + dc][ok]))
-        src = np.concatenate(edges_from)
-        order = np.argsort(src, kind="stable")
-        src = src[order]
-        dst = np.concatenate(edges_to)[order].tolist()
-        wts = np.concatenate(weights)[order].tolist()
-        bounds = np.searchsorted(src, np.arange(rows * cols + 1)).tolist()
-        self.adjacency = [list(zip(dst[bounds[i]:bounds[i + 1]], wts[bounds[i]:bounds[i + 1]], strict=True))
-                          for i in range(rows * cols)]
-
-    def distances(self, sources: Iterable[tuple[int, int]]) -> np.ndarray:
-        """Multi-source Dijkstra: cost-weighted distance of every cell to the nearest source."""
-        rows, cols = self.shape
-        dist = [math.inf] * (rows * cols)
-        free_flat = self.free.ravel().tolist()
-        heap: list[tuple[float, int]] = []
-        for row, col in sources:
-            idx = row * cols + col
-            if free_flat[idx] and dist[idx] != 0.0:
-                dist[idx] = 0.0
-                heap.append((0.0, idx))
-        heapq.heapify(heap)
-        adjacency = self.adjacency
-        pop, push = heapq.heappop, heapq.heappush
-        while heap:
-            d, idx = pop(heap)
-            if d > dist[idx]:
-                continue
-            for nidx, weight in adjacency[idx]:
-                nd = d + weight
-                if nd < dist[nidx]:
-                    dist[nidx] = nd
-                    push(heap, (nd, nidx))
-        return np.array(dist).reshape(rows, cols)
-
-
 def distance_field(free: np.ndarray, cost: np.ndarray, sources: Iterable[tuple[int, int]]) -> np.ndarray:
-    """One-off multi-source Dijkstra (see ``GridGraph`` to search one grid repeatedly)."""
-    return GridGraph(free, cost).distances(sources)
+    """Multi-source Dijkstra over 8-connected free cells; ``cost`` scales each cell's step length.
+
+    Diagonal steps are allowed only when both adjacent straight cells are free, so a path never
+    cuts a wall corner.
+    """
+    rows, cols = free.shape
+    dist = np.full(rows * cols, np.inf)
+    free_flat = free.ravel().tolist()
+    cost_flat = cost.ravel().tolist()
+    heap: list[tuple[float, int]] = []
+    for row, col in sources:
+        idx = row * cols + col
+        if free_flat[idx] and dist[idx] != 0.0:
+            dist[idx] = 0.0
+            heap.append((0.0, idx))
+    heapq.heapify(heap)
+    dist_list = dist.tolist()
+    moves = [(dr * cols + dc, dr, dc, step) for dr, dc, step in _NEIGHBOURS]
+    while heap:
+        d, idx = heapq.heappop(heap)
+        if d > dist_list[idx]:
+            continue
+        row, col = divmod(idx, cols)
+        for offset, dr, dc, step in moves:
+            nr, nc = row + dr, col + dc
+            if nr < 0 or nr >= rows or nc < 0 or nc >= cols:
+                continue
+            nidx = idx + offset
+            if not free_flat[nidx]:
+                continue
+            if dr and dc and not (free_flat[idx + dr * cols] and free_flat[idx + dc]):
+                continue
+            nd = d + step * 0.5 * (cost_flat[idx] + cost_flat[nidx])
+            if nd < dist_list[nidx]:
+                dist_list[nidx] = nd
+                heapq.heappush(heap, (nd, nidx))
+    return np.array(dist_list).reshape(rows, cols)
 
 
 def world_grid(world: World, clearance: float = ROVER_CLEARANCE_M, block_fire: bool = False,

@@ -22,7 +22,7 @@ import pytest
 from toolkit.errors import ToolkitError
 from toolkit.safe_pickle import safe_load, safe_loads
 
-REF = Path(__file__).parent / "data" / "reference-genomes"
+REF = Path(__file__).parents[1] / "data" / "reference-genomes"
 BIPEDAL = REF / "bipedal-walker" / "winner-feedforward.pickle"
 
 
@@ -121,7 +121,7 @@ def test_payloads_are_live(tmp_path: Path) -> None:
         data, _ = _payloads(marker)[name]
         # Run in a child process: plain pickle executes the payload there, not in the test process.
         code = "import pickle,sys; pickle.loads(sys.stdin.buffer.read())"
-        subprocess.run([sys.executable, "-c", code], input=data, cwd=Path(__file__).parents[1], check=False,
+        subprocess.run([sys.executable, "-c", code], input=data, cwd=Path(__file__).parents[2], check=False,
                        capture_output=True)
         assert marker.exists(), name
         marker.unlink()
