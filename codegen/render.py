@@ -11,7 +11,7 @@ Literals: C gets C99 hex floats (`float.hex()`), which are exact by construction
 
 from __future__ import annotations
 
-import datetime as _dt
+import hashlib
 import re
 from pathlib import Path
 from typing import Any
@@ -80,7 +80,9 @@ def _banner(program: Program, target: str) -> list[str]:
         f"libm functions are the platform's ({ref.get('libm', '').strip() or 'unknown libm'} when verified).",
         f"{program.num_inputs} inputs ({len(program.used_inputs)} used), {program.num_outputs} outputs, "
         f"{len(program.nodes)} nodes, {program.num_links} links.",
-        f"Generated {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}.",
+        # A fingerprint of the program instead of a date: the same genome always renders to the
+        # same bytes, so builds can be cached and exports diffed.
+        f"Program fingerprint sha256:{hashlib.sha256(program.to_json(indent=None).encode()).hexdigest()[:16]}.",
     ]
 
 
