@@ -13,7 +13,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from sim.worlds.grid import OccupancyGrid, distance_field, world_grid
+from sim.worlds.grid import RESOLUTION_M, OccupancyGrid, distance_field, world_grid
 from sim.worlds.world import Rect, World
 
 PLAN_CLEARANCE_M = 0.42
@@ -31,9 +31,16 @@ MAX_WAIT_S = 2.0  # never wait long enough to be ended as stuck (5 s)
 class GreedyRoomHeuristic:
     """``policy(obs) -> action`` for ``RoverIndoor-v0`` that plans on the env's world directly."""
 
-    def __init__(self, env: gym.Env, speed: float = 0.8) -> None:
+    def __init__(self, env: gym.Env, speed: float = 0.8, resolution: float = RESOLUTION_M,
+                 bounded_fields: bool = False) -> None:
+        """``resolution`` is the planning grid's (large outdoor maps plan on a coarser one);
+        ``bounded_fields`` stops each Dijkstra once the rover's cell is settled (plus slack),
+        which keeps re-planning cheap on large maps; the indoor defaults plan the full floor.
+        """
         self.env = env
         self.speed = float(speed)
+        self.resolution = float(resolution)
+        self.bounded_fields = bool(bounded_fields)
         self.world: World | None = None
         self._goal_key: tuple[bool, ...] | None = None
         self._field: np.ndarray | None = None
@@ -59,11 +66,11 @@ class GreedyRoomHeuristic:
         self.world = world
         grid = None
         for clearance in (PLAN_CLEARANCE_M, 0.36):
-            grid = world_grid(self.world, clearance, block_fire=True)
+            grid = self._make_grid(clearance)
             if self._all_reachable(grid):
                 break
         self.grid = grid
-        comfort = world_grid(self.world, WALL_COMFORT_M, block_fire=True).free
+        comfort = self._make_grid(WALL_COMFORT_M).free
         cost = np.where(comfort, 1.0, 3.0)
         for obstacle in self.world.obstacles:
             lane = Rect(min(obstacle.a[0], obstacle.b[0]) - obstacle.half_w - 0.5,
@@ -74,26 +81,55 @@ class GreedyRoomHeuristic:
             cost[rows, cols] += 4.0
         self.cost = cost
         # straight-line shortcuts are allowed through cells the body clears with a small margin
-        self.sight = world_grid(self.world, SIGHT_CLEARANCE_M, block_fire=True).free
+        # (always on the fine grid: a coarse planning grid would let sight lines clip corners)
+        self.sight_grid = self._make_grid(SIGHT_CLEARANCE_M, RESOLUTION_M)
+        self.sight = self.sight_grid.free
+
+    def _make_grid(self, clearance: float, resolution: float | None = None) -> OccupancyGrid:
+        """Free space for planning: static geometry, fire, and whatever ``_blocked_rects`` adds."""
+        grid = world_grid(self.world, clearance, block_fire=True,
+                          resolution=self.resolution if resolution is None else resolution)
+        for rect in self._blocked_rects():
+            grid.block_rect(rect.x0 - clearance, rect.y0 - clearance, rect.x1 + clearance, rect.y1 + clearance)
+        return grid
+
+    def _blocked_rects(self) -> list[Rect]:
+        """Extra solid rectangles to plan around (scenario subclasses: closed gates)."""
+        return []
 
     def _all_reachable(self, grid: OccupancyGrid) -> bool:
         start = grid.nearest_free(*grid.cell(self.world.start[0], self.world.start[1]))
         reach = grid.flood(start)
         return all(reach[grid.cells_in(zone.shrunk(0.5))].any() for zone in self.world.targets)
 
-    def _goal_field(self, visited: np.ndarray) -> np.ndarray:
+    def _goal_zones(self, base: gym.Env) -> tuple[object, list[Rect]]:
+        """(key, zones): the zones to head for now; the field is recomputed when the key changes."""
+        visited = base.visited
         key = tuple(bool(v) for v in visited)
-        if key != self._goal_key:
-            zones = [z.shrunk(0.6) for z, done in zip(self.world.targets, visited, strict=True) if not done]
-            if not zones:
-                zone = self.world.start_zone
-                zones = [Rect(zone.x0 + 0.5, zone.y0 + 0.4, zone.x1 - 0.4, zone.y1 - 0.4)]
+        zones = [z.shrunk(0.6) for z, done in zip(self.world.targets, visited, strict=True) if not done]
+        if not zones:
+            zone = self.world.start_zone
+            zones = [Rect(zone.x0 + 0.5, zone.y0 + 0.4, zone.x1 - 0.4, zone.y1 - 0.4)]
+        return key, zones
+
+    def _goal_field(self, base: gym.Env, row: int, col: int) -> np.ndarray:
+        key, zones = self._goal_zones(base)
+        stale = (self.bounded_fields and self._field is not None
+                 and not np.isfinite(self._field[row, col]) and self.grid.free[row, col])
+        if key != self._goal_key or stale:
             sources = []
             for zone in zones:
                 rows, cols = self.grid.cells_in(zone)
                 rr, cc = np.nonzero(self.grid.free[rows, cols])
                 sources.extend(zip((rr + rows.start).tolist(), (cc + cols.start).tolist(), strict=True))
-            self._field = distance_field(self.grid.free, self.cost, sources)
+            if not sources:  # a zone smaller than a planning cell: its nearest free cell
+                for zone in zones:
+                    sources.append(self.grid.nearest_free(*self.grid.cell(*zone.centre)))
+            if self.bounded_fields:
+                self._field = distance_field(self.grid.free, self.cost, sources,
+                                             stop_at=self.grid.nearest_free(row, col))
+            else:
+                self._field = distance_field(self.grid.free, self.cost, sources)
             self._goal_key = key
         return self._field
 
@@ -109,7 +145,7 @@ class GreedyRoomHeuristic:
         n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.08) + 1)
         for k in range(n + 1):
             f = k / n
-            r, c = self.grid.cell(x0 + f * (x1 - x0), y0 + f * (y1 - y0))
+            r, c = self.sight_grid.cell(x0 + f * (x1 - x0), y0 + f * (y1 - y0))
             if not self.sight[r, c]:
                 return False
         return True
@@ -185,8 +221,8 @@ class GreedyRoomHeuristic:
         if self._physics is not base.physics:  # the env was reset without telling us
             self.reset()
         x, y, theta = base.physics.rover.pose
-        field = self._goal_field(base.visited)
         row, col = self.grid.cell(x, y)
+        field = self._goal_field(base, row, col)
         if not np.isfinite(field[row, col]):
             finite = np.isfinite(field)
             rr, cc = np.nonzero(finite)

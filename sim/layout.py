@@ -15,6 +15,12 @@ INDOOR_RANGE_M = 10.0
 OUTDOOR_RANGE_M = 20.0
 INDOOR_TARGETS = 5
 GOAL_MODES = ("beacons", "vector")
+# beacon targets per scenario: target rooms, survivors, checkpoints (unknown scenarios: 5)
+SCENARIO_TARGETS = {"indoor": 5, "rescue": 4, "inspection": 5}
+# scenarios whose default layout carries the tilt inputs (the indoor floor is flat)
+TILT_SCENARIOS = ("rescue", "inspection")
+TILT_FULL_SCALE_DEG = 30.0  # a tilt input of +-1 means a slope of 30 degrees or more
+TILT_NAMES = ("tilt_pitch", "tilt_roll")
 
 
 @dataclass(frozen=True)
@@ -73,6 +79,11 @@ class SensorLayout:
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(spec.name for spec in self.inputs)
+
+    @property
+    def tilt(self) -> bool:
+        """Whether the layout has the tilt inputs (derived from the inputs, so old dicts still load)."""
+        return TILT_NAMES[0] in self.names
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict (str, int, float, None, list, dict only) for bundles."""
@@ -150,14 +161,37 @@ def _goal_inputs(goal_mode: str, num_targets: int) -> list[InputSpec]:
     ]
 
 
+def _tilt_inputs() -> list[InputSpec]:
+    full = f"fraction of {TILT_FULL_SCALE_DEG:g} deg"
+    return [
+        InputSpec(TILT_NAMES[0], -1.0, 1.0, full,
+                  "slope along the heading (positive: nose up, climbing), saturates at +-1"),
+        InputSpec(TILT_NAMES[1], -1.0, 1.0, full,
+                  "slope across the heading (positive: left side up), saturates at +-1"),
+    ]
+
+
 def make_layout(
     scenario: str = "indoor",
     lidar_sectors: int | None = 16,
     goal_mode: str = "beacons",
     lidar_rays: int = LIDAR_RAYS,
-    num_targets: int = INDOOR_TARGETS,
+    num_targets: int | None = None,
+    tilt: bool | None = None,
 ) -> SensorLayout:
-    """Build the layout for a scenario; ``lidar_sectors=None`` keeps all rays."""
+    """Build the layout for a scenario; ``lidar_sectors=None`` keeps all rays.
+
+    ``num_targets`` defaults to the scenario's beacon count (5 indoor, 4 rescue survivors,
+    5 inspection checkpoints); ``tilt`` defaults to on for rescue and inspection, off indoors,
+    and adds ``tilt_pitch``, ``tilt_roll`` just before ``hazard`` (which stays last). A
+    controller transfers between scenarios only when the layouts match input for input: use
+    ``goal_mode="vector"`` (two inputs whatever the target count) and the same ``tilt`` and
+    ``lidar_sectors`` everywhere (indoor with ``tilt=True`` reads zeros there).
+    """
+    if num_targets is None:
+        num_targets = SCENARIO_TARGETS.get(scenario, INDOOR_TARGETS)
+    if tilt is None:
+        tilt = scenario in TILT_SCENARIOS
     if goal_mode not in GOAL_MODES:
         raise ValueError(f"goal_mode must be one of {GOAL_MODES}, got {goal_mode!r}")
     if lidar_sectors is not None and not 1 <= lidar_sectors <= lidar_rays:
@@ -167,10 +201,12 @@ def make_layout(
     inputs.append(InputSpec("heading_sin", -1.0, 1.0, "", "sine of the heading (compass)"))
     inputs.append(InputSpec("heading_cos", -1.0, 1.0, "", "cosine of the heading (compass)"))
     inputs.extend(_goal_inputs(goal_mode, num_targets))
+    if tilt:
+        inputs.extend(_tilt_inputs())
     inputs.append(InputSpec("hazard", 0.0, 1.0, "level", "heat/gas level at the rover's position"))
     lidar_tag = f"r{lidar_rays}" if lidar_sectors is None else f"s{lidar_sectors}"
     return SensorLayout(
-        name=f"{scenario}-{lidar_tag}-{goal_mode}",
+        name=f"{scenario}-{lidar_tag}-{goal_mode}" + ("-tilt" if tilt else ""),
         scenario=scenario,
         lidar_rays=lidar_rays,
         lidar_range_m=range_m,

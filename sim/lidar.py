@@ -4,13 +4,22 @@ Two implementations that must agree (tests check 1 mm on every ray):
 
 * ``FastLidar`` — the one the env uses. Vectorised numpy ray casting against the world's
   segment list. Each segment is only tested against the rays inside the angle it subtends from
-  the rover (plus one ray either side), and segments farther than the range are dropped, so a
-  scan costs one to three thousand ray-segment tests instead of rays x segments: about 75 us
-  for 720 rays on the indoor floors (``python -m sim.speed``).
+  the rover (plus one ray either side), and segments that cannot be within range of the rover's
+  grid cell are never looked at (a per-world table, cached), so a scan costs one to three
+  thousand ray-segment tests instead of rays x segments. A scan is a fixed number of numpy
+  calls on small arrays, so the code is written for few calls, not few flops. ``rays_needed``
+  computes only the rays a pruned controller reads (a dense rays x segments test, cheaper still
+  when they are few). See docs/performance.md, section "LIDAR".
 * ``pymunk_scan`` — the reference: one ``space.segment_query_first`` per ray, about 2 ms a
-  scan (25-30x slower), far too slow for evolution but independent of the fast code.
+  scan, far too slow for evolution but independent of the fast code.
 
 Ray 0 points along the heading; ray k is k * 360/rays degrees counter-clockwise from it.
+
+Exactness: every range the fast caster returns is computed with the same floating-point
+operations, in the same order, as the first numpy version of this module (rotation into the
+rover frame, ``t = (a x e) / (d x e)``, the same hit test), so observations are bit-identical to
+it; the speed-ups only change *which* ray-segment pairs are looked at, and only ever drop pairs
+that cannot hit within range.
 """
 
 from __future__ import annotations
@@ -22,11 +31,97 @@ import pymunk
 
 from sim.rover import SENSOR_FILTER
 
+# Rows (ay, -ax, by, -bx) of a segment block, from rows (ax, ay, bx, by): the second half of the
+# rotation into the rover frame (see ``FastLidar._rotate``); negation is exact.
+_SWAP = np.array([1, 0, 3, 2])
+_SWAP_SIGN = np.array([[1.0], [-1.0], [1.0], [-1.0]])
+# Box edges straight into an (8, 4K) block: row r, column 4k + e is
+# _BOX_C_SIGN * box[k, _BOX_C] + _BOX_H_SIGN * box[k, _BOX_H], i.e. +-(centre +- half), which
+# rounds exactly as ``box_segments`` (centre + sign * half) and its negation.
+_EDGE = np.array([[-1, -1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, -1, -1]], dtype=np.float64)
+_ROWS8 = np.array([0, 1, 2, 3, 1, 0, 3, 2])  # coordinate of (ax, ay, bx, by) behind each row
+_NEG8 = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0, 1.0, -1.0])
+_CACHE_LIMIT = 64  # static grids kept per process (one per floor, like the env's world cache)
+
+
+class _StaticGrid:
+    """Per-floor table: for each square cell, the static segments that can be within range.
+
+    A segment is kept for a cell unless its distance from the cell centre minus the cell's
+    half-diagonal is at least the range (plus a millimetre): then no point of the cell is
+    within range of it, so no ray cast from the cell can hit it before ``range_m`` and dropping
+    it cannot change any range. Cells are built on first use (an episode visits few of them) and
+    kept as contiguous (4, N) blocks (rows ax, ay, bx, by and ay, -ax, by, -bx) so a scan starts
+    with no gather. Shared by every ``FastLidar`` built on the same segments (the env rebuilds
+    its sensors whenever the floor changes, i.e. every episode during evolution).
+    """
+
+    def __init__(self, static: np.ndarray, range_m: float, cell_m: float) -> None:
+        self.static = static
+        self.cell_m = float(cell_m)
+        self.range_m = float(range_m)
+        if len(static):
+            self.x0 = float(min(static[:, 0].min(), static[:, 2].min()))
+            self.y0 = float(min(static[:, 1].min(), static[:, 3].min()))
+            x1 = float(max(static[:, 0].max(), static[:, 2].max()))
+            y1 = float(max(static[:, 1].max(), static[:, 3].max()))
+        else:
+            self.x0 = self.y0 = x1 = y1 = 0.0
+        self.nx = max(1, math.ceil((x1 - self.x0) / self.cell_m))
+        self.ny = max(1, math.ceil((y1 - self.y0) / self.cell_m))
+        self.cells: dict[int, np.ndarray] = {}
+        self.everything = self._blocks(np.arange(len(static)))
+
+    def _blocks(self, keep: np.ndarray) -> np.ndarray:
+        block = self.static[keep].T
+        return np.ascontiguousarray(np.concatenate((block, block[_SWAP] * _SWAP_SIGN)))
+
+    def blocks(self, x: float, y: float) -> np.ndarray:
+        """(8, N) block of the segments that matter around (x, y): rows ax, ay, bx, by and
+        ay, -ax, by, -bx (the second four feed the sine half of the rotation)."""
+        i = math.floor((x - self.x0) / self.cell_m)
+        j = math.floor((y - self.y0) / self.cell_m)
+        if not (0 <= i < self.nx and 0 <= j < self.ny):
+            return self.everything  # outside the floor's bounding box: no culling
+        key = j * self.nx + i
+        found = self.cells.get(key)
+        if found is None:
+            found = self.cells[key] = self._build(i, j)
+        return found
+
+    def _build(self, i: int, j: int) -> np.ndarray:
+        s = self.static
+        cx = self.x0 + (i + 0.5) * self.cell_m
+        cy = self.y0 + (j + 0.5) * self.cell_m
+        ex, ey = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
+        length2 = ex * ex + ey * ey
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(length2 > 0.0, ((cx - s[:, 0]) * ex + (cy - s[:, 1]) * ey) / length2, 0.0)
+        t = np.clip(t, 0.0, 1.0)
+        dist = np.hypot(s[:, 0] + t * ex - cx, s[:, 1] + t * ey - cy)
+        half_diagonal = self.cell_m * math.sqrt(0.5)
+        keep = np.flatnonzero(dist - half_diagonal < self.range_m + 1e-3)
+        return self._blocks(keep)
+
+
+_GRIDS: dict[tuple[bytes, float, float], _StaticGrid] = {}
+
+
+def _static_grid(static: np.ndarray, range_m: float, cell_m: float) -> _StaticGrid:
+    key = (static.tobytes(), float(range_m), float(cell_m))
+    grid = _GRIDS.get(key)
+    if grid is None:
+        if len(_GRIDS) >= _CACHE_LIMIT:
+            _GRIDS.pop(next(iter(_GRIDS)))
+        grid = _GRIDS[key] = _StaticGrid(static, range_m, cell_m)
+    return grid
+
 
 class FastLidar:
     """Batched ray caster over static segments plus per-scan dynamic segments."""
 
-    def __init__(self, static_segments: np.ndarray, rays: int = 720, range_m: float = 10.0) -> None:
+    def __init__(self, static_segments: np.ndarray, rays: int = 720, range_m: float = 10.0,
+                 cell_m: float = 1.0) -> None:
         self.rays = int(rays)
         self.range_m = float(range_m)
         self.static = np.ascontiguousarray(static_segments, dtype=np.float64).reshape(-1, 4)
@@ -36,44 +131,95 @@ class FastLidar:
         self.rel_angles = np.arange(self.rays) * self.step
         self.cos = np.cos(self.rel_angles)
         self.sin = np.sin(self.rel_angles)
+        # Ray indices of the candidate pairs lie in [-n/2 - 1, n + 1]: shifted by n they index
+        # these tripled tables directly, and the three thirds of the output fold with a minimum,
+        # which is cheaper than a modulo over every pair.
+        n = self.rays
+        self._cos3 = np.tile(self.cos, 3)
+        self._sin3 = np.tile(self.sin, 3)
+        self._arange = np.arange(8 * n)
+        self._grid = _static_grid(self.static, self.range_m, cell_m)
+        self._v = np.empty((4, 1))
+        self._vp = np.empty((4, 1))
+        self._box_tables: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._needed_key: object = None
+        self._needed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def scan(self, x: float, y: float, theta: float, dynamic_segments: np.ndarray | None = None) -> np.ndarray:
+    # ---- public -------------------------------------------------------------------------------
+    def scan(self, x: float, y: float, theta: float, dynamic_segments: np.ndarray | None = None,
+             rays_needed: np.ndarray | None = None, dynamic_boxes: np.ndarray | None = None) -> np.ndarray:
         """Distances in metres along every ray (``range_m`` where nothing is hit).
 
-        A scan is one to three thousand ray-segment pairs, so the cost is numpy call overhead:
-        the code favours few calls over few flops.
+        ``rays_needed`` (indices, or a boolean mask over the rays) restricts the work to those
+        rays, for controllers that read only some inputs; the other rays read ``range_m``. The
+        rays that are computed have exactly the values of a full scan. ``dynamic_boxes`` (rows
+        cx, cy, half_w, half_h) is the same as passing ``box_segments(dynamic_boxes)`` as
+        dynamic segments, without building them (the env's patrolling boxes).
         """
-        segs = self.static if dynamic_segments is None or len(dynamic_segments) == 0 else np.concatenate(
-            (self.static, dynamic_segments), axis=0)
-        # endpoints in the rover frame (x forward, y left): ray directions are then a fixed table
-        c, s = math.cos(theta), math.sin(theta)
-        px = segs[:, 0] - x
-        py = segs[:, 1] - y
-        qx = segs[:, 2] - x
-        qy = segs[:, 3] - y
+        F, ia_ib = self._rotate(x, y, theta, dynamic_segments, dynamic_boxes)
+        out = np.full(self.rays, self.range_m)
+        if F.shape[1] == 0:
+            return out
+        if rays_needed is not None:
+            idx, dx, dy = self._rays(rays_needed)
+            if idx.size * F.shape[1] <= 4 * self.rays * 8:
+                return self._dense(F, idx, dx, dy, out)
+            return self._windows(F, ia_ib, out, idx)
+        return self._windows(F, ia_ib, out, None)
+
+    def scan_many(self, poses: np.ndarray, dynamic_segments: np.ndarray | None = None) -> np.ndarray:
+        """Scans from many poses at once, (P, 3) rows (x, y, theta) -> (P, rays) distances.
+
+        For lock-step evaluation of a population (one rover per genome): a single scan is a
+        fixed number of numpy calls on ~1000 ray-segment pairs, so its cost is call overhead;
+        batching P scans pays that overhead once. Row p equals ``scan(*poses[p], dyn_p)`` bit for
+        bit. ``dynamic_segments`` is (M, 4) shared by every pose, or (P, M, 4), one set per pose
+        (each rover's patrolling boxes keep their own schedule).
+        """
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        count = poses.shape[0]
+        n = self.rays
+        x = poses[:, 0:1]
+        y = poses[:, 1:2]
+        # math.cos/sin like ``scan``: numpy's vectorised cos may differ from libm in the last bit
+        c = np.array([math.cos(t) for t in poses[:, 2]])[:, None]
+        s = np.array([math.sin(t) for t in poses[:, 2]])[:, None]
+        st = self.static
+        if dynamic_segments is not None and np.size(dynamic_segments):
+            dyn = np.asarray(dynamic_segments, dtype=np.float64)
+            dyn = np.broadcast_to(dyn.reshape(-1, 4)[None], (count, dyn.reshape(-1, 4).shape[0], 4)) \
+                if dyn.ndim <= 2 else dyn.reshape(count, -1, 4)
+            segs = np.concatenate((np.broadcast_to(st[None], (count,) + st.shape), dyn), axis=1)
+        else:
+            segs = np.broadcast_to(st[None], (count,) + st.shape)
+        px = segs[:, :, 0] - x
+        py = segs[:, :, 1] - y
+        qx = segs[:, :, 2] - x
+        qy = segs[:, :, 3] - y
         ax = c * px + s * py
         ay = c * py - s * px
         bx = c * qx + s * qy
         by = c * qy - s * qx
         ex = bx - ax
         ey = by - ay
-        # drop segments wholly out of range (closest point farther than the range)
-        t = np.minimum(np.maximum(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+        # the original range cull: closest point of the segment farther than the range
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.minimum(np.maximum(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
         cx = ax + t * ex
         cy = ay + t * ey
         near = np.flatnonzero(cx * cx + cy * cy < self.range_m2)
-        out = np.full(self.rays, self.range_m)
+        out = np.full(count * n, self.range_m)
         if near.size == 0:
-            return out
-        ax, ay, ex, ey = ax[near], ay[near], ex[near], ey[near]
-        # angular interval each segment subtends, in units of ray index
-        n = self.rays
+            return out.reshape(count, n)
+        base = (near // ax.shape[1]) * n  # first output slot of each segment's pose
+        ax, ay, bx, by = ax.ravel()[near], ay.ravel()[near], bx.ravel()[near], by.ravel()[near]
+        ex, ey = ex.ravel()[near], ey.ravel()[near]
         ia = np.arctan2(ay, ax) * self.inv_step
-        ib = np.arctan2(by[near], bx[near]) * self.inv_step
+        ib = np.arctan2(by, bx) * self.inv_step
         diff = np.mod(ib - ia + 0.5 * n, n) - 0.5 * n
         lo = np.where(diff >= 0.0, ia, ib)
-        k0 = np.floor(lo).astype(np.int64)
-        counts = np.ceil(lo + np.abs(diff)).astype(np.int64) - k0 + 1
+        k0 = np.floor(lo).astype(np.intp)
+        counts = np.ceil(lo + np.abs(diff)).astype(np.intp) - k0 + 1
         total = int(counts.sum())
         seg = np.repeat(np.arange(near.size), counts)
         first = np.cumsum(counts) - counts
@@ -82,16 +228,141 @@ class FastLidar:
         ray %= n
         dx = self.cos[ray]
         dy = self.sin[ray]
-        sex = ex[seg]
-        sey = ey[seg]
-        den = dx * sey - dy * sex
-        # ray: t * d; segment: a + u * e;  t = (a x e) / (d x e),  u = (a x d) / (d x e)
+        den = dx * ey[seg]
+        den -= dy * ex[seg]
         axe = (ax * ey - ay * ex)[seg]
         with np.errstate(divide="ignore", invalid="ignore"):
-            tt = axe / den
-            uu = (ax[seg] * dy - ay[seg] * dx) / den
-        hit = (uu >= 0.0) & (uu <= 1.0) & (tt >= 0.0)
+            tt = np.divide(axe, den, out=axe)
+            num = ax[seg] * dy
+            num -= ay[seg] * dx
+            uu = np.divide(num, den, out=num)
+        hit = uu >= 0.0
+        hit &= uu <= 1.0
+        hit &= tt >= 0.0
+        ray += base[seg]
         np.minimum.at(out, ray[hit], tt[hit])
+        return out.reshape(count, n)
+
+    # ---- internals ----------------------------------------------------------------------------
+    def _rotate(self, x: float, y: float, theta: float, dynamic: np.ndarray | None,
+                boxes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Segments in the rover frame as rows (ax, ay, ex, ey, a x e), plus endpoint angles.
+
+        The arithmetic is the original one: ``ax = c*px + s*py``, ``ay = c*py - s*px`` (written
+        as ``+ s*(-px)``, exact), ``e = b - a``, ``a x e = ax*ey - ay*ex``.
+        """
+        block = self._grid.blocks(x, y)
+        extra = []
+        if dynamic is not None and len(dynamic):
+            d = np.asarray(dynamic, dtype=np.float64).reshape(-1, 4).T
+            extra.append(np.concatenate((d, d[_SWAP] * _SWAP_SIGN)))
+        if boxes is not None and len(boxes):
+            extra.append(self._box_block(boxes))
+        if extra:
+            block = np.concatenate([block, *extra], axis=1)
+        c, s = math.cos(theta), math.sin(theta)
+        r = np.subtract(block, np.array([[x], [y], [x], [y], [y], [-x], [y], [-x]]))
+        r *= np.array([[c], [c], [c], [c], [s], [s], [s], [s]])
+        r = r[:4] + r[4:]  # rows ax, ay, bx, by
+        F = np.empty((5, r.shape[1]))
+        F[:2] = r[:2]
+        np.subtract(r[2:], r[:2], out=F[2:4])
+        np.subtract(F[0] * F[3], F[1] * F[2], out=F[4])
+        ia_ib = np.arctan2(r[1::2], r[0::2])
+        ia_ib *= self.inv_step
+        return F, ia_ib
+
+    def _box_block(self, boxes: np.ndarray) -> np.ndarray:
+        """(8, 4K) block of the edges of K boxes (cx, cy, half_w, half_h), no (K*4, 4) detour."""
+        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+        k = boxes.shape[0]
+        tables = self._box_tables.get(k)
+        if tables is None:
+            # flat index of each block entry's centre and half-size, and their signs
+            rows = _ROWS8[:, None, None]
+            box = np.arange(k)[None, :, None]
+            coord = np.broadcast_to(rows % 2, (8, k, 4))  # 0: x, 1: y
+            centre = (4 * box + coord).reshape(8, -1)
+            half = (4 * box + 2 + coord).reshape(8, -1)
+            sign_h = (_EDGE.T[_ROWS8][:, None, :] * _NEG8[:, None, None]).repeat(k, axis=1).reshape(8, -1)
+            sign_c = np.broadcast_to(_NEG8[:, None], (8, 4 * k))
+            tables = self._box_tables[k] = (centre, half, np.ascontiguousarray(sign_c), sign_h)
+        centre, half, sign_c, sign_h = tables
+        flat = boxes.ravel()
+        out = flat[centre] * sign_c
+        out += flat[half] * sign_h
+        return out
+
+    def _rays(self, rays_needed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices, cos, sin) of the needed rays; cached for the last mask seen (the env passes
+        the same one every step)."""
+        if rays_needed is self._needed_key and self._needed is not None:
+            return self._needed
+        mask = np.asarray(rays_needed)
+        idx = np.flatnonzero(mask) if mask.dtype == bool else np.unique(mask.astype(np.intp) % self.rays)
+        self._needed_key = rays_needed
+        self._needed = (idx, self.cos[idx][:, None], self.sin[idx][:, None])
+        return self._needed
+
+    def _dense(self, F: np.ndarray, idx: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+               out: np.ndarray) -> np.ndarray:
+        """Every needed ray against every segment of the cell: no windows to build."""
+        ax, ay, ex, ey, axe = F
+        den = dx * ey - dy * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tt = axe / den
+            uu = (ax * dy - ay * dx) / den
+        hit = (uu >= 0.0) & (uu <= 1.0) & (tt >= 0.0)
+        best = np.where(hit, tt, np.inf).min(axis=1)
+        out[idx] = np.minimum(best, self.range_m)
+        return out
+
+    def _windows(self, F: np.ndarray, ia_ib: np.ndarray, out: np.ndarray,
+                 idx: np.ndarray | None) -> np.ndarray:
+        """Each segment against the rays inside the angle it subtends, plus one either side."""
+        n = self.rays
+        ia, ib = ia_ib
+        diff = ib - ia
+        diff += 0.5 * n
+        np.mod(diff, n, out=diff)
+        diff -= 0.5 * n
+        lo = np.where(diff >= 0.0, ia, ib)
+        k0 = np.floor(lo)
+        counts_f = np.ceil(np.abs(diff, out=diff).__iadd__(lo))
+        counts_f -= k0
+        counts_f += 1.0
+        counts = counts_f.astype(np.intp)
+        total = int(counts.sum())
+        first = np.cumsum(counts)
+        first -= counts
+        k0 += n  # shift into the tripled tables
+        ray = np.repeat(k0.astype(np.intp) - first, counts)
+        ray += self._arange[:total] if total <= self._arange.size else np.arange(total)
+        # segment columns repeated window by window: block copies, cheaper than a gather
+        ax, ay, ex, ey, axe = np.repeat(F, counts, axis=1)
+        if idx is not None:  # keep only the pairs of needed rays
+            need3 = np.zeros(3 * n, dtype=bool)
+            need3[idx], need3[idx + n], need3[idx + 2 * n] = True, True, True
+            keep = need3[ray]
+            ray, ax, ay, ex, ey, axe = ray[keep], ax[keep], ay[keep], ex[keep], ey[keep], axe[keep]
+        dx = self._cos3[ray]
+        dy = self._sin3[ray]
+        den = dx * ey
+        den -= dy * ex
+        # ray: t * d; segment: a + u * e;  t = (a x e) / (d x e),  u = (a x d) / (d x e)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tt = np.divide(axe, den, out=axe)
+            ax *= dy
+            ay *= dx
+            ax -= ay
+            uu = np.divide(ax, den, out=ax)
+        hit = uu >= 0.0
+        hit &= uu <= 1.0
+        hit &= tt >= 0.0
+        out3 = np.full(3 * n, self.range_m)
+        np.minimum.at(out3, ray[hit], tt[hit])
+        np.minimum(out3[:n], out3[n:2 * n], out=out)
+        np.minimum(out, out3[2 * n:], out=out)
         return out
 
 

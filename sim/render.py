@@ -27,6 +27,8 @@ COLOURS = {
     "obstacle": (120, 120, 140),
     "rover": (200, 30, 30),
     "trail": (230, 90, 90),
+    "gravel": (215, 205, 185),
+    "concrete": (235, 235, 235),
 }
 
 
@@ -76,18 +78,54 @@ class _Canvas:
         self.img[rows[mask], cols[mask]] = colour
 
 
+def _ground(canvas: _Canvas, world: World) -> None:
+    """Surfaces (roads over gravel) and terrain shading: darker is lower ground."""
+    if world.surfaces:
+        canvas.img[:] = COLOURS["gravel"]
+        for surface in world.surfaces:
+            canvas.rect(surface.rect, COLOURS.get(surface.kind, COLOURS["floor"]))
+    if world.terrain is not None:
+        s = canvas.scale
+        xs = (np.arange(canvas.w) + 0.5) / s
+        ys = (canvas.h - 1 - np.arange(canvas.h) + 0.5) / s
+        step = max(1, s // 2)  # shading at 2 px/m is plenty
+        height = world.terrain.height(*np.meshgrid(xs[::step], ys[::step]))
+        height = np.repeat(np.repeat(height, step, axis=0), step, axis=1)[: canvas.h, : canvas.w]
+        shade = np.clip(1.0 + 0.06 * height, 0.75, 1.15)
+        canvas.img[:] = np.clip(canvas.img * shade[..., None], 0, 255).astype(np.uint8)
+
+
+def _disc(canvas: _Canvas, cx: float, cy: float, r: float, colour: tuple[int, int, int]) -> None:
+    s = canvas.scale
+    c0, r1 = canvas._px(cx - r, cy - r)
+    c1, r0 = canvas._px(cx + r, cy + r)
+    r0, c0 = max(r0, 0), max(c0, 0)
+    r1, c1 = min(r1, canvas.h - 1), min(c1, canvas.w - 1)
+    if r0 > r1 or c0 > c1:
+        return
+    cols, rows = np.meshgrid(np.arange(c0, c1 + 1), np.arange(r0, r1 + 1))
+    inside = ((cols + 0.5) / s - cx) ** 2 + ((canvas.h - 1 - rows + 0.5) / s - cy) ** 2 <= r * r
+    canvas.img[rows[inside], cols[inside]] = colour
+
+
 def render_world(world: World, pose: tuple[float, float, float] | None = None,
                  visited: Sequence[bool] | None = None, obstacles: np.ndarray | None = None,
                  trail: Sequence[tuple[float, float]] | None = None,
-                 scale: int = PIXELS_PER_M) -> np.ndarray:
-    """(H, W, 3) uint8 image, north up: zones, walls, debris, obstacles, trail and rover."""
+                 scale: int = PIXELS_PER_M, time: float = 0.0) -> np.ndarray:
+    """(H, W, 3) uint8 image, north up: ground, zones, walls, debris, obstacles, trail and rover.
+
+    ``time`` places the drifting plumes of the field scenarios (the indoor floor has none).
+    """
     canvas = _Canvas(world.width, world.height, scale)
+    _ground(canvas, world)
     canvas.rect(world.start_zone, COLOURS["start"])
     for i, zone in enumerate(world.targets):
         done = visited is not None and bool(visited[i])
         canvas.rect(zone, COLOURS["visited" if done else "target"])
     for zone in world.hazards:
         canvas.rect(zone, COLOURS["fire"])
+    for plume in world.plumes:
+        _disc(canvas, *plume.centre(time), plume.radius, COLOURS["fire"])
     for rect in world.debris:
         canvas.rect(rect, COLOURS["debris"])
     for ax, ay, bx, by in world.walls:

@@ -8,11 +8,12 @@ local heat level.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from sim.layout import SensorLayout
-from sim.lidar import FastLidar, box_segments, sector_index
+from sim.lidar import FastLidar, sector_index
 from sim.physics import WorldPhysics
 from sim.worlds.world import Rect, World
 
@@ -90,35 +91,75 @@ def hazard_level(x: float, y: float, hazards: list[Rect], falloff: float = HEAT_
 
 
 class SensorSuite:
-    """Everything the rover senses, concatenated in the layout's order."""
+    """Everything the rover senses, concatenated in the layout's order.
 
-    def __init__(self, layout: SensorLayout, world: World) -> None:
+    ``used_inputs`` (indices into the observation, e.g. ``codegen``'s pruned ``used_inputs``)
+    lets a controller that reads only some LIDAR inputs pay only for those rays: observation
+    entries that are used are bit-identical to a full observation; unused LIDAR entries read
+    1.0 (nothing in range). None (the default) computes everything.
+    """
+
+    def __init__(self, layout: SensorLayout, world: World, used_inputs: Sequence[int] | None = None) -> None:
         self.layout = layout
         self.world = world
         self.lidar = FastLidar(world.static_segments(), layout.lidar_rays, layout.lidar_range_m)
         if layout.lidar_sectors is not None:
             self._order, self._bounds = sector_index(layout.lidar_rays, layout.lidar_sectors)
         self.last_ranges: np.ndarray | None = None
+        self.rays_needed = None if used_inputs is None else rays_for_inputs(layout, used_inputs)
+        self._lidar_width = layout.lidar_rays if layout.lidar_sectors is None else layout.lidar_sectors
 
     def lidar_ranges(self, physics: WorldPhysics) -> np.ndarray:
         """Raw ranges in metres for every ray (moving obstacles where pymunk has them now)."""
         x, y, theta = physics.rover.pose
-        dynamic = box_segments(physics.obstacle_boxes()) if physics.obstacle_bodies else None
-        return self.lidar.scan(x, y, theta, dynamic)
+        return self._scan(physics, x, y, theta, None)
+
+    def _scan(self, physics: WorldPhysics, x: float, y: float, theta: float,
+              rays_needed: np.ndarray | None) -> np.ndarray:
+        # the boxes go to the caster as boxes: same ranges as box_segments(...), fewer numpy calls
+        boxes = physics.obstacle_boxes() if physics.obstacle_bodies else None
+        return self.lidar.scan(x, y, theta, rays_needed=rays_needed, dynamic_boxes=boxes)
 
     def observe(self, physics: WorldPhysics, visited: np.ndarray) -> np.ndarray:
         layout = self.layout
         x, y, theta = physics.rover.pose
-        raw = self.lidar_ranges(physics)
+        raw = self._scan(physics, x, y, theta, self.rays_needed)
         self.last_ranges = raw  # kept for privileged users (the heuristic): no second scan
+        # written into one fresh array (callers keep observations), in layout order
+        k = self._lidar_width
+        obs = np.empty(layout.width)
         if layout.lidar_sectors is not None:
-            ranges = np.minimum.reduceat(raw[self._order], self._bounds) / layout.lidar_range_m
+            np.divide(np.minimum.reduceat(raw[self._order], self._bounds), layout.lidar_range_m, out=obs[:k])
         else:
-            ranges = raw / layout.lidar_range_m  # every range is in [0, range_m]: no clipping needed
-        parts = [ranges, np.array(compass(theta))]
+            np.divide(raw, layout.lidar_range_m, out=obs[:k])  # ranges are in [0, range_m]: no clipping
+        obs[k] = math.sin(theta)
+        obs[k + 1] = math.cos(theta)
+        k += 2
         if layout.goal_mode == "beacons":
-            parts.append(beacons(x, y, theta, self.world.targets, visited))
+            lights = beacons(x, y, theta, self.world.targets, visited)
+            obs[k:k + lights.size] = lights
+            k += lights.size
         else:
-            parts.append(np.array(goal_vector(x, y, theta, next_goal(x, y, self.world, visited))))
-        parts.append(np.array([hazard_level(x, y, self.world.hazards)]))
-        return np.concatenate(parts)
+            obs[k:k + 2] = goal_vector(x, y, theta, next_goal(x, y, self.world, visited))
+            k += 2
+        obs[k] = hazard_level(x, y, self.world.hazards)
+        if k + 1 != obs.size:
+            raise ValueError(f"layout {layout.name!r} has {obs.size} inputs, sensors wrote {k + 1}")
+        return obs
+
+
+def rays_for_inputs(layout: SensorLayout, used_inputs: Sequence[int]) -> np.ndarray:
+    """Boolean mask of the LIDAR rays that the observation entries ``used_inputs`` depend on.
+
+    A ray input needs its ray; a sector input needs every ray of its sector (it is their minimum).
+    """
+    used = np.asarray(sorted({int(i) for i in used_inputs}), dtype=np.intp)
+    mask = np.zeros(layout.lidar_rays, dtype=bool)
+    if layout.lidar_sectors is None:
+        mask[used[used < layout.lidar_rays]] = True
+        return mask
+    order, bounds = sector_index(layout.lidar_rays, layout.lidar_sectors)
+    ends = np.append(bounds[1:], layout.lidar_rays)
+    for sector in used[used < layout.lidar_sectors]:
+        mask[order[bounds[sector]:ends[sector]]] = True
+    return mask

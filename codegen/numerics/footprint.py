@@ -22,6 +22,7 @@ from codegen.numerics.sample_programs import random_program
 from codegen.numerics.templating import render
 from codegen.numerics.verify_modes import convert_traces
 from codegen.targets import cortex_m
+from codegen.targets.errors import TargetError
 
 
 @dataclass(frozen=True)
@@ -37,15 +38,17 @@ class Row:
     ram: int
     stack: int
     instructions: int
+    note: str = ""
 
 
 def measure(label: str, files: dict[str, str], board: str, mode: str, weights: int, num_inputs: int,
-            num_outputs: int, ctype: str, steps: int = 8, seed: int = 0, opt: str = "-O2") -> Row:
+            num_outputs: int, ctype: str, steps: int = 8, seed: int = 0, opt: str = "-O2",
+            spec: ModeSpec | None = None) -> Row:
     """Build ``files`` for ``board``, run ``steps`` activations, report the worst-case numbers."""
     rng = random.Random(seed)
     traces = [[[rng.uniform(-1, 1) for _ in range(num_inputs)] for _ in range(steps)]]
-    spec = {"float": ModeSpec("float32", "portable"), "double": ModeSpec("float64", "portable"),
-            "int32_t": ModeSpec("fixed")}[ctype]
+    spec = spec or {"float": ModeSpec("float32", "portable"), "double": ModeSpec("float64", "portable"),
+                    "int32_t": ModeSpec("fixed")}[ctype]
     with tempfile.TemporaryDirectory(prefix="rover-fp-") as tmp:
         b = cortex_m.build(files, board, Path(tmp), ctype=ctype, max_steps=steps, opt=opt)
         (res,) = cortex_m.run(b, convert_traces(traces, spec), num_inputs, num_outputs)
@@ -122,6 +125,121 @@ def markdown(rows: list[Row]) -> str:
     out += [f"| {r.label} | {r.board} | {r.mode} | {r.opt} | {r.weights} | {r.flash} | {r.ram} | {r.stack} "
             f"| {r.instructions} |" for r in rows]
     return "\n".join(out)
+
+
+MLP_HIDDEN = (256, 256, 256)
+FPU_BOARDS = ("cortex-m4",)  # boards whose float32 MLP is emulated quickly enough for the CLI report
+AVR_FLASH = 32 * 1024  # ATmega328P
+
+
+def mlp_weight_count(num_inputs: int, num_outputs: int, hidden: tuple[int, ...] = MLP_HIDDEN) -> int:
+    """Weights plus biases of the dense baseline."""
+    sizes = [num_inputs, *hidden, num_outputs]
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def host_size(files: dict[str, str], name: str = "controller", cc: str = "gcc", opt: str = "-Os") -> cortex_m.Footprint:
+    """Berkeley size of the controller object compiled for the host (no link, no run)."""
+    import shutil
+    import subprocess
+
+    if shutil.which(cc) is None:
+        raise TargetError(f"{cc} not found")
+    with tempfile.TemporaryDirectory(prefix="rover-fp-host-") as tmp:
+        d = Path(tmp)
+        for fname, text in files.items():
+            (d / fname).write_text(text)
+        obj = d / f"{name}.o"
+        proc = subprocess.run([cc, "-std=c99", opt, "-ffp-contract=off", "-c", str(d / f"{name}.c"), "-I", str(d),
+                               "-o", str(obj)], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise TargetError(f"{cc} failed: {proc.stderr}")
+        return cortex_m.size_of(obj, "size")
+
+
+def report_rows(prog: Program, spec: ModeSpec, boards: tuple[str, ...], *, opt: str = "-Os", with_mlp: bool = True,
+                label: str = "NEAT genome", emulate_soft_mlp: bool = False) -> list[Row]:
+    """``toolkit export --report``: the genome in ``spec`` and the dense 3x256 MLP on each board.
+
+    Cortex-M rows are linked and run in Unicorn (flash/RAM as the linked difference, stack and
+    instructions measured); host rows are the object's ``size`` only; AVR rows are the linked
+    avr-gcc image (fixed point only; the MLP cannot fit 32 KiB of flash and is reported so).
+    """
+    files = render_c(prog, spec)
+    w = weight_count(prog)
+    mlp_w = mlp_weight_count(prog.num_inputs, prog.num_outputs)
+    rows: list[Row] = []
+    for board in boards:
+        if board in cortex_m.BOARD_FLAGS:
+            rows.append(measure(label, files, board, spec.label(), w, prog.num_inputs, prog.num_outputs, spec.ctype,
+                                opt=opt, spec=spec))
+            if with_mlp:
+                mfiles, _ = mlp_files(prog.num_inputs, num_outputs=prog.num_outputs)
+                if board in FPU_BOARDS or emulate_soft_mlp:
+                    rows.append(measure("dense MLP 3x256", mfiles, board, "float32 portable", mlp_w, prog.num_inputs,
+                                        prog.num_outputs, "float", steps=1 if board not in FPU_BOARDS else 2, opt=opt))
+                else:  # soft-float MLP: ~20M instructions per step, minutes in the emulator; sized only
+                    with tempfile.TemporaryDirectory(prefix="rover-fp-") as tmp:
+                        b = cortex_m.build(mfiles, board, Path(tmp), ctype="float", max_steps=1, opt=opt)
+                    rows.append(Row("dense MLP 3x256", board, "float32 portable", opt, mlp_w, b.linked_delta.flash,
+                                    b.linked_delta.ram, -1, -1, "soft-float, built not emulated (minutes); "
+                                    "bench/bench_footprint.py runs it"))
+        elif board == "host":
+            fp = host_size(files, opt=opt)
+            rows.append(Row(label, "host", spec.label(), opt, w, fp.flash, fp.ram, -1, -1, "object size only"))
+            if with_mlp:
+                mfiles, _ = mlp_files(prog.num_inputs, num_outputs=prog.num_outputs)
+                fp = host_size(mfiles, opt=opt)
+                rows.append(Row("dense MLP 3x256", "host", "float32 portable", opt, mlp_w, fp.flash, fp.ram, -1, -1,
+                                "object size only"))
+        elif board == "avr":
+            if spec.numeric != "fixed":
+                raise TargetError("the AVR footprint needs --numeric fixed (ATmega328P has no FPU)")
+            with tempfile.TemporaryDirectory(prefix="rover-fp-avr-") as tmp:
+                fp = cortex_m.avr_build(files, Path(tmp))
+            rows.append(Row(label, "avr", spec.label(), "-Os", w, fp.flash, fp.ram, -1, -1, "linked, not run"))
+            if with_mlp:
+                rows.append(Row("dense MLP 3x256", "avr", "float32", "-Os", mlp_w, 4 * mlp_w, -1, -1, -1,
+                                f"not built: its weights alone need {4 * mlp_w} B > {AVR_FLASH} B flash "
+                                "(flash shown = weight bytes)"))
+        else:
+            raise TargetError(f"unknown board {board!r} for the footprint report")
+    return rows
+
+
+def _cell(v: int) -> str:
+    return "n/a" if v < 0 else str(v)
+
+
+def text_table(rows: list[Row]) -> str:
+    """The footprint table as aligned text, then NEAT : MLP ratios per board."""
+    head = ("controller", "board", "numeric", "opt", "weights", "flash B", "RAM B", "stack B", "instr/step")
+    body = [(r.label, r.board, r.mode, r.opt, str(r.weights), _cell(r.flash), _cell(r.ram), _cell(r.stack),
+             _cell(r.instructions)) for r in rows]
+    widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]
+    lines = ["  ".join(c.ljust(wd) if i < 4 else c.rjust(wd) for i, (c, wd) in enumerate(zip(row, widths, strict=True)))
+             for row in (head, *body)]
+    notes = [f"  {r.label} on {r.board}: {r.note}" for r in rows if r.note]
+    return "\n".join(lines + (["notes:", *notes] if notes else []) + ratio_lines(rows))
+
+
+def ratio_lines(rows: list[Row]) -> list[str]:
+    """'dense MLP / NEAT' per board for weights, flash and instructions (where both were measured)."""
+    out = []
+    for board in dict.fromkeys(r.board for r in rows):
+        neat = [r for r in rows if r.board == board and not r.label.startswith("dense MLP")]
+        mlp = [r for r in rows if r.board == board and r.label.startswith("dense MLP")]
+        if not neat or not mlp:
+            continue
+        m = mlp[0]
+        n = next((r for r in neat if r.opt == m.opt), neat[0])  # same optimisation level where there is one
+        parts = [f"weights {m.weights / n.weights:.0f}x"]
+        if n.flash > 0 and m.flash > 0:
+            parts.append(f"flash {m.flash / n.flash:.0f}x")
+        if n.instructions > 0 and m.instructions > 0:
+            parts.append(f"instructions/step {m.instructions / n.instructions:.0f}x")
+        out.append(f"dense MLP / NEAT on {board} ({n.mode} {n.opt}): " + ", ".join(parts))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,9 +10,10 @@ functions; the footprint report uses ``codegen.targets.cortex_m``.
 
 from __future__ import annotations
 
+import platform
 import struct
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -94,6 +95,37 @@ def host_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[Seq
     return out
 
 
+def cpython_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[Sequence[Any]]], *,
+                    name: str = "controller") -> list[list[list[Any]]]:
+    """Import the mode's generated MicroPython module into this CPython and run the traces.
+
+    Why also under CPython: the module must run unchanged on both interpreters (issue 3); this
+    checks the text itself, the VM run (``vm_outputs``) checks MicroPython's own float parsing,
+    small ints and bytecode.
+    """
+    import importlib.util
+    import tempfile
+    import uuid
+    from pathlib import Path
+
+    src = render_micropython(program, spec, name)[f"{name}.py"]
+    with tempfile.TemporaryDirectory(prefix="rover-cpy-") as tmp:
+        path = Path(tmp) / f"{name}.py"
+        path.write_text(src)
+        mspec = importlib.util.spec_from_file_location(f"_rover_mode_{uuid.uuid4().hex}", path)
+        assert mspec and mspec.loader
+        mod = importlib.util.module_from_spec(mspec)
+        mspec.loader.exec_module(mod)
+    out: list[list[list[Any]]] = []
+    for t in traces:
+        mod.reset()
+        if spec.numeric == "fixed":
+            out.append([list(mod.activate([int(x) for x in v])) for v in t])
+        else:
+            out.append([list(mod.activate([float(x) for x in v])) for v in t])
+    return out
+
+
 def vm_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[Sequence[Any]]], *, mpy: bool = False,
                measure_alloc: bool = False) -> tuple[list[list[list[Any]]], int | None]:
     """Run the mode's MicroPython module in the real VM (optionally as .mpy)."""
@@ -159,65 +191,88 @@ class ModeReport:
     mismatches: dict[str, str]
     deviation_from_float64: list[float] | None = None
     measurements: dict[str, dict[str, int]] | None = None
+    first_mismatches: dict[str, dict[str, Any]] = field(default_factory=dict)
+    comparisons: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"mode": self.mode, "targets": self.targets, "steps": self.steps, "bit_identical": self.bit_identical,
                 "mismatches": self.mismatches, "deviation_from_float64": self.deviation_from_float64,
-                "measurements": self.measurements}
+                "measurements": self.measurements, "first_mismatches": self.first_mismatches,
+                "comparisons": self.comparisons}
+
+
+def _detail(mm: Mismatch, conv: Sequence[Sequence[Sequence[Any]]], spec: ModeSpec) -> dict[str, Any]:
+    """A mismatch with the inputs that produced it, as the harness words (hex bits or Q ints)."""
+    d: dict[str, Any] = {"trace": mm.trace, "step": mm.step, "output": mm.output, "reference": mm.a, "target": mm.b}
+    if 0 <= mm.trace < len(conv) and 0 <= mm.step < len(conv[mm.trace]):
+        d["inputs"] = [word(x, spec) for x in conv[mm.trace][mm.step]]
+    return d
 
 
 def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
                 compilers: Sequence[str] = ("gcc", "clang"), boards: Sequence[str] = ("cortex-m4",),
                 micropython_vm: bool = True, mpy: bool = True,
-                float64_outputs: Sequence[Sequence[Sequence[float]]] | None = None) -> ModeReport:
+                float64_outputs: Sequence[Sequence[Sequence[float]]] | None = None,
+                opt_levels: Sequence[str] = ("-O2",), cpython: bool = False,
+                extra_flags: Sequence[str] = (), log: Any = None) -> ModeReport:
     """Open-loop verification of one numeric mode on every requested real target.
 
     ``traces`` are float64 input vectors (reset before each trace); they are converted once for the
-    mode. Targets: host C per compiler, each Cortex-M board in Unicorn (float64 runs without the
-    instruction counter: soft-float doubles are slow to emulate), and the MicroPython VM for
-    float64-portable and fixed (``mpy`` also loads the mpy-cross bytecode). ``float64_outputs``
-    (e.g. neat-python's) adds the per-output max abs deviation.
+    mode. Targets: host C per compiler and optimisation level, each Cortex-M board in Unicorn
+    (float64 runs without the instruction counter: soft-float doubles are slow to emulate), the
+    MicroPython VM for float64-portable and fixed (``mpy`` also loads the mpy-cross bytecode) and,
+    with ``cpython``, the same module imported into this CPython. ``float64_outputs`` (e.g.
+    neat-python's) adds the per-output max abs deviation.
     """
     from codegen.targets import cortex_m
-    from codegen.targets import micropython_vm as mpvm
 
+    say = log or (lambda _m: None)
     conv = convert_traces(traces, spec)
     ref = reference_outputs(program, spec, conv)
+    n_values = sum(len(t) for t in conv) * program.num_outputs
     ran: list[str] = []
     bad: dict[str, str] = {}
+    detail: dict[str, dict[str, Any]] = {}
     meas: dict[str, dict[str, int]] = {}
+    counts: dict[str, int] = {}
+
+    def compare(label: str, got: list[list[list[Any]]]) -> None:
+        ran.append(label)
+        counts[label] = n_values
+        mm = first_mismatch(ref, got, spec)
+        if mm:
+            bad[label] = str(mm)
+            detail[label] = _detail(mm, conv, spec)
+        say(f"{label}: {'MISMATCH ' + str(mm) if mm else 'bit-identical'} ({n_values} values)")
+
     for cc in compilers:
-        if host.available_compilers().count(cc):
-            ran.append(f"host-{cc}")
-            mm = first_mismatch(ref, host_outputs(program, spec, conv, cc=cc), spec)
-            if mm:
-                bad[f"host-{cc}"] = str(mm)
+        if cc not in host.available_compilers():
+            continue
+        for opt in opt_levels:
+            label = f"host-{cc}" if opt == "-O2" else f"host-{cc} {opt}"  # plain host-gcc: -O2
+            compare(label, host_outputs(program, spec, conv, cc=cc, opt=opt, extra_flags=extra_flags))
     for board in boards:
         if board == "host":
             continue
         b, res = cortex_m.build_and_run(render_c(program, spec), board, conv, program.num_inputs,
                                         program.num_outputs, ctype=spec.ctype, count=spec.numeric != "float64")
-        ran.append(board)
-        mm = first_mismatch(ref, [r.outputs for r in res], spec)
-        if mm:
-            bad[board] = str(mm)
+        compare(board, [r.outputs for r in res])
         calls = [n for r in res for n in r.instructions_per_call]
         meas[board] = {"flash": b.linked_delta.flash, "ram": b.linked_delta.ram,
                        "stack": max(r.stack_activate for r in res),
                        "instructions_max": max(calls) if calls else -1}
+    if cpython:
+        compare(f"micropython module under CPython {platform.python_version()}",
+                cpython_outputs(program, spec, conv))
     if micropython_vm and spec.numeric != "float32" and not (spec.numeric == "float64" and spec.math == "libm"):
         for as_mpy in (False, True) if mpy else (False,):
             label = "micropython-vm" + ("-mpy" if as_mpy else "")
-            ran.append(label)
             got, heap = vm_outputs(program, spec, conv, mpy=as_mpy, measure_alloc=spec.numeric == "fixed")
-            mm = first_mismatch(ref, got, spec)
-            if mm:
-                bad[label] = str(mm)
+            compare(label, got)
             if heap:
                 bad[label + "-heap"] = f"activate_into allocated {heap} bytes"
-        _ = mpvm  # imported for availability errors to surface from run_traces
     dev = max_abs_deviation(program, spec, traces, float64_outputs) if float64_outputs is not None else None
-    return ModeReport(spec.label(), ran, sum(len(t) for t in traces), not bad, bad, dev, meas)
+    return ModeReport(spec.label(), ran, sum(len(t) for t in traces), not bad, bad, dev, meas, detail, counts)
 
 
 class ModePolicy:

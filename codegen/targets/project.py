@@ -9,7 +9,6 @@ the development machine: it reads sensor lines on stdin and prints ``v omega`` l
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 from codegen.ir import Program
@@ -21,13 +20,12 @@ BOARDS = ("host", "cortex-m4", "avr")
 _PIO = {"cortex-m4": ("ststm32", "nucleo_f401re", "nucleo_f401re"), "avr": ("atmelavr", "uno", "uno")}
 
 
-def write_project(program: Program, spec: ModeSpec, board: str, out_dir: Path, name: str = "controller") -> list[Path]:
-    """Write the project for ``board`` into ``out_dir``; returns the files written."""
+def project_files(program: Program, spec: ModeSpec, board: str, name: str = "controller") -> dict[str, str]:
+    """Every file of the project for ``board``, rendered in memory (relative path -> text)."""
     if board not in BOARDS:
         raise TargetError(f"unknown board {board!r} for a project (choose from {', '.join(BOARDS)})")
     if board == "avr" and spec.numeric != "fixed":
         raise TargetError("the AVR project needs --numeric fixed (ATmega328P has no FPU; double is 32-bit there)")
-    out_dir.mkdir(parents=True, exist_ok=True)
     controller = render_c(program, spec, name)
     ctx = {"name": name, "NAME": name.upper(), "board": board, "mode": spec.label(), "numeric": spec.numeric,
            "T": spec.ctype, "value_doc": {"fixed": f"Q{31 - spec.frac_bits}.{spec.frac_bits} integers",
@@ -47,15 +45,19 @@ def write_project(program: Program, spec: ModeSpec, board: str, out_dir: Path, n
         files[sketch + f"{name}.ino"] = render("boards/project/sketch.ino.j2", **ctx)
         for fname, text in controller.items():
             files[sketch + fname] = text
-    written = []
-    for fname, text in files.items():
-        path = out_dir / fname
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-        written.append(path)
     if board == "cortex-m4":
         for fname in ("startup.c", "link.ld"):
-            dst = out_dir / fname
-            shutil.copyfile(TEMPLATE_ROOT / "boards" / "cortex_m" / fname, dst)
-            written.append(dst)
-    return written
+            files[fname] = (TEMPLATE_ROOT / "boards" / "cortex_m" / fname).read_text()
+    return files
+
+
+def write_project(program: Program, spec: ModeSpec, board: str, out_dir: Path, name: str = "controller") -> list[Path]:
+    """Write the project for ``board`` into ``out_dir`` atomically; returns the files written.
+
+    Rendered in memory and moved into place through a temporary sibling directory
+    (``codegen.export.write_files_atomic``), so a failure never leaves half a project.
+    """
+    from codegen.export import write_files_atomic
+
+    files = project_files(program, spec, board, name)
+    return list(write_files_atomic(files, Path(out_dir)).values())

@@ -156,7 +156,10 @@ class RoverIndoorEnv(gym.Env):
     def _observe(self) -> np.ndarray:
         # every sensor is in its declared range by construction (ranges <= range_m, sin/cos,
         # binary beacons, a norm-capped goal vector, a clamped heat level)
-        return self.sensors.observe(self.physics, self.visited)
+        obs = self.sensors.observe(self.physics, self.visited)
+        if self.layout.tilt:  # the floor is flat: a tilt layout (for transfer) reads zeros
+            obs = np.concatenate((obs[:-1], np.zeros(2), obs[-1:]))
+        return obs
 
     def _info(self, terms: dict[str, float]) -> dict[str, Any]:
         return {

@@ -50,13 +50,19 @@ class OccupancyGrid:
                 self._block_general_segment(ax, ay, bx, by, clearance)
 
     def _block_general_segment(self, ax: float, ay: float, bx: float, by: float, clearance: float) -> None:
-        xs = (np.arange(self.cols) + 0.5) * self.resolution
-        ys = (np.arange(self.rows) + 0.5) * self.resolution
+        # only cells inside the segment's bounding box grown by the clearance can be that close:
+        # the same result as testing the whole grid, at a cost that does not grow with the map
+        c0, c1 = self._index_range(min(ax, bx) - clearance, max(ax, bx) + clearance, self.cols)
+        r0, r1 = self._index_range(min(ay, by) - clearance, max(ay, by) + clearance, self.rows)
+        if c0 >= c1 or r0 >= r1:
+            return
+        xs = (np.arange(c0, c1) + 0.5) * self.resolution
+        ys = (np.arange(r0, r1) + 0.5) * self.resolution
         px, py = np.meshgrid(xs, ys)
         ex, ey = bx - ax, by - ay
         t = np.clip(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0, 1.0)
         dist = np.hypot(px - (ax + t * ex), py - (ay + t * ey))
-        self.free &= dist > clearance
+        self.free[r0:r1, c0:c1] &= dist > clearance
 
     def cell(self, x: float, y: float) -> tuple[int, int]:
         r = self.resolution
@@ -117,11 +123,15 @@ _NEIGHBOURS = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
                (-1, -1, 2 ** 0.5), (-1, 1, 2 ** 0.5), (1, -1, 2 ** 0.5), (1, 1, 2 ** 0.5)]
 
 
-def distance_field(free: np.ndarray, cost: np.ndarray, sources: Iterable[tuple[int, int]]) -> np.ndarray:
+def distance_field(free: np.ndarray, cost: np.ndarray, sources: Iterable[tuple[int, int]],
+                   stop_at: tuple[int, int] | None = None, slack: float = 1.25,
+                   margin: float = 40.0) -> np.ndarray:
     """Multi-source Dijkstra over 8-connected free cells; ``cost`` scales each cell's step length.
 
     Diagonal steps are allowed only when both adjacent straight cells are free, so a path never
-    cuts a wall corner.
+    cuts a wall corner. With ``stop_at`` the search ends once every cell closer than
+    ``slack * d(stop_at) + margin`` (in cells) is settled: enough for a rover at ``stop_at`` to
+    descend the field, at a fraction of the cost on a large map (other cells stay inf).
     """
     rows, cols = free.shape
     dist = np.full(rows * cols, np.inf)
@@ -136,10 +146,16 @@ def distance_field(free: np.ndarray, cost: np.ndarray, sources: Iterable[tuple[i
     heapq.heapify(heap)
     dist_list = dist.tolist()
     moves = [(dr * cols + dc, dr, dc, step) for dr, dc, step in _NEIGHBOURS]
+    stop_idx = None if stop_at is None else stop_at[0] * cols + stop_at[1]
+    limit = np.inf
     while heap:
         d, idx = heapq.heappop(heap)
         if d > dist_list[idx]:
             continue
+        if d > limit:
+            break
+        if idx == stop_idx:
+            limit = slack * d + margin
         row, col = divmod(idx, cols)
         for offset, dr, dc, step in moves:
             nr, nc = row + dr, col + dc

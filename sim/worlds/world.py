@@ -8,6 +8,7 @@ LIDAR, the planner and the renderer read the same description pymunk is built fr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -118,6 +119,12 @@ class World:
     cell_size: float = 5.0
     reachable_cells: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
     generation_attempts: int = 1
+    # outdoor / industrial extras (``sim.worlds.features``); the indoor floor leaves them empty
+    scenario: str = "indoor"
+    terrain: Any = None  # Terrain | None: slopes for traction and the tilt inputs
+    plumes: list[Any] = field(default_factory=list)  # Plume: hazards drifting with the wind
+    surfaces: list[Any] = field(default_factory=list)  # Surface: traction patches, last one wins
+    base_traction: float = 1.0  # traction where no surface lies
 
     def static_segments(self) -> np.ndarray:
         """Walls plus debris outlines: everything that never moves, as (N, 4) segments."""

@@ -1,0 +1,121 @@
+"""Scenario B baseline: an outward square spiral sweep from the base (the research's heuristic).
+
+Survivor positions are *not* known in advance: the sweep's lanes are 10 m apart, twice the 5 m
+beacon range, so every point of open ground comes within beacon range of some lane. When a
+survivor's beacon lights (the privileged equivalent: the rover is within 5 m of it) the rover
+goes to it, then resumes the sweep. Map knowledge is privileged (rubble, ruins and slopes are
+planned around on a 0.5 m grid); the plumes are not avoided, they drift too fast to plan for.
+
+It heads home once all four survivors are found, or once three are and the time left is
+barely enough to get back (the return bonus), or when the spiral runs out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+
+from sim.heuristic import GreedyRoomHeuristic
+from sim.sensors import BEACON_RADIUS_M
+from sim.worlds.world import Rect, World
+
+PLAN_RESOLUTION_M = 0.5
+LANE_SPACING_M = 10.0  # twice the beacon range: the sweep misses no open ground
+WAYPOINT_STEP_M = 10.0
+WAYPOINT_REACHED_M = 2.0
+WAYPOINT_HALF_M = 0.75
+MAP_MARGIN_M = 3.0
+SNAP_LIMIT_M = 4.0  # a waypoint inside rubble moves to open ground this close, or is dropped
+RETURN_SPEED = 0.55  # m/s assumed on the way home (slopes, detours) ...
+RETURN_DETOUR = 1.4  # ... over a path this much longer than the straight line
+RETURN_RESERVE_S = 30.0
+WAYPOINT_PATIENCE_S = 25.0  # plus the straight-line time at 0.5 m/s, then skip the waypoint
+
+
+def spiral_points(cx: float, cy: float, width: float, height: float,
+                  spacing: float = LANE_SPACING_M, step: float = WAYPOINT_STEP_M,
+                  margin: float = MAP_MARGIN_M) -> list[tuple[float, float]]:
+    """Points every ``step`` along a square spiral out of (cx, cy), only those on the map.
+
+    Legs go east, north, west, south with lengths 1, 1, 2, 2, 3, 3, ... times ``spacing``;
+    the spiral stops once a whole ring lies off the map.
+    """
+    pts: list[tuple[float, float]] = [(cx, cy)]
+    x, y = cx, cy
+    dirs = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+    reach = math.hypot(max(cx, width - cx), max(cy, height - cy))
+    k = 0
+    while (k // 2) * spacing <= 2.0 * reach + spacing:
+        dx, dy = dirs[k % 4]
+        length = (k // 2 + 1) * spacing
+        n = max(1, int(round(length / step)))
+        for i in range(1, n + 1):
+            px, py = x + dx * length * i / n, y + dy * length * i / n
+            if margin <= px <= width - margin and margin <= py <= height - margin:
+                pts.append((px, py))
+        x, y = x + dx * length, y + dy * length
+        k += 1
+    return pts
+
+
+class SpiralSweepHeuristic(GreedyRoomHeuristic):
+    """``policy(obs) -> action`` for ``RoverRescue-v0``: sweep outwards, detour to lit beacons."""
+
+    def __init__(self, env: gym.Env, speed: float = 0.8) -> None:
+        super().__init__(env, speed=speed, resolution=PLAN_RESOLUTION_M, bounded_fields=True)
+        self._waypoints: list[tuple[float, float]] = []
+
+    def _plan_world(self, world: World) -> None:
+        super()._plan_world(world)
+        grid = self.grid
+        reach = grid.flood(grid.nearest_free(*grid.cell(world.start[0], world.start[1])))
+        rr, cc = np.nonzero(reach)
+        points = []
+        limit = (SNAP_LIMIT_M / grid.resolution) ** 2
+        for px, py in spiral_points(world.start[0], world.start[1], world.width, world.height):
+            row, col = grid.cell(px, py)
+            if not reach[row, col]:
+                d2 = (rr - row) ** 2 + (cc - col) ** 2
+                k = int(np.argmin(d2))
+                if d2[k] > limit:
+                    continue
+                row, col = int(rr[k]), int(cc[k])
+            points.append(grid.centre(row, col))
+        self._waypoints = points
+
+    def reset(self) -> None:
+        super().reset()
+        self._wp = 0
+        self._wp_since = 0.0
+        self._homing = False
+
+    def _goal_zones(self, base: gym.Env) -> tuple[object, list[Rect]]:
+        x, y, _ = base.physics.rover.pose
+        world = self.world
+        found = int(base.visited.sum())
+        now = base.sim_time
+        home = world.start_zone
+        if not self._homing:
+            left = base.max_time_s - now
+            needed = RETURN_DETOUR * math.hypot(x - world.start[0], y - world.start[1]) / RETURN_SPEED
+            if found == len(world.targets) or (found >= 3 and left < needed + RETURN_RESERVE_S):
+                self._homing = True
+        if not self._homing:
+            for i, zone in enumerate(world.targets):  # a lit beacon: go to that survivor
+                if not base.visited[i] and zone.distance(x, y) <= BEACON_RADIUS_M:
+                    return ("survivor", i), [zone.shrunk(0.3)]
+            while self._wp < len(self._waypoints):
+                wx, wy = self._waypoints[self._wp]
+                patience = WAYPOINT_PATIENCE_S + 2.0 * math.hypot(wx - x, wy - y)
+                if math.hypot(wx - x, wy - y) > WAYPOINT_REACHED_M and now - self._wp_since < patience:
+                    break
+                self._wp += 1
+                self._wp_since = now
+            if self._wp < len(self._waypoints):
+                wx, wy = self._waypoints[self._wp]
+                h = WAYPOINT_HALF_M
+                return ("waypoint", self._wp), [Rect(wx - h, wy - h, wx + h, wy + h)]
+            self._homing = True
+        return ("home",), [Rect(home.x0 + 0.6, home.y0 + 0.6, home.x1 - 0.6, home.y1 - 0.6)]
