@@ -43,13 +43,13 @@ FITNESS = FitnessConstants()
 # still below one survivor's worth (60 cells, +600).
 RESCUE_FITNESS = FitnessConstants(goal=1000.0, return_bonus=1000.0, exploration_cap_cells=60)
 RESCUE_SURVIVORS_FOR_SUCCESS = 3
-RESCUE_MAX_TIME_S = 900.0
+RESCUE_MAX_TIME_S = 1200.0
 
 # Scenario C (inspection): +500 per checkpoint (the number), +1000 for the return after
 # all five; the hazard term stays 0 (the plant has no fire), collisions with the forklift, the
 # patrol robot or a gate count like any other.
 INSPECTION_FITNESS = FitnessConstants(goal=500.0, return_bonus=1000.0, exploration_cap_cells=30)
-INSPECTION_MAX_TIME_S = 1200.0
+INSPECTION_MAX_TIME_S = 1500.0
 
 SCENARIO_FITNESS = {"indoor": FITNESS, "rescue": RESCUE_FITNESS, "inspection": INSPECTION_FITNESS}
 

@@ -31,6 +31,11 @@ MAX_WAIT_S = 2.0  # never wait long enough to be ended as stuck (5 s)
 class GreedyRoomHeuristic:
     """``policy(obs) -> action`` for ``RoverIndoor-v0`` that plans on the env's world directly."""
 
+    # tuning the field-scenario subclasses override (open ground, scattered rubble)
+    front_cone_rad: float = FRONT_CONE_RAD  # obstacles in this cone ahead slow the rover
+    unstick_speed: float = SLOW_SPEED  # ground speed kept when about to be ended as stuck
+    plan_clearances: tuple[float, ...] = (PLAN_CLEARANCE_M, 0.36)  # tried in turn until all is reachable
+
     def __init__(self, env: gym.Env, speed: float = 0.8, resolution: float = RESOLUTION_M,
                  bounded_fields: bool = False) -> None:
         """``resolution`` is the planning grid's (large outdoor maps plan on a coarser one);
@@ -65,7 +70,7 @@ class GreedyRoomHeuristic:
         """Grids and costs that depend only on the floor plan (kept while the world repeats)."""
         self.world = world
         grid = None
-        for clearance in (PLAN_CLEARANCE_M, 0.36):
+        for clearance in self.plan_clearances:
             grid = self._make_grid(clearance)
             if self._all_reachable(grid):
                 break
@@ -183,7 +188,7 @@ class GreedyRoomHeuristic:
             self._rays = len(ranges)
             angles = np.arange(self._rays) * (2.0 * math.pi / self._rays)
             angles = (angles + math.pi) % (2.0 * math.pi) - math.pi
-            self._front = np.nonzero(np.abs(angles) <= FRONT_CONE_RAD)[0]
+            self._front = np.nonzero(np.abs(angles) <= self.front_cone_rad)[0]
             self._cos = np.cos(angles[self._front])
         ahead = float(np.min(ranges[self._front] * self._cos)) - 0.25
         return max(SLOW_SPEED, min(self.speed, 0.9 * (ahead - 0.15)))
@@ -214,6 +219,18 @@ class GreedyRoomHeuristic:
         error = (self._recover_heading - theta + math.pi) % (2.0 * math.pi) - math.pi
         omega = max(-1.0, min(1.0, 2.5 * error / (0.5 * math.pi)))
         v = 0.3 if abs(error) < 0.25 else 0.0
+        return self._command(base, v, omega)
+
+    @staticmethod
+    def _command(base: gym.Env, v: float, omega: float) -> np.ndarray:
+        """Normalised action for a wanted ground speed ``v``.
+
+        The field scenarios scale the set-point by the ground's traction (``base.traction``), so
+        the command is divided by it (capped at full throttle); indoors traction is 1.
+        """
+        traction = getattr(base, "traction", 1.0)
+        if traction != 1.0:
+            return np.array([min(1.0, v / (base.limits.v_max * traction)), omega])
         return np.array([v / base.limits.v_max, omega])
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
@@ -249,10 +266,10 @@ class GreedyRoomHeuristic:
         if v > 0.0:
             v = min(v, self._safe_speed(base))
         if self._about_to_stagnate(base, x, y):
-            v = max(v, SLOW_SPEED)  # keep moving, even on a wide turn: being ended as stuck is worse
+            v = max(v, self.unstick_speed)  # keep moving, even on a wide turn: being ended as stuck is worse
         elif v > 0.0 and self._should_wait(base, x, y, theta, now):
             v = 0.0
-        return np.array([v / base.limits.v_max, omega])
+        return self._command(base, v, omega)
 
     def _should_wait(self, base: gym.Env, x: float, y: float, theta: float, now: float) -> bool:
         """Let the patrolling box pass, but never for more than MAX_WAIT_S at a time."""

@@ -5,16 +5,19 @@ multi-source distance field descends to whichever target is closest along the gr
 plant needs on top: a coarser planning grid (200 m x 200 m at 0.5 m), fields that stop growing
 once the rover's cell is settled, and privileged knowledge of the gates, planned around as if
 always shut (the generator guarantees every checkpoint is reachable that way), so the baseline
-never waits at a barrier. It still yields to the forklift and the patrol robot like indoors.
+never waits at a barrier. Cells cost 1 / traction (the roads are faster). It still yields to the forklift and the patrol robot like indoors.
 """
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
+import numpy as np
 
 from sim.heuristic import GreedyRoomHeuristic
 from sim.worlds.features import ScheduledGate
-from sim.worlds.world import Rect
+from sim.worlds.world import Rect, World
 
 PLAN_RESOLUTION_M = 0.5
 
@@ -22,8 +25,20 @@ PLAN_RESOLUTION_M = 0.5
 class GreedyCheckpointHeuristic(GreedyRoomHeuristic):
     """``policy(obs) -> action`` for ``RoverInspection-v0``, planning on the env's plant."""
 
-    def __init__(self, env: gym.Env, speed: float = 0.8) -> None:
+    front_cone_rad = math.radians(30.0)  # rubble beside the path must not slow the sweep to a crawl
+    unstick_speed = 0.5
+    plan_clearances = (0.7, 0.55, 0.42, 0.36)  # open ground: keep well clear of the piles
+
+    def __init__(self, env: gym.Env, speed: float = 1.0) -> None:
         super().__init__(env, speed=speed, resolution=PLAN_RESOLUTION_M, bounded_fields=True)
+
+    def _plan_world(self, world: World) -> None:
+        """Plan in time, not metres: a cell costs 1 / traction, so the concrete roads win."""
+        super()._plan_world(world)
+        slowness = np.full(self.cost.shape, 1.0 / world.base_traction)
+        for surface in world.surfaces:
+            slowness[self.grid.cells_in(surface.rect)] = 1.0 / surface.traction
+        self.cost = self.cost * slowness
 
     def _blocked_rects(self) -> list[Rect]:
         return [ob.closed_rect for ob in self.world.obstacles if isinstance(ob, ScheduledGate)]

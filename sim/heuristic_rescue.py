@@ -63,7 +63,11 @@ def spiral_points(cx: float, cy: float, width: float, height: float,
 class SpiralSweepHeuristic(GreedyRoomHeuristic):
     """``policy(obs) -> action`` for ``RoverRescue-v0``: sweep outwards, detour to lit beacons."""
 
-    def __init__(self, env: gym.Env, speed: float = 0.8) -> None:
+    front_cone_rad = math.radians(30.0)  # rubble beside the path must not slow the sweep to a crawl
+    unstick_speed = 0.5
+    plan_clearances = (0.7, 0.55, 0.42, 0.36)  # open ground: keep well clear of the piles
+
+    def __init__(self, env: gym.Env, speed: float = 1.0) -> None:
         super().__init__(env, speed=speed, resolution=PLAN_RESOLUTION_M, bounded_fields=True)
         self._waypoints: list[tuple[float, float]] = []
 

@@ -41,7 +41,10 @@ _SWAP_SIGN = np.array([[1.0], [-1.0], [1.0], [-1.0]])
 _EDGE = np.array([[-1, -1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, -1, -1]], dtype=np.float64)
 _ROWS8 = np.array([0, 1, 2, 3, 1, 0, 3, 2])  # coordinate of (ax, ay, bx, by) behind each row
 _NEG8 = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0, 1.0, -1.0])
-_CACHE_LIMIT = 64  # static grids kept per process (one per floor, like the env's world cache)
+_CACHE_LIMIT = 64
+# Up to this many needed rays, each is tested against every segment of the cell (no windows to
+# build); beyond it the windowed caster is cheaper (measured on the indoor floors).
+_DENSE_MAX_RAYS = 96  # static grids kept per process (one per floor, like the env's world cache)
 
 
 class _StaticGrid:
@@ -50,10 +53,11 @@ class _StaticGrid:
     A segment is kept for a cell unless its distance from the cell centre minus the cell's
     half-diagonal is at least the range (plus a millimetre): then no point of the cell is
     within range of it, so no ray cast from the cell can hit it before ``range_m`` and dropping
-    it cannot change any range. Cells are built on first use (an episode visits few of them) and
-    kept as contiguous (4, N) blocks (rows ax, ay, bx, by and ay, -ax, by, -bx) so a scan starts
-    with no gather. Shared by every ``FastLidar`` built on the same segments (the env rebuilds
-    its sensors whenever the floor changes, i.e. every episode during evolution).
+    it cannot change any range. Each cell's segments are kept as one contiguous (8, N) block
+    (rows ax, ay, bx, by and ay, -ax, by, -bx) so a scan starts without a gather. The whole
+    table is built at once (about 10 ms for a 40 m x 30 m floor; cells with the same segment
+    set share one block) and shared by every ``FastLidar`` on the same segments: the env
+    rebuilds its sensors whenever the floor changes, i.e. every episode during evolution.
     """
 
     def __init__(self, static: np.ndarray, range_m: float, cell_m: float) -> None:
@@ -69,8 +73,8 @@ class _StaticGrid:
             self.x0 = self.y0 = x1 = y1 = 0.0
         self.nx = max(1, math.ceil((x1 - self.x0) / self.cell_m))
         self.ny = max(1, math.ceil((y1 - self.y0) / self.cell_m))
-        self.cells: dict[int, np.ndarray] = {}
         self.everything = self._blocks(np.arange(len(static)))
+        self.cells: list[np.ndarray] = self._build_all()
 
     def _blocks(self, keep: np.ndarray) -> np.ndarray:
         block = self.static[keep].T
@@ -83,25 +87,30 @@ class _StaticGrid:
         j = math.floor((y - self.y0) / self.cell_m)
         if not (0 <= i < self.nx and 0 <= j < self.ny):
             return self.everything  # outside the floor's bounding box: no culling
-        key = j * self.nx + i
-        found = self.cells.get(key)
-        if found is None:
-            found = self.cells[key] = self._build(i, j)
-        return found
+        return self.cells[j * self.nx + i]
 
-    def _build(self, i: int, j: int) -> np.ndarray:
+    def _build_all(self) -> list[np.ndarray]:
         s = self.static
-        cx = self.x0 + (i + 0.5) * self.cell_m
-        cy = self.y0 + (j + 0.5) * self.cell_m
+        if not len(s):
+            return [self.everything] * (self.nx * self.ny)
+        jj, ii = np.divmod(np.arange(self.nx * self.ny), self.nx)
+        cx = (self.x0 + (ii + 0.5) * self.cell_m)[:, None]
+        cy = (self.y0 + (jj + 0.5) * self.cell_m)[:, None]
         ex, ey = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
         length2 = ex * ex + ey * ey
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(length2 > 0.0, ((cx - s[:, 0]) * ex + (cy - s[:, 1]) * ey) / length2, 0.0)
-        t = np.clip(t, 0.0, 1.0)
+        safe = np.where(length2 > 0.0, length2, 1.0)
+        t = np.clip(((cx - s[:, 0]) * ex + (cy - s[:, 1]) * ey) / safe, 0.0, 1.0)
         dist = np.hypot(s[:, 0] + t * ex - cx, s[:, 1] + t * ey - cy)
-        half_diagonal = self.cell_m * math.sqrt(0.5)
-        keep = np.flatnonzero(dist - half_diagonal < self.range_m + 1e-3)
-        return self._blocks(keep)
+        keep = dist - self.cell_m * math.sqrt(0.5) < self.range_m + 1e-3
+        shared: dict[bytes, np.ndarray] = {}
+        cells = []
+        for row in keep:
+            key = np.packbits(row).tobytes()
+            block = shared.get(key)
+            if block is None:
+                block = shared[key] = self._blocks(np.flatnonzero(row))
+            cells.append(block)
+        return cells
 
 
 _GRIDS: dict[tuple[bytes, float, float], _StaticGrid] = {}
@@ -156,16 +165,17 @@ class FastLidar:
         cx, cy, half_w, half_h) is the same as passing ``box_segments(dynamic_boxes)`` as
         dynamic segments, without building them (the env's patrolling boxes).
         """
-        F, ia_ib = self._rotate(x, y, theta, dynamic_segments, dynamic_boxes)
+        idx = dx = dy = None
+        if rays_needed is not None:
+            idx, dx, dy = self._rays(rays_needed)
+        dense = idx is not None and idx.size <= _DENSE_MAX_RAYS
+        F, ia_ib = self._rotate(x, y, theta, dynamic_segments, dynamic_boxes, angles=not dense)
         out = np.full(self.rays, self.range_m)
         if F.shape[1] == 0:
             return out
-        if rays_needed is not None:
-            idx, dx, dy = self._rays(rays_needed)
-            if idx.size * F.shape[1] <= 4 * self.rays * 8:
-                return self._dense(F, idx, dx, dy, out)
-            return self._windows(F, ia_ib, out, idx)
-        return self._windows(F, ia_ib, out, None)
+        if dense:
+            return self._dense(F, idx, dx, dy, out)
+        return self._windows(F, ia_ib, out, idx)
 
     def scan_many(self, poses: np.ndarray, dynamic_segments: np.ndarray | None = None) -> np.ndarray:
         """Scans from many poses at once, (P, 3) rows (x, y, theta) -> (P, rays) distances.
@@ -245,7 +255,7 @@ class FastLidar:
 
     # ---- internals ----------------------------------------------------------------------------
     def _rotate(self, x: float, y: float, theta: float, dynamic: np.ndarray | None,
-                boxes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                boxes: np.ndarray | None = None, angles: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Segments in the rover frame as rows (ax, ay, ex, ey, a x e), plus endpoint angles.
 
         The arithmetic is the original one: ``ax = c*px + s*py``, ``ay = c*py - s*px`` (written
@@ -268,6 +278,8 @@ class FastLidar:
         F[:2] = r[:2]
         np.subtract(r[2:], r[:2], out=F[2:4])
         np.subtract(F[0] * F[3], F[1] * F[2], out=F[4])
+        if not angles:  # the dense path needs no windows
+            return F, None
         ia_ib = np.arctan2(r[1::2], r[0::2])
         ia_ib *= self.inv_step
         return F, ia_ib

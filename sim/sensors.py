@@ -125,26 +125,24 @@ class SensorSuite:
         x, y, theta = physics.rover.pose
         raw = self._scan(physics, x, y, theta, self.rays_needed)
         self.last_ranges = raw  # kept for privileged users (the heuristic): no second scan
-        # written into one fresh array (callers keep observations), in layout order
+        # written into one fresh array (callers keep observations): lidar, compass, goal, hazard.
+        # Its length is that of those parts, not ``layout.width``: an env may add inputs of its
+        # own (the indoor env inserts zero tilt inputs for tilt layouts).
         k = self._lidar_width
-        obs = np.empty(layout.width)
+        if layout.goal_mode == "beacons":
+            goal: np.ndarray | tuple[float, float] = beacons(x, y, theta, self.world.targets, visited)
+        else:
+            goal = goal_vector(x, y, theta, next_goal(x, y, self.world, visited))
+        width = len(goal)
+        obs = np.empty(k + 3 + width)
         if layout.lidar_sectors is not None:
             np.divide(np.minimum.reduceat(raw[self._order], self._bounds), layout.lidar_range_m, out=obs[:k])
         else:
             np.divide(raw, layout.lidar_range_m, out=obs[:k])  # ranges are in [0, range_m]: no clipping
         obs[k] = math.sin(theta)
         obs[k + 1] = math.cos(theta)
-        k += 2
-        if layout.goal_mode == "beacons":
-            lights = beacons(x, y, theta, self.world.targets, visited)
-            obs[k:k + lights.size] = lights
-            k += lights.size
-        else:
-            obs[k:k + 2] = goal_vector(x, y, theta, next_goal(x, y, self.world, visited))
-            k += 2
-        obs[k] = hazard_level(x, y, self.world.hazards)
-        if k + 1 != obs.size:
-            raise ValueError(f"layout {layout.name!r} has {obs.size} inputs, sensors wrote {k + 1}")
+        obs[k + 2:k + 2 + width] = goal
+        obs[-1] = hazard_level(x, y, self.world.hazards)
         return obs
 
 

@@ -19,7 +19,7 @@ reference cannot drift apart; the reference interpreter below follows the same o
 
 from __future__ import annotations
 
-import datetime as _dt
+import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -209,7 +209,9 @@ def _banner(program: Program, spec: ModeSpec, target: str) -> list[str]:
             "float32": "numpy float32 reference (codegen.numerics.portable_math32)",
             "fixed": "exact Python integer reference (codegen.numerics.fixed)",
         }[spec.numeric],
-        f"Generated {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}.",
+        # The program's fingerprint and the mode, not a date: the same genome in the same mode always
+        # renders to the same bytes (as the genome compiler's banner, codegen/render.py).
+        f"Program fingerprint sha256:{hashlib.sha256(program.to_json(indent=None).encode()).hexdigest()[:16]}.",
     ]
 
 

@@ -1,6 +1,6 @@
 """``RoverInspection-v0``: industrial inspection (scenario C, ``sim.worlds.inspection``).
 
-Visit 5 checkpoints in any order on a 200 m plant, then return to the start, within 1200 s;
+Visit 5 checkpoints in any order on a 200 m plant, then return to the start, within 1500 s;
 success is all five plus the return. Gates open and close on their schedule, a forklift and a
 patrol robot drive their routes.
 """

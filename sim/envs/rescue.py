@@ -1,7 +1,7 @@
 """``RoverRescue-v0``: outdoor search and rescue (scenario B, ``sim.worlds.rescue``).
 
 Find survivors (short-range beacons, 5 m) on 100 m x 100 m of broken ground with no GPS; the
-episode succeeds once 3 of the 4 are reached within the time limit (900 s), and coming back
+episode succeeds once 3 of the 4 are reached within the time limit (1200 s), and coming back
 to the base with at least 3 pays the return bonus and ends the episode (the mission is over).
 """
 

@@ -221,7 +221,9 @@ def test_export_report_fixed_avr(bipedal: list[str], tmp_path: Path, capsys: pyt
     assert main(["export", *bipedal, "--target", "c", "--numeric", "fixed", "--board", "avr", "--report",
                  "--out", str(tmp_path / "o")]) == 0
     text = capsys.readouterr().out
-    assert "does not fit" in text and "avr" in text
+    assert "> 32768 B flash" in text and "dense MLP / NEAT on avr" in text
+    neat = json.loads((tmp_path / "o" / "controller.manifest.json").read_text())["footprint"][0]
+    assert neat["board"] == "avr" and 0 < neat["flash"] < 32768 and neat["ram"] < 2048
 
 
 def test_export_host_project_builds_and_runs(champion: Path, tmp_path: Path) -> None:
@@ -285,3 +287,10 @@ def test_verify_changed_outcome_fails(champion: Path, tmp_path: Path, monkeypatc
     rc, rep = verify([str(champion), "--numeric", "fixed", "--compilers", "gcc", "--opt-levels=-O2", "--random", "20",
                       "--steps", "10", "--episodes", "1"], tmp_path)
     assert rc == 1 and rep["bit_identical"] and rep["outcome_unchanged"] is False
+
+
+def test_mode_exports_are_reproducible(bipedal: list[str], tmp_path: Path) -> None:
+    for d in ("a", "b"):
+        assert main(["export", *bipedal, "--target", "c", "--numeric", "fixed", "--out", str(tmp_path / d)]) == 0
+    for f in ("controller.c", "controller.h", "controller.manifest.json"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f

@@ -1,4 +1,4 @@
-"""LIDAR: analytic distances in a box, fast caster against pymunk, sector pooling."""
+"""LIDAR: analytic distances in a box, fast caster against pymunk, sector pooling, exactness of the options."""
 
 import math
 import time
@@ -7,10 +7,50 @@ import numpy as np
 import pytest
 from conftest import box_world
 
-from sim.envs.indoor import indoor_world
+from sim.envs.indoor import RoverIndoorEnv, indoor_world
+from sim.layout import make_layout
 from sim.lidar import FastLidar, box_segments, pool_sectors, pymunk_scan
 from sim.physics import WorldPhysics
-from sim.worlds.world import MovingObstacle
+from sim.sensors import SensorSuite, rays_for_inputs
+from sim.worlds.world import MovingObstacle, Rect
+
+
+def reference_scan(static, x, y, theta, dynamic=None, rays=720, range_m=10.0):
+    """The first numpy caster, verbatim in its arithmetic: the fast one must return these bits.
+
+    Every segment within range against the rays of the angle it subtends (plus one either side).
+    """
+    segs = static if dynamic is None or len(dynamic) == 0 else np.concatenate((static, dynamic), axis=0)
+    step = 2.0 * math.pi / rays
+    c, s = math.cos(theta), math.sin(theta)
+    px, py, qx, qy = segs[:, 0] - x, segs[:, 1] - y, segs[:, 2] - x, segs[:, 3] - y
+    ax, ay = c * px + s * py, c * py - s * px
+    bx, by = c * qx + s * qy, c * qy - s * qx
+    ex, ey = bx - ax, by - ay
+    t = np.minimum(np.maximum(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+    cx, cy = ax + t * ex, ay + t * ey
+    near = np.flatnonzero(cx * cx + cy * cy < range_m * range_m)
+    out = np.full(rays, range_m)
+    if near.size == 0:
+        return out
+    ax, ay, ex, ey = ax[near], ay[near], ex[near], ey[near]
+    ia = np.arctan2(ay, ax) * (1.0 / step)
+    ib = np.arctan2(by[near], bx[near]) * (1.0 / step)
+    diff = np.mod(ib - ia + 0.5 * rays, rays) - 0.5 * rays
+    lo = np.where(diff >= 0.0, ia, ib)
+    k0 = np.floor(lo).astype(np.int64)
+    counts = np.ceil(lo + np.abs(diff)).astype(np.int64) - k0 + 1
+    seg = np.repeat(np.arange(near.size), counts)
+    ray = (np.repeat(k0 - (np.cumsum(counts) - counts), counts) + np.arange(int(counts.sum()))) % rays
+    angles = np.arange(rays) * step
+    dx, dy = np.cos(angles)[ray], np.sin(angles)[ray]
+    den = dx * ey[seg] - dy * ex[seg]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tt = (ax * ey - ay * ex)[seg] / den
+        uu = (ax[seg] * dy - ay[seg] * dx) / den
+    hit = (uu >= 0.0) & (uu <= 1.0) & (tt >= 0.0)
+    np.minimum.at(out, ray[hit], tt[hit])
+    return out
 
 
 def box_distance(x, y, angle, width, height):
@@ -49,21 +89,109 @@ def test_out_of_range_reads_full_range():
 
 
 def test_fast_matches_pymunk_on_random_maps_and_poses():
+    """Every ray of every option within 1 mm of pymunk: full scans, box input, batches, subsets."""
     rng = np.random.default_rng(7)
     worst = 0.0
-    for seed in range(25):
+    for seed in range(30):
         world = indoor_world(seed)
         physics = WorldPhysics(world)
         for _ in range(int(rng.integers(1, 30))):  # move the patrolling box somewhere
             physics.step(np.array([0.0, 0.0]), 0.1)
         lidar = FastLidar(world.static_segments(), 720, 10.0)
-        dynamic = box_segments(physics.obstacle_boxes())
-        for _ in range(8):
-            x, y, theta = rng.uniform(0.3, 39.7), rng.uniform(0.3, 29.7), rng.uniform(-math.pi, math.pi)
-            fast = lidar.scan(x, y, theta, dynamic)
+        boxes = physics.obstacle_boxes()
+        dynamic = box_segments(boxes)
+        # anywhere on (and a little off) the floor, any heading, wrapped or not
+        poses = np.column_stack([rng.uniform(-1.0, 41.0, 10), rng.uniform(-1.0, 31.0, 10), rng.uniform(-7, 7, 10)])
+        batch = lidar.scan_many(poses, dynamic)
+        needed = rng.random(720) < 0.05
+        for (x, y, theta), batched in zip(poses, batch, strict=True):
             slow = pymunk_scan(physics.space, x, y, theta, 720, 10.0)
-            worst = max(worst, float(np.max(np.abs(fast - slow))))
+            fast = lidar.scan(x, y, theta, dynamic)
+            some = lidar.scan(x, y, theta, rays_needed=needed, dynamic_boxes=boxes)
+            worst = max(worst, float(np.max(np.abs(fast - slow))), float(np.max(np.abs(batched - slow))),
+                        float(np.max(np.abs(some[needed] - slow[needed]))))
     assert worst < 1e-3
+
+
+def test_fast_scan_is_bit_identical_to_the_reference_caster():
+    """Culling, box input, ray subsets and batches change which pairs are tested, never a value."""
+    rng = np.random.default_rng(11)
+    for seed in range(12):
+        world = indoor_world(seed)
+        physics = WorldPhysics(world)
+        for _ in range(int(rng.integers(1, 40))):
+            physics.step(np.array([0.0, 0.0]), 0.1)
+        static = world.static_segments()
+        lidar = FastLidar(static, 720, 10.0)
+        boxes = physics.obstacle_boxes()
+        dynamic = box_segments(boxes)
+        poses = np.column_stack([rng.uniform(0.2, 39.8, 40), rng.uniform(0.2, 29.8, 40), rng.uniform(-7, 7, 40)])
+        few = np.flatnonzero(rng.random(720) < 0.04)  # dense path
+        many = rng.random(720) < 0.5  # windowed path, pairs filtered
+        batch = lidar.scan_many(poses, dynamic)
+        for (x, y, theta), batched in zip(poses, batch, strict=True):
+            expect = reference_scan(static, x, y, theta, dynamic)
+            assert np.array_equal(lidar.scan(x, y, theta, dynamic), expect)
+            assert np.array_equal(lidar.scan(x, y, theta, dynamic_boxes=boxes), expect)
+            assert np.array_equal(batched, expect)
+            part = lidar.scan(x, y, theta, dynamic, rays_needed=few)
+            assert np.array_equal(part[few], expect[few])
+            assert np.all(np.delete(part, few) == 10.0)
+            part = lidar.scan(x, y, theta, rays_needed=many, dynamic_boxes=boxes)
+            assert np.array_equal(part[many], expect[many])
+
+
+def test_scan_many_with_boxes_per_pose():
+    world = indoor_world(4)
+    lidar = FastLidar(world.static_segments(), 720, 10.0)
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(1, 39, 6), rng.uniform(1, 29, 6), rng.uniform(-3, 3, 6)])
+    boxes = np.column_stack([poses[:, 0] + 1.5, poses[:, 1], np.full(6, 0.3), np.full(6, 0.3)])
+    per_pose = np.stack([box_segments(b[None]) for b in boxes])
+    batch = lidar.scan_many(poses, per_pose)
+    for pose, box, row in zip(poses, boxes, batch, strict=True):
+        assert np.array_equal(row, lidar.scan(*pose, dynamic_boxes=box[None]))
+    assert lidar.scan_many(np.empty((0, 3))).shape == (0, 720)
+
+
+def test_rays_for_inputs_rays_and_sectors():
+    rays = make_layout(lidar_sectors=None)
+    mask = rays_for_inputs(rays, [0, 5, 719, 720, 725])  # 720+ are compass/goal/hazard: no rays
+    assert np.flatnonzero(mask).tolist() == [0, 5, 719]
+    sectors = make_layout(lidar_sectors=16)
+    mask = rays_for_inputs(sectors, [0, 4, 16, 17])
+    # sector 0 is centred on the heading (rays 697..719 and 0..22), sector 4 on 90 deg
+    expect = set(range(697, 720)) | set(range(0, 23)) | set(range(157, 202))
+    assert set(np.flatnonzero(mask).tolist()) == expect
+
+
+@pytest.mark.parametrize("sectors", [None, 16])
+def test_sensor_suite_used_inputs_gives_the_same_used_entries(sectors):
+    env = RoverIndoorEnv(layout=make_layout(lidar_sectors=sectors))
+    env.reset(seed=2)
+    width = env.layout.lidar_width
+    used = [1, 3, width - 1, width, width + 1, width + 2, env.layout.width - 1]
+    pruned = SensorSuite(env.layout, env.world, used_inputs=used)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        env.step(np.array([0.8, rng.uniform(-0.5, 0.5)]))
+        full = env.sensors.observe(env.physics, env.visited)
+        part = pruned.observe(env.physics, env.visited)
+        assert np.array_equal(full[used], part[used])
+        unused_lidar = np.setdiff1d(np.arange(width), used)
+        assert np.all(part[unused_lidar] == 1.0)
+
+
+def test_cell_culling_keeps_every_segment_that_can_be_in_range():
+    """A wall just within range of a pose near a cell corner is still seen (no over-culling)."""
+    walls = np.array([[0.0, 0.0, 60.0, 0.0], [60.0, 0.0, 60.0, 60.0], [60.0, 60.0, 0.0, 60.0],
+                      [0.0, 60.0, 0.0, 0.0], [30.0, 20.0, 30.0, 40.0]])
+    lidar = FastLidar(walls, 720, 10.0)
+    for x in (20.001, 20.5, 20.999):
+        ranges = lidar.scan(x, 30.0, 0.0)
+        assert ranges[0] == pytest.approx(30.0 - x, abs=1e-12)
+        assert np.array_equal(ranges, reference_scan(walls, x, 30.0, 0.0))
+    assert Rect(0, 0, 1, 1).contains(0.5, 0.5)  # (the conftest worlds use Rect; keep the import honest)
 
 
 def test_moving_obstacle_is_seen_and_rover_is_not():
