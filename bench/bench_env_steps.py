@@ -11,6 +11,11 @@ batched caster. Times are process CPU seconds; runs are interleaved in chunks so
 the same machine load. ``sensors`` is the share of the step spent in ``SensorSuite.observe``
 (LIDAR included); the rest is pymunk stepping, rover control, fitness and bookkeeping.
 
+``--proposed`` adds, after the table, both layouts as they are and with ``SensorLayout.tilt``
+cached, interleaved (a change proposed for sim/layout.py or sim/envs/indoor.py, which this
+benchmark does not own: the env evaluates ``layout.tilt`` every step, and that builds the tuple
+of all input names).
+
 The ``rays_needed`` line sets ``env.unwrapped.sensors.rays_needed`` after each reset, which is
 what the env would do for a pruned genome that reads 16 of the 720 rays (the env does not take
 ``used_inputs`` yet).
@@ -113,9 +118,49 @@ def _rays16(env: RoverIndoorEnv) -> None:
     env.sensors.rays_needed = mask
 
 
+def _cached_tilt_property() -> property:
+    """Bench-only stand-in for the proposed change: ``tilt`` computed once per layout object."""
+    from sim.layout import SensorLayout
+
+    compute = SensorLayout.tilt.fget
+    cache: dict[int, tuple[object, bool]] = {}
+
+    def tilt(layout: SensorLayout) -> bool:
+        hit = cache.get(id(layout))
+        if hit is None or hit[0] is not layout:
+            hit = cache[id(layout)] = (layout, bool(compute(layout)))
+        return hit[1]
+
+    return property(tilt)
+
+
+def _proposed(fast_steps: int, chunks: int) -> None:
+    """Each layout as is and with ``tilt`` cached, interleaved chunk by chunk (same load)."""
+    from sim.layout import SensorLayout
+
+    original = SensorLayout.__dict__["tilt"]
+    cached = _cached_tilt_property()
+    for label, sectors, seed in (("720 rays", None, 6), ("16 sectors", 16, 7)):
+        pair = {"as is": _Runner(sectors, None, seed), "tilt cached": _Runner(sectors, None, seed)}
+        for runner in pair.values():
+            runner.run(50)
+            runner.cpu, runner.steps = 0.0, 0
+        try:
+            for _ in range(chunks):
+                for name, runner in pair.items():
+                    SensorLayout.tilt = cached if name == "tilt cached" else original  # type: ignore[method-assign]
+                    runner.run(fast_steps // chunks)
+        finally:
+            SensorLayout.tilt = original  # type: ignore[method-assign]
+        base, new = pair["as is"].rate, pair["tilt cached"].rate
+        print(f"proposed: {label:10s} as is {base:6.0f} steps/s, with layout.tilt cached {new:6.0f} steps/s "
+              f"({new / base:.2f}x)   target >= {TARGET:.0f}: {'met' if new >= TARGET else 'NOT met'}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps (~20 s)")
+    parser.add_argument("--proposed", action="store_true", help="also time the env with layout.tilt cached")
     args = parser.parse_args(argv)
     fast_steps = 2000 if args.quick else 8000
     slow_steps = 150 if args.quick else 500
@@ -149,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
             line += f"   {runner.rate / ref:5.1f}x baseline"
             line += f"   target >= {TARGET:.0f}: {'met' if runner.rate >= TARGET else 'NOT met'}"
         print(line)
+    if args.proposed:
+        _proposed(fast_steps, 2 * chunks)
     return 0
 
 

@@ -11,9 +11,14 @@ for 16 pooled sectors (29 inputs). ``toolkit.neat_speedups`` is installed (same 
 
 Episodes of young genomes end early (stagnation, collisions), so a measured generation is
 cheaper than one of a late run where rovers drive for the full 300 s. The benchmark therefore
-also prints the *full-length projection*: the evaluation time scaled to 100 x 3000 steps at the
-measured steps/s, plus the bookkeeping -- the figure to compare with the target. Wall time
-(what a user waits) on this shared 2-core machine; the research's ~96 s per generation on 16
+also prints the *full-length projection*: the measured generation plus the missing steps
+(100 x 3000 minus those taken) at the per-step cost of policy + env, measured afterwards in this
+process on the run's champion (CPU time, one core) and divided by the workers -- the figure to
+compare with the target. Per-episode costs (reset, network build) are already in the measured
+part and are not scaled. Wall time
+(what a user waits) on this shared 2-core machine. Baseline in the same run: the per-step cost
+with the LIDAR replaced by one pymunk query per ray (200 steps of the same champion), projected
+the same way. The research's ~96 s per generation on 16
 cores is printed only as a reference line.
 """
 
@@ -23,6 +28,7 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 TARGET_S = 60.0
 RESEARCH_S = 96.0  # 300 generations in ~8 h on 16 cores
@@ -39,21 +45,71 @@ def run_case(label: str, sectors: int, pop: int, generations: int, workers: int)
         t0 = time.perf_counter()
         result = run_evolution(opts)
         total = time.perf_counter() - t0
+        per_step = _per_step_cost(result.champion, opts)
+        per_step_base = _per_step_cost(result.champion, opts, steps=200, pymunk_lidar=True)
     rows = result.rows
     gen_s = sum(float(r["generation_seconds"]) for r in rows) / len(rows)
     eval_s = sum(float(r["eval_seconds"]) for r in rows) / len(rows)
     steps = sum(float(r["env_steps"]) for r in rows) / len(rows)
     rate = steps / eval_s if eval_s > 0 else 0.0
-    full_eval = pop * MAX_STEPS / rate if rate > 0 else float("nan")
-    projection = full_eval + (gen_s - eval_s)
+    projection = gen_s + max(0.0, pop * MAX_STEPS - steps) * per_step / workers
+    # same generation with the pymunk per-ray LIDAR: every step pays the difference
+    baseline = projection + pop * MAX_STEPS * (per_step_base - per_step) / workers
     print(f"{label}: {len(rows)} generation(s), run {total:.1f} s incl. start-up")
     print(f"  measured   {gen_s:7.1f} s/generation (evaluation {eval_s:.1f} s, {steps:,.0f} env steps, "
           f"{rate:,.0f} steps/s over {workers} workers; bookkeeping {gen_s - eval_s:.1f} s)")
     print(f"  projected  {projection:7.1f} s/generation if all {pop} episodes ran {MAX_STEPS} steps   "
-          f"target <= {TARGET_S:.0f} s: {'met' if projection <= TARGET_S else 'NOT met'}")
+          f"target <= {TARGET_S:.0f} s: {'met' if projection <= TARGET_S else 'NOT met'}"
+          f"  (policy + env step {per_step * 1e6:.0f} us CPU)")
+    print(f"  baseline   {baseline:7.1f} s/generation projected the same way with the pymunk per-ray LIDAR "
+          f"(step {per_step_base * 1e6:.0f} us CPU, measured in this run): {baseline / projection:.1f}x")
     print(f"  reference  research ~{RESEARCH_S:.0f} s/generation on 16 cores: measured {RESEARCH_S / gen_s:.1f}x, "
           f"projected {RESEARCH_S / projection:.1f}x (on 2 cores)")
     return {"generation_s": gen_s, "projection_s": projection, "steps_per_s": rate}
+
+
+class _PymunkLidar:
+    """Baseline: stands in for ``FastLidar`` in the env's ``SensorSuite``, one pymunk query per ray."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+
+    def scan(self, x: float, y: float, theta: float, dynamic_segments: object = None,
+             rays_needed: object = None, dynamic_boxes: object = None) -> Any:
+        from sim.lidar import pymunk_scan
+
+        layout = self.env.layout
+        return pymunk_scan(self.env.physics.space, x, y, theta, layout.lidar_rays, layout.lidar_range_m)
+
+
+def _per_step_cost(champion: Any, opts: Any, steps: int = 1500, pymunk_lidar: bool = False) -> float:
+    """CPU seconds of one ``policy(obs)`` + ``env.step`` of the champion, resets excluded."""
+    from toolkit.evaluators import EnvSpec, NetworkPolicy
+    from toolkit.neat_config import config_from_text
+
+    spec = EnvSpec(opts.scenario, champion.layout, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt))
+    env = spec.make()
+    base = env.unwrapped
+    policy = NetworkPolicy(champion.genome, config_from_text(champion.config_text))
+
+    def reset(seed: int) -> Any:
+        obs, _ = env.reset(seed=seed)
+        policy.reset()
+        if pymunk_lidar:
+            base.sensors.lidar = _PymunkLidar(base)
+        return obs
+
+    obs = reset(1)
+    spent, episode = 0.0, 1
+    for _ in range(steps):
+        t0 = time.process_time()
+        obs, _r, terminated, truncated, _info = env.step(policy(obs))
+        spent += time.process_time() - t0
+        if terminated or truncated:
+            episode += 1
+            obs = reset(episode)
+    env.close()
+    return spent / steps
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -35,6 +35,10 @@ class GreedyRoomHeuristic:
     front_cone_rad: float = FRONT_CONE_RAD  # obstacles in this cone ahead slow the rover
     unstick_speed: float = SLOW_SPEED  # ground speed kept when about to be ended as stuck
     plan_clearances: tuple[float, ...] = (PLAN_CLEARANCE_M, 0.36)  # tried in turn until all is reachable
+    # when about to be ended as stuck, also steer away from where the rover was 5 s ago, if that
+    # way is open (a U-turn round a pile can bring it back to the same spot within the window)
+    unstick_away: bool = False
+    stagnation_warning_s: float = STAGNATION_WARNING_S
 
     def __init__(self, env: gym.Env, speed: float = 0.8, resolution: float = RESOLUTION_M,
                  bounded_fields: bool = False) -> None:
@@ -193,11 +197,28 @@ class GreedyRoomHeuristic:
         ahead = float(np.min(ranges[self._front] * self._cos)) - 0.25
         return max(SLOW_SPEED, min(self.speed, 0.9 * (ahead - 0.15)))
 
+    def _away(self, base: gym.Env, x: float, y: float, theta: float, v: float, omega: float
+              ) -> tuple[float, float]:
+        """Steer away from the start of the stagnation window when that direction is open."""
+        x0, y0 = base.stagnation.history[0]
+        if math.hypot(x - x0, y - y0) < 1e-6:
+            return v, omega
+        bearing = math.atan2(y - y0, x - x0)
+        ranges = base.sensors.last_ranges
+        n = len(ranges)
+        k = int(round(((bearing - theta) % (2.0 * math.pi)) / (2.0 * math.pi) * n)) % n
+        span = max(1, n // 24)
+        if float(np.min(np.take(ranges, range(k - span, k + span + 1), mode="wrap"))) < 1.5:
+            return v, omega
+        error = (bearing - theta + math.pi) % (2.0 * math.pi) - math.pi
+        return (max(v, self.unstick_speed) if abs(error) < 0.9 else 0.15,
+                max(-1.0, min(1.0, 2.5 * error / (0.5 * math.pi))))
+
     def _about_to_stagnate(self, base: gym.Env, x: float, y: float) -> bool:
         """True when, a second from now, the env would see under 0.5 m of travel in 5 s."""
         detector = base.stagnation
         history = detector.history
-        warning = max(1, int(round(STAGNATION_WARNING_S / base.control_dt)))
+        warning = max(1, int(round(self.stagnation_warning_s / base.control_dt)))
         if detector.steps_since_goal < detector.window - warning or not history:
             return False
         x0, y0 = history[min(warning, len(history) - 1)]
@@ -267,6 +288,8 @@ class GreedyRoomHeuristic:
             v = min(v, self._safe_speed(base))
         if self._about_to_stagnate(base, x, y):
             v = max(v, self.unstick_speed)  # keep moving, even on a wide turn: being ended as stuck is worse
+            if self.unstick_away:
+                v, omega = self._away(base, x, y, theta, v, omega)
         elif v > 0.0 and self._should_wait(base, x, y, theta, now):
             v = 0.0
         return self._command(base, v, omega)

@@ -28,6 +28,8 @@ class GreedyCheckpointHeuristic(GreedyRoomHeuristic):
     front_cone_rad = math.radians(30.0)  # rubble beside the path must not slow the sweep to a crawl
     unstick_speed = 0.5
     plan_clearances = (0.7, 0.55, 0.42, 0.36)  # open ground: keep well clear of the piles
+    unstick_away = True
+    stagnation_warning_s = 2.0
 
     def __init__(self, env: gym.Env, speed: float = 1.0) -> None:
         super().__init__(env, speed=speed, resolution=PLAN_RESOLUTION_M, bounded_fields=True)

@@ -18,19 +18,23 @@ import gymnasium as gym
 import numpy as np
 
 from sim.heuristic import GreedyRoomHeuristic
+from sim.worlds.grid import distance_field
 from sim.sensors import BEACON_RADIUS_M
 from sim.worlds.world import Rect, World
 
 PLAN_RESOLUTION_M = 0.5
 LANE_SPACING_M = 10.0  # twice the beacon range: the sweep misses no open ground
 WAYPOINT_STEP_M = 10.0
-WAYPOINT_REACHED_M = 2.0
+WAYPOINT_REACHED_M = 4.0  # well inside the 5 m beacon range; closer invites dead ends
 WAYPOINT_HALF_M = 0.75
 MAP_MARGIN_M = 3.0
 SNAP_LIMIT_M = 4.0  # a waypoint inside rubble moves to open ground this close, or is dropped
 RETURN_SPEED = 0.55  # m/s assumed on the way home (slopes, detours) ...
 RETURN_DETOUR = 1.4  # ... over a path this much longer than the straight line
 RETURN_RESERVE_S = 30.0
+DETOUR_RATIO = 1.5  # a waypoint whose path is this much longer than the straight line ...
+DETOUR_EXTRA_M = 8.0  # ... plus this is behind a ruin or a pile: skipped (U-turns get a rover
+MAX_SKIPS = 2  # ended as stuck); at most this many in a row
 WAYPOINT_PATIENCE_S = 25.0  # plus the straight-line time at 0.5 m/s, then skip the waypoint
 
 
@@ -66,6 +70,8 @@ class SpiralSweepHeuristic(GreedyRoomHeuristic):
     front_cone_rad = math.radians(30.0)  # rubble beside the path must not slow the sweep to a crawl
     unstick_speed = 0.5
     plan_clearances = (0.7, 0.55, 0.42, 0.36)  # open ground: keep well clear of the piles
+    unstick_away = True
+    stagnation_warning_s = 2.0
 
     def __init__(self, env: gym.Env, speed: float = 1.0) -> None:
         super().__init__(env, speed=speed, resolution=PLAN_RESOLUTION_M, bounded_fields=True)
@@ -86,14 +92,30 @@ class SpiralSweepHeuristic(GreedyRoomHeuristic):
                 if d2[k] > limit:
                     continue
                 row, col = int(rr[k]), int(cc[k])
-            points.append(grid.centre(row, col))
+            point = grid.centre(row, col)
+            if points and math.hypot(point[0] - points[-1][0], point[1] - points[-1][1]) < WAYPOINT_STEP_M / 2:
+                continue  # snapped onto (or next to) the previous one: nothing new to sweep
+            points.append(point)
         self._waypoints = points
+        self._unit_cost = np.ones(grid.free.shape)
+
+    def _detour(self, x: float, y: float, wx: float, wy: float) -> bool:
+        """Is the waypoint much farther by path than in a straight line (cheap when in sight)?"""
+        if self._in_sight(x, y, wx, wy):
+            return False
+        grid = self.grid
+        start = grid.nearest_free(*grid.cell(x, y))
+        field = distance_field(grid.free, self._unit_cost, [grid.nearest_free(*grid.cell(wx, wy))],
+                               stop_at=start, slack=1.0, margin=0.0)
+        straight = math.hypot(wx - x, wy - y)
+        return field[start] * grid.resolution > DETOUR_RATIO * straight + DETOUR_EXTRA_M
 
     def reset(self) -> None:
         super().reset()
         self._wp = 0
         self._wp_since = 0.0
         self._homing = False
+        self._chasing: int | None = None
 
     def _goal_zones(self, base: gym.Env) -> tuple[object, list[Rect]]:
         x, y, _ = base.physics.rover.pose
@@ -107,9 +129,16 @@ class SpiralSweepHeuristic(GreedyRoomHeuristic):
             if found == len(world.targets) or (found >= 3 and left < needed + RETURN_RESERVE_S):
                 self._homing = True
         if not self._homing:
-            for i, zone in enumerate(world.targets):  # a lit beacon: go to that survivor
-                if not base.visited[i] and zone.distance(x, y) <= BEACON_RADIUS_M:
-                    return ("survivor", i), [zone.shrunk(0.3)]
+            if self._chasing is not None and base.visited[self._chasing]:
+                self._chasing = None
+                self._wp_since = now  # the sweep resumes: fresh patience for its waypoint
+            if self._chasing is None:
+                for i, zone in enumerate(world.targets):  # a lit beacon: go to that survivor
+                    if not base.visited[i] and zone.distance(x, y) <= BEACON_RADIUS_M:
+                        self._chasing = i  # and stay on it (no flip-flop at the beacon's edge)
+                        break
+            if self._chasing is not None:
+                return ("survivor", self._chasing), [world.targets[self._chasing].shrunk(0.3)]
             while self._wp < len(self._waypoints):
                 wx, wy = self._waypoints[self._wp]
                 patience = WAYPOINT_PATIENCE_S + 2.0 * math.hypot(wx - x, wy - y)
@@ -117,6 +146,11 @@ class SpiralSweepHeuristic(GreedyRoomHeuristic):
                     break
                 self._wp += 1
                 self._wp_since = now
+                skips = 0
+                while (skips < MAX_SKIPS and self._wp + 1 < len(self._waypoints)
+                       and self._detour(x, y, *self._waypoints[self._wp])):
+                    self._wp += 1
+                    skips += 1
             if self._wp < len(self._waypoints):
                 wx, wy = self._waypoints[self._wp]
                 h = WAYPOINT_HALF_M

@@ -9,7 +9,7 @@ Two implementations that must agree (tests check 1 mm on every ray):
   thousand ray-segment tests instead of rays x segments. A scan is a fixed number of numpy
   calls on small arrays, so the code is written for few calls, not few flops. ``rays_needed``
   computes only the rays a pruned controller reads (a dense rays x segments test, cheaper still
-  when they are few). See docs/performance.md, section "LIDAR".
+  when they are few); ``scan_many`` batches poses. See docs/performance.md, section 4.
 * ``pymunk_scan`` — the reference: one ``space.segment_query_first`` per ray, about 2 ms a
   scan, far too slow for evolution but independent of the fast code.
 
@@ -35,9 +35,10 @@ from sim.rover import SENSOR_FILTER
 # rotation into the rover frame (see ``FastLidar._rotate``); negation is exact.
 _SWAP = np.array([1, 0, 3, 2])
 _SWAP_SIGN = np.array([[1.0], [-1.0], [1.0], [-1.0]])
-# Box edges straight into an (8, 4K) block: row r, column 4k + e is
-# _BOX_C_SIGN * box[k, _BOX_C] + _BOX_H_SIGN * box[k, _BOX_H], i.e. +-(centre +- half), which
-# rounds exactly as ``box_segments`` (centre + sign * half) and its negation.
+# Box edges straight into an (8, 4K) block (``FastLidar._box_block``): row r, column 4k + e is
+# sign_c * centre + sign_h * half of box k, i.e. +-(centre +- half), which rounds exactly as
+# ``box_segments`` (centre + sign * half) and its negation. _ROWS8 names the coordinate
+# (ax, ay, bx, by) behind each of the 8 rows, _NEG8 the rows that are negated.
 _EDGE = np.array([[-1, -1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, -1, -1]], dtype=np.float64)
 _ROWS8 = np.array([0, 1, 2, 3, 1, 0, 3, 2])  # coordinate of (ax, ay, bx, by) behind each row
 _NEG8 = np.array([1.0, 1.0, 1.0, 1.0, 1.0, -1.0, 1.0, -1.0])
@@ -83,11 +84,11 @@ class _StaticGrid:
     def blocks(self, x: float, y: float) -> np.ndarray:
         """(8, N) block of the segments that matter around (x, y): rows ax, ay, bx, by and
         ay, -ax, by, -bx (the second four feed the sine half of the rotation)."""
-        i = math.floor((x - self.x0) / self.cell_m)
-        j = math.floor((y - self.y0) / self.cell_m)
-        if not (0 <= i < self.nx and 0 <= j < self.ny):
+        fi = (x - self.x0) / self.cell_m
+        fj = (y - self.y0) / self.cell_m
+        if not (0.0 <= fi < self.nx and 0.0 <= fj < self.ny):  # (NaN lands here too)
             return self.everything  # outside the floor's bounding box: no culling
-        return self.cells[j * self.nx + i]
+        return self.cells[int(fj) * self.nx + int(fi)]
 
     def _build_all(self) -> list[np.ndarray]:
         s = self.static
@@ -148,8 +149,8 @@ class FastLidar:
         self._sin3 = np.tile(self.sin, 3)
         self._arange = np.arange(8 * n)
         self._grid = _static_grid(self.static, self.range_m, cell_m)
-        self._v = np.empty((4, 1))
-        self._vp = np.empty((4, 1))
+        self._v8 = np.empty((8, 1))
+        self._cs8 = np.empty((8, 1))
         self._box_tables: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._needed_key: object = None
         self._needed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -262,6 +263,7 @@ class FastLidar:
         as ``+ s*(-px)``, exact), ``e = b - a``, ``a x e = ax*ey - ay*ex``.
         """
         block = self._grid.blocks(x, y)
+        off_grid = block is self._grid.everything
         extra = []
         if dynamic is not None and len(dynamic):
             d = np.asarray(dynamic, dtype=np.float64).reshape(-1, 4).T
@@ -271,17 +273,32 @@ class FastLidar:
         if extra:
             block = np.concatenate([block, *extra], axis=1)
         c, s = math.cos(theta), math.sin(theta)
-        r = np.subtract(block, np.array([[x], [y], [x], [y], [y], [-x], [y], [-x]]))
-        r *= np.array([[c], [c], [c], [c], [s], [s], [s], [s]])
-        r = r[:4] + r[4:]  # rows ax, ay, bx, by
+        v8, cs8 = self._v8, self._cs8  # (8, 1) buffers: no array built from lists per scan
+        v8[:, 0] = (x, y, x, y, y, -x, y, -x)
+        cs8[:4] = c
+        cs8[4:] = s
+        r = np.subtract(block, v8)
+        r *= cs8
         F = np.empty((5, r.shape[1]))
-        F[:2] = r[:2]
-        np.subtract(r[2:], r[:2], out=F[2:4])
+        np.add(r[:4], r[4:], out=F[:4])  # rows ax, ay, bx, by
+        # endpoint angles before b is turned into e = b - a in place
+        ia_ib = np.arctan2(F[1:4:2], F[0:4:2]) if angles else None
+        F[2:4] -= F[:2]
         np.subtract(F[0] * F[3], F[1] * F[2], out=F[4])
-        if not angles:  # the dense path needs no windows
-            return F, None
-        ia_ib = np.arctan2(r[1::2], r[0::2])
-        ia_ib *= self.inv_step
+        if off_grid or theta != theta:
+            # off the floor's grid (or a NaN heading): the original closest-point range cull, which
+            # also drops what non-finite coordinates make of the segments
+            ax, ay, ex, ey = F[0], F[1], F[2], F[3]
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                t = np.minimum(np.maximum(-(ax * ex + ay * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+                cx = ax + t * ex
+                cy = ay + t * ey
+                near = np.flatnonzero(cx * cx + cy * cy < self.range_m2)
+            F = F[:, near]
+            if ia_ib is not None:
+                ia_ib = ia_ib[:, near]
+        if ia_ib is not None:
+            ia_ib *= self.inv_step
         return F, ia_ib
 
     def _box_block(self, boxes: np.ndarray) -> np.ndarray:
@@ -306,13 +323,19 @@ class FastLidar:
         return out
 
     def _rays(self, rays_needed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(indices, cos, sin) of the needed rays; cached for the last mask seen (the env passes
-        the same one every step)."""
-        if rays_needed is self._needed_key and self._needed is not None:
-            return self._needed
+        """(indices, cos, sin) of the needed rays, cached for the last mask seen: the env passes
+        the same one every step. The cache compares contents, so a mask edited in place is seen."""
         mask = np.asarray(rays_needed)
-        idx = np.flatnonzero(mask) if mask.dtype == bool else np.unique(mask.astype(np.intp) % self.rays)
-        self._needed_key = rays_needed
+        key = (mask.dtype.str, mask.shape, mask.tobytes())
+        if key == self._needed_key and self._needed is not None:
+            return self._needed
+        if mask.dtype == bool:
+            if mask.shape != (self.rays,):
+                raise ValueError(f"rays_needed mask has shape {mask.shape}, expected ({self.rays},)")
+            idx = np.flatnonzero(mask)
+        else:
+            idx = np.unique(mask.astype(np.intp).ravel() % self.rays)
+        self._needed_key = key
         self._needed = (idx, self.cos[idx][:, None], self.sin[idx][:, None])
         return self._needed
 
@@ -344,8 +367,8 @@ class FastLidar:
         counts_f -= k0
         counts_f += 1.0
         counts = counts_f.astype(np.intp)
-        total = int(counts.sum())
         first = np.cumsum(counts)
+        total = int(first[-1])
         first -= counts
         k0 += n  # shift into the tripled tables
         ray = np.repeat(k0.astype(np.intp) - first, counts)

@@ -12,7 +12,7 @@ from sim.layout import make_layout
 from sim.lidar import FastLidar, box_segments, pool_sectors, pymunk_scan
 from sim.physics import WorldPhysics
 from sim.sensors import SensorSuite, rays_for_inputs
-from sim.worlds.world import MovingObstacle, Rect
+from sim.worlds.world import MovingObstacle
 
 
 def reference_scan(static, x, y, theta, dynamic=None, rays=720, range_m=10.0):
@@ -160,9 +160,12 @@ def test_rays_for_inputs_rays_and_sectors():
     assert np.flatnonzero(mask).tolist() == [0, 5, 719]
     sectors = make_layout(lidar_sectors=16)
     mask = rays_for_inputs(sectors, [0, 4, 16, 17])
-    # sector 0 is centred on the heading (rays 697..719 and 0..22), sector 4 on 90 deg
-    expect = set(range(697, 720)) | set(range(0, 23)) | set(range(157, 202))
+    # sector 0 is centred on the heading (rays 698..719 and 0..22), sector 4 on 90 deg (158..202)
+    expect = set(range(698, 720)) | set(range(0, 23)) | set(range(158, 203))
     assert set(np.flatnonzero(mask).tolist()) == expect
+    ranges = np.ones(720)
+    ranges[mask] = 0.5  # exactly the used sectors see the masked rays
+    assert np.flatnonzero(pool_sectors(ranges, 16) < 1.0).tolist() == [0, 4]
 
 
 @pytest.mark.parametrize("sectors", [None, 16])
@@ -191,7 +194,6 @@ def test_cell_culling_keeps_every_segment_that_can_be_in_range():
         ranges = lidar.scan(x, 30.0, 0.0)
         assert ranges[0] == pytest.approx(30.0 - x, abs=1e-12)
         assert np.array_equal(ranges, reference_scan(walls, x, 30.0, 0.0))
-    assert Rect(0, 0, 1, 1).contains(0.5, 0.5)  # (the conftest worlds use Rect; keep the import honest)
 
 
 def test_moving_obstacle_is_seen_and_rover_is_not():
@@ -246,3 +248,16 @@ def test_sectors_in_a_box_world():
         expected = min(box_distance(x, y, (r % 720) * math.pi / 360, 10.0, 6.0) for r in rays) / 10.0
         assert pooled[k] == pytest.approx(expected, abs=1e-12)
     assert pooled[2] == pytest.approx(0.2)  # straight behind, 2 m to the west wall
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("pose", [(float("nan"), 3.0, 0.1), (5.0, 5.0, float("nan")), (float("inf"), 3.0, 0.0),
+                                  (1e300, 3.0, 0.0), (45.0, 15.0, 0.3), (-3.0, -3.0, 1.0), (41.0, 31.0, 2.0)])
+def test_off_floor_and_non_finite_poses_read_as_before(pose):
+    """Outside the per-cell table the original range cull applies: same bits as the reference."""
+    world = indoor_world(0)
+    static = world.static_segments()
+    lidar = FastLidar(static, 720, 10.0)
+    dynamic = box_segments(np.array([[10.0, 10.0, 0.3, 0.3]]))
+    for dyn in (None, dynamic):
+        assert np.array_equal(lidar.scan(*pose, dyn), reference_scan(static, *pose, dyn), equal_nan=True)
