@@ -1,6 +1,6 @@
 """Benchmark 5: end-to-end seconds per generation, pop 100, 3000-step episodes, 2 workers (target <= 60 s).
 
-``python bench/bench_generation.py [--quick] [--workers 2] [--generations 2]``
+``python bench/bench_generation.py [--quick] [--workers 2] [--generations 2] [--proposed]``
 
 Runs ``toolkit.evolve.run_evolution`` (the code ``toolkit evolve`` runs: neat-python
 reproduction, ``GenomeEvaluator`` process pool, episode seeds, checkpoints) in a temporary
@@ -18,7 +18,8 @@ compare with the target. Per-episode costs (reset, network build) are already in
 part and are not scaled. Wall time
 (what a user waits) on this shared 2-core machine. Baseline in the same run: the per-step cost
 with the LIDAR replaced by one pymunk query per ray (200 steps of the same champion), projected
-the same way. The research's ~96 s per generation on 16
+the same way. ``--proposed`` times the run with two one-line changes to files this benchmark
+does not own patched in (see ``_install_proposed``). The research's ~96 s per generation on 16
 cores is printed only as a reference line.
 """
 
@@ -112,6 +113,36 @@ def _per_step_cost(champion: Any, opts: Any, steps: int = 1500, pymunk_lidar: bo
     return spent / steps
 
 
+def _install_proposed() -> None:
+    """Bench-only stand-ins for two one-line changes in files this benchmark does not own.
+
+    ``sim/envs/indoor.py`` evaluates ``layout.tilt`` every step (it builds the tuple of all 730
+    input names); ``toolkit/evaluators.py`` converts the observation with
+    ``[float(x) for x in obs]`` where ``obs.tolist()`` gives the same floats. Patched here in
+    the parent before the pool forks, so the workers inherit them.
+    """
+    import numpy as np
+
+    from sim.layout import SensorLayout
+    from toolkit import evaluators
+
+    compute = SensorLayout.tilt.fget
+    cache: dict[int, tuple[object, bool]] = {}
+
+    def tilt(layout: SensorLayout) -> bool:
+        hit = cache.get(id(layout))
+        if hit is None or hit[0] is not layout:
+            hit = cache[id(layout)] = (layout, bool(compute(layout)))
+        return hit[1]
+
+    def call(policy: Any, obs: Any) -> Any:
+        out = policy.net.activate(np.asarray(obs, dtype=np.float64).tolist())
+        return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0)
+
+    SensorLayout.tilt = property(tilt)  # type: ignore[method-assign]
+    evaluators.NetworkPolicy.__call__ = call  # type: ignore[method-assign]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one generation per layout")
@@ -120,12 +151,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-speedups", action="store_true", help="neat-python's own reproduction/speciation")
     parser.add_argument("--only", choices=("rays", "sectors"), default=None)
+    parser.add_argument("--proposed", action="store_true",
+                        help="with layout.tilt cached and obs.tolist() in NetworkPolicy (see _install_proposed)")
     args = parser.parse_args(argv)
     generations = args.generations or (1 if args.quick else 2)
     if not args.no_speedups:
         from toolkit import neat_speedups
 
         neat_speedups.install()
+    if args.proposed:
+        _install_proposed()
+        print("proposed changes installed: layout.tilt cached, NetworkPolicy uses obs.tolist()")
     cases = [("720-ray LIDAR (730 inputs)", 0, "rays"), ("16 pooled sectors (29 inputs)", 16, "sectors")]
     for label, sectors, key in cases:
         if args.only in (None, key):
