@@ -18,8 +18,8 @@ import gymnasium as gym
 import numpy as np
 
 from sim.heuristic import GreedyRoomHeuristic
-from sim.worlds.grid import distance_field
 from sim.sensors import BEACON_RADIUS_M
+from sim.worlds.grid import distance_field
 from sim.worlds.world import Rect, World
 
 PLAN_RESOLUTION_M = 0.5

@@ -19,13 +19,23 @@ from sim.physics import WorldPhysics
 
 
 def env_steps_per_second(lidar_sectors: int | None, goal_mode: str = "beacons", steps: int = 4000,
-                         seeds: int = 5) -> float:
-    """Steps/s of a wandering policy, episode resets included (they are part of the cost)."""
-    env = RoverIndoorEnv(layout=make_layout(lidar_sectors=lidar_sectors, goal_mode=goal_mode))
+                         seeds: int = 5, scenario: str = "indoor") -> float:
+    """Steps/s of a wandering policy, episode resets included (they are part of the cost).
+
+    Map generation and the per-map LIDAR tables are built before the timing starts: evolution
+    replays the same few maps, so they are paid once per process, not per episode.
+    """
+    from sim.envs import RoverInspectionEnv, RoverRescueEnv
+
+    cls = {"indoor": RoverIndoorEnv, "rescue": RoverRescueEnv, "inspection": RoverInspectionEnv}[scenario]
+    env = cls(layout=make_layout(scenario, lidar_sectors=lidar_sectors, goal_mode=goal_mode))
     rng = np.random.default_rng(0)
     actions = np.column_stack([np.full(steps, 0.7), rng.uniform(-0.3, 0.3, steps)])
-    for seed in range(seeds):  # build and cache the floors outside the timing
-        indoor_world(seed)
+    for seed in range(seeds):  # build and cache the maps (and their LIDAR tables) outside the timing
+        if scenario == "indoor":
+            indoor_world(seed)
+        else:
+            env.reset(seed=seed)
     env.reset(seed=0)
     episode = 0
     start = time.process_time()
@@ -59,6 +69,7 @@ def scan_times(poses: int = 300, reference_poses: int = 20) -> tuple[float, floa
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--field", action="store_true", help="also time RoverRescue-v0 and RoverInspection-v0")
     args = parser.parse_args(argv)
     fast, slow = scan_times()
     print(f"lidar 720-ray scan: fast {fast * 1e6:.0f} us, pymunk per-ray {slow * 1e6:.0f} us "
@@ -67,6 +78,12 @@ def main(argv: list[str] | None = None) -> int:
         rate = env_steps_per_second(sectors, goal, args.steps)
         label = "720 rays" if sectors is None else f"{sectors} sectors"
         print(f"env steps/s ({label}, {goal}): {rate:.0f}")
+    if args.field:
+        for scenario in ("rescue", "inspection"):
+            for sectors in (None, 16):
+                rate = env_steps_per_second(sectors, "beacons", args.steps, seeds=2, scenario=scenario)
+                label = "720 rays" if sectors is None else f"{sectors} sectors"
+                print(f"{scenario} env steps/s ({label}, beacons, tilt): {rate:.0f}")
     return 0
 
 

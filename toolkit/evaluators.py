@@ -97,7 +97,8 @@ class NetworkPolicy:
             self.net.reset()
 
     def __call__(self, obs: Sequence[float]) -> np.ndarray:
-        out = self.net.activate([float(x) for x in obs])
+        # ndarray.tolist() gives the same Python floats as float(x) per item, ~5x cheaper at 730 inputs.
+        out = self.net.activate(obs.tolist() if hasattr(obs, "tolist") else [float(x) for x in obs])
         return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0)
 
 

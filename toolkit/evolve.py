@@ -37,7 +37,7 @@ from typing import Any
 import neat
 from neat.reporting import BaseReporter
 
-from toolkit import __version__
+from toolkit import __version__, neat_speedups
 from toolkit.bundle import ChampionBundle
 from toolkit.checkpoints import RunCheckpointer, restore_checkpoint
 from toolkit.errors import ToolkitError
@@ -83,6 +83,9 @@ class EvolveOptions:
     checkpoint_every: int = 1
     resume: Path | None = None
     progress: bool = True
+    # neat-python's reproduction with toolkit.neat_speedups: the same offspring bit for bit,
+    # ~17x less bookkeeping at 730 inputs. Off only to compare against stock neat-python.
+    fast_neat: bool = True
 
     def command(self) -> str:
         """A canonical command line that reproduces this run (written into run.json and the bundle)."""
@@ -404,7 +407,8 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         pop.add_reporter(reporter)
         pop.add_reporter(checkpointer)
         try:
-            pop.run(evaluator, opts.generations - start)
+            with neat_speedups.installed(opts.fast_neat):
+                pop.run(evaluator, opts.generations - start)
         except neat.population.CompleteExtinctionException:
             raise ToolkitError("every species went extinct; use a larger --pop") from None
         finally:

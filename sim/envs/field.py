@@ -79,6 +79,7 @@ class FieldEnv(gym.Env):
         high = np.array([spec.high for spec in self.layout.inputs], dtype=np.float64)
         self.observation_space = gym.spaces.Box(low, high, (self.layout.width,), np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float64)
+        self._tilt = self.layout.tilt  # (derived from the names: computed once, not per step)
         if self.layout.lidar_sectors is not None:
             self._order, self._bounds = sector_index(self.layout.lidar_rays, self.layout.lidar_sectors)
         self.world: World | None = None
@@ -230,7 +231,7 @@ class FieldEnv(gym.Env):
             parts.append(lit)
         else:
             parts.append(np.array(goal_vector(x, y, theta, next_goal(x, y, world, self.visited))))
-        if layout.tilt:
+        if self._tilt:
             along, across = world.terrain.slopes(x, y, theta) if world.terrain is not None else (0.0, 0.0)
             parts.append(np.array(tilt_inputs(along, across)))
         parts.append(np.array([self.hazard_reading(x, y)]))

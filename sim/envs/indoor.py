@@ -37,6 +37,7 @@ class RoverIndoorEnv(gym.Env):
     """Visit every target room, then return to the exit, within ``max_time_s`` simulated seconds."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    scenario = "indoor"
 
     def __init__(self, layout: SensorLayout | dict | None = None, control_dt: float = 0.1,
                  max_time_s: float = 300.0, render_mode: str | None = None,
@@ -51,6 +52,7 @@ class RoverIndoorEnv(gym.Env):
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         # seed -> world; tests and later scenarios substitute their own floors here
         self.world_factory = world_factory or indoor_world
+        self._tilt = self.layout.tilt  # derived from the input names: computed once
         low = np.array([spec.low for spec in self.layout.inputs], dtype=np.float64)
         high = np.array([spec.high for spec in self.layout.inputs], dtype=np.float64)
         self.observation_space = gym.spaces.Box(low, high, (self.layout.width,), np.float64)
@@ -157,7 +159,7 @@ class RoverIndoorEnv(gym.Env):
         # every sensor is in its declared range by construction (ranges <= range_m, sin/cos,
         # binary beacons, a norm-capped goal vector, a clamped heat level)
         obs = self.sensors.observe(self.physics, self.visited)
-        if self.layout.tilt:  # the floor is flat: a tilt layout (for transfer) reads zeros
+        if self._tilt:  # the floor is flat: a tilt layout (for transfer) reads zeros
             obs = np.concatenate((obs[:-1], np.zeros(2), obs[-1:]))
         return obs
 

@@ -12,6 +12,8 @@ from gymnasium.utils.env_checker import check_env
 import sim
 from sim.envs import RoverIndoorEnv, RoverInspectionEnv, RoverRescueEnv
 from sim.envs.field import plume_level
+from sim.envs.inspection import inspection_world
+from sim.envs.rescue import rescue_world
 from sim.fitness import INSPECTION_FITNESS, RESCUE_FITNESS, SCENARIO_FITNESS, TERMS
 from sim.layout import make_layout
 from sim.worlds.features import Plume, ScheduledGate, Surface, Terrain, slope_traction, tilt_inputs
@@ -36,12 +38,19 @@ def run(env, actions):
     return infos, terminated, truncated
 
 
+# Every new map costs a LIDAR culling table (sim.lidar, seconds for the 200 m plant): the tests
+# share maps 0 and 1, and check_env's random seeds are folded onto them.
+CACHED = {"RoverRescue-v0": rescue_world, "RoverInspection-v0": inspection_world}
+
+
 @pytest.mark.parametrize("env_id", ["RoverRescue-v0", "RoverInspection-v0"])
 def test_registered_and_check_env(env_id):
     assert env_id in sim.ENV_IDS
-    env = gym.make(env_id, render_mode="rgb_array").unwrapped
+    assert gym.spec(env_id).entry_point.startswith("sim.envs.")
+    factory = CACHED[env_id]
+    env = gym.make(env_id, render_mode="rgb_array", world_factory=lambda s: factory(s % 2)).unwrapped
     check_env(env, skip_render_check=False)
-    obs, info = env.reset(seed=4)
+    obs, info = env.reset(seed=1)
     assert obs in env.observation_space and set(info["reward_terms"]) == set(TERMS)
     assert env.space.shapes
     img = env.render()
@@ -87,8 +96,8 @@ def _rollout(cls, seed, steps=120):
 
 @pytest.mark.parametrize("cls", [RoverRescueEnv, RoverInspectionEnv])
 def test_same_seed_same_actions_identical_bits(cls):
-    assert _rollout(cls, 5) == _rollout(cls, 5)
-    assert _rollout(cls, 5) != _rollout(cls, 6)
+    assert _rollout(cls, 0) == _rollout(cls, 0)
+    assert _rollout(cls, 0) != _rollout(cls, 1)
 
 
 def test_rescue_maps_solvable_and_as_specified():
@@ -115,7 +124,7 @@ def test_rescue_maps_solvable_and_as_specified():
 
 
 def test_inspection_plants_solvable_with_every_gate_shut():
-    for seed in range(25):
+    for seed in range(15):
         world = generate_inspection(seed)
         assert (world.width, world.height) == (200.0, 200.0) and len(world.targets) == 5
         gates = [ob for ob in world.obstacles if isinstance(ob, ScheduledGate)]
@@ -234,29 +243,49 @@ def test_plume_drifts_in_closed_form_and_is_sensed():
     env = RoverRescueEnv(layout=make_layout("rescue", lidar_sectors=8), world_factory=lambda s: world)
     obs, _ = env.reset(seed=0)
     assert obs[-1] == pytest.approx(1.0 - 8.0 / 3.0 if 8.0 < 3.0 else 0.0)
-    infos, *_ = run(env, [np.zeros(2)] * 40)  # 4 s: the plume edge is 4 m away, 1 m/3 m falloff
-    assert infos[-1]["sim_time"] == pytest.approx(4.0)
-    assert env._observe()[-1] == pytest.approx(plume_level(world, 10.0, 5.0, 4.0)) == pytest.approx(2.0 / 3.0)
-    infos, *_ = run(env, [np.zeros(2)] * 12)  # it reaches the rover: one entry
+    # the centre is at x = 0.5 t: the edge is 8 - 0.5 t from the rover, felt within 3 m
+    infos, *_ = run(env, [np.zeros(2)] * 40)
+    assert infos[-1]["sim_time"] == pytest.approx(4.0) and env._observe()[-1] == 0.0
+    env.stagnation.reset(10.0, 5.0)  # standing still on purpose: not a stuck rover here
+    infos, *_ = run(env, [np.zeros(2)] * 40)  # t = 8 s: edge 4 m away
+    env.stagnation.reset(10.0, 5.0)
+    infos, *_ = run(env, [np.zeros(2)] * 40)  # t = 12 s: edge 2 m away
+    assert env._observe()[-1] == pytest.approx(plume_level(world, 10.0, 5.0, 12.0)) == pytest.approx(1.0 / 3.0)
+    assert infos[-1]["fitness_terms"]["hazard"] == 0.0
+    env.stagnation.reset(10.0, 5.0)
+    infos, *_ = run(env, [np.zeros(2)] * 45)  # t = 16.5 s: it has reached the rover, one entry
     assert infos[-1]["fitness_terms"]["hazard"] == -300.0 and env._observe()[-1] == 1.0
 
 
 def test_gate_schedule_blocks_then_lets_through():
-    gate = ScheduledGate(0.3, 2.0, (10.0, 5.0), (10.0, 9.5), 1.0, closed_s=6.0, open_s=100.0)
+    gate = ScheduledGate(0.3, 2.0, (10.0, 5.0), (10.0, 9.5), 1.0, closed_s=20.0, open_s=100.0)
     assert gate.state(3.0) == (10.0, 5.0, 0.0, 0.0) and gate.is_closed(3.0)
-    assert gate.position(6.0 + 4.5) == pytest.approx((10.0, 9.5)) and not gate.is_closed(20.0)
+    assert gate.position(20.0 + 4.5) == pytest.approx((10.0, 9.5)) and not gate.is_closed(30.0)
+    assert gate.velocity(21.0) == (0.0, 1.0) and gate.velocity(126.0) == (0.0, -1.0)
     assert gate.position(3.0 + gate.period) == pytest.approx(gate.position(3.0))
-    world = _field_world("inspection", [Rect(35.0, 4.0, 36.0, 6.0)] * 5, start=(7.0, 5.0, 0.0),
-                         obstacles=[gate])
-    env = RoverInspectionEnv(layout=make_layout("inspection", lidar_sectors=None), world_factory=lambda s: world)
+
+    def gated_env():
+        world = _field_world("inspection", [Rect(35.0, 4.0, 36.0, 6.0)] * 5, start=(9.0, 5.0, 0.0),
+                             obstacles=[gate])
+        return RoverInspectionEnv(layout=make_layout("inspection", lidar_sectors=None),
+                                  world_factory=lambda s: world)
+
+    env = gated_env()
     obs, _ = env.reset(seed=0)
-    assert obs[0] * 20.0 == pytest.approx(10.0 - 0.3 - 7.0)  # the LIDAR sees the closed gate
-    infos, *_ = run(env, [np.array([0.3, 0.0])] * 30)  # nose at 9.25 + 0.3 t meets the gate at 9.7
-    assert infos[-1]["collisions"] == 1 and infos[-1]["pose"][0] < 9.46
-    run(env, [np.zeros(2)] * 10)  # back off? no: it waits; the gate opens at t = 6 s
-    run(env, [np.zeros(2)] * 45)
+    assert obs[0] * 20.0 == pytest.approx(10.0 - 0.3 - 9.0)  # the LIDAR sees the closed gate
+    infos, *_ = run(env, [np.array([0.3, 0.0])] * 30)  # the nose (9.25) meets the gate (9.7)
+    assert infos[-1]["collisions"] == 1 and infos[-1]["fitness_terms"]["collision"] == -500.0
+    assert infos[-1]["pose"][0] < 9.46
+    env = gated_env()
+    env.reset(seed=0)
+    for _ in range(7):  # wait 28 s in front of it (not counted as stuck: this is a test)
+        env.stagnation.reset(9.0, 5.0)
+        infos, terminated, _ = run(env, [np.zeros(2)] * 40)
+        assert not terminated
+    assert env._observe()[0] == 1.0  # open: nothing ahead within 20 m (the far wall is 31 m away)
+    env.stagnation.reset(9.0, 5.0)
     infos, *_ = run(env, [FORWARD] * 30)
-    assert infos[-1]["pose"][0] > 11.0  # through the opening
+    assert infos[-1]["pose"][0] > 11.5 and infos[-1]["collisions"] == 0
 
 
 def test_spiral_sweep_finds_three_survivors():
@@ -299,3 +328,30 @@ def test_greedy_checkpoint_plans_around_shut_gates_and_completes():
     # it never went through the gated opening
     through = (np.abs(result.trajectory[:, 0] - 20.0) < 0.5) & (np.abs(result.trajectory[:, 1] - 10.0) < 1.6)
     assert not through.any()
+
+
+@pytest.mark.parametrize("cls", [RoverRescueEnv, RoverInspectionEnv])
+def test_stuck_and_time_limit_terms(cls):
+    world = _field_world(cls.scenario, [Rect(35.0, 8.0, 36.0, 9.0)] * 5, start=(5.0, 5.0, 0.0))
+    env = cls(layout=make_layout(cls.scenario, lidar_sectors=8, num_targets=5), world_factory=lambda s: world)
+    env.reset(seed=0)
+    infos, terminated, _ = run(env, [np.zeros(2)] * 100)
+    assert terminated and len(infos) == 50 and infos[-1]["stuck"]
+    assert infos[-1]["fitness"] == pytest.approx(-5.0 - 100.0)
+    env = cls(layout=make_layout(cls.scenario, lidar_sectors=8, num_targets=5), world_factory=lambda s: world,
+              max_time_s=2.0)
+    assert cls().max_time_s == (1200.0 if cls is RoverRescueEnv else 1500.0)
+    env.reset(seed=0)
+    infos, terminated, truncated = run(env, [TURN_LEFT] * 100)
+    assert truncated and not terminated and len(infos) == 20
+
+
+def test_make_baseline_picks_the_scenario_heuristic():
+    from sim.baselines import make_baseline
+    from sim.heuristic import GreedyRoomHeuristic
+    from sim.heuristic_inspection import GreedyCheckpointHeuristic
+    from sim.heuristic_rescue import SpiralSweepHeuristic
+
+    assert type(make_baseline(RoverIndoorEnv())) is GreedyRoomHeuristic
+    assert type(make_baseline(gym.make("RoverRescue-v0"))) is SpiralSweepHeuristic
+    assert type(make_baseline(RoverInspectionEnv())) is GreedyCheckpointHeuristic

@@ -58,6 +58,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dask-local", type=int, default=None, metavar="N", dest="dask_local",
                    help="evaluate on a local Dask cluster of N worker processes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (still prints a summary)")
+    p.add_argument("--no-fast-neat", action="store_true",
+                   help="use stock neat-python reproduction instead of the toolkit's exact speed-up "
+                        "(same offspring either way; for comparison only)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         resume=args.resume,
         progress=not args.no_progress,
+        fast_neat=not args.no_fast_neat,
         **{k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in DEFAULTS.items()},
     )
     factory = None
