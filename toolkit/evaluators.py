@@ -27,6 +27,7 @@ SEED_SPACE = 2**30
 HELDOUT_SEED_BASE = 2**30  # eval seeds live in [2**30, 2**31)
 _TRAIN_TAG = 0x7E57  # domain separators for the seed derivations
 _EVAL_TAG = 0xE7A1
+_VALIDATION_TAG = 0x5A1D
 
 ENV_IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
 
@@ -38,6 +39,17 @@ def training_seeds(run_seed: int, generation: int, episodes: int) -> list[int]:
     the maps change between generations (no champion that has only memorised one floor plan).
     """
     state = np.random.SeedSequence([_TRAIN_TAG, int(run_seed), int(generation)]).generate_state(episodes, np.uint64)
+    return [int(s % SEED_SPACE) for s in state]
+
+
+def validation_seeds(run_seed: int, episodes: int) -> list[int]:
+    """Fixed maps on which each generation's best genomes are re-scored to pick the champion.
+
+    Training maps change every generation, so a genome's training fitness partly measures how kind
+    that generation's maps were; scoring the candidates on the same fixed maps compares them fairly.
+    These are training-side seeds (below `HELDOUT_SEED_BASE`): `toolkit eval` never sees them.
+    """
+    state = np.random.SeedSequence([_VALIDATION_TAG, int(run_seed)]).generate_state(episodes, np.uint64)
     return [int(s % SEED_SPACE) for s in state]
 
 

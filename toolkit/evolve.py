@@ -41,7 +41,7 @@ from toolkit import __version__, neat_speedups
 from toolkit.bundle import ChampionBundle
 from toolkit.checkpoints import RunCheckpointer, restore_checkpoint
 from toolkit.errors import ToolkitError
-from toolkit.evaluators import EnvSpec, GenomeEvaluator, training_seeds
+from toolkit.evaluators import EnvSpec, GenomeEvaluator, training_seeds, validation_seeds
 from toolkit.neat_config import config_from_text, render_config
 
 STATS_COLUMNS = [
@@ -54,6 +54,7 @@ STATS_COLUMNS = [
     "best_nodes",
     "best_connections",
     "champion_fitness",
+    "validation_fitness",
     "eval_seconds",
     "generation_seconds",
     "env_steps",
@@ -62,7 +63,8 @@ STATS_COLUMNS = [
 ]
 
 # Options that define the experiment: on --resume they come from the checkpoint and may not differ.
-RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop")
+RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop",
+            "validation_episodes", "validation_candidates")
 
 
 @dataclass
@@ -81,6 +83,11 @@ class EvolveOptions:
     max_time_s: float = 300.0
     control_dt: float = 0.1
     checkpoint_every: int = 1
+    # Champion selection: each generation's top `validation_candidates` genomes are re-scored on
+    # `validation_episodes` fixed maps and the best validation mean is the champion. 0 = keep the best
+    # training fitness (noisy: new maps each generation reward lucky genomes).
+    validation_episodes: int = 5
+    validation_candidates: int = 3
     resume: Path | None = None
     progress: bool = True
     # neat-python's reproduction with toolkit.neat_speedups: the same offspring bit for bit,
@@ -101,6 +108,8 @@ class EvolveOptions:
             "--goal-mode", self.goal_mode,
             "--max-time", f"{self.max_time_s:g}",
             "--control-dt", f"{self.control_dt:g}",
+            "--validation-episodes", str(self.validation_episodes),
+            "--validation-candidates", str(self.validation_candidates),
             "--out", str(self.out),
         ]
         if self.resume is not None:
@@ -179,7 +188,7 @@ class RunReporter(BaseReporter):
         fits = [g.fitness for g in population.values()]
         mean = sum(fits) / len(fits)
         stdev = math.sqrt(sum((f - mean) ** 2 for f in fits) / len(fits))
-        self.run.offer_champion(best_genome, self.generation)
+        validation = self.run.offer_champion(best_genome, self.generation, population)
         steps = self.run.evaluator.last_steps
         row = {
             "generation": self.generation,
@@ -191,6 +200,7 @@ class RunReporter(BaseReporter):
             "best_nodes": len(best_genome.nodes),
             "best_connections": sum(1 for c in best_genome.connections.values() if c.enabled),
             "champion_fitness": self.run.champion_fitness,
+            "validation_fitness": validation,
             "eval_seconds": round(eval_s, 4),
             "generation_seconds": None,  # filled at end_generation
             "env_steps": steps,
@@ -237,18 +247,35 @@ class _Run:
         self.champion_path = opts.out / "champion.pkl"
         self.stats_path = opts.out / "stats.csv"
 
-    def offer_champion(self, genome: Any, generation: int) -> None:
-        """Keep the best genome ever evaluated (ties keep the earlier one, like neat-python)."""
+    def offer_champion(self, genome: Any, generation: int, population: dict[int, Any]) -> float | None:
+        """Keep the best genome so far (ties keep the earlier one, like neat-python).
+
+        With validation on, "best" is the mean fitness over the run's fixed validation maps of the
+        generation's top training genomes; returns that generation's best validation fitness.
+        The validation episodes never touch neat-python's random stream, so they do not change
+        the course of evolution, only which genome is kept.
+        """
         self.generations_done = generation + 1
-        if genome.fitness > self.champion_fitness:
+        score, validation = float(genome.fitness), None
+        if self.opts.validation_episodes > 0:
+            ranked = sorted(population.values(), key=lambda g: g.fitness, reverse=True)
+            candidates = ranked[: self.opts.validation_candidates]
+            seeds = validation_seeds(self.opts.seed, self.opts.validation_episodes)
+            results = self.evaluator.evaluate(candidates, seeds)
+            scores = [float(f) for f, _steps in results]
+            best = max(range(len(candidates)), key=lambda i: (scores[i], -i))
+            genome, score = candidates[best], scores[best]
+            validation = score
+        if score > self.champion_fitness:
             self.champion_genome = copy.deepcopy(genome)
-            self.champion_fitness = float(genome.fitness)
+            self.champion_fitness = score
             self.champion_generation = generation
             self.meta["champion"] = {"genome": self.champion_genome, "fitness": self.champion_fitness,
                                      "generation": generation}
             self.bundle().save(self.champion_path)
         elif not self.champion_path.exists():
             self.bundle().save(self.champion_path)
+        return validation
 
     def bundle(self) -> ChampionBundle:
         return ChampionBundle(
@@ -286,7 +313,7 @@ def read_stats(path: str | Path) -> list[dict[str, Any]]:
                            "env_steps"):
                     out[k] = int(v)
                 else:
-                    out[k] = float(v)
+                    out[k] = float(v) if v != "" else None  # e.g. validation_fitness with validation off
             rows.append(out)
     return rows
 
@@ -303,6 +330,10 @@ def plot_fitness(rows: list[dict[str, Any]], path: str | Path, title: str = "") 
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     ax.plot(gens, [r["best_fitness"] for r in rows], label="best of generation", marker=".")
     ax.plot(gens, [r["mean_fitness"] for r in rows], label="population mean", marker=".")
+    val = [r.get("validation_fitness") for r in rows]
+    if any(v is not None for v in val):
+        ax.plot(gens, [v if v is not None else float("nan") for v in val], label="best on validation maps",
+                marker="x", linestyle=":")
     ax.plot(gens, [r["champion_fitness"] for r in rows], label="champion so far", linestyle="--")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("generation")
@@ -339,6 +370,10 @@ def _validate(opts: EvolveOptions) -> None:
         raise ToolkitError(f"--max-time must be positive, got {opts.max_time_s}")
     if not opts.control_dt > 0:
         raise ToolkitError(f"--control-dt must be positive, got {opts.control_dt}")
+    if opts.validation_episodes < 0:
+        raise ToolkitError(f"--validation-episodes must be 0 (off) or positive, got {opts.validation_episodes}")
+    if opts.validation_candidates < 1:
+        raise ToolkitError(f"--validation-candidates must be at least 1, got {opts.validation_candidates}")
     if opts.checkpoint_every < 1:
         raise ToolkitError(f"--checkpoint-every must be at least 1, got {opts.checkpoint_every}")
     if opts.seed < 0:
@@ -359,8 +394,8 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
     if resuming:
         pop, meta = restore_checkpoint(opts.resume)
         run_cfg = meta["options"]
-        for key in RUN_KEYS:
-            setattr(opts, key, run_cfg[key])
+        for key in RUN_KEYS:  # checkpoints older than an option carry its default
+            setattr(opts, key, run_cfg.get(key, getattr(EvolveOptions, key)))
         config_text = meta["config_text"]
         layout_dict = meta["layout"]
         start = pop.generation

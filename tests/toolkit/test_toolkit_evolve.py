@@ -22,6 +22,7 @@ from toolkit.evaluators import (
     evaluate_genome,
     heldout_seeds,
     training_seeds,
+    validation_seeds,
 )
 from toolkit.evolve import STATS_COLUMNS, EvolveOptions, read_stats, run_evolution
 
@@ -42,7 +43,8 @@ def test_smoke_run_writes_a_loadable_champion_that_reproduces_its_fitness(serial
     with (out / "stats.csv").open() as f:
         assert next(csv.reader(f)) == STATS_COLUMNS
     assert all(r["env_steps"] > 0 and r["num_species"] >= 1 for r in rows)
-    assert rows[-1]["champion_fitness"] == max(r["best_fitness"] for r in rows)
+    # The champion is chosen on the fixed validation maps, not on the generation's training maps.
+    assert rows[-1]["champion_fitness"] == max(r["validation_fitness"] for r in rows)
 
     champ = ChampionBundle.load(out / "champion.pkl")
     assert champ.config_text == (out / "config.ini").read_text()
@@ -53,14 +55,36 @@ def test_smoke_run_writes_a_loadable_champion_that_reproduces_its_fitness(serial
 
     # Evaluation is a pure function of (genome, config, seeds): the champion's generation's seeds give
     # back exactly the fitness evolution recorded, in a fresh environment.
+    # Evaluation is a pure function of (genome, config, seeds): the run's validation maps give back
+    # exactly the fitness evolution recorded for the champion, in a fresh environment.
+    env = EnvSpec("indoor", champ.layout, max_time_s=10.0).make()
+    try:
+        fitness, steps = evaluate_genome(champ.genome, champ.config(), env, validation_seeds(3, 5))
+    finally:
+        env.close()
+    assert fitness == champ.fitness and steps > 0
+
+
+def test_without_validation_the_champion_is_the_best_training_genome(tmp_path: Path, tiny: dict) -> None:
+    out = tmp_path / "noval"
+    run_evolution(EvolveOptions(out=out, generations=2, workers=1, **{**tiny, "validation_episodes": 0}))
+    rows = read_stats(out / "stats.csv")
+    champ = ChampionBundle.load(out / "champion.pkl")
+    assert champ.fitness == rows[-1]["champion_fitness"] == max(r["best_fitness"] for r in rows)
     gen_row = next(r for r in rows if r["best_fitness"] == champ.fitness)
     assert gen_row["episode_seeds"] == training_seeds(3, gen_row["generation"], 2)
     env = EnvSpec("indoor", champ.layout, max_time_s=10.0).make()
     try:
-        fitness, steps = evaluate_genome(champ.genome, champ.config(), env, gen_row["episode_seeds"])
+        fitness, _ = evaluate_genome(champ.genome, champ.config(), env, gen_row["episode_seeds"])
     finally:
         env.close()
-    assert fitness == champ.fitness and steps > 0
+    assert fitness == champ.fitness
+
+
+def test_validation_maps_are_fixed_per_run_and_disjoint_from_heldout() -> None:
+    assert validation_seeds(3, 5) == validation_seeds(3, 5) != validation_seeds(4, 5)
+    assert all(0 <= s < HELDOUT_SEED_BASE for s in validation_seeds(3, 50))
+    assert not set(validation_seeds(3, 50)) & set(training_seeds(3, 0, 50))
 
 
 def test_workers_do_not_change_the_result(serial_run: Path, tmp_path: Path, tiny: dict) -> None:

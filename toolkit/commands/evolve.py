@@ -22,6 +22,8 @@ DEFAULTS = {
     "goal_mode": "beacons",
     "max_time_s": 300.0,
     "control_dt": 0.1,
+    "validation_episodes": 5,
+    "validation_candidates": 3,
 }
 
 
@@ -47,6 +49,11 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds per episode (default 300, the task's 5 minutes)")
     p.add_argument("--control-dt", type=float, default=None, metavar="SECONDS", dest="control_dt",
                    help="control period in seconds (default 0.1)")
+    p.add_argument("--validation-episodes", type=int, default=None, metavar="V", dest="validation_episodes",
+                   help="re-score each generation's top genomes on V fixed validation maps and keep the best "
+                        "validation mean as champion; 0 = best training fitness (default 5)")
+    p.add_argument("--validation-candidates", type=int, default=None, metavar="K", dest="validation_candidates",
+                   help="how many of each generation's top genomes are re-scored (default 3)")
     p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
                    help="write a neat-python checkpoint every N generations (default 1)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
@@ -97,7 +104,9 @@ def run(args: argparse.Namespace) -> int:
         factory = functools.partial(make_evaluator, dask_address=args.dask, dask_local=args.dask_local)
     result = run_evolution(opts, make_evaluator=factory)
     c = result.champion
-    print(f"champion: fitness {c.fitness:.2f} (mean of {opts.episodes} training episodes), "
+    scored = (f"mean of {opts.validation_episodes} fixed validation maps" if opts.validation_episodes
+              else f"mean of {opts.episodes} training episodes")
+    print(f"champion: fitness {c.fitness:.2f} ({scored}), "
           f"{len(c.genome.nodes)} nodes, {sum(1 for g in c.genome.connections.values() if g.enabled)} enabled "
           f"connections, {c.layout.get('name', '?')} layout ({len(c.layout.get('inputs', []))} inputs)")
     print(f"generations: {result.generations} ({result.new_generations} this run), "
@@ -116,7 +125,8 @@ def _check_resume_conflicts(args: argparse.Namespace) -> None:
     clashes = []
     for key in DEFAULTS:
         given = getattr(args, key)
-        if given is not None and given != saved[key]:
-            clashes.append(f"{key}={given!r} (checkpoint: {saved[key]!r})")
+        was = saved.get(key, DEFAULTS[key])
+        if given is not None and given != was:
+            clashes.append(f"{key}={given!r} (checkpoint: {was!r})")
     if clashes:
         raise ToolkitError("--resume continues the checkpointed experiment; these options differ: " + ", ".join(clashes))
