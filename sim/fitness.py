@@ -52,6 +52,9 @@ INSPECTION_FITNESS = FitnessConstants(goal=500.0, return_bonus=1000.0, explorati
 INSPECTION_MAX_TIME_S = 1500.0
 
 SCENARIO_FITNESS = {"indoor": FITNESS, "rescue": RESCUE_FITNESS, "inspection": INSPECTION_FITNESS}
+# each env's default episode length; callers that pass max_time_s should take it from here
+# (300 s on the 100 m / 200 m maps leaves no time to reach the far targets)
+SCENARIO_MAX_TIME_S = {"indoor": 300.0, "rescue": RESCUE_MAX_TIME_S, "inspection": INSPECTION_MAX_TIME_S}
 
 
 class FitnessAccumulator:
