@@ -55,14 +55,14 @@ def _episode_record(result: Any, keep_trajectory: bool) -> dict[str, Any]:
 
 def run_trial(env: Any, config_text: str, genome: Any, seed: int, keep_trajectory: bool) -> dict[str, Any]:
     """Champion and heuristic on one held-out seed (module-level so pool workers can run it)."""
-    from sim.heuristic import GreedyRoomHeuristic
+    from sim.baselines import make_baseline
     from toolkit.neat_config import config_from_text
 
     config = _CONFIG_CACHE.get(config_text)
     if config is None:
         config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))
     champion = run_policy_episode(env, NetworkPolicy(genome, config), seed)
-    heuristic = run_policy_episode(env, GreedyRoomHeuristic(env), seed)
+    heuristic = run_policy_episode(env, make_baseline(env), seed)  # the scenario's research baseline
     return {
         "seed": int(seed),
         "champion": _episode_record(champion, keep_trajectory),
@@ -194,14 +194,16 @@ def evaluate_champion(
 
 
 def _bundle_max_time(bundle: ChampionBundle) -> float:
-    """The episode length the champion trained with (from its command), else the task's 300 s."""
+    """The episode length the champion trained with (from its command), else the scenario's task limit."""
     import shlex
+
+    from toolkit.evolve import scenario_max_time
 
     try:
         parts = shlex.split(bundle.command)
         return float(parts[parts.index("--max-time") + 1])
     except (ValueError, IndexError):
-        return 300.0
+        return scenario_max_time(bundle.scenario)
 
 
 def write_json(report: EvalReport, path: str | Path) -> Path:

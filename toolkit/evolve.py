@@ -80,7 +80,7 @@ class EvolveOptions:
     episodes: int = 3
     lidar_sectors: int = 16  # 0 = all 720 rays
     goal_mode: str = "beacons"
-    max_time_s: float = 300.0
+    max_time_s: float | None = None  # None = the scenario's task limit (sim.fitness.SCENARIO_MAX_TIME_S)
     control_dt: float = 0.1
     checkpoint_every: int = 1
     # Champion selection: each generation's top `validation_candidates` genomes are re-scored on
@@ -355,7 +355,19 @@ def _check_out_dir(out: Path, resuming: bool) -> None:
         raise ToolkitError(f"--out {out} already holds a run; choose a new directory or continue it with --resume")
 
 
+def scenario_max_time(scenario: str) -> float:
+    """The task's time limit for a scenario: 300 s indoors, longer on the big outdoor maps."""
+    from sim.fitness import SCENARIO_MAX_TIME_S
+
+    try:
+        return float(SCENARIO_MAX_TIME_S[scenario])
+    except KeyError:
+        raise ToolkitError(f"unknown scenario {scenario!r}") from None
+
+
 def _validate(opts: EvolveOptions) -> None:
+    if opts.max_time_s is None:
+        opts.max_time_s = scenario_max_time(opts.scenario)
     if opts.generations < 1:
         raise ToolkitError(f"--generations must be at least 1, got {opts.generations}")
     if opts.pop < 2:

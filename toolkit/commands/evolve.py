@@ -20,7 +20,7 @@ DEFAULTS = {
     "episodes": 3,
     "lidar_sectors": 16,
     "goal_mode": "beacons",
-    "max_time_s": 300.0,
+    "max_time_s": None,  # the scenario's task limit
     "control_dt": 0.1,
     "validation_episodes": 5,
     "validation_candidates": 3,
@@ -46,7 +46,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal-mode", choices=["beacons", "vector"], default=None, dest="goal_mode",
                    help="goal inputs: left/right beacons per target, or a vector to the next target (default beacons)")
     p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
-                   help="simulated seconds per episode (default 300, the task's 5 minutes)")
+                   help="simulated seconds per episode (default: the scenario's task limit: indoor 300, rescue 1200, "
+                        "inspection 1500)")
     p.add_argument("--control-dt", type=float, default=None, metavar="SECONDS", dest="control_dt",
                    help="control period in seconds (default 0.1)")
     p.add_argument("--validation-episodes", type=int, default=None, metavar="V", dest="validation_episodes",
