@@ -55,13 +55,20 @@ class _StaticGrid:
     half-diagonal is at least the range (plus a millimetre): then no point of the cell is
     within range of it, so no ray cast from the cell can hit it before ``range_m`` and dropping
     it cannot change any range. Each cell's segments are kept as one contiguous (8, N) block
-    (rows ax, ay, bx, by and ay, -ax, by, -bx) so a scan starts without a gather. The whole
-    table is built at once (about 10 ms for a 40 m x 30 m floor; cells with the same segment
-    set share one block) and shared by every ``FastLidar`` on the same segments: the env
-    rebuilds its sensors whenever the floor changes, i.e. every episode during evolution.
+    (rows ax, ay, bx, by and ay, -ax, by, -bx) so a scan starts without a gather; cells with the
+    same segment set share one block. The table is shared by every ``FastLidar`` on the same
+    segments (the env rebuilds its sensors whenever the map changes).
+
+    Cells are built lazily, on the first scan from them, and kept: a rover visits a small part
+    of a big map, and building all 40 000 cells of the 200 m plant up front cost seconds at the
+    first reset. A cell is built with exactly the arithmetic of the whole-table build
+    (``build_all``, or ``lazy=False``), so it holds the same segments either way (tested).
     """
 
-    def __init__(self, static: np.ndarray, range_m: float, cell_m: float) -> None:
+    # cells per vectorised batch of ``build_all`` (bounds the (cells, segments) temporaries)
+    _BATCH = 2048
+
+    def __init__(self, static: np.ndarray, range_m: float, cell_m: float, lazy: bool = True) -> None:
         self.static = static
         self.cell_m = float(cell_m)
         self.range_m = float(range_m)
@@ -75,7 +82,17 @@ class _StaticGrid:
         self.nx = max(1, math.ceil((x1 - self.x0) / self.cell_m))
         self.ny = max(1, math.ceil((y1 - self.y0) / self.cell_m))
         self.everything = self._blocks(np.arange(len(static)))
-        self.cells: list[np.ndarray] = self._build_all()
+        # per segment, for the cell tests: start, direction, squared length (1 where degenerate)
+        s = static
+        self._ax, self._ay = s[:, 0], s[:, 1]
+        self._ex, self._ey = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
+        length2 = self._ex * self._ex + self._ey * self._ey
+        self._safe = np.where(length2 > 0.0, length2, 1.0)
+        self._shared: dict[bytes, np.ndarray] = {}
+        # None: not built yet (with no segments at all every cell is the empty block)
+        self.cells: list[np.ndarray | None] = [None if len(static) else self.everything] * (self.nx * self.ny)
+        if not lazy:
+            self.build_all()
 
     def _blocks(self, keep: np.ndarray) -> np.ndarray:
         block = self.static[keep].T
@@ -88,30 +105,43 @@ class _StaticGrid:
         fj = (y - self.y0) / self.cell_m
         if not (0.0 <= fi < self.nx and 0.0 <= fj < self.ny):  # (NaN lands here too)
             return self.everything  # outside the floor's bounding box: no culling
-        return self.cells[int(fj) * self.nx + int(fi)]
+        k = int(fj) * self.nx + int(fi)
+        block = self.cells[k]
+        if block is None:
+            block = self._build(np.array([k]))[0]
+        return block
 
-    def _build_all(self) -> list[np.ndarray]:
-        s = self.static
-        if not len(s):
-            return [self.everything] * (self.nx * self.ny)
-        jj, ii = np.divmod(np.arange(self.nx * self.ny), self.nx)
+    def cell(self, k: int) -> np.ndarray:
+        """Block of cell ``k`` (row-major, ``nx`` cells a row), built now if it was not yet."""
+        block = self.cells[k]
+        return self._build(np.array([k]))[0] if block is None else block
+
+    def build_all(self) -> list[np.ndarray]:
+        """Build every cell not built yet (the eager table); returns the cells."""
+        missing = np.array([k for k, block in enumerate(self.cells) if block is None], dtype=np.intp)
+        for lo in range(0, missing.size, self._BATCH):
+            self._build(missing[lo:lo + self._BATCH])
+        return self.cells
+
+    def _build(self, index: np.ndarray) -> list[np.ndarray]:
+        """Build (and keep) the cells of ``index``: one vectorised test of cells x segments."""
+        jj, ii = np.divmod(index, self.nx)
         cx = (self.x0 + (ii + 0.5) * self.cell_m)[:, None]
         cy = (self.y0 + (jj + 0.5) * self.cell_m)[:, None]
-        ex, ey = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
-        length2 = ex * ex + ey * ey
-        safe = np.where(length2 > 0.0, length2, 1.0)
-        t = np.clip(((cx - s[:, 0]) * ex + (cy - s[:, 1]) * ey) / safe, 0.0, 1.0)
-        dist = np.hypot(s[:, 0] + t * ex - cx, s[:, 1] + t * ey - cy)
+        ax, ay, ex, ey = self._ax, self._ay, self._ex, self._ey
+        t = np.clip(((cx - ax) * ex + (cy - ay) * ey) / self._safe, 0.0, 1.0)
+        dist = np.hypot(ax + t * ex - cx, ay + t * ey - cy)
         keep = dist - self.cell_m * math.sqrt(0.5) < self.range_m + 1e-3
-        shared: dict[bytes, np.ndarray] = {}
-        cells = []
-        for row in keep:
+        shared = self._shared
+        built = []
+        for k, row in zip(index.tolist(), keep, strict=True):
             key = np.packbits(row).tobytes()
             block = shared.get(key)
             if block is None:
                 block = shared[key] = self._blocks(np.flatnonzero(row))
-            cells.append(block)
-        return cells
+            self.cells[k] = block
+            built.append(block)
+        return built
 
 
 _GRIDS: dict[tuple[bytes, float, float], _StaticGrid] = {}

@@ -22,6 +22,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("export", "toolkit.commands.export", "compile a genome to dependency-free C or MicroPython"),
     ("verify", "toolkit.commands.verify", "prove the compiled target is bit-identical to neat-python"),
     ("sitl", "toolkit.commands.sitl", "run the compiled firmware against the simulator over CAN/MAVLink"),
+    ("compare", "toolkit.commands.compare", "write a markdown report comparing evolution runs"),
 ]
 
 
