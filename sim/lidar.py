@@ -5,9 +5,10 @@ Two implementations that must agree (tests check 1 mm on every ray):
 * ``FastLidar`` — the one the env uses. Vectorised numpy ray casting against the world's
   segment list. Each segment is only tested against the rays inside the angle it subtends from
   the rover (plus one ray either side), and segments that cannot be within range of the rover's
-  grid cell are never looked at (a per-world table, cached), so a scan costs one to three
-  thousand ray-segment tests instead of rays x segments. A scan is a fixed number of numpy
-  calls on small arrays, so the code is written for few calls, not few flops. ``rays_needed``
+  grid cell are never looked at (a per-world table of 1 m cells, each built on the first scan
+  from it and cached), so a scan costs one to three thousand ray-segment tests instead of
+  rays x segments. A scan is a fixed number of numpy calls on small arrays, so the code is
+  written for few calls, not few flops. ``rays_needed``
   computes only the rays a pruned controller reads (a dense rays x segments test, cheaper still
   when they are few); ``scan_many`` batches poses. See docs/performance.md, section 4.
 * ``pymunk_scan`` — the reference: one ``space.segment_query_first`` per ray, about 2 ms a

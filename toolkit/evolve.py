@@ -65,6 +65,26 @@ STATS_COLUMNS = [
 # Options that define the experiment: on --resume they come from the checkpoint and may not differ.
 RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop",
             "validation_episodes", "validation_candidates")
+# The opt-in evolution features (docs/evolution.md), with their "off" values. Stored in the run
+# metadata under "features" only when one is on, and restored from the checkpoint on --resume.
+FEATURE_DEFAULTS: dict[str, Any] = {
+    "recurrent": False,
+    "novelty": False,
+    "novelty_weight": 1.0,
+    "novelty_k": 15,
+    "no_exploration": False,
+    "reinject_every": 0,
+    "reinject": 0,
+    "stagnation_boost": 0,
+    "boost_generations": 20,
+    "boost_conn_add": 0.6,
+    "boost_node_add": None,
+    "init_from": None,
+    "init_clones": 20,
+}
+# Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
+FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
+                   "reinjected", "conn_add_prob", "node_add_prob", "boost_left"]
 
 
 @dataclass
@@ -93,6 +113,54 @@ class EvolveOptions:
     # neat-python's reproduction with toolkit.neat_speedups: the same offspring bit for bit,
     # ~17x less bookkeeping at 730 inputs. Off only to compare against stock neat-python.
     fast_neat: bool = True
+    # ---- opt-in features (FEATURE_DEFAULTS; all off by default) ----
+    recurrent: bool = False
+    novelty: bool = False
+    novelty_weight: float = 1.0
+    novelty_k: int = 15
+    no_exploration: bool = False
+    reinject_every: int = 0
+    reinject: int = 0
+    stagnation_boost: int = 0
+    boost_generations: int = 20
+    boost_conn_add: float | None = 0.6
+    boost_node_add: float | None = None
+    init_from: Path | None = None
+    init_clones: int = 20
+
+    def features(self) -> dict[str, Any]:
+        """The feature options as plain builtins (for run metadata / checkpoints)."""
+        out = {k: getattr(self, k) for k in FEATURE_DEFAULTS}
+        if out["init_from"] is not None:
+            out["init_from"] = str(out["init_from"])
+        return out
+
+    def any_feature(self) -> bool:
+        f = self.features()
+        return any(f[k] != FEATURE_DEFAULTS[k] for k in ("recurrent", "novelty", "no_exploration", "reinject_every",
+                                                         "stagnation_boost", "init_from"))
+
+    def feature_args(self) -> list[str]:
+        """Command-line flags of the features that are on (empty for a plain run)."""
+        parts: list[str] = []
+        if self.recurrent:
+            parts.append("--recurrent")
+        if self.novelty:
+            parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
+        if self.no_exploration:
+            parts.append("--no-exploration")
+        if self.reinject_every:
+            parts += ["--reinject-every", str(self.reinject_every), "--reinject", str(self.reinject)]
+        if self.stagnation_boost:
+            parts += ["--stagnation-boost", str(self.stagnation_boost), "--boost-generations",
+                      str(self.boost_generations)]
+            if self.boost_conn_add is not None:
+                parts += ["--boost-conn-add", f"{self.boost_conn_add:g}"]
+            if self.boost_node_add is not None:
+                parts += ["--boost-node-add", f"{self.boost_node_add:g}"]
+        if self.init_from is not None:
+            parts += ["--init-from", str(self.init_from), "--init-clones", str(self.init_clones)]
+        return parts
 
     def command(self) -> str:
         """A canonical command line that reproduces this run (written into run.json and the bundle)."""
@@ -112,6 +180,7 @@ class EvolveOptions:
             "--validation-candidates", str(self.validation_candidates),
             "--out", str(self.out),
         ]
+        parts += self.feature_args()
         if self.resume is not None:
             parts += ["--resume", str(self.resume)]
         return shlex.join(parts)
@@ -189,6 +258,7 @@ class RunReporter(BaseReporter):
         mean = sum(fits) / len(fits)
         stdev = math.sqrt(sum((f - mean) ** 2 for f in fits) / len(fits))
         validation = self.run.offer_champion(best_genome, self.generation, population)
+        extra = self.run.feature_cells(config, self.generation, population) if self.run.columns != STATS_COLUMNS else {}
         steps = self.run.evaluator.last_steps
         row = {
             "generation": self.generation,
@@ -207,6 +277,7 @@ class RunReporter(BaseReporter):
             "env_steps_per_s": round(steps / eval_s, 1) if eval_s > 0 else 0.0,
             "episode_seeds": ";".join(str(s) for s in self.run.evaluator.last_seeds),
         }
+        row.update(extra)
         self.pending = row
         if self.bar is not None:
             self.bar.set_postfix(best=f"{best_genome.fitness:.1f}", mean=f"{mean:.1f}", species=len(species.species),
@@ -246,6 +317,48 @@ class _Run:
             self.champion_generation = int(champ["generation"])
         self.champion_path = opts.out / "champion.pkl"
         self.stats_path = opts.out / "stats.csv"
+        self.columns = STATS_COLUMNS + FEATURE_COLUMNS if opts.any_feature() else STATS_COLUMNS
+        # Features (None / empty when off): objective fitness per genome key of the current generation
+        # (set by _FeatureFitness when neat's fitness is not the objective), novelty per key, boost, log.
+        self.exclude: tuple[str, ...] = ("exploration",) if opts.no_exploration else ()
+        self.objective: dict[int, float] | None = None
+        self.novelty: dict[int, float] = {}
+        self.archive_size = 0
+        self.boost: Any = None
+        self.reinjected: dict[int, int] = {}
+
+    def objective_of(self, genome: Any) -> float:
+        """The genome's objective fitness (neat's fitness unless novelty replaced it)."""
+        if self.objective is not None and genome.key in self.objective:
+            return self.objective[genome.key]
+        return float(genome.fitness)
+
+    def score(self, genomes: list[Any], seeds: list[int]) -> list[float]:
+        """Objective fitness of `genomes` on `seeds` (validation maps)."""
+        if self.exclude:
+            from toolkit.features import evaluate_detailed
+
+            return [float(f) for f, _s, _d in evaluate_detailed(self.evaluator, self.config_text, genomes, seeds,
+                                                                 self.exclude)]
+        return [float(f) for f, _steps in self.evaluator.evaluate(genomes, seeds)]
+
+    def feature_cells(self, config: Any, generation: int, population: dict[int, Any]) -> dict[str, Any]:
+        """The FEATURE_COLUMNS cells of one generation's stats row (and the stagnation boost's decision)."""
+        objs = [self.objective_of(g) for g in population.values()]
+        cells: dict[str, Any] = {
+            "objective_best": max(objs),
+            "objective_mean": sum(objs) / len(objs),
+            "novelty_best": max(self.novelty.values()) if self.novelty else None,
+            "novelty_mean": sum(self.novelty.values()) / len(self.novelty) if self.novelty else None,
+            "archive_size": self.archive_size if self.novelty else None,
+            "reinjected": self.reinjected.get(generation, 0),
+        }
+        gc = config.genome_config
+        if self.boost is not None:
+            cells.update(self.boost.update(gc, generation, self.champion_fitness))
+        else:
+            cells.update(conn_add_prob=gc.conn_add_prob, node_add_prob=gc.node_add_prob, boost_left=0)
+        return cells
 
     def offer_champion(self, genome: Any, generation: int, population: dict[int, Any]) -> float | None:
         """Keep the best genome so far (ties keep the earlier one, like neat-python).
@@ -256,13 +369,14 @@ class _Run:
         the course of evolution, only which genome is kept.
         """
         self.generations_done = generation + 1
-        score, validation = float(genome.fitness), None
+        if self.objective is not None:  # novelty: neat's "best" is the most novel, the champion is the best objective
+            genome = max(population.values(), key=lambda g: (self.objective_of(g), -g.key))
+        score, validation = self.objective_of(genome), None
         if self.opts.validation_episodes > 0:
-            ranked = sorted(population.values(), key=lambda g: g.fitness, reverse=True)
+            ranked = sorted(population.values(), key=self.objective_of, reverse=True)
             candidates = ranked[: self.opts.validation_candidates]
             seeds = validation_seeds(self.opts.seed, self.opts.validation_episodes)
-            results = self.evaluator.evaluate(candidates, seeds)
-            scores = [float(f) for f, _steps in results]
+            scores = self.score(candidates, seeds)
             best = max(range(len(candidates)), key=lambda i: (scores[i], -i))
             genome, score = candidates[best], scores[best]
             validation = score
@@ -294,7 +408,7 @@ class _Run:
         self.rows.append(row)
         new = not self.stats_path.exists()
         with self.stats_path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=STATS_COLUMNS)
+            w = csv.DictWriter(f, fieldnames=self.columns)
             if new:
                 w.writeheader()
             w.writerow(row)
@@ -310,7 +424,7 @@ def read_stats(path: str | Path) -> list[dict[str, Any]]:
                 if k == "episode_seeds":
                     out[k] = [int(s) for s in v.split(";") if s]
                 elif k in ("generation", "num_species", "best_genome_key", "best_nodes", "best_connections",
-                           "env_steps"):
+                           "env_steps") or (k in ("archive_size", "reinjected", "boost_left") and v != ""):
                     out[k] = int(v)
                 else:
                     out[k] = float(v) if v != "" else None  # e.g. validation_fitness with validation off

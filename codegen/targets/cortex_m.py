@@ -292,3 +292,100 @@ def build_and_run(files: dict[str, str], board: str, traces: Sequence[Sequence[S
         b = build(files, board, Path(tmp), ctype=ctype, name=name, max_steps=max(steps, 1), opt=opt)
         res = run(b, traces, num_inputs, num_outputs, name=name, count=count)
         return b, res
+
+
+_BATCH_MAIN = """
+/* Batched emulated-target harness (generated): step i runs program harness_prog[i] (after its
+ * reset when harness_reset[i]) on harness_in[i * BATCH_NI...] into harness_out[i * BATCH_NO...]. */
+#define H_MAX_STEPS %(max_steps)d
+
+volatile uint32_t harness_steps __attribute__((section(".harness")));
+volatile uint8_t harness_reset[H_MAX_STEPS] __attribute__((section(".harness")));
+volatile uint16_t harness_prog[H_MAX_STEPS] __attribute__((section(".harness")));
+%(T)s harness_in[H_MAX_STEPS * BATCH_NI] __attribute__((section(".harness")));
+%(T)s harness_out[H_MAX_STEPS * BATCH_NO] __attribute__((section(".harness")));
+
+int main(void)
+{
+    uint32_t i;
+    for (i = 0; i < harness_steps; i++) {
+        uint16_t p = harness_prog[i];
+        if (harness_reset[i]) {
+            batch_resets[p]();
+        }
+        batch_acts[p](&harness_in[i * BATCH_NI], &harness_out[i * BATCH_NO]);
+    }
+    (void)batch_nin;
+    (void)batch_nout;
+    return 0;
+}
+"""
+
+
+def build_batch(files: dict[str, str], main_text: str, board: str, out_dir: Path, *, ctype: str,
+                max_steps: int = 1024, opt: str = "-O2") -> Build:
+    """Cross-compile many controllers in one translation unit (``main_text`` includes their ``.c``
+    files and defines ``batch_acts``/``batch_resets``, see ``codegen.numerics.verify_batch``) with a
+    dispatching harness and the startup for ``board``. No footprint: the ELF is for bit checks."""
+    if board not in BOARD_FLAGS:
+        raise TargetError(f"unknown board {board!r} (choose from {', '.join(BOARD_FLAGS)})")
+    if shutil.which("arm-none-eabi-gcc") is None:
+        raise TargetError("arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for fname, text in files.items():
+        (out_dir / fname).write_text(text)
+    (out_dir / "batch.c").write_text(main_text + _BATCH_MAIN % {"T": ctype, "max_steps": max_steps})
+    cc = "arm-none-eabi-gcc"
+    flags = [*BOARD_FLAGS[board], *[f for f in COMMON_FLAGS if f != "-O2"], opt, "-I", str(out_dir)]
+    ldflags = ["--specs=nano.specs", "--specs=nosys.specs", "-nostartfiles", "-Wl,--gc-sections",
+               "-T", str(_BOARD_DIR / "link.ld")]
+    elf = out_dir / "batch.elf"
+    _run([cc, *flags, *ldflags, str(out_dir / "batch.c"), str(_BOARD_DIR / "startup.c"), "-o", str(elf), "-lm"])
+    zero = Footprint(0, 0, 0)
+    return Build(board, elf, zero, zero, _symbols(elf), ctype)
+
+
+def run_batch(b: Build, jobs: Sequence[tuple[int, Sequence[Sequence[Any]]]], batch_ni: int, batch_no: int,
+              num_outputs: Sequence[int], max_instructions: int = 2_000_000_000) -> list[list[Any]]:
+    """Run ``jobs`` ((program index, trace), reset before each trace) in one emulation of a
+    ``build_batch`` ELF; returns one row of outputs per step, in job order."""
+    from unicorn import UC_ARCH_ARM, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
+    from unicorn.arm_const import UC_ARM_REG_PC, UC_ARM_REG_SP, UC_CPU_ARM_CORTEX_M0, UC_CPU_ARM_CORTEX_M4
+
+    fmt, width = _FMT[b.ctype]
+    sym = b.symbols
+    for need in ("harness_steps", "harness_reset", "harness_prog", "harness_in", "harness_out", "harness_done",
+                 "Reset_Handler", "_estack"):
+        if need not in sym:
+            raise TargetError(f"symbol {need} missing from {b.elf}")
+    progs = [i for i, t in jobs for _ in t]
+    resets = [1 if k == 0 else 0 for _i, t in jobs for k in range(len(t))]
+    steps = len(progs)
+    if steps == 0:
+        return []
+    if steps > sym["harness_reset"][1]:
+        raise TargetError(f"{steps} steps exceed harness capacity {sym['harness_reset'][1]}")
+    uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+    uc.ctl_set_cpu_model(UC_CPU_ARM_CORTEX_M4 if b.board == "cortex-m4" else UC_CPU_ARM_CORTEX_M0)
+    uc.mem_map(FLASH_BASE, FLASH_SIZE)
+    uc.mem_map(RAM_BASE, RAM_SIZE)
+    uc.mem_map(SCS_BASE, SCS_SIZE)
+    for addr, data in _segments(b.elf):
+        uc.mem_write(addr, data)
+    uc.mem_write(sym["harness_steps"][0], struct.pack("<I", steps))
+    uc.mem_write(sym["harness_reset"][0], bytes(resets))
+    uc.mem_write(sym["harness_prog"][0], struct.pack(f"<{steps}H", *progs))
+    blob = b"".join(struct.pack(fmt, v) for _i, t in jobs for vec in t
+                    for v in (list(vec) + [0] * (batch_ni - len(vec))))
+    uc.mem_write(sym["harness_in"][0], blob)
+    uc.reg_write(UC_ARM_REG_SP, sym["_estack"][0])
+    done = sym["harness_done"][0] & ~1
+    try:
+        uc.emu_start(sym["Reset_Handler"][0] | 1, done, count=max_instructions)
+    except UcError as exc:
+        raise TargetError(f"Unicorn fault at pc=0x{uc.reg_read(UC_ARM_REG_PC):08x}: {exc}") from exc
+    if uc.reg_read(UC_ARM_REG_PC) != done:
+        raise TargetError(f"emulation stopped at 0x{uc.reg_read(UC_ARM_REG_PC):08x}, not harness_done")
+    raw = bytes(uc.mem_read(sym["harness_out"][0], steps * batch_no * width))
+    return [[struct.unpack_from(fmt, raw, (s * batch_no + j) * width)[0] for j in range(num_outputs[p])]
+            for s, p in enumerate(progs)]

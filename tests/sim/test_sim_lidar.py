@@ -8,8 +8,10 @@ import pytest
 from conftest import box_world
 
 from sim.envs.indoor import RoverIndoorEnv, indoor_world
+from sim.envs.inspection import inspection_world
+from sim.envs.rescue import rescue_world
 from sim.layout import make_layout
-from sim.lidar import FastLidar, box_segments, pool_sectors, pymunk_scan
+from sim.lidar import FastLidar, _StaticGrid, box_segments, pool_sectors, pymunk_scan
 from sim.physics import WorldPhysics
 from sim.sensors import SensorSuite, rays_for_inputs
 from sim.worlds.world import MovingObstacle
@@ -194,6 +196,33 @@ def test_cell_culling_keeps_every_segment_that_can_be_in_range():
         ranges = lidar.scan(x, 30.0, 0.0)
         assert ranges[0] == pytest.approx(30.0 - x, abs=1e-12)
         assert np.array_equal(ranges, reference_scan(walls, x, 30.0, 0.0))
+
+
+@pytest.mark.parametrize(("make_world", "seed", "range_m"), [
+    (indoor_world, 0, 10.0), (indoor_world, 5, 10.0), (rescue_world, 0, 20.0), (inspection_world, 0, 20.0)])
+def test_lazily_built_cells_equal_eagerly_built_ones(make_world, seed, range_m):
+    """Cells built one by one on first use (in any order) hold exactly the whole-table build's blocks."""
+    static = np.ascontiguousarray(make_world(seed).static_segments(), dtype=np.float64).reshape(-1, 4)
+    eager = _StaticGrid(static, range_m, 1.0, lazy=False)
+    lazy = _StaticGrid(static, range_m, 1.0)
+    assert all(cell is not None for cell in eager.cells)
+    assert all(cell is None for cell in lazy.cells)  # nothing is built before a scan asks
+    rng = np.random.default_rng(seed)
+    # through ``blocks`` (what a scan calls) at random points, then cell by cell in random order
+    xs = rng.uniform(lazy.x0, lazy.x0 + lazy.nx * lazy.cell_m, 300)
+    ys = rng.uniform(lazy.y0, lazy.y0 + lazy.ny * lazy.cell_m, 300)
+    for x, y in zip(xs, ys, strict=True):
+        k = int((y - lazy.y0) / lazy.cell_m) * lazy.nx + int((x - lazy.x0) / lazy.cell_m)
+        assert np.array_equal(lazy.blocks(x, y), eager.cells[k])
+        assert lazy.cells[k] is not None  # kept for the next scan
+    for k in rng.permutation(len(eager.cells))[:2000]:
+        assert np.array_equal(lazy.cell(int(k)), eager.cells[k])
+    lazy.build_all()  # the rest, batched
+    assert len(lazy.cells) == len(eager.cells)
+    for got, want in zip(lazy.cells, eager.cells, strict=True):
+        assert got.flags.c_contiguous and np.array_equal(got, want)
+    # cells with the same segment set share one block, as in the eager table
+    assert len({id(cell) for cell in lazy.cells}) == len({id(cell) for cell in eager.cells})
 
 
 def test_moving_obstacle_is_seen_and_rover_is_not():

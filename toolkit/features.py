@@ -1,0 +1,221 @@
+"""Opt-in evolution features of `toolkit evolve` (see docs/evolution.md).
+
+Each feature is off unless its flag is given, and with every feature off `toolkit evolve` runs the
+exact code path it ran before, so a seeded run's result does not change. All of them keep the
+toolkit's determinism rule: whatever decides the course of evolution runs in the parent process,
+from values that are pure functions of (genome, config, episode seeds), in genome order, so the
+result is the same for any `--workers` and a resumed run equals the uninterrupted one (their state
+travels in the checkpoint's run metadata).
+
+* `--recurrent`: the config's `feed_forward` item is rewritten to False (`recurrent_config`).
+* `--no-exploration`: fitness = episode fitness minus its `exploration` term (`Objective`).
+* `--novelty [--novelty-weight W]`: see `toolkit.novelty`.
+* `--reinject-every K --reinject N`: `Reinjector` (fresh minimal genomes through neat's own
+  `create_new`, with the run's initial-connection innovation numbers).
+* `--stagnation-boost P`: `StagnationBoost` (structural mutation rates raised for a while).
+* `--init-from CHAMPION`: see `toolkit.transfer`.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from toolkit.errors import ToolkitError
+
+_CONFIG_CACHE: dict[str, Any] = {}
+
+
+# ---- config text -------------------------------------------------------------------------------
+def set_config_item(text: str, section: str, key: str, value: object) -> str:
+    """`text` with `[section] key = value` rewritten in place (textual, like `neat_config.set_items`)."""
+    lines = text.splitlines(keepends=True)
+    current, hits = None, 0
+    pattern = re.compile(rf"^(\s*{re.escape(key)}\s*[=:]\s*)(.*?)(\s*)$")
+    for i, line in enumerate(lines):
+        header = re.match(r"^\s*\[([^\]]+)\]", line)
+        if header:
+            current = header.group(1).strip()
+            continue
+        if current != section:
+            continue
+        m = pattern.match(line.rstrip("\n"))
+        if m:
+            rendered = ("True" if value else "False") if isinstance(value, bool) else str(value)
+            lines[i] = f"{m.group(1)}{rendered}" + ("\n" if line.endswith("\n") else "")
+            hits += 1
+    if hits != 1:
+        raise ToolkitError(f"config item [{section}] {key} found {hits} times, expected once")
+    return "".join(lines)
+
+
+def recurrent_config(text: str) -> str:
+    """The run's config text with `feed_forward = False` (recurrent networks, `--recurrent`)."""
+    from toolkit.neat_config import config_from_text
+
+    out = set_config_item(text, "DefaultGenome", "feed_forward", False)
+    config_from_text(out)  # fail now, not in a worker
+    return out
+
+
+# ---- objective and detailed evaluation ---------------------------------------------------------
+@dataclass(frozen=True)
+class Objective:
+    """What a genome's objective fitness is: the episode fitness minus `exclude` terms (per episode, mean)."""
+
+    exclude: tuple[str, ...] = ()
+
+    def episode_fitness(self, result: Any) -> float:
+        fitness = float(result.fitness)
+        for term in self.exclude:
+            fitness -= float(result.terms.get(term, 0.0))
+        return fitness
+
+
+def episode_descriptor(env: Any, result: Any) -> list[float]:
+    """Behaviour of one episode: final displacement from the start (x, y, over the map size) and coverage."""
+    traj = np.asarray(result.trajectory, dtype=np.float64)
+    world = getattr(env.unwrapped, "world", None)
+    w = float(getattr(world, "width", 1.0) or 1.0)
+    h = float(getattr(world, "height", 1.0) or 1.0)
+    dx, dy = (traj[-1, 0] - traj[0, 0]) / w, (traj[-1, 1] - traj[0, 1]) / h
+    return [float(dx), float(dy), float(result.area_explored)]
+
+
+def detailed_task(env: Any, config_text: str, genome: Any, seeds: tuple[int, ...],
+                  exclude: tuple[str, ...]) -> tuple[float, int, list[float]]:
+    """(objective fitness, env steps, behaviour descriptor) of one genome: module level, for pool workers.
+
+    The descriptor concatenates `episode_descriptor` over the episodes (same seeds for every genome
+    of a generation, so descriptors of one generation are compared on the same maps).
+    """
+    from toolkit.evaluators import NetworkPolicy, run_policy_episode
+    from toolkit.neat_config import config_from_text
+
+    config = _CONFIG_CACHE.get(config_text)
+    if config is None:
+        config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))
+    objective = Objective(tuple(exclude))
+    policy = NetworkPolicy(genome, config)
+    total, steps, desc = 0.0, 0, []
+    for seed in seeds:
+        result = run_policy_episode(env, policy, seed)
+        total += objective.episode_fitness(result)
+        steps += int(result.steps)
+        desc.extend(episode_descriptor(env, result))
+    return total / len(seeds), steps, desc
+
+
+def evaluate_detailed(evaluator: Any, config_text: str, genomes: Sequence[Any], seeds: Sequence[int],
+                      exclude: tuple[str, ...]) -> list[tuple[float, int, list[float]]]:
+    """`detailed_task` for each genome, in order, in the evaluator's processes (pool, serial or Dask)."""
+    seeds = tuple(int(s) for s in seeds)
+    return evaluator.map_env(detailed_task, [(config_text, g, seeds, tuple(exclude)) for g in genomes])
+
+
+# ---- diversity re-injection --------------------------------------------------------------------
+def initial_innovations(tracker: Any) -> list[list[int]]:
+    """[[in, out, innovation], ...] of the initial connections the tracker handed out (sorted)."""
+    return sorted([int(i), int(o), int(n)] for (i, o, kind), n in tracker.generation_innovations.items()
+                  if kind == "initial_connection")
+
+
+class Reinjector:
+    """Every `every` generations, `count` fresh minimal genomes replace the weakest offspring.
+
+    Runs right after neat-python's `reproduce` (which it wraps on the population's reproduction
+    object) and before speciation, so the fresh genomes are speciated like any other. "Weakest":
+    the non-elite offspring whose parents had the lowest mean fitness (ties: the newest genome
+    first); elites are never replaced. The fresh genomes come from neat's own `create_new` (new
+    genome keys from its indexer, `random` from neat's stream), with the run's initial-connection
+    innovation numbers put back into the tracker first, so a fresh genome's (input, output)
+    connection carries the same innovation number as the same connection in the first generation
+    and crossover aligns them.
+    """
+
+    def __init__(self, every: int, count: int, initial: list[list[int]], log: dict[int, int]) -> None:
+        self.every = every
+        self.count = count
+        self.initial = initial
+        self.log = log  # generation of the new population -> genomes re-injected (goes into stats.csv)
+
+    def install(self, pop: Any) -> None:
+        repro = pop.reproduction
+        genome_type = pop.config.genome_type
+
+        def reproduce(config: Any, species: Any, pop_size: int, generation: int) -> dict[int, Any]:
+            parents = {gid: g.fitness for s in species.species.values() for gid, g in s.members.items()}
+            new_pop = type(repro).reproduce(repro, config, species, pop_size, generation)
+            if (generation + 1) % self.every != 0 or not new_pop:
+                return new_pop
+            offspring = [gid for gid in new_pop if gid not in parents]
+
+            def parent_score(gid: int) -> tuple[float, int]:
+                fits = [parents[p] for p in repro.ancestors.get(gid, ()) if parents.get(p) is not None]
+                return (sum(fits) / len(fits) if fits else -np.inf, -gid)
+
+            victims = sorted(offspring, key=parent_score)[: self.count]
+            if not victims:
+                return new_pop
+            for gid in victims:
+                del new_pop[gid]
+            tracker = repro.innovation_tracker
+            for i, o, n in self.initial:
+                tracker.generation_innovations[(i, o, "initial_connection")] = n
+            fresh = repro.create_new(genome_type, config.genome_config, len(victims))
+            new_pop.update(fresh)
+            self.log[generation + 1] = len(fresh)
+            return new_pop
+
+        repro.reproduce = reproduce
+
+
+# ---- stagnation response -----------------------------------------------------------------------
+class StagnationBoost:
+    """When the champion's fitness has not improved for `patience` generations, raise structural
+    mutation rates (conn_add_prob, node_add_prob) for `duration` generations, then restore them.
+
+    Decided in the parent after each generation's evaluation from the champion fitness (validation
+    score with validation on), i.e. from values that do not depend on `--workers`. The rates live
+    on `config.genome_config`, which neat's `reproduce` reads and checkpoints pickle; the counters
+    live in `state` (run metadata, also in every checkpoint), so a resume continues the boost.
+    """
+
+    def __init__(self, patience: int, duration: int, conn_add: float | None, node_add: float | None,
+                 state: dict[str, Any]) -> None:
+        self.patience = patience
+        self.duration = duration
+        self.conn_add = conn_add
+        self.node_add = node_add
+        self.state = state
+
+    def update(self, genome_config: Any, generation: int, champion_fitness: float) -> dict[str, Any]:
+        """After generation `generation`'s evaluation: set the rates its reproduction uses; return the stats cells."""
+        st = self.state
+        st.setdefault("base_conn_add", float(genome_config.conn_add_prob))
+        st.setdefault("base_node_add", float(genome_config.node_add_prob))
+        st.setdefault("best", None)
+        st.setdefault("best_generation", generation)
+        st.setdefault("boost_left", 0)
+        st.setdefault("boosts", 0)
+        st.setdefault("since", generation)  # plateau counted from here (after a boost ends)
+        if st["best"] is None or champion_fitness > st["best"]:
+            st["best"], st["best_generation"] = float(champion_fitness), generation
+        if st["boost_left"] > 0:
+            st["boost_left"] -= 1
+            if st["boost_left"] == 0:
+                st["since"] = generation
+        elif generation - max(st["best_generation"], st["since"]) >= self.patience:
+            st["boost_left"] = self.duration
+            st["boosts"] += 1
+        boosted = st["boost_left"] > 0
+        genome_config.conn_add_prob = (self.conn_add if boosted and self.conn_add is not None
+                                       else st["base_conn_add"])
+        genome_config.node_add_prob = (self.node_add if boosted and self.node_add is not None
+                                       else st["base_node_add"])
+        return {"conn_add_prob": genome_config.conn_add_prob, "node_add_prob": genome_config.node_add_prob,
+                "boost_left": st["boost_left"]}

@@ -1,0 +1,105 @@
+"""Transfer learning for `toolkit evolve --init-from CHAMPION`: start from a champion, not from scratch.
+
+The first generation is `--init-clones` exact copies of the champion's genome (default 20, at
+most the population) and, for the rest of the population, copies mutated once with neat-python's
+own `mutate` (neat's seeded `random` stream: deterministic). Genome keys are the ones neat-python
+gave the fresh population, so its genome indexer continues as usual.
+
+Across scenarios: network inputs are matched **by name** through the two sensor layouts
+(`lidar_3`, `heading_sin`, `target2_left`, `hazard`, ...). Every input the champion's genome reads
+must exist in the new run's layout, else a `ToolkitError` names the missing inputs; inputs only the
+new layout has start unconnected (mutation may connect them). Same layout (e.g. indoor -> indoor,
+or any two runs with the same layout name) is the identity mapping.
+
+Innovation numbers are made consistent with the new run: a connection that is one of the new run's
+initial connections (same input and output) takes that initial innovation number; every other
+connection gets a fresh number above the tracker's counter. Hidden node keys stay; the node indexer
+is moved past them so new nodes never reuse a champion's node id.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from pathlib import Path
+from typing import Any
+
+from toolkit.errors import ToolkitError
+
+
+def input_names(layout: dict[str, Any]) -> list[str]:
+    return [str(spec["name"]) if isinstance(spec, dict) else str(spec) for spec in layout.get("inputs", [])]
+
+
+def input_map(src_layout: dict[str, Any], dst_layout: dict[str, Any], used: set[int], source: str) -> dict[int, int]:
+    """{source input key: new input key} (neat's input keys are -1, -2, ...) for the inputs `used`."""
+    src, dst = input_names(src_layout), input_names(dst_layout)
+    where = {name: i for i, name in enumerate(dst)}
+    missing = sorted({src[-k - 1] for k in used if src[-k - 1] not in where}, key=src.index)
+    if missing:
+        raise ToolkitError(
+            f"--init-from {source}: sensor layouts differ: the champion ({src_layout.get('name', '?')}) reads "
+            f"{', '.join(missing)}, which this run's layout ({dst_layout.get('name', '?')}) does not have"
+        )
+    return {-(i + 1): -(where[name] + 1) for i, name in enumerate(src)}
+
+
+def transferred_genome(bundle: Any, dst_layout: dict[str, Any], genome_config: Any, tracker: Any,
+                       source: str) -> Any:
+    """The champion's genome re-keyed for the new run's inputs and innovation numbers."""
+    src = bundle.genome
+    if bundle.config().genome_config.num_outputs != genome_config.num_outputs:
+        raise ToolkitError(f"--init-from {source}: champion has {bundle.config().genome_config.num_outputs} outputs, "
+                           f"this run {genome_config.num_outputs}")
+    used = {a for (a, _b) in src.connections if a < 0}
+    mapping = input_map(bundle.layout, dst_layout, used, source)
+    g = type(src)(src.key)
+    g.nodes = {k: copy.deepcopy(n) for k, n in src.nodes.items()}
+    initial = {(i, o): n for (i, o, kind), n in tracker.generation_innovations.items() if kind == "initial_connection"}
+    for (a, b), conn in sorted(src.connections.items(), key=lambda kv: (kv[1].innovation, kv[0])):
+        key = (mapping.get(a, a), b)
+        c = copy.deepcopy(conn)
+        c.key = key
+        if key in initial:
+            c.innovation = initial[key]
+        else:
+            tracker.global_counter += 1
+            c.innovation = tracker.global_counter
+        g.connections[key] = c
+    hidden = [k for k in g.nodes if k not in genome_config.output_keys]
+    if hidden:
+        nxt = max(hidden) + 1
+        current = genome_config.node_indexer
+        if current is not None:
+            peek = next(current)
+            nxt = max(nxt, peek)
+        genome_config.node_indexer = itertools.count(nxt)
+    g.fitness = None
+    return g
+
+
+def seed_population(pop: Any, champion_path: str | Path, dst_layout: dict[str, Any], clones: int,
+                    feed_forward: bool) -> dict[str, Any]:
+    """Replace `pop`'s fresh first generation with clones and mutated copies of the champion; re-speciate."""
+    from toolkit.bundle import ChampionBundle
+
+    source = str(champion_path)
+    bundle = ChampionBundle.load(champion_path)
+    if not bundle.feed_forward and feed_forward:
+        raise ToolkitError(f"--init-from {source}: the champion is recurrent; evolve with --recurrent")
+    config = pop.config
+    gc = config.genome_config
+    tracker = pop.reproduction.innovation_tracker
+    base = transferred_genome(bundle, dst_layout, gc, tracker, source)
+    keys = sorted(pop.population)
+    for idx, key in enumerate(keys):
+        g = copy.deepcopy(base)
+        g.key = key
+        if idx >= clones:
+            g.mutate(gc)
+        g.fitness = None
+        pop.population[key] = g
+    pop.species = config.species_set_type(config.species_set_config, pop.reporters)
+    pop.species.speciate(config, pop.population, pop.generation)
+    return {"init_from": source, "init_scenario": bundle.scenario, "init_layout": bundle.layout.get("name"),
+            "init_fitness": bundle.fitness}
