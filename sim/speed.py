@@ -22,8 +22,9 @@ def env_steps_per_second(lidar_sectors: int | None, goal_mode: str = "beacons", 
                          seeds: int = 5, scenario: str = "indoor") -> float:
     """Steps/s of a wandering policy, episode resets included (they are part of the cost).
 
-    Map generation and the per-map LIDAR tables are built before the timing starts: evolution
-    replays the same few maps, so they are paid once per process, not per episode.
+    Map generation happens before the timing starts: evolution replays the same few maps, so it is
+    paid once per process, not per episode. The LIDAR's culling cells are built lazily as the rover
+    first reaches them (~30 µs each), inside the timing, which is well under 1% of it.
     """
     from sim.envs import RoverInspectionEnv, RoverRescueEnv
 
@@ -31,7 +32,7 @@ def env_steps_per_second(lidar_sectors: int | None, goal_mode: str = "beacons", 
     env = cls(layout=make_layout(scenario, lidar_sectors=lidar_sectors, goal_mode=goal_mode))
     rng = np.random.default_rng(0)
     actions = np.column_stack([np.full(steps, 0.7), rng.uniform(-0.3, 0.3, steps)])
-    for seed in range(seeds):  # build and cache the maps (and their LIDAR tables) outside the timing
+    for seed in range(seeds):  # build and cache the maps outside the timing
         if scenario == "indoor":
             indoor_world(seed)
         else:

@@ -504,6 +504,26 @@ def _validate(opts: EvolveOptions) -> None:
         raise ToolkitError(f"--checkpoint-every must be at least 1, got {opts.checkpoint_every}")
     if opts.seed < 0:
         raise ToolkitError(f"--seed must be non-negative, got {opts.seed}")
+    if not 0.0 <= opts.novelty_weight <= 1.0:
+        raise ToolkitError(f"--novelty-weight must be in [0, 1], got {opts.novelty_weight}")
+    if opts.novelty_k < 1:
+        raise ToolkitError(f"--novelty-k must be at least 1, got {opts.novelty_k}")
+    if opts.reinject_every < 0 or opts.reinject < 0:
+        raise ToolkitError("--reinject-every and --reinject must be non-negative")
+    if bool(opts.reinject_every) != bool(opts.reinject):
+        raise ToolkitError("--reinject-every K and --reinject N go together (both positive)")
+    if opts.reinject >= opts.pop:
+        raise ToolkitError(f"--reinject {opts.reinject} must be smaller than --pop {opts.pop}")
+    if opts.stagnation_boost < 0:
+        raise ToolkitError(f"--stagnation-boost must be 0 (off) or positive, got {opts.stagnation_boost}")
+    if opts.stagnation_boost and opts.boost_generations < 1:
+        raise ToolkitError(f"--boost-generations must be at least 1, got {opts.boost_generations}")
+    for name in ("boost_conn_add", "boost_node_add"):
+        v = getattr(opts, name)
+        if v is not None and not 0.0 <= v <= 1.0:
+            raise ToolkitError(f"--{name.replace('_', '-')} must be a probability in [0, 1], got {v}")
+    if opts.init_clones < 0:
+        raise ToolkitError(f"--init-clones must be non-negative, got {opts.init_clones}")
 
 
 def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvaluator] | None = None) -> EvolveResult:
@@ -522,6 +542,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         run_cfg = meta["options"]
         for key in RUN_KEYS:  # checkpoints older than an option carry its default
             setattr(opts, key, run_cfg.get(key, getattr(EvolveOptions, key)))
+        for key, default in FEATURE_DEFAULTS.items():  # features are part of the experiment too
+            setattr(opts, key, meta.get("features", {}).get(key, default))
+        if opts.init_from is not None:
+            opts.init_from = Path(opts.init_from)
         config_text = meta["config_text"]
         layout_dict = meta["layout"]
         start = pop.generation
@@ -532,11 +556,28 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode)
         layout_dict = layout.to_dict()
         config_text = render_config(opts.scenario, num_inputs=layout.width, pop_size=opts.pop)
+        if opts.recurrent:
+            from toolkit.features import recurrent_config
+
+            config_text = recurrent_config(config_text)
         config = config_from_text(config_text)
+        if opts.init_from is not None and not Path(opts.init_from).is_file():
+            raise ToolkitError(f"--init-from {opts.init_from}: no such champion file")
         pop = neat.Population(config, seed=opts.seed)
         start = 0
         meta = {"options": {k: getattr(opts, k) for k in RUN_KEYS}, "config_text": config_text, "layout": layout_dict,
                 "toolkit_version": __version__}
+        if opts.any_feature():
+            from toolkit.features import initial_innovations
+
+            meta["features"] = opts.features()
+            meta["feature_state"] = {"initial_innovations": initial_innovations(pop.reproduction.innovation_tracker)}
+            if opts.init_from is not None:
+                from toolkit.transfer import seed_population
+
+                meta["feature_state"]["transfer"] = seed_population(
+                    pop, opts.init_from, layout_dict, min(opts.init_clones, opts.pop),
+                    feed_forward=bool(config.genome_config.feed_forward))
 
     opts.out.mkdir(parents=True, exist_ok=True)
     (opts.out / "config.ini").write_text(config_text)
@@ -554,6 +595,12 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             w.writerows(kept)
     elif stats_path.exists():
         stats_path.unlink()
+    if resuming and stats_path.exists() and opts.any_feature():  # rewrite with the feature columns
+        kept = _read_raw_rows(stats_path)
+        with stats_path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=STATS_COLUMNS + FEATURE_COLUMNS)
+            w.writeheader()
+            w.writerows(kept)
 
     spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt))
     seeds_for = _SeedsFor(opts.seed, opts.episodes)
@@ -562,6 +609,7 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
     with factory(config_text, spec, seeds_for, workers=opts.workers) as evaluator:
         evaluator.start()
         run = _Run(opts, config_text, layout_dict, evaluator, meta)
+        fitness_function = _install_features(opts, run, pop, meta, evaluator)
         reporter = RunReporter(run, start, opts.generations, opts.progress)
         checkpointer = RunCheckpointer(opts.out / "checkpoints", opts.checkpoint_every, meta)
         checkpointer.last_generation_checkpoint = start
@@ -569,7 +617,7 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         pop.add_reporter(checkpointer)
         try:
             with neat_speedups.installed(opts.fast_neat):
-                pop.run(evaluator, opts.generations - start)
+                pop.run(fitness_function, opts.generations - start)
         except neat.population.CompleteExtinctionException:
             raise ToolkitError("every species went extinct; use a larger --pop") from None
         finally:
@@ -590,6 +638,64 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         seconds=seconds,
         new_generations=sum(1 for r in rows if r["generation"] >= start),
     )
+
+
+def _install_features(opts: EvolveOptions, run: _Run, pop: Any, meta: dict[str, Any], evaluator: Any) -> Any:
+    """Wire the opt-in features into this run; returns the fitness function for `Population.run`.
+
+    With no feature on this returns `evaluator` itself and touches nothing (the plain code path).
+    """
+    if not opts.any_feature():
+        return evaluator
+    from toolkit.features import Reinjector, StagnationBoost
+
+    state = meta.setdefault("feature_state", {})
+    if opts.reinject_every:
+        Reinjector(opts.reinject_every, opts.reinject, state.get("initial_innovations", []),
+                   run.reinjected).install(pop)
+    if opts.stagnation_boost:
+        run.boost = StagnationBoost(opts.stagnation_boost, opts.boost_generations, opts.boost_conn_add,
+                                    opts.boost_node_add, state.setdefault("stagnation", {}))
+    if opts.novelty or opts.no_exploration:
+        return _FeatureFitness(opts, run, state)
+    return evaluator
+
+
+class _FeatureFitness:
+    """Fitness function for `--novelty` / `--no-exploration`: objective (minus excluded terms) and novelty.
+
+    Episodes run in the evaluator's processes (`toolkit.features.detailed_task`, in genome order);
+    novelty is computed here, in the parent, so the run is the same for any `--workers`.
+    """
+
+    def __init__(self, opts: EvolveOptions, run: _Run, state: dict[str, Any]) -> None:
+        self.run = run
+        self.novelty = None
+        if opts.novelty:
+            from toolkit.novelty import NoveltySearch
+
+            self.novelty = NoveltySearch(weight=opts.novelty_weight, k=opts.novelty_k,
+                                         state=state.setdefault("novelty", {}))
+
+    def __call__(self, genomes: list[tuple[int, Any]], config: Any) -> None:
+        from toolkit.features import evaluate_detailed
+
+        ev = self.run.evaluator
+        seeds = ev.seeds_for(ev.generation)
+        results = evaluate_detailed(ev, self.run.config_text, [g for _, g in genomes], seeds, self.run.exclude)
+        objectives = [float(f) for f, _s, _d in results]
+        self.run.objective = {gid: f for (gid, _), f in zip(genomes, objectives, strict=True)}
+        if self.novelty is not None:
+            fitness, novelty = self.novelty.assign([gid for gid, _ in genomes], objectives,
+                                                   [d for _f, _s, d in results])
+            self.run.novelty = {gid: v for (gid, _), v in zip(genomes, novelty, strict=True)}
+            self.run.archive_size = len(self.novelty.state["archive"])
+        else:
+            fitness = objectives
+        for (_, genome), f in zip(genomes, fitness, strict=True):
+            genome.fitness = float(f)
+        ev.last_seeds = list(seeds)
+        ev.last_steps = sum(int(s) for _f, s, _d in results)
 
 
 class _SeedsFor:
