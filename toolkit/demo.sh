@@ -1,32 +1,55 @@
 #!/usr/bin/env bash
-# `make demo`: the whole pipeline that exists, on the shipped default (indoor scenario, default
-# sensor layout), small enough to finish in a few minutes on a 2-core machine.
+# `make demo`: the whole pipeline that exists, on the shipped default (the indoor firefighting
+# scenario, default sensor layout, the shipped champion champions/indoor.pkl), small enough to
+# finish in a few minutes on a 2-core machine.
+#   1. a short NEAT run from scratch, to show evolution working end to end;
+#   2-6. the shipped champion (evolved by a longer run, command in champions/indoor.md) through
+#        eval, inspect/export, verify on host/Cortex-M4/MicroPython VM, and CAN SITL.
+# Without a shipped champion, steps 2-6 use the champion of step 1.
 set -euo pipefail
 out="${1:-runs/demo}"
 tk=".venv/bin/toolkit"
+workers="${WORKERS:-2}"
 rm -rf "$out"
 mkdir -p "$out"
 
-echo "== 1/5 evolve: short NEAT run on the indoor firefighting scenario"
+echo "== 1/6 evolve: short NEAT run on the indoor firefighting scenario"
 $tk evolve --scenario indoor --generations "${DEMO_GENERATIONS:-4}" --pop "${DEMO_POP:-24}" \
-    --episodes 2 --seed 7 --workers "${WORKERS:-2}" --out "$out/evolve"
+    --episodes 2 --seed 7 --workers "$workers" --out "$out/evolve"
 
-echo "== 2/5 eval: champion vs the greedy heuristic on held-out layouts"
-$tk eval "$out/evolve/champion.pkl" --scenario indoor --trials "${DEMO_TRIALS:-10}" --seed 1000 \
-    --workers "${WORKERS:-2}" --json "$out/eval.json" --plot "$out/trajectories.png"
+champ="champions/indoor.pkl"
+[ -f "$champ" ] || champ="$out/evolve/champion.pkl"
+echo "champion for the rest of the demo: $champ"
 
-echo "== 3/5 export: champion -> dependency-free C and MicroPython"
-$tk inspect "$out/evolve/champion.pkl" --graph "$out/network.svg" > "$out/inspect.txt"
-head -n 20 "$out/inspect.txt"
-$tk export "$out/evolve/champion.pkl" --target c --out "$out/c"
-$tk export "$out/evolve/champion.pkl" --target micropython --out "$out/micropython"
+echo "== 2/6 eval: champion vs the greedy heuristic on held-out layouts"
+$tk eval "$champ" --scenario indoor --trials "${DEMO_TRIALS:-20}" --seed 1000 \
+    --workers "$workers" --json "$out/eval.json" --plot "$out/trajectories.png"
 
-echo "== 4/5 verify: bit-for-bit against neat-python, open and closed loop"
-$tk verify "$out/evolve/champion.pkl" --target c --steps 300 --seed 3 --report "$out/verify-c.json"
-$tk verify "$out/evolve/champion.pkl" --target micropython --steps 300 --seed 3 --report "$out/verify-mpy.json"
+echo "== 3/6 inspect + export: champion -> pruned IR -> dependency-free C and MicroPython"
+$tk inspect "$champ" --graph "$out/network.svg" > "$out/inspect.txt"
+sed -n '1,6p' "$out/inspect.txt"
+$tk export "$champ" --target c --out "$out/c"
+$tk export "$champ" --target micropython --out "$out/micropython"
+$tk export "$champ" --target c --numeric float32 --board cortex-m4 --project "$out/project-m4" \
+    --out "$out/c-float32" --report
 
-echo "== 5/5 sitl: compiled firmware as its own process over a virtual CAN bus"
-$tk sitl "$out/evolve/champion.pkl" --bus can --seed 3 --steps 600 --report "$out/sitl-can.json"
-cat "$out/sitl-can.json"
+echo "== 4/6 verify: float64 C (gcc+clang, -O0..-O3) and MicroPython bit-for-bit against neat-python"
+$tk verify "$champ" --target c --steps 300 --seed 3 --report "$out/verify-c.json"
+$tk verify "$champ" --target micropython --steps 300 --seed 3 --report "$out/verify-mpy.json"
+
+echo "== 5/6 verify on targets: float32 on an emulated Cortex-M4F, portable math in the real MicroPython VM"
+$tk verify "$champ" --target c --numeric float32 --board host,cortex-m4 --steps 300 --episodes 2 --seed 3 \
+    --report "$out/verify-f32-m4.json"
+$tk verify "$champ" --target micropython --vm micropython --math portable --steps 200 --episodes 1 --seed 3 \
+    --report "$out/verify-mpy-vm.json"
+
+echo "== 6/6 sitl: compiled firmware as its own process over a virtual CAN bus"
+$tk sitl "$champ" --bus can --seed 3 --steps 600 --report "$out/sitl-can.json" > "$out/sitl-can.out"
+.venv/bin/python - "$out/sitl-can.json" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1]))
+keys = ["bit_identical", "steps", "frames_sent", "frames_dropped", "failsafe_events", "fitness", "success"]
+print(json.dumps({k: r.get(k) for k in keys}, indent=1))
+PY
 echo
 echo "demo outputs in $out"

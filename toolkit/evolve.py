@@ -442,8 +442,11 @@ def plot_fitness(rows: list[dict[str, Any]], path: str | Path, title: str = "") 
 
     gens = [r["generation"] for r in rows]
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    ax.plot(gens, [r["best_fitness"] for r in rows], label="best of generation", marker=".")
-    ax.plot(gens, [r["mean_fitness"] for r in rows], label="population mean", marker=".")
+    # novelty runs: neat's fitness is a scaled novelty mix; plot the objective (shaped reward) instead
+    best, mean = ("objective_best", "objective_mean") if rows and rows[0].get("novelty_best") is not None else (
+        "best_fitness", "mean_fitness")
+    ax.plot(gens, [r[best] for r in rows], label="best of generation", marker=".")
+    ax.plot(gens, [r[mean] for r in rows], label="population mean", marker=".")
     val = [r.get("validation_fitness") for r in rows]
     if any(v is not None for v in val):
         ax.plot(gens, [v if v is not None else float("nan") for v in val], label="best on validation maps",
@@ -589,18 +592,13 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
     stats_path = opts.out / "stats.csv"
     if resuming and stats_path.exists():  # drop rows the checkpoint does not include (they will be redone)
         kept = [r for r in _read_raw_rows(stats_path) if int(r["generation"]) < start]
+        columns = STATS_COLUMNS + FEATURE_COLUMNS if opts.any_feature() else STATS_COLUMNS
         with stats_path.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=STATS_COLUMNS)
+            w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
             w.writeheader()
             w.writerows(kept)
     elif stats_path.exists():
         stats_path.unlink()
-    if resuming and stats_path.exists() and opts.any_feature():  # rewrite with the feature columns
-        kept = _read_raw_rows(stats_path)
-        with stats_path.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=STATS_COLUMNS + FEATURE_COLUMNS)
-            w.writeheader()
-            w.writerows(kept)
 
     spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt))
     seeds_for = _SeedsFor(opts.seed, opts.episodes)

@@ -121,7 +121,9 @@ def _knots(fn: Callable[[float], float], lo_val: float, width_log2: int, frac_bi
     vals = tuple(quantize(fn(dequantize(lo + (i << shift), frac_bits)), frac_bits) for i in range(count + 1))
     for i in range(count):
         if abs(vals[i + 1] - vals[i]) >= (1 << (29 - shift)):
-            raise UnsupportedError(f"fixed mode: {name} table too steep for F={frac_bits}; raise table_bits")
+            fix = "raise table_bits (at most 12) or lower" if table_bits < 12 else "lower"
+            raise UnsupportedError(f"fixed mode: {name} table too steep for F={frac_bits}, table_bits={table_bits}; "
+                                   f"{fix} frac_bits (F <= 22 takes every table at table_bits 12)")
     return Table(name, lo, shift, count, vals)
 
 

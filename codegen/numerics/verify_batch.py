@@ -133,15 +133,20 @@ def _split(rows: list[list[Any]], jobs: Sequence[Job]) -> list[list[list[Any]]]:
 
 
 def cortex_m_outputs_batch(programs: Sequence[Program], spec: ModeSpec, jobs: Sequence[Job], board: str, *,
-                           opt: str = "-O2", max_steps: int = 1024) -> list[list[list[Any]]]:
-    """Every job on ``board`` in Unicorn: one ELF for all ``programs``, run in chunks of whole jobs."""
+                           opt: str = "-O2", harness_bytes: int = 96 << 10) -> list[list[list[Any]]]:
+    """Every job on ``board`` in Unicorn: one ELF for all ``programs``, run in chunks of whole jobs.
+
+    The harness arrays take about ``harness_bytes`` of the emulated RAM (the rest is stack); a
+    chunk holds as many whole jobs as fit.
+    """
     from codegen.targets import cortex_m
 
     files, text = batch_sources(programs, spec)
-    longest = max((len(t) for _i, t in jobs), default=1)
-    cap = max(max_steps, longest)
     ni = max([1, *(p.num_inputs for p in programs)])
     no = max([1, *(p.num_outputs for p in programs)])
+    width = 8 if spec.numeric == "float64" else 4
+    longest = max((len(t) for _i, t in jobs), default=1)
+    cap = max(harness_bytes // (3 + width * (ni + no)), longest)
     with tempfile.TemporaryDirectory(prefix=f"rover-batch-{board}-") as tmp:
         b = cortex_m.build_batch(files, text, board, Path(tmp), ctype=spec.ctype, max_steps=cap, opt=opt)
         rows: list[list[Any]] = []
@@ -160,8 +165,29 @@ import sys, struct, binascii, gc
 if '/lib' not in sys.path:
     sys.path.append('/lib')
 _fixed = {fixed}
+_measure = {measure}
 _M = None
 _name = None
+_vecs = []
+
+
+def _probe():
+    # heap growth of activate_into over every input vector of the module, GC off: 0 = no big ints
+    _o = [0] * _M.NUM_OUTPUTS
+    _M.reset()
+    gc.collect()
+    gc.disable()
+    _a0 = gc.mem_alloc()
+    _i = 0
+    _n = len(_vecs)
+    while _i < _n:
+        _M.activate_into(_vecs[_i], _o)
+        _i += 1
+    _a1 = gc.mem_alloc()
+    gc.enable()
+    print('H ' + _name + ' ' + str(_a1 - _a0))
+
+
 _f = open('/inputs.txt')
 for _line in _f:
     _line = _line.strip()
@@ -169,8 +195,11 @@ for _line in _f:
         continue
     if _line[0] == 'M':
         if _name is not None:
+            if _measure:
+                _probe()
             del sys.modules[_name]
             _M = None
+            _vecs = []
             gc.collect()
         _name = _line[2:]
         _M = __import__(_name)
@@ -183,21 +212,27 @@ for _line in _f:
         _x = [int(_t) for _t in _w]
     else:
         _x = [struct.unpack('<d', binascii.unhexlify(_t))[0] for _t in _w]
+    if _measure:
+        _vecs.append(_x)
     _y = _M.activate(_x)
     if _fixed:
         print('R ' + ' '.join(str(_v) for _v in _y))
     else:
         print('R ' + ' '.join(binascii.hexlify(struct.pack('<d', _v)).decode() for _v in _y))
 _f.close()
+if _measure and _name is not None:
+    _probe()
 """
 
 
-def vm_outputs_batch(programs: Sequence[Program], spec: ModeSpec, jobs: Sequence[Job], *,
-                     mpy: bool = False) -> list[list[list[Any]]]:
+def vm_outputs_batch(programs: Sequence[Program], spec: ModeSpec, jobs: Sequence[Job], *, mpy: bool = False,
+                     heap: dict[int, int] | None = None) -> list[list[list[Any]]]:
     """Every job in one real MicroPython VM (modules ``/lib/z<i>.py`` or mpy-cross ``.mpy``).
 
     Jobs of one program should be adjacent: the driver imports a module when its index changes
-    and drops the previous one (``gc.collect``), so the heap holds one module at a time.
+    and drops the previous one (``gc.collect``), so the heap holds one module at a time. With
+    ``heap`` (a dict, fixed mode), it receives per program index the bytes that ``activate_into``
+    allocated over all of that program's input vectors with the GC disabled (0 expected).
     """
     from codegen.targets import micropython_vm as vm
 
@@ -222,10 +257,14 @@ def vm_outputs_batch(programs: Sequence[Program], spec: ModeSpec, jobs: Sequence
             lines.append(" ".join(str(int(x)) for x in v) if fixed
                          else " ".join(struct.pack("<d", float(x)).hex() for x in v))
     files["/inputs.txt"] = "\n".join(lines) + "\n"
-    out = vm.run_script(_VM_DRIVER.format(fixed=fixed), files, timeout=600.0)
+    measure = heap is not None
+    out = vm.run_script(_VM_DRIVER.format(fixed=fixed, measure=measure), files, timeout=600.0)
     rows: list[list[Any]] = []
     for line in out.splitlines():
-        if line.startswith("R"):
+        if line.startswith("H ") and heap is not None:
+            _h, name, nbytes = line.split()
+            heap[names.index(name)] = int(nbytes)
+        elif line.startswith("R"):
             w = line.split()[1:]
             rows.append([int(x) for x in w] if fixed else [struct.unpack("<d", bytes.fromhex(x))[0] for x in w])
         elif line.strip():

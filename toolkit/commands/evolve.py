@@ -65,6 +65,36 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="evaluate on a running Dask scheduler (e.g. tcp://host:8786) instead of a local pool")
     p.add_argument("--dask-local", type=int, default=None, metavar="N", dest="dask_local",
                    help="evaluate on a local Dask cluster of N worker processes")
+    g = p.add_argument_group("evolution features (opt-in; see docs/evolution.md)")
+    g.add_argument("--recurrent", action="store_true", default=None,
+                   help="evolve recurrent networks (config feed_forward = False); export/verify/SITL handle them")
+    g.add_argument("--novelty", action="store_true", default=None,
+                   help="novelty search: k-nearest novelty of a behaviour descriptor (final position, coverage) "
+                        "against the generation and an archive")
+    g.add_argument("--novelty-weight", type=float, default=None, metavar="W", dest="novelty_weight",
+                   help="fitness = (1-W) * objective + W * novelty, both min-max scaled per generation "
+                        "(default 1.0: pure novelty; the champion is always chosen on the objective)")
+    g.add_argument("--novelty-k", type=int, default=None, metavar="K", dest="novelty_k",
+                   help="nearest neighbours in the novelty score (default 15)")
+    g.add_argument("--no-exploration", action="store_true", default=None, dest="no_exploration",
+                   help="ablation: leave the exploration (new-cell) term out of the fitness")
+    g.add_argument("--reinject-every", type=int, default=None, metavar="K", dest="reinject_every",
+                   help="every K generations replace the --reinject N weakest offspring with fresh minimal genomes")
+    g.add_argument("--reinject", type=int, default=None, metavar="N", help="genomes re-injected (with --reinject-every)")
+    g.add_argument("--stagnation-boost", type=int, default=None, metavar="P", dest="stagnation_boost",
+                   help="when the champion has not improved for P generations, raise structural mutation rates "
+                        "for --boost-generations (logged in stats.csv)")
+    g.add_argument("--boost-generations", type=int, default=None, metavar="G", dest="boost_generations",
+                   help="how long a boost lasts (default 20, the research's)")
+    g.add_argument("--boost-conn-add", type=float, default=None, metavar="P", dest="boost_conn_add",
+                   help="conn_add_prob during a boost (default 0.6, the research's; shipped 0.5)")
+    g.add_argument("--boost-node-add", type=float, default=None, metavar="P", dest="boost_node_add",
+                   help="node_add_prob during a boost (default: unchanged)")
+    g.add_argument("--init-from", type=Path, default=None, metavar="CHAMPION", dest="init_from",
+                   help="transfer: seed the first generation with clones of this champion bundle and mutated "
+                        "copies; inputs are matched by name, so other scenarios work where the champion's inputs exist")
+    g.add_argument("--init-clones", type=int, default=None, metavar="N", dest="init_clones",
+                   help="exact clones among the first generation with --init-from (default 20; the rest are mutated)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (still prints a summary)")
     p.add_argument("--no-fast-neat", action="store_true",
                    help="use stock neat-python reproduction instead of the toolkit's exact speed-up "
@@ -86,8 +116,14 @@ def run(args: argparse.Namespace) -> int:
     elif args.out is None:
         raise ToolkitError("--out DIR is required (where the run's files and champion.pkl go)")
 
+    from toolkit.evolve import FEATURE_DEFAULTS
+
+    features = {k: (getattr(args, k) if getattr(args, k) is not None else v) for k, v in FEATURE_DEFAULTS.items()}
+    if features["boost_conn_add"] is None:
+        features["boost_conn_add"] = FEATURE_DEFAULTS["boost_conn_add"]
     opts = EvolveOptions(
         out=args.out,
+        **features,
         generations=args.generations,
         workers=args.workers if args.workers is not None else default_workers(),
         checkpoint_every=args.checkpoint_every,
@@ -128,6 +164,14 @@ def _check_resume_conflicts(args: argparse.Namespace) -> None:
         given = getattr(args, key)
         was = saved.get(key, DEFAULTS[key])
         if given is not None and given != was:
+            clashes.append(f"{key}={given!r} (checkpoint: {was!r})")
+    from toolkit.evolve import FEATURE_DEFAULTS
+
+    saved_features = meta.get("features", {})
+    for key, default in FEATURE_DEFAULTS.items():
+        given = getattr(args, key, None)
+        was = saved_features.get(key, default)
+        if given is not None and (str(given) if key == "init_from" else given) != was:
             clashes.append(f"{key}={given!r} (checkpoint: {was!r})")
     if clashes:
         raise ToolkitError("--resume continues the checkpointed experiment; these options differ: " + ", ".join(clashes))

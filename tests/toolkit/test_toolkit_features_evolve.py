@@ -1,0 +1,174 @@
+"""Opt-in evolution features of `toolkit evolve` (docs/evolution.md), tiny runs in the real simulator.
+
+Each test proves one claim: the feature does what its flag says, the run stays a pure function of
+its seed (same result for any --workers, resume equals the uninterrupted run), and with no feature
+given nothing changes (same stats.csv columns, same command line).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit.bundle import ChampionBundle
+from toolkit.cli import main
+from toolkit.errors import ToolkitError
+from toolkit.evolve import FEATURE_COLUMNS, STATS_COLUMNS, EvolveOptions, read_stats, run_evolution
+from toolkit.features import evaluate_detailed, recurrent_config
+from toolkit.novelty import NoveltySearch, knn_novelty
+
+TINY = dict(pop=8, episodes=2, max_time_s=10.0, seed=3, progress=False, validation_episodes=2)
+
+
+def _sig(g) -> tuple:
+    return (g.key, g.fitness, sorted((k, n.bias, n.activation) for k, n in g.nodes.items()),
+            sorted((k, c.weight, c.enabled, c.innovation) for k, c in g.connections.items()))
+
+
+def _strip(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if "seconds" not in k and "per_s" not in k} for r in rows]
+
+
+# ---- recurrent ---------------------------------------------------------------------------------
+def test_recurrent_config_rewrites_only_feed_forward(indoor_text: str) -> None:
+    out = recurrent_config(indoor_text)
+    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
+    assert [b.replace(" ", "") for _a, b in diff] == ["feed_forward=False"]
+
+
+def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "rec"
+    assert main(["evolve", "--recurrent", "--generations", "2", "--pop", "6", "--episodes", "1", "--max-time", "8",
+                 "--seed", "2", "--workers", "1", "--validation-episodes", "1", "--no-progress", "--out", str(out)]) == 0
+    champ = ChampionBundle.load(out / "champion.pkl")
+    assert champ.feed_forward is False and champ.config().genome_config.feed_forward is False
+    assert "--recurrent" in champ.command
+    from codegen.ir import compile_genome
+
+    assert compile_genome(champ.genome, champ.config().genome_config).recurrent  # state + reset() in the code
+
+    rep = tmp_path / "verify.json"
+    assert main(["verify", str(out / "champion.pkl"), "--target", "c", "--opt-levels=-O0,-O2", "--compilers", "gcc",
+                 "--random", "100", "--steps", "60", "--episodes", "1", "--report", str(rep)]) == 0
+    report = json.loads(rep.read_text())
+    assert report["bit_identical"] is True
+    assert "bit-identical" in capsys.readouterr().out
+
+
+# ---- defaults unchanged ------------------------------------------------------------------------
+def test_a_plain_run_has_no_feature_columns_or_flags(serial_run: Path) -> None:
+    rows = read_stats(serial_run / "stats.csv")
+    assert list(rows[0]) == STATS_COLUMNS
+    run = json.loads((serial_run / "run.json").read_text())
+    for flag in ("--recurrent", "--novelty", "--reinject", "--stagnation-boost", "--init-from", "--no-exploration"):
+        assert flag not in run["command"]
+
+
+# ---- re-injection ------------------------------------------------------------------------------
+def test_reinjection_replaces_offspring_with_fresh_genomes_on_schedule(tmp_path: Path) -> None:
+    r = run_evolution(EvolveOptions(out=tmp_path / "ri", generations=5, workers=1, reinject_every=2, reinject=3,
+                                    **TINY))
+    rows = r.rows
+    assert list(rows[0]) == STATS_COLUMNS + FEATURE_COLUMNS
+    assert [row["reinjected"] for row in rows] == [0, 0, 3, 0, 3]
+    assert [row["reinjected"] for row in read_stats(tmp_path / "ri" / "stats.csv")] == [0, 0, 3, 0, 3]
+
+
+def test_reinjected_genomes_reuse_the_initial_innovation_numbers(tmp_path: Path) -> None:
+    import neat
+
+    from toolkit.features import Reinjector, initial_innovations
+    from toolkit.neat_config import config_from_text, render_config
+
+    config = config_from_text(render_config("indoor", num_inputs=29, pop_size=6))
+    pop = neat.Population(config, seed=1)
+    initial = initial_innovations(pop.reproduction.innovation_tracker)
+    first = {k: c.innovation for k, c in next(iter(pop.population.values())).connections.items()}
+    assert {(i, o): n for i, o, n in initial} == first
+    log: dict[int, int] = {}
+    Reinjector(1, 2, initial, log).install(pop)
+    for g in pop.population.values():
+        g.fitness = float(g.key)
+    new = pop.reproduction.reproduce(config, pop.species, 6, 0)
+    fresh = [g for k, g in new.items() if k > max(pop.population)][-2:]
+    assert log == {1: 2} and len(new) == 6
+    for g in fresh:
+        assert {k: c.innovation for k, c in g.connections.items()} == first
+
+
+# ---- stagnation boost --------------------------------------------------------------------------
+def test_stagnation_boost_raises_conn_add_then_restores_it(tmp_path: Path) -> None:
+    r = run_evolution(EvolveOptions(out=tmp_path / "sb", generations=6, workers=1, stagnation_boost=1,
+                                    boost_generations=2, **TINY))
+    cells = [(row["champion_fitness"], row["conn_add_prob"], row["boost_left"]) for row in r.rows]
+    boosted = [c for c in cells if c[2] > 0]
+    assert boosted and all(c[1] == 0.6 for c in boosted)
+    assert all(c[1] == 0.5 for c in cells if c[2] == 0)
+    # a boost starts only after the champion went `patience` generations without improving
+    first = next(i for i, c in enumerate(cells) if c[2] > 0)
+    assert first >= 1 and cells[first][0] == cells[first - 1][0]
+
+
+# ---- novelty and the exploration ablation -------------------------------------------------------
+def test_knn_novelty_and_archive() -> None:
+    d = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 3.0]])
+    assert knn_novelty(d, np.zeros((0, 2)), k=1).tolist() == [1.0, 1.0, 3.0]
+    ns = NoveltySearch(weight=1.0, k=1, add_per_generation=1)
+    fit, nov = ns.assign([1, 2, 3], [5.0, 0.0, 1.0], d.tolist())
+    assert nov == [1.0, 1.0, 3.0] and fit == [0.0, 0.0, 1.0]  # pure novelty, min-max scaled
+    assert ns.state["archive"] == [[0.0, 3.0]]
+    fit, nov = NoveltySearch(weight=0.0, k=1).assign([1, 2, 3], [5.0, 0.0, 1.0], d.tolist())
+    assert fit == [1.0, 0.0, 0.2]  # weight 0 = the objective alone
+
+
+def test_novelty_run_is_worker_independent_and_resumes_exactly(tmp_path: Path) -> None:
+    opts = dict(generations=3, novelty=True, novelty_weight=0.5, stagnation_boost=1, boost_generations=1,
+                reinject_every=2, reinject=1, **TINY)
+    a = run_evolution(EvolveOptions(out=tmp_path / "n1", workers=1, **opts))
+    b = run_evolution(EvolveOptions(out=tmp_path / "n2", workers=2, **opts))
+    assert _strip(a.rows) == _strip(b.rows)
+    assert _sig(a.champion.genome) == _sig(b.champion.genome)
+    assert [r["archive_size"] for r in a.rows] == [2, 4, 6]
+    assert all(0.0 <= r["best_fitness"] <= 1.0 for r in a.rows)  # neat sees the scaled mix
+    # the champion is chosen on the objective, not on novelty
+    assert a.champion.fitness == max(r["validation_fitness"] for r in a.rows)
+
+    c_dir = tmp_path / "n3"
+    shutil.copytree(tmp_path / "n1", c_dir)
+    assert main(["evolve", "--resume", str(c_dir / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
+                 "--workers", "1", "--no-progress"]) == 0
+    assert _strip(read_stats(c_dir / "stats.csv")) == _strip(a.rows)
+    assert _sig(ChampionBundle.load(c_dir / "champion.pkl").genome) == _sig(a.champion.genome)
+
+
+def test_no_exploration_subtracts_the_exploration_term(tmp_path: Path) -> None:
+    from toolkit.evaluators import EnvSpec, GenomeEvaluator, validation_seeds
+
+    r = run_evolution(EvolveOptions(out=tmp_path / "ne", generations=2, workers=1, no_exploration=True, **TINY))
+    champ = r.champion
+    spec = EnvSpec("indoor", champ.layout, max_time_s=10.0)
+    with GenomeEvaluator(champ.config_text, spec, seeds_for=lambda g: [], workers=1) as ev:
+        seeds = validation_seeds(3, 2)
+        (with_expl, _s), = ev.evaluate([champ.genome], seeds)
+        (without, _s2, _d), = evaluate_detailed(ev, champ.config_text, [champ.genome], seeds, ("exploration",))
+        env = ev._env
+        from toolkit.evaluators import NetworkPolicy, run_policy_episode
+
+        expl = np.mean([run_policy_episode(env, NetworkPolicy(champ.genome, champ.config()), s).terms["exploration"]
+                        for s in seeds])
+    assert champ.fitness == without
+    assert abs(with_expl - expl - without) < 1e-9
+    assert "--no-exploration" in champ.command
+
+
+def test_feature_options_are_validated(tmp_path: Path) -> None:
+    with pytest.raises(ToolkitError, match="go together"):
+        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, reinject_every=2, **TINY))
+    with pytest.raises(ToolkitError, match="novelty-weight"):
+        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, novelty=True, novelty_weight=2.0, **TINY))
+    with pytest.raises(ToolkitError, match="no such champion"):
+        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, init_from=tmp_path / "nope.pkl", **TINY))

@@ -1,0 +1,76 @@
+"""`toolkit evolve --init-from CHAMPION`: transfer starts above a fresh run, and refuses what cannot transfer."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from toolkit.bundle import ChampionBundle
+from toolkit.errors import ToolkitError
+from toolkit.evolve import EvolveOptions, run_evolution
+
+T = dict(pop=10, episodes=3, max_time_s=15.0, progress=False, workers=1, validation_episodes=3)
+TARGET_SEEDS = (2, 3, 4, 5)
+
+
+@pytest.fixture(scope="module")
+def champion(tmp_path_factory) -> Path:
+    """A champion evolved briefly on the indoor scenario (seed 1, 6 generations)."""
+    out = tmp_path_factory.mktemp("transfer") / "champ"
+    run_evolution(EvolveOptions(out=out, generations=6, seed=1, **T))
+    return out / "champion.pkl"
+
+
+def test_transfer_first_generation_starts_above_a_fresh_run(champion: Path, tmp_path: Path) -> None:
+    fresh, transfer = [], []
+    quick = {**T, "validation_episodes": 0}  # first-generation training fitness is what is compared
+    for seed in TARGET_SEEDS:  # same seed = same first-generation maps for both runs
+        a = run_evolution(EvolveOptions(out=tmp_path / f"fresh{seed}", generations=1, seed=seed, **quick))
+        b = run_evolution(EvolveOptions(out=tmp_path / f"tr{seed}", generations=1, seed=seed, init_from=champion,
+                                        init_clones=5, **quick))
+        fresh.append((a.rows[0]["best_fitness"], a.rows[0]["mean_fitness"]))
+        transfer.append((b.rows[0]["best_fitness"], b.rows[0]["mean_fitness"]))
+    mean = lambda xs, i: sum(x[i] for x in xs) / len(xs)  # noqa: E731
+    assert mean(transfer, 0) > mean(fresh, 0)  # first-generation best, averaged over the target seeds
+    assert mean(transfer, 1) > mean(fresh, 1)  # and the whole first generation's mean
+    print("first generation (best, mean) per target seed: fresh", fresh, "transfer", transfer)
+
+
+def test_clones_are_the_champion_and_the_rest_are_mutated(champion: Path, tmp_path: Path) -> None:
+    import neat
+
+    from toolkit.neat_config import config_from_text, render_config
+    from toolkit.transfer import seed_population
+
+    bundle = ChampionBundle.load(champion)
+    config = config_from_text(render_config("indoor", num_inputs=29, pop_size=8))
+    pop = neat.Population(config, seed=4)
+    seed_population(pop, champion, bundle.layout, clones=3, feed_forward=True)
+    genomes = [pop.population[k] for k in sorted(pop.population)]
+
+    def weights(g) -> dict:
+        return {k: (c.weight, c.enabled) for k, c in g.connections.items()}
+
+    assert all(weights(g) == weights(bundle.genome) for g in genomes[:3])
+    assert all(weights(g) != weights(bundle.genome) for g in genomes[3:])
+    assert sum(len(s.members) for s in pop.species.species.values()) == 8
+    # innovation numbers follow the new run: an initial connection carries this run's number for it
+    fresh = neat.Population(config_from_text(render_config("indoor", num_inputs=29, pop_size=8)), seed=4)
+    initial = {k: c.innovation for k, c in next(iter(fresh.population.values())).connections.items()}
+    for k, c in genomes[0].connections.items():
+        if k in initial:
+            assert c.innovation == initial[k]
+
+
+def test_transfer_across_scenarios_matches_inputs_by_name(champion: Path, tmp_path: Path) -> None:
+    # inspection's layout has every indoor input (plus tilt): the champion transfers
+    r = run_evolution(EvolveOptions(out=tmp_path / "insp", generations=1, seed=2, scenario="inspection",
+                                    init_from=champion, init_clones=4, pop=6, episodes=1, max_time_s=8.0,
+                                    progress=False, workers=1, validation_episodes=1))
+    assert r.champion.scenario == "inspection" and len(r.champion.layout["inputs"]) == 31
+    # rescue has 4 survivors, not 5 targets: the champion reads target4_*, which rescue lacks
+    with pytest.raises(ToolkitError, match=r"sensor layouts differ.*target4_left, target4_right"):
+        run_evolution(EvolveOptions(out=tmp_path / "resc", generations=1, seed=2, scenario="rescue",
+                                    init_from=champion, pop=6, episodes=1, max_time_s=8.0, progress=False,
+                                    workers=1))
