@@ -649,6 +649,7 @@ def _install_features(opts: EvolveOptions, run: _Run, pop: Any, meta: dict[str, 
 
     state = meta.setdefault("feature_state", {})
     if opts.reinject_every:
+        run.reinjected = state.setdefault("reinjected", {})  # in the checkpoint: a resumed stats.csv matches
         Reinjector(opts.reinject_every, opts.reinject, state.get("initial_innovations", []),
                    run.reinjected).install(pop)
     if opts.stagnation_boost:

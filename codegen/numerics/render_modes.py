@@ -154,11 +154,6 @@ def _node_ops(lang: _Lang, node: Any) -> list[str]:
     if agg in ("sum", "mean") or (agg == "median" and n <= 2):
         if n == 0:
             out.append(f"s = {zero}{end}")
-            if fixed and c and agg == "mean":
-                # The C template emits <name>_fx_div_n for any mean node; when every mean node is
-                # an orphan (no links: s = 0, no division) nothing would call it, and -Wall -Werror
-                # (unused static function) rejects the file. Reference it without calling it.
-                out.append(f"(void){lang.name}_fx_div_n; /* mean of no links is 0 */")
         else:
             out.append(f"s = {add(zero, terms[0])}{end}")
             out += [f"s = {add('s', t)}{end}" for t in terms[1:]]

@@ -194,7 +194,7 @@ def test_zoo_covers_every_builtin_in_every_mode(zoo: list[Member]) -> None:
 def test_fixed_refuses_the_rest_of_the_zoo_naming_each_function(zoo: list[Member]) -> None:
     spec = MODES["fixed-Q15.16"]
     refused = [m for m in zoo if m not in _batch(zoo, "fixed-Q15.16").members]
-    assert len(refused) >= 48  # 5 activations x 7 aggregations + 13 x median, plus grown genomes
+    assert len(refused) >= 42  # grid: 4 activations x 7 aggregations + 14 x median; plus grown genomes
     for m in refused:
         bad = sorted((m.program.activations() - fx.SUPPORTED_ACTIVATIONS)
                      | (m.program.aggregations() - fx.SUPPORTED_AGGREGATIONS))

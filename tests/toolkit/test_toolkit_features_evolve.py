@@ -127,12 +127,13 @@ def test_knn_novelty_and_archive() -> None:
 
 def test_novelty_run_is_worker_independent_and_resumes_exactly(tmp_path: Path) -> None:
     opts = dict(generations=3, novelty=True, novelty_weight=0.5, stagnation_boost=1, boost_generations=1,
-                reinject_every=2, reinject=1, **TINY)
+                reinject_every=1, reinject=1, **TINY)
     a = run_evolution(EvolveOptions(out=tmp_path / "n1", workers=1, **opts))
     b = run_evolution(EvolveOptions(out=tmp_path / "n2", workers=2, **opts))
     assert _strip(a.rows) == _strip(b.rows)
     assert _sig(a.champion.genome) == _sig(b.champion.genome)
     assert [r["archive_size"] for r in a.rows] == [2, 4, 6]
+    assert [r["reinjected"] for r in a.rows] == [0, 1, 1]  # gen 1 was re-injected before checkpoint 1
     assert all(0.0 <= r["best_fitness"] <= 1.0 for r in a.rows)  # neat sees the scaled mix
     # the champion is chosen on the objective, not on novelty
     assert a.champion.fitness == max(r["validation_fitness"] for r in a.rows)
