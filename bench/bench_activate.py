@@ -6,7 +6,7 @@ runs `<name>_activate` N times between two clock_gettime calls.
 
 Genomes: neat-python's bipedal-walker winner (tests/data), a 730-input fully connected genome with
 ~800 enabled connections into 2 outputs (built here, seeded), and the shipped champion when
-champions/indoor/champion.pkl exists. Targets from issue 3: >= 300x on the bipedal winner, >= 200x
+champions/indoor.pkl exists. Targets from issue 3: >= 300x on the bipedal winner, >= 200x
 on the 730-input genome. Every build is also checked bit-identical before it is timed.
 """
 
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         bench_one(
             "wide730", g, cfg, True, work, max(args.iters // 20, 1000), max(args.number // 20, 50), compilers
         )
-        champ = ROOT / "champions" / "indoor" / "champion.pkl"
+        champ = ROOT / "champions" / "indoor.pkl"
         if champ.exists():
             lg = load_source(champ)
             bench_one(

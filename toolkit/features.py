@@ -18,7 +18,6 @@ travels in the checkpoint's run metadata).
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -31,33 +30,14 @@ _CONFIG_CACHE: dict[str, Any] = {}
 
 
 # ---- config text -------------------------------------------------------------------------------
-def set_config_item(text: str, section: str, key: str, value: object) -> str:
-    """`text` with `[section] key = value` rewritten in place (textual, like `neat_config.set_items`)."""
-    lines = text.splitlines(keepends=True)
-    current, hits = None, 0
-    pattern = re.compile(rf"^(\s*{re.escape(key)}\s*[=:]\s*)(.*?)(\s*)$")
-    for i, line in enumerate(lines):
-        header = re.match(r"^\s*\[([^\]]+)\]", line)
-        if header:
-            current = header.group(1).strip()
-            continue
-        if current != section:
-            continue
-        m = pattern.match(line.rstrip("\n"))
-        if m:
-            rendered = ("True" if value else "False") if isinstance(value, bool) else str(value)
-            lines[i] = f"{m.group(1)}{rendered}" + ("\n" if line.endswith("\n") else "")
-            hits += 1
-    if hits != 1:
-        raise ToolkitError(f"config item [{section}] {key} found {hits} times, expected once")
-    return "".join(lines)
-
-
 def recurrent_config(text: str) -> str:
     """The run's config text with `feed_forward = False` (recurrent networks, `--recurrent`)."""
-    from toolkit.neat_config import config_from_text
+    from toolkit.neat_config import config_from_text, set_items
 
-    out = set_config_item(text, "DefaultGenome", "feed_forward", False)
+    try:
+        out = set_items(text, {"feed_forward": False})
+    except ValueError as exc:
+        raise ToolkitError(str(exc)) from None
     config_from_text(out)  # fail now, not in a worker
     return out
 

@@ -21,10 +21,12 @@ from toolkit.errors import ToolkitError
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
-# Items `render_config` may rewrite, with their section. Anything else is the shipped experiment.
+# Items a run may rewrite, with their section. Anything else is the shipped experiment.
+# num_inputs follows the sensor layout, pop_size --pop, feed_forward --recurrent (toolkit.features).
 _REWRITABLE = {
     "num_inputs": "DefaultGenome",
     "pop_size": "NEAT",
+    "feed_forward": "DefaultGenome",
 }
 
 
