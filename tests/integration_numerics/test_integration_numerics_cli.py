@@ -178,7 +178,11 @@ def test_verify_fixed_host_m4_m0_vm(bipedal: list[str], tmp_path: Path) -> None:
 @needs_arm
 @pytest.mark.skipif(not _sim_available(), reason="simulator not importable")
 @pytest.mark.parametrize("mode", [["--numeric", "float32", "--board", "host,cortex-m4"],
-                                  ["--numeric", "fixed", "--board", "cortex-m0"]], ids=["float32", "fixed"])
+                                  ["--numeric", "fixed", "--board", "host,cortex-m4,cortex-m0"],
+                                  ["--math", "portable", "--board", "host,cortex-m4"],
+                                  ["--target", "micropython", "--vm", "micropython", "--math", "portable"],
+                                  ["--target", "micropython", "--vm", "micropython", "--numeric", "fixed"]],
+                         ids=["float32", "fixed", "portable-float64", "vm-portable-float64", "vm-fixed"])
 def test_verify_champion_closed_loop(champion: Path, tmp_path: Path, mode: list[str]) -> None:
     rc, rep = verify([str(champion), *mode, "--steps", "60", "--episodes", "2", "--opt-levels=-O2", "--random", "50"],
                      tmp_path)
