@@ -13,15 +13,12 @@ from __future__ import annotations
 
 import hashlib
 import re
-from pathlib import Path
 from typing import Any
-
-import jinja2
 
 from codegen.functions import CLAMPING_ACTIVATIONS, LIBM_CALLS, POW_ACTIVATIONS
 from codegen.ir import Program, Ref
+from codegen.templating import environment
 
-TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "firmware_templates"
 TARGETS = ("c", "micropython")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
 _C_RESERVED = frozenset(
@@ -39,17 +36,6 @@ CONSTANTS: dict[str, float] = {
     "softplus_scale": 0.2,
     "gauss_clamp": 3.4,
 }
-
-
-def _env() -> jinja2.Environment:
-    return jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        autoescape=False,
-    )
 
 
 def check_name(name: str) -> str:
@@ -211,7 +197,7 @@ def render(program: Program, target: str, name: str = "controller", trace: bool 
     if target not in TARGETS:
         raise ValueError(f"unknown target {target!r} (choose from {', '.join(TARGETS)})")
     check_name(name)
-    env = _env()
+    env = environment()
     ctx = _context(program, name, target, trace)
     if target == "c":
         return {
@@ -231,4 +217,4 @@ def _tidy(text: str) -> str:
 def render_harness(program: Program, name: str = "controller", trace: bool = False) -> str:
     """The verification/benchmark harness (C, stdio) driving `<name>_activate` over stdin/stdout."""
     check_name(name)
-    return _env().get_template("controller_harness.c.j2").render(_context(program, name, "c", trace))
+    return environment().get_template("controller_harness.c.j2").render(_context(program, name, "c", trace))

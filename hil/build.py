@@ -20,13 +20,12 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import jinja2
-
+from codegen.templating import TEMPLATE_ROOT, environment
 from hil import wire
 from hil.can_db import render_dbc
 from hil.wire import WireLayout
 
-TEMPLATES = Path(__file__).resolve().parent.parent / "firmware_templates" / "firmware"
+TEMPLATES = TEMPLATE_ROOT / "firmware"
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_BUILD_ROOT = REPO / "build" / "hil"
 
@@ -77,11 +76,7 @@ def mavlink_increment(wl: WireLayout) -> float:
 
 def render_layout_sources(wl: WireLayout, scales: wire.MavScales) -> dict[str, str]:
     """The layout-specific sources: fw_layout.h, link_can.c and the DBC."""
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-    )
+    env = environment("firmware", trim_blocks=False)
     chunks = mavlink_lidar_chunks(wl)
     layout_h = env.get_template("fw_layout.h.j2").render(
         wl=wl,

@@ -9,16 +9,13 @@ with cantools, so the two sides cannot disagree about bit positions. The values 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import can
 import cantools
-import jinja2
 
+from codegen.templating import environment
 from hil import wire
 from hil.wire import Part, WireLayout
-
-TEMPLATES = Path(__file__).resolve().parent.parent / "firmware_templates" / "firmware"
 
 # 11-bit identifiers. Commands from the firmware win arbitration over sensor traffic.
 IDS = {
@@ -62,11 +59,7 @@ def crc8(can_id: int, data: bytes | bytearray) -> int:
 
 def render_dbc(wl: WireLayout, version: str = "0.1.0") -> str:
     """Render `rover_can.dbc.j2` for this layout (StrictUndefined: a missing value is an error)."""
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-    )
+    env = environment("firmware", trim_blocks=False)
     return env.get_template("rover_can.dbc.j2").render(
         version=version,
         ids=IDS,

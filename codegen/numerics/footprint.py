@@ -19,10 +19,10 @@ from codegen.numerics.constants import f32, trim_hex
 from codegen.numerics.portable_c import render_header
 from codegen.numerics.render_modes import ModeSpec, render_c
 from codegen.numerics.sample_programs import random_program
-from codegen.numerics.templating import render
 from codegen.numerics.verify_modes import convert_traces
 from codegen.targets import cortex_m
 from codegen.targets.errors import TargetError
+from codegen.templating import render
 
 
 @dataclass(frozen=True)

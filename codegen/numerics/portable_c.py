@@ -8,7 +8,7 @@ numbers.
 from __future__ import annotations
 
 from codegen.numerics.constants import F32, F64, FloatFormat
-from codegen.numerics.templating import render
+from codegen.templating import render
 
 _FORMAT_CONTEXT = {
     "f64": {

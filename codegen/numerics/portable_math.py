@@ -15,7 +15,7 @@ from collections.abc import Callable
 from functools import lru_cache
 
 from codegen.numerics.constants import F64
-from codegen.numerics.templating import render
+from codegen.templating import render
 
 __all__ = ["exp", "log", "tanh", "sin", "cube", "python_source"]
 

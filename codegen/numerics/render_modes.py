@@ -33,8 +33,8 @@ from codegen.numerics import portable_math as pm
 from codegen.numerics import portable_math32 as pm32
 from codegen.numerics.constants import f32, trim_hex
 from codegen.numerics.portable_c import render_header
-from codegen.numerics.templating import render as render_template
 from codegen.targets.errors import UnsupportedError
+from codegen.templating import render as render_template
 
 NUMERICS = ("float64", "float32", "fixed")
 MATHS = ("libm", "portable")

@@ -21,8 +21,8 @@ import numpy as np
 from codegen.ir import Program
 from codegen.numerics import fixed as fx
 from codegen.numerics.render_modes import ModeSpec, reference, render_c, render_micropython
-from codegen.numerics.templating import render as render_template
 from codegen.targets import host
+from codegen.templating import render as render_template
 
 Trace = Sequence[Sequence[float]]
 

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from codegen.numerics.templating import TEMPLATE_ROOT, render
 from codegen.targets.errors import TargetError
+from codegen.templating import TEMPLATE_ROOT, render
 
 BOARD_FLAGS: dict[str, tuple[str, ...]] = {
     "cortex-m4": ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"),

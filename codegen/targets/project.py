@@ -13,8 +13,8 @@ from pathlib import Path
 
 from codegen.ir import Program
 from codegen.numerics.render_modes import ModeSpec, render_c
-from codegen.numerics.templating import TEMPLATE_ROOT, render
 from codegen.targets.errors import TargetError
+from codegen.templating import TEMPLATE_ROOT, render
 
 BOARDS = ("host", "cortex-m4", "avr")
 _PIO = {"cortex-m4": ("ststm32", "nucleo_f401re", "nucleo_f401re"), "avr": ("atmelavr", "uno", "uno")}
