@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 import pymunk
 
+from sim.envs.episode_state import EpisodeStateMixin
 from sim.fitness import TERMS, FitnessAccumulator, FitnessConstants, StagnationDetector
 from sim.layout import SensorLayout, coerce_layout
 from sim.lidar import sector_index
@@ -54,7 +55,7 @@ def plume_level(world: World, x: float, y: float, t: float, falloff: float = HEA
     return max(0.0, min(1.0, level))
 
 
-class FieldEnv(gym.Env):
+class FieldEnv(EpisodeStateMixin, gym.Env):
     """Base class: visit targets, go home, on a world with traction, slopes and moving hazards."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -177,11 +178,7 @@ class FieldEnv(gym.Env):
         self.returned = self.returned or returned
         self.success = self.is_success()
 
-        cell = world.cell_of(x, y)
-        new_cells = 0 if self.cells[cell] else 1
-        if new_cells:
-            self.cells[cell] = True
-            self.explored += int(world.reachable_cells[cell])
+        new_cells = self._visit_cell(x, y)
 
         entries = 0
         for k, zone in enumerate(world.hazards):
@@ -194,17 +191,8 @@ class FieldEnv(gym.Env):
             entries += int(inside and not self.in_plume[k])
             self.in_plume[k] = inside
 
-        stuck = self.stagnation.update(x, y, new_targets > 0 or returned) and not returned
-        terms = self.fitness.step(new_targets=new_targets, returned=returned, new_cells=new_cells,
-                                  dt=self.control_dt, travelled_m=travelled, collisions=len(impacts),
-                                  hazard_entries=entries, stuck=stuck)
-        terminated = returned or severe or stuck
-        truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
-        obs = self._observe()
-        info = self._info(terms)
-        info["severe_collision"] = severe
-        info["stuck"] = stuck
-        return obs, float(sum(terms.values())), terminated, truncated, info
+        return self._finish_step(x=x, y=y, new_targets=new_targets, returned=returned, new_cells=new_cells,
+                                 travelled=travelled, impacts=impacts, entries=entries, severe=severe)
 
     # -- sensing ---------------------------------------------------------------------------
     def hazard_reading(self, x: float, y: float) -> float:
@@ -238,21 +226,10 @@ class FieldEnv(gym.Env):
         return np.concatenate(parts)
 
     def _info(self, terms: dict[str, float]) -> dict[str, Any]:
-        return {
-            "reward_terms": dict(terms),
-            "fitness_terms": dict(self.fitness.totals),
-            "fitness": self.fitness.total,
-            "success": self.success,
-            "collisions": self.collisions,
-            "targets_visited": int(self.visited.sum()),
-            "num_targets": len(self.world.targets),
-            "area_explored": self.explored / self.reachable if self.reachable else 0.0,
-            "sim_time": self.sim_time,
-            "pose": self.physics.rover.pose,
-            "world_seed": self.world.seed,
-            "returned": self.returned,
-            "traction": self.traction,
-        }
+        info = super()._info(terms)
+        info["returned"] = self.returned
+        info["traction"] = self.traction
+        return info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self.physics is None:

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pymunk
 
+from sim.envs.episode_state import EpisodeStateMixin
 from sim.fitness import FITNESS, TERMS, FitnessAccumulator, StagnationDetector
 from sim.layout import SensorLayout, coerce_layout
 from sim.physics import WorldPhysics
@@ -33,7 +34,7 @@ def indoor_world(seed: int) -> World:
     return generate_indoor(seed)
 
 
-class RoverIndoorEnv(gym.Env):
+class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
     """Visit every target room, then return to the exit, within ``max_time_s`` simulated seconds."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -126,11 +127,7 @@ class RoverIndoorEnv(gym.Env):
         returned = not self.success and bool(self.visited.all()) and world.start_zone.contains(x, y)
         self.success = self.success or returned
 
-        cell = world.cell_of(x, y)
-        new_cells = 0 if self.cells[cell] else 1
-        if new_cells:
-            self.cells[cell] = True
-            self.explored += int(world.reachable_cells[cell])
+        new_cells = self._visit_cell(x, y)
 
         entries = 0
         for k, zone in enumerate(world.hazards):
@@ -139,17 +136,8 @@ class RoverIndoorEnv(gym.Env):
                 entries += 1
             self.in_hazard[k] = inside
 
-        stuck = self.stagnation.update(x, y, new_targets > 0 or returned) and not returned
-        terms = self.fitness.step(new_targets=new_targets, returned=returned, new_cells=new_cells,
-                                  dt=self.control_dt, travelled_m=travelled, collisions=len(impacts),
-                                  hazard_entries=entries, stuck=stuck)
-        terminated = returned or severe or stuck
-        truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
-        obs = self._observe()
-        info = self._info(terms)
-        info["severe_collision"] = severe
-        info["stuck"] = stuck
-        return obs, float(sum(terms.values())), terminated, truncated, info
+        return self._finish_step(x=x, y=y, new_targets=new_targets, returned=returned, new_cells=new_cells,
+                                 travelled=travelled, impacts=impacts, entries=entries, severe=severe)
 
     @property
     def sim_time(self) -> float:
@@ -162,21 +150,6 @@ class RoverIndoorEnv(gym.Env):
         if self._tilt:  # the floor is flat: a tilt layout (for transfer) reads zeros
             obs = np.concatenate((obs[:-1], np.zeros(2), obs[-1:]))
         return obs
-
-    def _info(self, terms: dict[str, float]) -> dict[str, Any]:
-        return {
-            "reward_terms": dict(terms),
-            "fitness_terms": dict(self.fitness.totals),
-            "fitness": self.fitness.total,
-            "success": self.success,
-            "collisions": self.collisions,
-            "targets_visited": int(self.visited.sum()),
-            "num_targets": len(self.world.targets),
-            "area_explored": self.explored / self.reachable if self.reachable else 0.0,
-            "sim_time": self.sim_time,
-            "pose": self.physics.rover.pose,
-            "world_seed": self.world.seed,
-        }
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self.physics is None:

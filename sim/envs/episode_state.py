@@ -1,0 +1,58 @@
+"""The per-step bookkeeping every rover env shares: exploration cells, the fitness step, the end
+of an episode and the common `info` keys.
+
+Why a mixin: the indoor floor and the outdoor fields differ in what counts as a target, a return
+and a hazard, but must account for exploration, stagnation, the reward terms and termination in
+exactly one way, so that a fitness means the same thing in every scenario.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+class EpisodeStateMixin:
+    """Expects the env to hold world, cells, explored, reachable, stagnation, fitness, control_dt,
+    max_time_s, success, collisions, visited, physics and a `sim_time` property."""
+
+    def _visit_cell(self, x: float, y: float) -> int:
+        """1 if (x, y) is in a 5 m cell not visited before this episode (the exploration bonus)."""
+        cell = self.world.cell_of(x, y)
+        if self.cells[cell]:
+            return 0
+        self.cells[cell] = True
+        self.explored += int(self.world.reachable_cells[cell])
+        return 1
+
+    def _finish_step(self, *, x: float, y: float, new_targets: int, returned: bool, new_cells: int,
+                     travelled: float, impacts: list[float], entries: int, severe: bool
+                     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Stagnation, the step's reward terms, termination/truncation, observation and info."""
+        stuck = self.stagnation.update(x, y, new_targets > 0 or returned) and not returned
+        terms = self.fitness.step(new_targets=new_targets, returned=returned, new_cells=new_cells,
+                                  dt=self.control_dt, travelled_m=travelled, collisions=len(impacts),
+                                  hazard_entries=entries, stuck=stuck)
+        terminated = returned or severe or stuck
+        truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
+        obs = self._observe()
+        info = self._info(terms)
+        info["severe_collision"] = severe
+        info["stuck"] = stuck
+        return obs, float(sum(terms.values())), terminated, truncated, info
+
+    def _info(self, terms: dict[str, float]) -> dict[str, Any]:
+        return {
+            "reward_terms": dict(terms),
+            "fitness_terms": dict(self.fitness.totals),
+            "fitness": self.fitness.total,
+            "success": self.success,
+            "collisions": self.collisions,
+            "targets_visited": int(self.visited.sum()),
+            "num_targets": len(self.world.targets),
+            "area_explored": self.explored / self.reachable if self.reachable else 0.0,
+            "sim_time": self.sim_time,
+            "pose": self.physics.rover.pose,
+            "world_seed": self.world.seed,
+        }
