@@ -6,8 +6,8 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import box_world
 from gymnasium.utils.env_checker import check_env
+from sim_worlds_fixtures import box_world
 
 import sim
 from sim.envs import RoverIndoorEnv, RoverInspectionEnv, RoverRescueEnv

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import box_world
+from sim_worlds_fixtures import box_world
 
 from sim.envs import RoverIndoorEnv
 from sim.fitness import FITNESS, TERMS, FitnessAccumulator

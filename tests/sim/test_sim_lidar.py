@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import box_world
+from sim_worlds_fixtures import box_world
 
 from sim.envs.indoor import RoverIndoorEnv, indoor_world
 from sim.envs.inspection import inspection_world

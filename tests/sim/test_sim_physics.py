@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import box_world
+from sim_worlds_fixtures import box_world
 
 from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics
 from sim.rover import ROVER_LENGTH_M

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import box_world
+from sim_worlds_fixtures import box_world
 
 from sim.physics import WorldPhysics
 from sim.rover import ROVER_LENGTH_M, DriveLimits
