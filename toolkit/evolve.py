@@ -482,31 +482,30 @@ def scenario_max_time(scenario: str) -> float:
         raise ToolkitError(f"unknown scenario {scenario!r}") from None
 
 
+# (option attribute, flag, check, what the check demands): one line per numeric option, so each
+# error names the flag a user typed and the rule it broke.
+_BOUNDS: tuple[tuple[str, str, Callable[[Any], bool], str], ...] = (
+    ("generations", "--generations", lambda v: v >= 1, "at least 1"),
+    ("pop", "--pop", lambda v: v >= 2, "at least 2"),
+    ("workers", "--workers", lambda v: v >= 1, "at least 1"),
+    ("episodes", "--episodes", lambda v: v >= 1, "at least 1"),
+    ("lidar_sectors", "--lidar-sectors", lambda v: v >= 0, "0 (all rays) or positive"),
+    ("max_time_s", "--max-time", lambda v: v > 0, "positive"),
+    ("control_dt", "--control-dt", lambda v: v > 0, "positive"),
+    ("validation_episodes", "--validation-episodes", lambda v: v >= 0, "0 (off) or positive"),
+    ("validation_candidates", "--validation-candidates", lambda v: v >= 1, "at least 1"),
+    ("checkpoint_every", "--checkpoint-every", lambda v: v >= 1, "at least 1"),
+    ("seed", "--seed", lambda v: v >= 0, "non-negative"),
+)
+
+
 def _validate(opts: EvolveOptions) -> None:
     if opts.max_time_s is None:
         opts.max_time_s = scenario_max_time(opts.scenario)
-    if opts.generations < 1:
-        raise ToolkitError(f"--generations must be at least 1, got {opts.generations}")
-    if opts.pop < 2:
-        raise ToolkitError(f"--pop must be at least 2, got {opts.pop}")
-    if opts.workers < 1:
-        raise ToolkitError(f"--workers must be at least 1, got {opts.workers}")
-    if opts.episodes < 1:
-        raise ToolkitError(f"--episodes must be at least 1, got {opts.episodes}")
-    if opts.lidar_sectors < 0:
-        raise ToolkitError(f"--lidar-sectors must be 0 (all rays) or positive, got {opts.lidar_sectors}")
-    if not opts.max_time_s > 0:
-        raise ToolkitError(f"--max-time must be positive, got {opts.max_time_s}")
-    if not opts.control_dt > 0:
-        raise ToolkitError(f"--control-dt must be positive, got {opts.control_dt}")
-    if opts.validation_episodes < 0:
-        raise ToolkitError(f"--validation-episodes must be 0 (off) or positive, got {opts.validation_episodes}")
-    if opts.validation_candidates < 1:
-        raise ToolkitError(f"--validation-candidates must be at least 1, got {opts.validation_candidates}")
-    if opts.checkpoint_every < 1:
-        raise ToolkitError(f"--checkpoint-every must be at least 1, got {opts.checkpoint_every}")
-    if opts.seed < 0:
-        raise ToolkitError(f"--seed must be non-negative, got {opts.seed}")
+    for attr, flag, ok, must in _BOUNDS:
+        value = getattr(opts, attr)
+        if not ok(value):
+            raise ToolkitError(f"{flag} must be {must}, got {value}")
     if not 0.0 <= opts.novelty_weight <= 1.0:
         raise ToolkitError(f"--novelty-weight must be in [0, 1], got {opts.novelty_weight}")
     if opts.novelty_k < 1:
