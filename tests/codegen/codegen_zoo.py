@@ -89,6 +89,23 @@ min_species_size   = 2
 """
 
 
+def grid_genome(act: str, agg: str, n_links: int, seed: int, config: neat.Config) -> neat.DefaultGenome:
+    """One node ``act(agg(...))`` reading ``n_links`` inputs: the zoo's grid covers every
+    activation x aggregation pair in isolation, so a wrong function shows up under its own name."""
+    rng = random.Random(seed)
+    gc = config.genome_config
+    g = neat.DefaultGenome(seed)
+    node = neat.genes.DefaultNodeGene(0)
+    node.bias, node.response = rng.gauss(0, 1), rng.choice((1.0, -1.0, rng.gauss(1, 0.7)))
+    node.activation, node.aggregation, node.time_constant = act, agg, 1.0
+    g.nodes[0] = node
+    for j in range(n_links):
+        cg = neat.genes.DefaultConnectionGene((gc.input_keys[j], 0), innovation=j + 1)
+        cg.weight, cg.enabled = rng.choice((1.0, -1.0, rng.gauss(0, 2))), True
+        g.connections[cg.key] = cg
+    return g
+
+
 def zoo_config_text(feed_forward: bool, num_inputs: int = 5, num_outputs: int = 3, num_hidden: int = 2) -> str:
     return CONFIG_TEMPLATE.format(num_inputs=num_inputs, num_outputs=num_outputs, num_hidden=num_hidden,
                                   feed_forward=feed_forward, activations=" ".join(ALL_ACTIVATIONS),

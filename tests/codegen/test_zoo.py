@@ -9,14 +9,13 @@ are linked into one harness per compiler and flag set, to keep the test fast.
 
 from __future__ import annotations
 
-import random
 from dataclasses import dataclass
 from pathlib import Path
 
 import neat
 import pytest
 from codegen_multi import build_multi, run_multi
-from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, make_genome, zoo_config_text
+from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, grid_genome, make_genome, zoo_config_text
 
 from codegen.ir import Program, compile_genome
 from codegen.render import render
@@ -61,21 +60,6 @@ def _reference(case_net, recurrent: bool, seq: list[list[float]], make) -> list[
     return out
 
 
-def _grid_genome(act: str, agg: str, n_links: int, seed: int, config: neat.Config) -> neat.DefaultGenome:
-    rng = random.Random(seed)
-    gc = config.genome_config
-    g = neat.DefaultGenome(seed)
-    node = neat.genes.DefaultNodeGene(0)
-    node.bias, node.response = rng.gauss(0, 1), rng.choice((1.0, -1.0, rng.gauss(1, 0.7)))
-    node.activation, node.aggregation, node.time_constant = act, agg, 1.0
-    g.nodes[0] = node
-    for j in range(n_links):
-        cg = neat.genes.DefaultConnectionGene((gc.input_keys[j], 0), innovation=j + 1)
-        cg.weight, cg.enabled = rng.choice((1.0, -1.0, rng.gauss(0, 2))), True
-        g.connections[cg.key] = cg
-    return g
-
-
 def _make_case(name: str, genome, config, ff: bool, seed: int, random_count: int) -> Case:
     validate_genome(genome, config, ff)
     program = compile_genome(genome, config.genome_config, ff)
@@ -92,7 +76,7 @@ def zoo() -> list[Case]:
     for i, act in enumerate(ALL_ACTIVATIONS):
         for j, agg in enumerate(ALL_AGGREGATIONS):
             n_links = 3 + (i + j) % 5 if agg == "median" else 1 + (i + j) % 4
-            g = _grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config)
+            g = grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config)
             cases.append(_make_case(f"grid-{act}-{agg}", g, grid_config, True, i * 7 + j, 30))
     for seed in ZOO_SEEDS:
         for ff in (True, False):

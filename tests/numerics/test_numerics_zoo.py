@@ -10,7 +10,7 @@ host C (gcc and clang), Cortex-M4 (and M0 for fixed point) in Unicorn and the re
 NaN equals NaN (``verify_modes.same``: IEEE-754 leaves a NaN's sign and payload open).
 
 The zoo is tests/codegen's: the grid (one node per activation x aggregation pair, built as
-``test_zoo._grid_genome`` does) and the genomes grown with neat-python's mutation operators
+``codegen_zoo.grid_genome`` builds) and the genomes grown with neat-python's mutation operators
 (``codegen_zoo.make_genome``, seeds 0..13, feed-forward and recurrent, disabled genes, orphans).
 Fixed point refuses sin, exp, log, inv and median, so most grown genomes are refused there (checked:
 "unsupported" plus the names); to keep recurrent and orphan structure covered in fixed point, each
@@ -31,11 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import neat
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "codegen"))
-from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, make_genome, zoo_config_text  # noqa: E402
+from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, grid_genome, make_genome, zoo_config_text  # noqa: E402
 
 from codegen.ir import Program, compile_genome  # noqa: E402
 from codegen.numerics import fixed as fx  # noqa: E402
@@ -72,22 +71,6 @@ class Member:
     traces: list[list[list[float]]]  # float64 input vectors; reset before each trace
 
 
-def _grid_genome(act: str, agg: str, n_links: int, seed: int, config: neat.Config) -> neat.DefaultGenome:
-    """One node ``act(agg(...))`` reading ``n_links`` inputs (tests/codegen/test_zoo.py's grid)."""
-    rng = random.Random(seed)
-    gc = config.genome_config
-    g = neat.DefaultGenome(seed)
-    node = neat.genes.DefaultNodeGene(0)
-    node.bias, node.response = rng.gauss(0, 1), rng.choice((1.0, -1.0, rng.gauss(1, 0.7)))
-    node.activation, node.aggregation, node.time_constant = act, agg, 1.0
-    g.nodes[0] = node
-    for j in range(n_links):
-        cg = neat.genes.DefaultConnectionGene((gc.input_keys[j], 0), innovation=j + 1)
-        cg.weight, cg.enabled = rng.choice((1.0, -1.0, rng.gauss(0, 2))), True
-        g.connections[cg.key] = cg
-    return g
-
-
 def _traces(program: Program, seed: int) -> list[list[list[float]]]:
     """A random trace (consecutive steps: recurrent state evolves) and a special-value trace."""
     rng = random.Random(seed)
@@ -118,7 +101,7 @@ def zoo() -> list[Member]:
     for i, act in enumerate(ALL_ACTIVATIONS):
         for j, agg in enumerate(ALL_AGGREGATIONS):
             n_links = 3 + (i + j) % 5 if agg == "median" else 1 + (i + j) % 4
-            g = _grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config)
+            g = grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config)
             validate_genome(g, grid_config, True)
             prog = compile_genome(g, grid_config.genome_config, True)
             members.append(Member(f"grid-{act}-{agg}", prog, _traces(prog, i * 7 + j)))
