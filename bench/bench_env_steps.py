@@ -5,20 +5,21 @@
 One process, one core: ``RoverIndoorEnv`` stepped by an open-loop wandering policy (forward at
 0.7, random turns), episode resets included (evolution pays them too), floors 0-4 built before
 the timing (they are cached per process, as in evolution). Layouts: the full 720-ray LIDAR and
-16 pooled sectors, beacons. Baseline in the same run: the same env with the LIDAR replaced by
-``sim.lidar.pymunk_scan`` (one pymunk query per ray), i.e. what the env would cost without the
-batched caster. Times are process CPU seconds; runs are interleaved in chunks so that both see
-the same machine load. ``sensors`` is the share of the step spent in ``SensorSuite.observe``
-(LIDAR included); the rest is pymunk stepping, rover control, fitness and bookkeeping.
+16 pooled sectors, beacons. The target is for full sensors (720 rays) with the env as shipped,
+i.e. the compiled LIDAR kernel when it can be built.
 
-``--proposed`` adds, after the table, both layouts as they are and with ``SensorLayout.tilt``
-cached, interleaved (a change proposed for sim/layout.py or sim/envs/indoor.py, which this
-benchmark does not own: the env evaluates ``layout.tilt`` every step, and that builds the tuple
-of all input names).
+Measured in the same run, interleaved in chunks so that all see the same machine load:
 
-The ``rays_needed`` line sets ``env.unwrapped.sensors.rays_needed`` after each reset, which is
-what the env would do for a pruned genome that reads 16 of the 720 rays (the env does not take
-``used_inputs`` yet).
+* the env as shipped (native LIDAR kernel);
+* the same env with the numpy caster (``FastLidar(native=False)``, what ``ROVER_NATIVE=0`` or a
+  machine without a C compiler runs);
+* the baseline: the LIDAR replaced by ``sim.lidar.pymunk_scan`` (one pymunk query per ray), i.e.
+  what the env would cost without a batched caster.
+
+Times are process CPU seconds. ``sensors`` is the share of the step spent in
+``SensorSuite.observe`` (LIDAR included); the rest is pymunk stepping, rover control, fitness and
+bookkeeping. The ``rays_needed`` line sets ``env.unwrapped.sensors.rays_needed`` after each
+reset, which is what the env would do for a pruned genome that reads 16 of the 720 rays.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 
 from sim.envs.indoor import RoverIndoorEnv, indoor_world
 from sim.layout import make_layout
-from sim.lidar import pymunk_scan
+from sim.lidar import FastLidar, pymunk_scan
 
 TARGET = 5000.0
 FLOORS = 5
@@ -112,57 +113,23 @@ def _use_pymunk(env: RoverIndoorEnv) -> None:
     env.sensors.lidar = _PymunkLidar(env)
 
 
+def _use_numpy(env: RoverIndoorEnv) -> None:
+    lidar = env.sensors.lidar
+    if lidar.native:  # (sensors are rebuilt only when the floor changes)
+        env.sensors.lidar = FastLidar(env.world.static_segments(), lidar.rays, lidar.range_m, native=False)
+
+
 def _rays16(env: RoverIndoorEnv) -> None:
     mask = np.zeros(env.layout.lidar_rays, dtype=bool)
     mask[::45] = True
     env.sensors.rays_needed = mask
 
 
-def _cached_tilt_property() -> property:
-    """Bench-only stand-in for the proposed change: ``tilt`` computed once per layout object."""
-    from sim.layout import SensorLayout
-
-    compute = SensorLayout.tilt.fget
-    cache: dict[int, tuple[object, bool]] = {}
-
-    def tilt(layout: SensorLayout) -> bool:
-        hit = cache.get(id(layout))
-        if hit is None or hit[0] is not layout:
-            hit = cache[id(layout)] = (layout, bool(compute(layout)))
-        return hit[1]
-
-    return property(tilt)
-
-
-def _proposed(fast_steps: int, chunks: int) -> None:
-    """Each layout as is and with ``tilt`` cached, interleaved chunk by chunk (same load)."""
-    from sim.layout import SensorLayout
-
-    original = SensorLayout.__dict__["tilt"]
-    cached = _cached_tilt_property()
-    for label, sectors, seed in (("720 rays", None, 6), ("16 sectors", 16, 7)):
-        pair = {"as is": _Runner(sectors, None, seed), "tilt cached": _Runner(sectors, None, seed)}
-        for runner in pair.values():
-            runner.run(50)
-            runner.cpu, runner.steps = 0.0, 0
-        try:
-            for _ in range(chunks):
-                for name, runner in pair.items():
-                    SensorLayout.tilt = cached if name == "tilt cached" else original  # type: ignore[method-assign]
-                    runner.run(fast_steps // chunks)
-        finally:
-            SensorLayout.tilt = original  # type: ignore[method-assign]
-        base, new = pair["as is"].rate, pair["tilt cached"].rate
-        print(f"proposed: {label:10s} as is {base:6.0f} steps/s, with layout.tilt cached {new:6.0f} steps/s "
-              f"({new / base:.2f}x)   target >= {TARGET:.0f}: {'met' if new >= TARGET else 'NOT met'}")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps (~20 s)")
-    parser.add_argument("--proposed", action="store_true", help="also time the env with layout.tilt cached")
     args = parser.parse_args(argv)
-    fast_steps = 2000 if args.quick else 8000
+    fast_steps = 3000 if args.quick else 12000
     slow_steps = 150 if args.quick else 500
     chunks = 4
     for seed in range(FLOORS):
@@ -171,9 +138,12 @@ def main(argv: list[str] | None = None) -> int:
         "720 rays": _Runner(None, None, 1),
         "16 sectors": _Runner(16, None, 2),
         "720 rays, rays_needed 16": _Runner(None, _rays16, 3),
+        "720 rays, numpy LIDAR": _Runner(None, _use_numpy, 1),
+        "16 sectors, numpy LIDAR": _Runner(16, _use_numpy, 2),
         "baseline 720 rays, pymunk per-ray LIDAR": _Runner(None, _use_pymunk, 4),
         "baseline 16 sectors, pymunk per-ray LIDAR": _Runner(16, _use_pymunk, 5),
     }
+    native = runners["720 rays"].env.sensors.lidar.native
     for runner in runners.values():  # warm-up: first steps, caches, allocator
         runner.run(50)
         runner.cpu = 0.0
@@ -184,18 +154,24 @@ def main(argv: list[str] | None = None) -> int:
     for runner in runners.values():
         runner.run_sensor_split(100 if args.quick else 300)
 
-    print("env steps/s per core (CPU time), indoor, beacons, wandering policy, resets included")
+    print("env steps/s per core (CPU time), indoor, beacons, wandering policy, resets included; "
+          f"LIDAR kernel: {'native' if native else 'NOT available (numpy)'}")
     base = {"720 rays": runners["baseline 720 rays, pymunk per-ray LIDAR"].rate,
             "16 sectors": runners["baseline 16 sectors, pymunk per-ray LIDAR"].rate}
+    numpy_rate = {"720 rays": runners["720 rays, numpy LIDAR"].rate,
+                  "16 sectors": runners["16 sectors, numpy LIDAR"].rate}
     for label, runner in runners.items():
         line = f"{label:42s} {runner.rate:8.0f} steps/s   sensors {100 * runner.split:4.0f}% of a step"
         if not label.startswith("baseline"):
-            ref = base["16 sectors" if "sectors" in label else "720 rays"]
-            line += f"   {runner.rate / ref:5.1f}x baseline"
-            line += f"   target >= {TARGET:.0f}: {'met' if runner.rate >= TARGET else 'NOT met'}"
+            key = "16 sectors" if "sectors" in label else "720 rays"
+            line += f"   {runner.rate / base[key]:5.1f}x pymunk baseline"
+            if "numpy" not in label:
+                line += f"   {runner.rate / numpy_rate[key]:4.2f}x numpy LIDAR"
         print(line)
-    if args.proposed:
-        _proposed(fast_steps, 2 * chunks)
+    rate = runners["720 rays"].rate
+    print(f"target: full sensors (720 rays) >= {TARGET:.0f} steps/s: {'PASS' if rate >= TARGET else 'FAIL'} "
+          f"({rate:.0f} steps/s; numpy LIDAR {numpy_rate['720 rays']:.0f}, "
+          f"pymunk per-ray LIDAR {base['720 rays']:.0f})")
     return 0
 
 

@@ -2,8 +2,13 @@
 
 Two implementations that must agree (tests check 1 mm on every ray):
 
-* ``FastLidar`` — the one the env uses. Vectorised numpy ray casting against the world's
-  segment list. Each segment is only tested against the rays inside the angle it subtends from
+* ``FastLidar`` — the one the env uses. By default its scans run in a small compiled C kernel
+  (``sim/native/lidar_kernel.c``, built on first use by ``sim/native/build.py``) that performs
+  the numpy caster's floating-point operations one by one in the same order, so it returns the
+  same bits (tests/sim/test_sim_lidar_native.py compares them); it exists because the numpy
+  caster below is bound by numpy call overhead (~65 us a scan, the kernel ~10 us).
+  ``ROVER_NATIVE=0``, ``FastLidar(..., native=False)`` or a machine without a C compiler (one
+  warning) use the numpy caster: vectorised ray casting against the world's segment list. Each segment is only tested against the rays inside the angle it subtends from
   the rover (plus one ray either side), and segments that cannot be within range of the rover's
   grid cell are never looked at (a per-world table of 1 m cells, each built on the first scan
   from it and cached), so a scan costs one to three thousand ray-segment tests instead of
@@ -20,16 +25,25 @@ Exactness: every range the fast caster returns is computed with the same floatin
 operations, in the same order, as the first numpy version of this module (rotation into the
 rover frame, ``t = (a x e) / (d x e)``, the same hit test), so observations are bit-identical to
 it; the speed-ups only change *which* ray-segment pairs are looked at, and only ever drop pairs
-that cannot hit within range.
+that cannot hit within range. The native kernel repeats those operations in scalar C (no FMA
+contraction, no fast-math); its ray windows use libm's ``atan2`` where numpy may use a SIMD
+``arctan2`` that differs in the last bit, which can only move a window edge across the spare
+ray that cannot be hit. The kernel's argument and output buffers are per caster, behind a lock,
+so threads sharing a caster cannot corrupt each other's scans.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
+import struct
+import threading
+import warnings
 
 import numpy as np
 import pymunk
 
+from sim import native as _native
 from sim.rover import SENSOR_FILTER
 
 # Rows (ay, -ax, by, -bx) of a segment block, from rows (ax, ay, bx, by): the second half of the
@@ -92,6 +106,10 @@ class _StaticGrid:
         self._shared: dict[bytes, np.ndarray] = {}
         # None: not built yet (with no segments at all every cell is the empty block)
         self.cells: list[np.ndarray | None] = [None if len(static) else self.everything] * (self.nx * self.ny)
+        # for the native kernel: (address, columns, off_grid) of each cell's block once looked up
+        # (the blocks live as long as this table, so their addresses stay valid)
+        self._refs: list[tuple[int, int, bool] | None] = [None] * (self.nx * self.ny)
+        self._everything_ref = (self.everything.ctypes.data, self.everything.shape[1], True)
         if not lazy:
             self.build_all()
 
@@ -111,6 +129,31 @@ class _StaticGrid:
         if block is None:
             block = self._build(np.array([k]))[0]
         return block
+
+    def __getstate__(self) -> dict:
+        # block addresses are only valid in this process, for these very arrays: not pickled/copied
+        state = self.__dict__.copy()
+        del state["_refs"], state["_everything_ref"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._refs = [None] * (self.nx * self.ny)
+        self._everything_ref = (self.everything.ctypes.data, self.everything.shape[1], True)
+
+    def native_block(self, x: float, y: float) -> tuple[int, int, bool]:
+        """(address, columns, off_grid) of ``blocks(x, y)``: the same cell, without numpy calls."""
+        fi = (x - self.x0) / self.cell_m
+        fj = (y - self.y0) / self.cell_m
+        if not (0.0 <= fi < self.nx and 0.0 <= fj < self.ny):  # (NaN lands here too)
+            return self._everything_ref
+        k = int(fj) * self.nx + int(fi)
+        ref = self._refs[k]
+        if ref is None:
+            block = self.cell(k)
+            # ``FastLidar`` culls whenever the block is ``everything`` (no static segments at all)
+            ref = self._refs[k] = (block.ctypes.data, block.shape[1], block is self.everything)
+        return ref
 
     def cell(self, k: int) -> np.ndarray:
         """Block of cell ``k`` (row-major, ``nx`` cells a row), built now if it was not yet."""
@@ -162,7 +205,10 @@ class FastLidar:
     """Batched ray caster over static segments plus per-scan dynamic segments."""
 
     def __init__(self, static_segments: np.ndarray, rays: int = 720, range_m: float = 10.0,
-                 cell_m: float = 1.0) -> None:
+                 cell_m: float = 1.0, native: bool | None = None) -> None:
+        """``native``: None uses the compiled kernel unless ``ROVER_NATIVE=0`` or it cannot be
+        built (then the numpy code, after one warning); False forces numpy; True requires the
+        kernel (RuntimeError if it cannot be loaded, unless ``ROVER_NATIVE=0``)."""
         self.rays = int(rays)
         self.range_m = float(range_m)
         self.static = np.ascontiguousarray(static_segments, dtype=np.float64).reshape(-1, 4)
@@ -185,6 +231,34 @@ class FastLidar:
         self._box_tables: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._needed_key: object = None
         self._needed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._kernel: _NativeKernel | None = None
+        if native is None or native:
+            lib = _kernel_library()  # None when ROVER_NATIVE=0, it cannot be built, or its self-test fails
+            if lib is not None:
+                self._kernel = _NativeKernel(self, lib)
+            elif native and _native.enabled():
+                raise RuntimeError("native LIDAR kernel requested but it could not be built or loaded")
+
+    @property
+    def native(self) -> bool:
+        """Whether scans run in the compiled kernel (the same bits as the numpy code either way)."""
+        return self._kernel is not None
+
+    def __getstate__(self) -> dict:
+        # the kernel (ctypes library, buffers, lock) stays in this process; a copy or an unpickled
+        # caster attaches its own (or uses numpy where the kernel is not available)
+        state = self.__dict__.copy()
+        state["_kernel"] = self._kernel is not None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        native = state.pop("_kernel")
+        self.__dict__.update(state)
+        self._kernel = None
+        if native:
+            lib = _kernel_library()
+            if lib is not None:
+                self._kernel = _NativeKernel(self, lib)
 
     # ---- public -------------------------------------------------------------------------------
     def scan(self, x: float, y: float, theta: float, dynamic_segments: np.ndarray | None = None,
@@ -196,7 +270,15 @@ class FastLidar:
         rays that are computed have exactly the values of a full scan. ``dynamic_boxes`` (rows
         cx, cy, half_w, half_h) is the same as passing ``box_segments(dynamic_boxes)`` as
         dynamic segments, without building them (the env's patrolling boxes).
+
+        The compiled kernel (``native``) and the numpy code return the same bits.
         """
+        if self._kernel is not None:
+            return self._kernel.scan(x, y, theta, dynamic_segments, rays_needed, dynamic_boxes)
+        return self._scan_numpy(x, y, theta, dynamic_segments, rays_needed, dynamic_boxes)
+
+    def _scan_numpy(self, x: float, y: float, theta: float, dynamic_segments: np.ndarray | None,
+                    rays_needed: np.ndarray | None, dynamic_boxes: np.ndarray | None) -> np.ndarray:
         idx = dx = dy = None
         if rays_needed is not None:
             idx, dx, dy = self._rays(rays_needed)
@@ -218,6 +300,11 @@ class FastLidar:
         bit. ``dynamic_segments`` is (M, 4) shared by every pose, or (P, M, 4), one set per pose
         (each rover's patrolling boxes keep their own schedule).
         """
+        if self._kernel is not None:
+            return self._kernel.scan_many(poses, dynamic_segments)
+        return self._scan_many_numpy(poses, dynamic_segments)
+
+    def _scan_many_numpy(self, poses: np.ndarray, dynamic_segments: np.ndarray | None) -> np.ndarray:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         count = poses.shape[0]
         n = self.rays
@@ -368,6 +455,9 @@ class FastLidar:
             idx = np.unique(mask.astype(np.intp).ravel() % self.rays)
         self._needed_key = key
         self._needed = (idx, self.cos[idx][:, None], self.sin[idx][:, None])
+        mask_u8 = np.zeros(self.rays, dtype=np.uint8)
+        mask_u8[idx] = 1
+        self._needed_native = (np.ascontiguousarray(idx, dtype=np.int64), mask_u8)  # for the kernel
         return self._needed
 
     def _dense(self, F: np.ndarray, idx: np.ndarray, dx: np.ndarray, dy: np.ndarray,
@@ -429,6 +519,190 @@ class FastLidar:
         np.minimum.at(out3, ray[hit], tt[hit])
         np.minimum(out3[:n], out3[n:2 * n], out=out)
         np.minimum(out, out3[2 * n:], out=out)
+        return out
+
+
+# The kernel's argument block (``rl_args`` in sim/native/lidar_kernel.c): 8-byte fields only,
+# pointers as unsigned 64-bit integers. Per scan: x, y, c, s, block, nblock, dyn, ndyn, boxes,
+# nbox, flags; per caster: mask, idx, nidx, cos, sin, rays, out, range_m, range_m2, inv_step.
+_ARGS_SCAN = struct.Struct("=4dQqQqQqq")
+_ARGS_CONST = struct.Struct("=QQqQQqQ3d")
+_MODE_DENSE, _MODE_MASKED = 2, 1
+
+
+_SELF_TESTED: dict[int, tuple[ctypes.CDLL, bool]] = {}
+_SELF_TEST_LOCK = threading.Lock()
+
+
+def _kernel_library() -> ctypes.CDLL | None:
+    """The compiled kernel, once it has reproduced the numpy caster's bits here (or None).
+
+    Why a self-test: bit-identity rests on the platform and compiler doing plain IEEE double
+    arithmetic (no x87 excess precision, no contraction). Each process checks a few dozen scans
+    of a synthetic room, every mode, against the numpy code once (~15 ms) and falls back to
+    numpy, with one warning, if any bit differs.
+    """
+    lib = _native.load("lidar_kernel")
+    if lib is None:
+        return None
+    with _SELF_TEST_LOCK:
+        done = _SELF_TESTED.get(id(lib))
+        if done is None or done[0] is not lib:
+            ok = _self_test(lib)
+            if not ok:
+                warnings.warn("rover-toolkit: the native LIDAR kernel does not reproduce the numpy caster's "
+                              "bits on this platform; using the numpy code", RuntimeWarning, stacklevel=3)
+            done = _SELF_TESTED[id(lib)] = (lib, ok)
+    return lib if done[1] else None
+
+
+def _self_test(lib: ctypes.CDLL) -> bool:
+    """Native vs numpy, bit for bit, on a synthetic room: full scans, boxes, dynamic segments,
+    both ``rays_needed`` modes, off-grid and NaN-heading poses, and ``scan_many``."""
+    rng = np.random.default_rng(20260)
+    walls = np.array([[0, 0, 12, 0], [12, 0, 12, 9], [12, 9, 0, 9], [0, 9, 0, 0], [3, 2, 7, 6.5],
+                      [8.5, 1, 8.5, 5], [2, 7, 5, 7.5]], dtype=np.float64)
+    slow = FastLidar(walls, 720, 6.0, native=False)
+    fast = FastLidar(walls, 720, 6.0, native=False)
+    fast._kernel = _NativeKernel(fast, lib)
+    boxes = np.array([[6.0, 7.5, 0.3, 0.4], [10.0, 3.0, 0.5, 0.25]])
+    segs = box_segments(boxes[:1])
+    poses = np.column_stack([rng.uniform(-1, 13, 16), rng.uniform(-1, 10, 16), rng.uniform(-7, 7, 16)])
+    poses = np.concatenate((poses, [[4.0, 4.0, float("nan")], [30.0, 4.0, 0.5]]))
+    few, many = np.zeros(720, dtype=bool), rng.random(720) < 0.5  # (masks: dense and windowed modes)
+    few[::48] = True
+    try:
+        with np.errstate(all="ignore"):
+            for x, y, theta in poses:
+                for kw in ({}, {"dynamic_boxes": boxes}, {"dynamic_segments": segs, "dynamic_boxes": boxes},
+                           {"dynamic_boxes": boxes, "rays_needed": few}, {"dynamic_boxes": boxes, "rays_needed": many}):
+                    a, b = fast.scan(x, y, theta, **kw), slow.scan(x, y, theta, **kw)
+                    if not np.array_equal(a.view(np.int64), b.view(np.int64)):
+                        return False
+            a, b = fast.scan_many(poses, segs), slow.scan_many(poses, segs)
+            return bool(np.array_equal(a.view(np.int64), b.view(np.int64)))
+    except (ValueError, MemoryError, RuntimeError):
+        return False
+
+
+def _check(status: int) -> None:
+    """The kernel's status as the numpy code's exceptions (0: fine)."""
+    if status == -1:
+        raise MemoryError("lidar kernel: out of memory")
+    if status:
+        # where the numpy caster's np.repeat fails on the NaN window of a non-finite segment
+        raise ValueError("non-finite segment coordinates (a NaN ray window): the numpy caster "
+                         "raises here too")
+
+
+class _NativeKernel:
+    """``FastLidar.scan`` / ``scan_many`` in C (sim/native/lidar_kernel.c), same bits as numpy.
+
+    Why this shape: a ctypes call costs ~0.3 us with a few pointer arguments but ~2 us with
+    sixteen mixed ones, and taking an array's address (``.ctypes.data``) ~1 us. So the scan's
+    arguments go into one preallocated block with a single ``struct.pack_into``, the cells'
+    block addresses are looked up once per cell (``_StaticGrid.native_block``), dynamic segments
+    and boxes are copied as bytes into a buffer whose address is known, and the result comes
+    back in a fixed buffer, copied out (callers keep scans). A lock keeps threads that share a
+    caster from overwriting each other's buffers.
+    """
+
+    def __init__(self, lidar: FastLidar, lib: ctypes.CDLL) -> None:
+        self.lidar = lidar
+        self._scan_fn = lib.rl_scan
+        self._scan_fn.argtypes = [ctypes.c_void_p]
+        self._scan_fn.restype = ctypes.c_int
+        self._many_fn = lib.rl_scan_many
+        i64, dbl, ptr = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
+        self._many_fn.argtypes = [ptr, i64, ptr, i64, ptr, i64, i64, ptr, ptr, i64, dbl, dbl, dbl, ptr]
+        self._many_fn.restype = ctypes.c_int
+        size = int(lib.rl_args_size())
+        if size != _ARGS_SCAN.size + _ARGS_CONST.size:
+            raise RuntimeError(f"lidar kernel argument block is {size} bytes, expected "
+                               f"{_ARGS_SCAN.size + _ARGS_CONST.size}")
+        self._args = ctypes.create_string_buffer(size)
+        self._args_addr = ctypes.addressof(self._args)
+        n = lidar.rays
+        self._out = np.empty(n)
+        self._cos = np.ascontiguousarray(lidar.cos, dtype=np.float64)
+        self._sin = np.ascontiguousarray(lidar.sin, dtype=np.float64)
+        self._extra_cap = 0
+        self._grow(64)
+        self._needed_for: object = None
+        self._lock = threading.Lock()
+        self._set_const(0, 0, 0)
+
+    def _grow(self, doubles: int) -> None:
+        """Room for ``doubles`` float64 of dynamic segments and boxes (kept alive here)."""
+        cap = max(doubles, 2 * self._extra_cap)
+        self._extra = np.empty(cap)
+        self._extra_addr = self._extra.ctypes.data
+        self._extra_bytes = memoryview(self._extra).cast("B")
+        self._extra_cap = cap
+
+    def _set_const(self, mask_addr: int, idx_addr: int, nidx: int) -> None:
+        lidar = self.lidar
+        _ARGS_CONST.pack_into(self._args, _ARGS_SCAN.size, mask_addr, idx_addr, nidx, self._cos.ctypes.data,
+                              self._sin.ctypes.data, lidar.rays, self._out.ctypes.data, lidar.range_m,
+                              lidar.range_m2, lidar.inv_step)
+
+    def scan(self, x: float, y: float, theta: float, dynamic: np.ndarray | None, rays_needed: np.ndarray | None,
+             boxes: np.ndarray | None) -> np.ndarray:
+        lidar = self.lidar
+        addr, ncols, off_grid = lidar._grid.native_block(x, y)
+        c, s = math.cos(theta), math.sin(theta)
+        dyn_bytes = box_bytes = b""
+        if dynamic is not None and len(dynamic):
+            dyn_bytes = np.asarray(dynamic, dtype=np.float64).reshape(-1, 4).tobytes()
+        if boxes is not None and len(boxes):
+            box_bytes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4).tobytes()
+        nd, nb = len(dyn_bytes), len(box_bytes)
+        with self._lock:
+            mode = 0
+            if rays_needed is not None:
+                needed = lidar._rays(rays_needed)  # the same cache (and errors) as the numpy path
+                mode = _MODE_DENSE if needed[0].size <= _DENSE_MAX_RAYS else _MODE_MASKED
+                if self._needed_for is not needed:
+                    self._needed_for = needed
+                    idx64, mask = lidar._needed_native
+                    self._set_const(mask.ctypes.data, idx64.ctypes.data, idx64.size)
+            flags = (1 if off_grid or theta != theta else 0) | (mode << 1)
+            if nd + nb:
+                if nd + nb > 8 * self._extra_cap:
+                    self._grow((nd + nb) // 8)
+                self._extra_bytes[:nd] = dyn_bytes
+                self._extra_bytes[nd:nd + nb] = box_bytes
+            base = self._extra_addr
+            _ARGS_SCAN.pack_into(self._args, 0, x, y, c, s, addr, ncols, base, nd // 32, base + nd, nb // 32, flags)
+            _check(self._scan_fn(self._args_addr))
+            return self._out.copy()
+
+    def scan_many(self, poses: np.ndarray, dynamic_segments: np.ndarray | None) -> np.ndarray:
+        lidar = self.lidar
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        count = poses.shape[0]
+        pcs = np.empty((count, 4))
+        pcs[:, :2] = poses[:, :2]
+        # math.cos/sin like ``scan``: numpy's vectorised cos may differ from libm in the last bit
+        pcs[:, 2] = [math.cos(t) for t in poses[:, 2]]
+        pcs[:, 3] = [math.sin(t) for t in poses[:, 2]]
+        stride = ndyn = 0
+        dyn = np.empty((0, 4))
+        if dynamic_segments is not None and np.size(dynamic_segments):
+            dyn = np.asarray(dynamic_segments, dtype=np.float64)
+            if dyn.ndim <= 2:
+                dyn = np.ascontiguousarray(dyn.reshape(-1, 4))
+                ndyn = dyn.shape[0]
+            else:
+                dyn = np.ascontiguousarray(dyn.reshape(count, -1, 4))
+                ndyn = dyn.shape[1]
+                stride = 4 * ndyn
+        out = np.empty((count, lidar.rays))
+        static = lidar.static
+        if self._many_fn(pcs.ctypes.data, count, static.ctypes.data, static.shape[0], dyn.ctypes.data, ndyn,
+                         stride, self._cos.ctypes.data, self._sin.ctypes.data, lidar.rays, lidar.range_m,
+                         lidar.range_m2, lidar.inv_step, out.ctypes.data) != 0:
+            _check(-2)
         return out
 
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pymunk
 
-from sim.rover import DriveLimits, Rover
+from sim.rover import DriveLimits, Rover, _cp
 from sim.worlds.world import World
 
 SUBSTEP_S = 0.025  # physics step; 2.5 cm of travel at full speed, a tenth of the body width
@@ -58,6 +58,16 @@ class WorldPhysics:
         # each obstacle runs on its own schedule clock, which stops while it waits for the rover
         self.obstacle_clocks = [0.0] * len(world.obstacles)
         self._boxes: np.ndarray | None = None
+        # per obstacle [t, state(t)] of the last schedule time asked: a substep asks for the state
+        # at clock + h, and the next substep for the state at its clock, the same t (the schedule
+        # is a pure function of t), so each substep computes one state instead of two
+        self._last_state: list[list] = [[None, None] for _ in world.obstacles]
+        # chipmunk handles for the hot loop (the calls pymunk's properties make); None: properties
+        fast = _cp is not None and self.rover._cbody is not None
+        self._cbodies = [getattr(b, "_body", None) for b in self.obstacle_bodies] if fast else None
+        self._rover_cshape = getattr(self.rover.shape, "_shape", None) if fast else None
+        if self._cbodies is not None and (self._rover_cshape is None or None in self._cbodies):
+            self._cbodies = None
 
     def step(self, action: np.ndarray, duration: float) -> float:
         """Advance ``duration`` seconds under one action; returns the distance travelled.
@@ -68,6 +78,50 @@ class WorldPhysics:
         substeps = max(1, math.ceil(duration / SUBSTEP_S - 1e-9))
         h = duration / substeps
         self.rover.command(action, h)
+        cbodies = self._cbodies
+        if cbodies is None:
+            return self._step_properties(h, substeps)
+        cp = _cp
+        rover_cbody = self.rover._cbody
+        rover_cshape = self._rover_cshape
+        start = cp.cpBodyGetPosition(rover_cbody)
+        x0, y0 = start.x, start.y
+        pairs = self._obstacle_pairs
+        clocks = self.obstacle_clocks
+        last = self._last_state
+        space_step = self.space.step
+        standoff = OBSTACLE_STANDOFF_M
+        for _ in range(substeps):
+            if pairs:
+                bb = cp.cpShapeGetBB(rover_cshape)
+                left, bottom, right, top = bb.l, bb.b, bb.r, bb.t
+            for k, (obstacle, _body) in enumerate(pairs):
+                t0 = clocks[k]
+                t1 = t0 + h
+                memo = last[k]
+                x, y, vx, vy = state1 = memo[1] if memo[0] == t1 else obstacle.state(t1)
+                half_w = obstacle.half_w + standoff
+                half_h = obstacle.half_h + standoff
+                cbody = cbodies[k]
+                # _would_touch, inlined: does the box at its next position overlap the rover's bb?
+                if left < x + half_w and right > x - half_w and bottom < y + half_h and top > y - half_h:
+                    # a patrol robot with a bumper: it waits while the rover is in its way
+                    cp.cpBodySetVelocity(cbody, (0.0, 0.0))
+                    memo[0], memo[1] = t1, state1
+                    continue
+                px, py, _, _ = memo[1] if memo[0] == t0 else obstacle.state(t0)
+                memo[0], memo[1] = t1, state1
+                cp.cpBodySetPosition(cbody, (px, py))
+                cp.cpBodySetVelocity(cbody, (vx, vy))
+                clocks[k] = t1
+            space_step(h)
+            self.time += h
+        end = cp.cpBodyGetPosition(rover_cbody)
+        self._boxes = None
+        return math.hypot(end.x - x0, end.y - y0)
+
+    def _step_properties(self, h: float, substeps: int) -> float:
+        """``step`` through pymunk's public properties (a pymunk without its cffi ``lib``)."""
         body = self.rover.body
         x0, y0 = body.position
         pairs = self._obstacle_pairs
@@ -96,9 +150,17 @@ class WorldPhysics:
     def obstacle_boxes(self) -> np.ndarray:
         """Current (cx, cy, half_w, half_h) of every moving obstacle, as pymunk has them."""
         if self._boxes is None:
-            out = np.empty((len(self.obstacle_bodies), 4))
-            for k, (obstacle, body) in enumerate(self._obstacle_pairs):
-                x, y = body.position
-                out[k] = (x, y, obstacle.half_w, obstacle.half_h)
+            cbodies = self._cbodies
+            if cbodies is None or not cbodies:
+                out = np.empty((len(self.obstacle_bodies), 4))
+                for k, (obstacle, body) in enumerate(self._obstacle_pairs):
+                    x, y = body.position
+                    out[k] = (x, y, obstacle.half_w, obstacle.half_h)
+            else:  # the same float64 values, one array construction instead of a row at a time
+                rows = []
+                for (obstacle, _body), cbody in zip(self._obstacle_pairs, cbodies, strict=True):
+                    p = _cp.cpBodyGetPosition(cbody)
+                    rows.append((p.x, p.y, obstacle.half_w, obstacle.half_h))
+                out = np.array(rows, dtype=np.float64)
             self._boxes = out
         return self._boxes

@@ -15,6 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymunk
 
+try:  # pymunk's own cffi bindings: the calls its property setters make, without two Python layers
+    from pymunk._chipmunk import lib as _cp
+except ImportError:  # pragma: no cover - a pymunk without them: the public properties are used
+    _cp = None
+
 ROVER_LENGTH_M = 0.5
 ROVER_WIDTH_M = 0.3
 ROVER_MASS_KG = 12.0
@@ -37,7 +42,7 @@ class DriveLimits:
 
     def scale(self, action: np.ndarray) -> tuple[float, float]:
         """(v in m/s, omega in rad/s) for a normalised action; out-of-range values are clipped."""
-        a0, a1 = (float(value) for value in np.asarray(action, dtype=np.float64).reshape(2))
+        a0, a1 = np.asarray(action, dtype=np.float64).reshape(2).tolist()  # Python floats, same values
         a0 = a0 if math.isfinite(a0) else 0.0  # a NaN set-point would poison the physics
         a1 = a1 if math.isfinite(a1) else 0.0
         a0 = min(max(a0, 0.0 if not self.allow_reverse else -1.0), 1.0)
@@ -90,6 +95,11 @@ class Rover:
         self.shape.elasticity = 0.0
         self.v = 0.0
         self.omega = 0.0
+        # the chipmunk body behind ``self.body``: the hot paths (velocity callback every substep,
+        # pose) call the same chipmunk functions as pymunk's properties, directly (None: properties)
+        self._cbody = getattr(self.body, "_body", None) if _cp is not None else None
+        self._chord_key: tuple[float, float, float] | None = None  # (v, omega, dt) of _chord_speed
+        self._chord_speed = (0.0, 0.0)
         self.body.velocity_func = self._velocity_update
         space.add(self.body, self.shape)
         self.monitor = CollisionMonitor()
@@ -103,15 +113,28 @@ class Rover:
         angle + omega*dt/2, so stepping positions with this velocity reproduces the analytic
         unicycle (up to rounding) at every substep, not just in straight runs and turns.
         """
-        half = 0.5 * self.omega * dt
-        speed = self.v * (math.sin(half) / half if half != 0.0 else 1.0)
+        v, omega = self.v, self.omega
+        key = self._chord_key
+        # half and speed are the same every substep of a control period: computed once. The key
+        # holds the very float objects v and omega (identity, so -0.0 never passes for 0.0) and
+        # a positive dt (equal positive floats have equal bits)
+        if key is None or key[0] is not v or key[1] is not omega or key[2] != dt or not dt > 0.0:
+            half = 0.5 * omega * dt
+            self._chord_speed = (half, v * (math.sin(half) / half if half != 0.0 else 1.0))
+            self._chord_key = (v, omega, dt)
+        half, speed = self._chord_speed
         mid = angle + half
         return (speed * math.cos(mid), speed * math.sin(mid))
 
     def _velocity_update(self, body: pymunk.Body, gravity: object, damping: float, dt: float) -> None:
         """pymunk's velocity step: impose the set-point, then let the contact solver correct it."""
-        body.velocity = self._chord_velocity(body.angle, dt)
-        body.angular_velocity = self.omega
+        cbody = self._cbody
+        if cbody is None:
+            body.velocity = self._chord_velocity(body.angle, dt)
+            body.angular_velocity = self.omega
+            return
+        _cp.cpBodySetVelocity(cbody, self._chord_velocity(_cp.cpBodyGetAngle(cbody), dt))
+        _cp.cpBodySetAngularVelocity(cbody, self.omega)
 
     def command(self, action: np.ndarray, substep: float) -> None:
         """Take a normalised action as the set-point for the next control period."""
@@ -119,10 +142,20 @@ class Rover:
         if self.monitor.touching == 0:
             # free space: apply the set-point now, so the motion follows the unicycle exactly;
             # in contact, the solver-corrected velocity must not be overwritten
-            self.body.velocity = self._chord_velocity(self.body.angle, substep)
-            self.body.angular_velocity = self.omega
+            cbody = self._cbody
+            if cbody is None:
+                self.body.velocity = self._chord_velocity(self.body.angle, substep)
+                self.body.angular_velocity = self.omega
+            else:
+                _cp.cpBodySetVelocity(cbody, self._chord_velocity(_cp.cpBodyGetAngle(cbody), substep))
+                _cp.cpBodySetAngularVelocity(cbody, self.omega)
 
     @property
     def pose(self) -> tuple[float, float, float]:
-        x, y = self.body.position
-        return (float(x), float(y), float(self.body.angle))
+        """(x, y, heading) as pymunk has them now (Python floats)."""
+        cbody = self._cbody
+        if cbody is None:
+            x, y = self.body.position
+            return (float(x), float(y), float(self.body.angle))
+        p = _cp.cpBodyGetPosition(cbody)
+        return (p.x, p.y, _cp.cpBodyGetAngle(cbody))

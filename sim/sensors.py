@@ -38,14 +38,22 @@ def beacons(x: float, y: float, theta: float, targets: list[Rect], visited: np.n
     The bearing is to the nearest point of the target zone; straight ahead lights both.
     """
     out = np.zeros(2 * len(targets))
-    c, s = math.cos(theta), math.sin(theta)
+    c = s = 0.0
+    # (runs every step: the visited flags as Python bools once, the closest point inlined,
+    # cos/sin only once a target is in range -- the same values as before)
+    flags = visited.tolist() if isinstance(visited, np.ndarray) else visited
+    r2 = radius * radius
+    trig = False
     for i, zone in enumerate(targets):
-        if visited[i]:
+        if flags[i]:
             continue
-        px, py = _closest_point(zone, x, y)
-        dx, dy = px - x, py - y
-        if dx * dx + dy * dy > radius * radius:
+        dx = min(max(x, zone.x0), zone.x1) - x  # _closest_point(zone, x, y) - (x, y)
+        dy = min(max(y, zone.y0), zone.y1) - y
+        if dx * dx + dy * dy > r2:
             continue
+        if not trig:
+            c, s = math.cos(theta), math.sin(theta)
+            trig = True
         lateral = -s * dx + c * dy  # positive: to the left of the heading
         if lateral >= 0.0:
             out[2 * i] = 1.0

@@ -48,14 +48,20 @@ def env_steps_per_second(lidar_sectors: int | None, goal_mode: str = "beacons", 
     return steps / (time.process_time() - start)
 
 
-def scan_times(poses: int = 300, reference_poses: int = 20) -> tuple[float, float]:
-    """(fast, pymunk) seconds per 720-ray scan over random poses on floor 1."""
+def scan_times(poses: int = 300, reference_poses: int = 20, native: bool | None = None) -> tuple[float, float]:
+    """(fast, pymunk) seconds per 720-ray scan over random poses on floor 1.
+
+    ``native`` picks the caster as ``FastLidar`` does (None: the compiled kernel when it can be
+    built, False: numpy). The floor's culling cells are built before the timing (once per floor
+    and process)."""
     world = indoor_world(1)
     physics = WorldPhysics(world)
-    lidar = FastLidar(world.static_segments(), 720, 10.0)
+    lidar = FastLidar(world.static_segments(), 720, 10.0, native=native)
     dynamic = box_segments(physics.obstacle_boxes())
     rng = np.random.default_rng(1)
     sample = np.column_stack([rng.uniform(1, 39, poses), rng.uniform(1, 29, poses), rng.uniform(-3, 3, poses)])
+    for x, y, theta in sample:  # build the cells
+        lidar.scan(x, y, theta, dynamic)
     start = time.process_time()
     for x, y, theta in sample:
         lidar.scan(x, y, theta, dynamic)
@@ -73,8 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--field", action="store_true", help="also time RoverRescue-v0 and RoverInspection-v0")
     args = parser.parse_args(argv)
     fast, slow = scan_times()
-    print(f"lidar 720-ray scan: fast {fast * 1e6:.0f} us, pymunk per-ray {slow * 1e6:.0f} us "
-          f"({slow / fast:.0f}x)")
+    numpy_fast, _ = scan_times(native=False)
+    print(f"lidar 720-ray scan: fast {fast * 1e6:.0f} us, numpy caster {numpy_fast * 1e6:.0f} us, "
+          f"pymunk per-ray {slow * 1e6:.0f} us ({slow / fast:.0f}x)")
     for sectors, goal in ((None, "beacons"), (16, "beacons"), (16, "vector")):
         rate = env_steps_per_second(sectors, goal, args.steps)
         label = "720 rays" if sectors is None else f"{sectors} sectors"

@@ -49,7 +49,7 @@ class EpisodeStateMixin:
             "fitness": self.fitness.total,
             "success": self.success,
             "collisions": self.collisions,
-            "targets_visited": int(self.visited.sum()),
+            "targets_visited": int(np.count_nonzero(self.visited)),  # == visited.sum() (bools), 4x faster
             "num_targets": len(self.world.targets),
             "area_explored": self.explored / self.reachable if self.reachable else 0.0,
             "sim_time": self.sim_time,

@@ -169,11 +169,14 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         self.collisions += len(impacts)
 
         new_targets = 0
+        visited = self.visited
+        flags = visited.tolist()  # Python bools: cheaper to test than numpy scalars, same truth
         for i, zone in enumerate(world.targets):
-            if not self.visited[i] and zone.contains(x, y):
-                self.visited[i] = True
+            if not flags[i] and zone.contains(x, y):
+                visited[i] = flags[i] = True
                 new_targets += 1
-        returned = (not self.returned and int(self.visited.sum()) >= self.targets_for_return()
+        # (count_nonzero == sum over the bool flags, without numpy's slower reduction)
+        returned = (not self.returned and int(np.count_nonzero(visited)) >= self.targets_for_return()
                     and world.start_zone.contains(x, y))
         self.returned = self.returned or returned
         self.success = self.is_success()

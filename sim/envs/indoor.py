@@ -119,12 +119,14 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.collisions += len(impacts)
 
         new_targets = 0
+        visited = self.visited
+        flags = visited.tolist()  # Python bools: cheaper to test than numpy scalars, same truth
         for i, zone in enumerate(world.targets):
-            if not self.visited[i] and zone.contains(x, y):
-                self.visited[i] = True
+            if not flags[i] and zone.contains(x, y):
+                visited[i] = flags[i] = True
                 new_targets += 1
         # the return bonus is paid once, even if a caller keeps stepping after success
-        returned = not self.success and bool(self.visited.all()) and world.start_zone.contains(x, y)
+        returned = not self.success and all(flags) and world.start_zone.contains(x, y)
         self.success = self.success or returned
 
         new_cells = self._visit_cell(x, y)

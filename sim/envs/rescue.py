@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import numpy as np
+
 from sim.envs.field import FieldEnv
 from sim.fitness import RESCUE_FITNESS, RESCUE_MAX_TIME_S, RESCUE_SURVIVORS_FOR_SUCCESS
 from sim.worlds.rescue import generate_rescue
@@ -37,7 +39,7 @@ class RoverRescueEnv(FieldEnv):
         return min(RESCUE_SURVIVORS_FOR_SUCCESS, len(self.world.targets))
 
     def is_success(self) -> bool:
-        return int(self.visited.sum()) >= min(RESCUE_SURVIVORS_FOR_SUCCESS, len(self.world.targets))
+        return int(np.count_nonzero(self.visited)) >= min(RESCUE_SURVIVORS_FOR_SUCCESS, len(self.world.targets))
 
     def _info(self, terms: dict[str, float]) -> dict:
         info = super()._info(terms)

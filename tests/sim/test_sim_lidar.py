@@ -115,8 +115,11 @@ def test_fast_matches_pymunk_on_random_maps_and_poses():
     assert worst < 1e-3
 
 
-def test_fast_scan_is_bit_identical_to_the_reference_caster():
-    """Culling, box input, ray subsets and batches change which pairs are tested, never a value."""
+@pytest.mark.parametrize("native", [False, None], ids=["numpy", "default"])
+def test_fast_scan_is_bit_identical_to_the_reference_caster(native):
+    """Culling, box input, ray subsets and batches change which pairs are tested, never a value.
+
+    ``default`` is the compiled kernel where it can be built (tests/sim/test_sim_lidar_native.py)."""
     rng = np.random.default_rng(11)
     for seed in range(12):
         world = indoor_world(seed)
@@ -124,7 +127,7 @@ def test_fast_scan_is_bit_identical_to_the_reference_caster():
         for _ in range(int(rng.integers(1, 40))):
             physics.step(np.array([0.0, 0.0]), 0.1)
         static = world.static_segments()
-        lidar = FastLidar(static, 720, 10.0)
+        lidar = FastLidar(static, 720, 10.0, native=native)
         boxes = physics.obstacle_boxes()
         dynamic = box_segments(boxes)
         poses = np.column_stack([rng.uniform(0.2, 39.8, 40), rng.uniform(0.2, 29.8, 40), rng.uniform(-7, 7, 40)])
@@ -280,13 +283,14 @@ def test_sectors_in_a_box_world():
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("native", [False, None], ids=["numpy", "default"])
 @pytest.mark.parametrize("pose", [(float("nan"), 3.0, 0.1), (5.0, 5.0, float("nan")), (float("inf"), 3.0, 0.0),
                                   (1e300, 3.0, 0.0), (45.0, 15.0, 0.3), (-3.0, -3.0, 1.0), (41.0, 31.0, 2.0)])
-def test_off_floor_and_non_finite_poses_read_as_before(pose):
+def test_off_floor_and_non_finite_poses_read_as_before(pose, native):
     """Outside the per-cell table the original range cull applies: same bits as the reference."""
     world = indoor_world(0)
     static = world.static_segments()
-    lidar = FastLidar(static, 720, 10.0)
+    lidar = FastLidar(static, 720, 10.0, native=native)
     dynamic = box_segments(np.array([[10.0, 10.0, 0.3, 0.3]]))
     for dyn in (None, dynamic):
         assert np.array_equal(lidar.scan(*pose, dyn), reference_scan(static, *pose, dyn), equal_nan=True)

@@ -1,0 +1,128 @@
+"""Episode streams stay bit-identical: hashes of obs / reward / termination / info for fixed seeds.
+
+Why: the shipped champion (champions/indoor.md) and every recorded evolution command replay
+episodes, so a speed-up anywhere in sim/ (native LIDAR, sensor assembly, env bookkeeping, the
+physics wrapper) must not change a single bit of what an env returns. The hashes below were
+recorded with the numpy LIDAR (``ROVER_NATIVE=0``) *before* the native kernel and the env-step
+speed-ups landed; both LIDAR paths must reproduce them.
+
+The driver is closed loop (it reads the observation), so a changed observation also changes the
+trajectory and every later hash. Info values are hashed through ``float.hex`` (every bit), in
+insertion order.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+from sim.baselines import make_baseline
+from sim.envs import RoverIndoorEnv, RoverInspectionEnv, RoverRescueEnv
+from sim.layout import make_layout
+
+ENVS = {"indoor": RoverIndoorEnv, "rescue": RoverRescueEnv, "inspection": RoverInspectionEnv}
+# (scenario, lidar_sectors, goal_mode, seeds, steps per episode, max_time_s or None, driver)
+CASES = [
+    ("indoor", None, "beacons", (0, 3), 300, None, "script"),
+    ("indoor", 16, "vector", (1,), 300, None, "script"),
+    ("indoor", 16, "beacons", (2,), 300, 12.0, "script"),  # truncations
+    ("rescue", None, "beacons", (0,), 250, None, "script"),
+    ("rescue", 16, "vector", (1,), 250, None, "script"),
+    ("inspection", None, "beacons", (0,), 250, None, "script"),
+    ("inspection", 16, "vector", (1,), 250, None, "script"),
+    # the scenarios' heuristics read ``sensors.last_ranges`` (privileged users of the scan)
+    ("indoor", None, "beacons", (4,), 300, None, "heuristic"),
+    ("rescue", None, "beacons", (4,), 300, None, "heuristic"),
+    ("inspection", None, "beacons", (4,), 200, None, "heuristic"),
+]
+
+# recorded before the speed-ups, numpy LIDAR path (see the module docstring)
+EXPECTED = {
+    "indoor-r720-beacons": "54e4494ec0c2ce106400f3390f46d3f4872e8110013eb58f08b23aeba955aa0f",
+    "indoor-s16-vector": "e26fcb63bf73340a21a1a6fff2eca0733a51b57193d59fca77162e361608754c",
+    "indoor-s16-beacons": "02ecdbed4a101d4f961254d8e10aaf8c2a4fd278ca4b1a1d103191e2fe439201",
+    "rescue-r720-beacons": "e1d59ad065d5ea8c9dcb920ea56a1c502b9bb24f3b56a7f882905f47a4e7cbe1",
+    "rescue-s16-vector": "2cdded31894e4edee08a64be22312ab2c33c46504ccf078d0d35f74881ce40c2",
+    "inspection-r720-beacons": "fb99764e151f98604a7d48b729107373b67891cacab1236ed5aa6a3fe58879fe",
+    "inspection-s16-vector": "75957634f86ea9db80170061b4f01323b4c2ae4b4093da4ee2ef7263c3701e5a",
+    "indoor-r720-beacons-heuristic": "c7f0d9b55b7292a00f0d7c09a8d3b613917b0d6909850fcc9a6891fbb6c3b66b",
+    "rescue-r720-beacons-heuristic": "4af9f87762fa80d494595d838269d002ba983ee4a870be6cdb5f1eff2a70a7a6",
+    "inspection-r720-beacons-heuristic": "0850ce2d48e64abdd334b5268dc5d675c104c06720d916959e8b75d7ec8dd423",
+}
+
+
+def _canon(value: object) -> str:
+    """Every bit of an info value, in a stable text form."""
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k!r}:{_canon(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_canon(v) for v in value) + "]"
+    if isinstance(value, (bool, np.bool_)):
+        return f"{type(value).__name__}:{bool(value)}"
+    if isinstance(value, (float, np.floating)):
+        return f"{type(value).__name__}:{float(value).hex()}"
+    if isinstance(value, (int, np.integer)):
+        return f"{type(value).__name__}:{int(value)}"
+    if isinstance(value, np.ndarray):
+        return f"nd:{value.dtype.str}:{value.shape}:{value.tobytes().hex()}"
+    return f"{type(value).__name__}:{value!r}"
+
+
+def _drive(obs: np.ndarray, k: int, lidar_width: int) -> np.ndarray:
+    """Scripted, closed-loop: cruise and weave, slow down and turn away when something is ahead."""
+    ahead = float(np.min(obs[:max(1, lidar_width // 16)]))
+    left = float(np.min(obs[lidar_width // 8: lidar_width // 4]))
+    right = float(np.min(obs[3 * lidar_width // 4: 7 * lidar_width // 8]))
+    if ahead < 0.08:
+        return np.array([0.15, 0.9 if left >= right else -0.9])
+    turn = 0.35 * math.sin(0.05 * k) + (0.4 if left > right else -0.4) * (ahead < 0.3)
+    return np.array([0.9 if ahead > 0.2 else 0.4, turn])
+
+
+def stream_hash(scenario: str, sectors: int | None, goal: str, seeds: tuple[int, ...], steps: int,
+                max_time_s: float | None = None, driver: str = "script") -> str:
+    """sha256 over reset + every step's (obs, reward, terminated, truncated, info), all seeds."""
+    layout = make_layout(scenario, lidar_sectors=sectors, goal_mode=goal)
+    kwargs = {} if max_time_s is None else {"max_time_s": max_time_s}
+    env = ENVS[scenario](layout=layout, **kwargs)
+    h = hashlib.sha256()
+    heuristic = make_baseline(env) if driver == "heuristic" else None
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        if heuristic is not None:
+            heuristic.reset()
+        h.update(obs.dtype.str.encode() + str(obs.shape).encode() + obs.tobytes())
+        h.update(_canon(info).encode())
+        for k in range(steps):
+            action = heuristic(obs) if heuristic is not None else _drive(obs, k, layout.lidar_width)
+            obs, reward, terminated, truncated, info = env.step(action)
+            h.update(obs.dtype.str.encode() + str(obs.shape).encode() + obs.tobytes())
+            h.update(_canon((reward, terminated, truncated)).encode())
+            h.update(_canon(info).encode())
+            if terminated or truncated:
+                obs, info = env.reset(seed=seed + 100)
+                if heuristic is not None:
+                    heuristic.reset()
+                h.update(obs.tobytes() + _canon(info).encode())
+    return h.hexdigest()
+
+
+def _name(case: tuple) -> str:
+    scenario, sectors, goal = case[:3]
+    name = f"{scenario}-{'r720' if sectors is None else f's{sectors}'}-{goal}"
+    return name + ("-heuristic" if case[-1] == "heuristic" else "")
+
+
+@pytest.mark.parametrize("native", ["0", "1"])
+@pytest.mark.parametrize("case", CASES, ids=_name)
+def test_episode_streams_are_bit_identical_to_the_recorded_ones(case, native, monkeypatch):
+    monkeypatch.setenv("ROVER_NATIVE", native)
+    assert stream_hash(*case) == EXPECTED[_name(case)]
+
+
+if __name__ == "__main__":  # print the hashes (how EXPECTED was recorded)
+    for case in CASES:
+        print(f'    "{_name(case)}": "{stream_hash(*case)}",')
