@@ -1,6 +1,6 @@
 """Benchmark 5: end-to-end seconds per generation, pop 100, 3000-step episodes, 2 workers (target <= 60 s).
 
-``python bench/bench_generation.py [--quick] [--workers 2] [--generations 2] [--proposed]``
+``python bench/bench_generation.py [--quick] [--workers 2] [--generations 2] [--native {both,on,off}]``
 
 Runs ``toolkit.evolve.run_evolution`` (the code ``toolkit evolve`` runs: neat-python
 reproduction, ``GenomeEvaluator`` process pool, episode seeds, checkpoints) in a temporary
@@ -8,6 +8,14 @@ directory, one episode per genome (the research's 100 episodes per generation), 
 at 0.1 s control = at most 3000 steps, for the full 720-ray LIDAR (730 inputs, full_direct) and
 for 16 pooled sectors (29 inputs). ``toolkit.neat_speedups`` is installed (same offspring;
 ``--no-speedups`` measures neat-python's own bookkeeping).
+
+Network evaluation: ``--native both`` (default) runs every case twice in this process, first
+with ``ROVER_NATIVE_NET=0`` (neat-python's ``activate`` in every episode step: "before"; not
+``ROVER_NATIVE=0``, which would also turn off ``sim.native``'s LIDAR kernel) and then
+with the exact native interpreter ``toolkit.native_net`` that ``NetworkPolicy`` uses by
+default ("after"); the pool workers inherit the setting. Because the interpreter is bit-exact
+the two runs must evolve the same populations: the benchmark checks that every generation's
+fitness statistics and the champion's genome are identical.
 
 Episodes of young genomes end early (stagnation, collisions), so a measured generation is
 cheaper than one of a late run where rovers drive for the full 300 s. The benchmark therefore
@@ -18,14 +26,14 @@ compare with the target. Per-episode costs (reset, network build) are already in
 part and are not scaled. Wall time
 (what a user waits) on this shared 2-core machine. Baseline in the same run: the per-step cost
 with the LIDAR replaced by one pymunk query per ray (200 steps of the same champion), projected
-the same way. ``--proposed`` times the run with two one-line changes to files this benchmark
-does not own patched in (see ``_install_proposed``). The research's ~96 s per generation on 16
-cores is printed only as a reference line.
+the same way. The research's ~96 s per generation on 16 cores is printed only as a reference line.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import pickle
 import tempfile
 import time
 from pathlib import Path
@@ -36,9 +44,15 @@ RESEARCH_S = 96.0  # 300 generations in ~8 h on 16 cores
 MAX_STEPS = 3000
 
 
-def run_case(label: str, sectors: int, pop: int, generations: int, workers: int) -> dict[str, float]:
+FITNESS_COLUMNS = ("best_fitness", "mean_fitness", "stdev_fitness", "num_species", "best_genome_key",
+                   "champion_fitness", "validation_fitness", "env_steps")
+
+
+def run_case(label: str, sectors: int, pop: int, generations: int, workers: int, native: bool) -> dict[str, Any]:
     from toolkit.evolve import EvolveOptions, run_evolution
 
+    # ROVER_NATIVE_NET, not ROVER_NATIVE: the latter would also turn off sim.native's LIDAR kernel
+    os.environ["ROVER_NATIVE_NET"] = "1" if native else "0"  # read by NetworkPolicy here and in forked workers
     with tempfile.TemporaryDirectory(prefix="bench_gen_") as tmp:
         opts = EvolveOptions(out=Path(tmp) / "run", scenario="indoor", generations=generations, pop=pop, seed=7,
                              workers=workers, episodes=1, lidar_sectors=sectors, goal_mode="beacons",
@@ -46,8 +60,11 @@ def run_case(label: str, sectors: int, pop: int, generations: int, workers: int)
         t0 = time.perf_counter()
         result = run_evolution(opts)
         total = time.perf_counter() - t0
-        per_step = _per_step_cost(result.champion, opts)
-        per_step_base = _per_step_cost(result.champion, opts, steps=200, pymunk_lidar=True)
+        cost = _per_step_cost(result.champion, opts)
+        cost_base = _per_step_cost(result.champion, opts, steps=200, pymunk_lidar=True)
+    policy_step = cost["native" if native else "neat"]
+    per_step = cost["env"] + policy_step
+    per_step_base = cost_base["env"] + policy_step
     rows = result.rows
     gen_s = sum(float(r["generation_seconds"]) for r in rows) / len(rows)
     eval_s = sum(float(r["eval_seconds"]) for r in rows) / len(rows)
@@ -56,17 +73,36 @@ def run_case(label: str, sectors: int, pop: int, generations: int, workers: int)
     projection = gen_s + max(0.0, pop * MAX_STEPS - steps) * per_step / workers
     # same generation with the pymunk per-ray LIDAR: every step pays the difference
     baseline = projection + pop * MAX_STEPS * (per_step_base - per_step) / workers
-    print(f"{label}: {len(rows)} generation(s), run {total:.1f} s incl. start-up")
+    tag = "native interpreter" if native else "neat-python activate"
+    print(f"{label}, {tag}: {len(rows)} generation(s), run {total:.1f} s incl. start-up")
     print(f"  measured   {gen_s:7.1f} s/generation (evaluation {eval_s:.1f} s, {steps:,.0f} env steps, "
           f"{rate:,.0f} steps/s over {workers} workers; bookkeeping {gen_s - eval_s:.1f} s)")
     print(f"  projected  {projection:7.1f} s/generation if all {pop} episodes ran {MAX_STEPS} steps   "
           f"target <= {TARGET_S:.0f} s: {'met' if projection <= TARGET_S else 'NOT met'}"
-          f"  (policy + env step {per_step * 1e6:.0f} us CPU)")
+          f"  (policy + env step {per_step * 1e6:.0f} us CPU, of which policy {policy_step * 1e6:.0f} us; "
+          f"same steps: neat {cost['neat'] * 1e6:.0f} us, native {cost['native'] * 1e6:.0f} us)")
     print(f"  baseline   {baseline:7.1f} s/generation projected the same way with the pymunk per-ray LIDAR "
           f"(step {per_step_base * 1e6:.0f} us CPU, measured in this run): {baseline / projection:.1f}x")
     print(f"  reference  research ~{RESEARCH_S:.0f} s/generation on 16 cores: measured {RESEARCH_S / gen_s:.1f}x, "
           f"projected {RESEARCH_S / projection:.1f}x (on 2 cores)")
-    return {"generation_s": gen_s, "projection_s": projection, "steps_per_s": rate}
+    fitness = [tuple(r[c] for c in FITNESS_COLUMNS) for r in rows]
+    champion = pickle.dumps(result.champion.genome, protocol=4)
+    return {"generation_s": gen_s, "projection_s": projection, "steps_per_s": rate, "per_step_s": per_step,
+            "missing_steps": max(0.0, pop * MAX_STEPS - steps), "workers": workers,
+            "policy_s": policy_step, "fitness": fitness, "champion": champion, "cost": cost}
+
+
+def _warm_up(sectors: int, workers: int) -> None:
+    """A tiny untimed run first (imports, worker start-up, native libraries loaded in this process and
+    so inherited by the forked workers), so that the first measured mode does not pay for what the
+    second then finds ready."""
+    from toolkit.evolve import EvolveOptions, run_evolution
+
+    with tempfile.TemporaryDirectory(prefix="bench_gen_warm_") as tmp:
+        run_evolution(EvolveOptions(out=Path(tmp) / "run", scenario="indoor", generations=1, pop=4, seed=1,
+                                    workers=workers, episodes=1, lidar_sectors=sectors, goal_mode="beacons",
+                                    max_time_s=2.0, control_dt=0.1, checkpoint_every=1000, progress=False,
+                                    validation_episodes=1, validation_candidates=1))
 
 
 class _PymunkLidar:
@@ -83,64 +119,62 @@ class _PymunkLidar:
         return pymunk_scan(self.env.physics.space, x, y, theta, layout.lidar_rays, layout.lidar_range_m)
 
 
-def _per_step_cost(champion: Any, opts: Any, steps: int = 1500, pymunk_lidar: bool = False) -> float:
-    """CPU seconds of one ``policy(obs)`` + ``env.step`` of the champion, resets excluded."""
+def _per_step_cost(champion: Any, opts: Any, steps: int = 1500, pymunk_lidar: bool = False) -> dict[str, float]:
+    """CPU seconds per step of the champion, resets excluded: ``env.step`` alone ("env"), and
+    ``policy(obs)`` through neat-python's ``activate`` ("neat") and through the native interpreter
+    ("native") -- both policies timed on the same observations in the same steps (their actions
+    are checked identical), so neither gets warmer caches or a quieter machine than the other."""
+    import numpy as np
+
     from toolkit.evaluators import EnvSpec, NetworkPolicy
     from toolkit.neat_config import config_from_text
 
     spec = EnvSpec(opts.scenario, champion.layout, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt))
     env = spec.make()
     base = env.unwrapped
-    policy = NetworkPolicy(champion.genome, config_from_text(champion.config_text))
+    config = config_from_text(champion.config_text)
+    saved = os.environ.get("ROVER_NATIVE_NET")
+    os.environ["ROVER_NATIVE_NET"] = "1"  # this measurement times both, whatever the run used
+    try:
+        policies = {"neat": NetworkPolicy(champion.genome, config, native=False),
+                    "native": NetworkPolicy(champion.genome, config)}
+    finally:
+        if saved is not None:
+            os.environ["ROVER_NATIVE_NET"] = saved
+    if policies["native"].native is None:
+        raise RuntimeError("the champion does not run natively")
 
     def reset(seed: int) -> Any:
         obs, _ = env.reset(seed=seed)
-        policy.reset()
+        for policy in policies.values():
+            policy.reset()
         if pymunk_lidar:
             base.sensors.lidar = _PymunkLidar(base)
         return obs
 
-    obs = reset(1)
-    spent, episode = 0.0, 1
-    for _ in range(steps):
-        t0 = time.process_time()
-        obs, _r, terminated, truncated, _info = env.step(policy(obs))
-        spent += time.process_time() - t0
-        if terminated or truncated:
-            episode += 1
-            obs = reset(episode)
+    # Two passes over the same episodes, the first untimed: the LIDAR's per-floor cell tables are
+    # built lazily and kept, and in evolution all genomes of a generation drive the same maps, so
+    # warm tables are what a generation's steps see (and neither mode profits from the other's).
+    for _timed in (False, True):  # `spent` of the second pass is returned
+        spent = dict.fromkeys(("env", *policies), 0.0)
+        obs = reset(1)
+        episode = 1
+        for step in range(steps):
+            actions = []
+            for name in (("neat", "native") if step % 2 else ("native", "neat")):
+                t0 = time.process_time()
+                actions.append(policies[name](obs))
+                spent[name] += time.process_time() - t0
+            if actions[0].tobytes() != actions[1].tobytes() and not np.isnan(actions[0]).any():
+                raise AssertionError(f"native and neat actions differ at step {step}")
+            t0 = time.process_time()
+            obs, _r, terminated, truncated, _info = env.step(actions[0])
+            spent["env"] += time.process_time() - t0
+            if terminated or truncated:
+                episode += 1
+                obs = reset(episode)
     env.close()
-    return spent / steps
-
-
-def _install_proposed() -> None:
-    """Bench-only stand-ins for two one-line changes in files this benchmark does not own.
-
-    ``sim/envs/indoor.py`` evaluates ``layout.tilt`` every step (it builds the tuple of all 730
-    input names); ``toolkit/evaluators.py`` converts the observation with
-    ``[float(x) for x in obs]`` where ``obs.tolist()`` gives the same floats. Patched here in
-    the parent before the pool forks, so the workers inherit them.
-    """
-    import numpy as np
-
-    from sim.layout import SensorLayout
-    from toolkit import evaluators
-
-    compute = SensorLayout.tilt.fget
-    cache: dict[int, tuple[object, bool]] = {}
-
-    def tilt(layout: SensorLayout) -> bool:
-        hit = cache.get(id(layout))
-        if hit is None or hit[0] is not layout:
-            hit = cache[id(layout)] = (layout, bool(compute(layout)))
-        return hit[1]
-
-    def call(policy: Any, obs: Any) -> Any:
-        out = policy.net.activate(np.asarray(obs, dtype=np.float64).tolist())
-        return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0)
-
-    SensorLayout.tilt = property(tilt)  # type: ignore[method-assign]
-    evaluators.NetworkPolicy.__call__ = call  # type: ignore[method-assign]
+    return {k: v / steps for k, v in spent.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,22 +185,51 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-speedups", action="store_true", help="neat-python's own reproduction/speciation")
     parser.add_argument("--only", choices=("rays", "sectors"), default=None)
-    parser.add_argument("--proposed", action="store_true",
-                        help="with layout.tilt cached and obs.tolist() in NetworkPolicy (see _install_proposed)")
+    parser.add_argument("--native", choices=("both", "on", "off"), default="both",
+                        help="network evaluation: neat-python's activate (off), the native interpreter (on), or both "
+                             "in turn, checking they evolve the same populations")
     args = parser.parse_args(argv)
     generations = args.generations or (1 if args.quick else 2)
     if not args.no_speedups:
         from toolkit import neat_speedups
 
         neat_speedups.install()
-    if args.proposed:
-        _install_proposed()
-        print("proposed changes installed: layout.tilt cached, NetworkPolicy uses obs.tolist()")
+    if args.native != "off":
+        from toolkit import native_net
+
+        if native_net.library() is None:
+            print(f"native evaluation unavailable: {native_net.unavailable_reason()}")
+            return 1
+    modes = {"both": (False, True), "on": (True,), "off": (False,)}[args.native]
     cases = [("720-ray LIDAR (730 inputs)", 0, "rays"), ("16 pooled sectors (29 inputs)", 16, "sectors")]
-    for label, sectors, key in cases:
-        if args.only in (None, key):
-            run_case(label, sectors, args.pop, generations, args.workers)
-    return 0
+    status = 0
+    saved = os.environ.get("ROVER_NATIVE_NET")
+    try:
+        for label, sectors, key in cases:
+            if args.only not in (None, key):
+                continue
+            _warm_up(sectors, args.workers)
+            res = {native: run_case(label, sectors, args.pop, generations, args.workers, native) for native in modes}
+            if len(res) == 2:
+                off, on = res[False], res[True]
+                same = off["fitness"] == on["fitness"] and off["champion"] == on["champion"]
+                status |= 0 if same else 1
+                cost = on["cost"]  # both policies and the env timed on the same steps (this run's champion)
+                proj = {mode: r["generation_s"] + r["missing_steps"] * (cost["env"] + cost[kind]) / r["workers"]
+                        for mode, r, kind in (("off", off, "neat"), ("on", on, "native"))}
+                print(f"  => {label}: measured {off['generation_s']:.1f} -> {on['generation_s']:.1f} s/generation "
+                      f"({off['generation_s'] / on['generation_s']:.2f}x, consecutive runs: load differs); same "
+                      f"steps interleaved: policy {cost['neat'] * 1e6:.0f} -> {cost['native'] * 1e6:.0f} us "
+                      f"({cost['neat'] / cost['native']:.1f}x), env {cost['env'] * 1e6:.0f} us, policy + env "
+                      f"{(cost['env'] + cost['neat']) * 1e6:.0f} -> {(cost['env'] + cost['native']) * 1e6:.0f} us; "
+                      f"projected with these step costs {proj['off']:.1f} -> {proj['on']:.1f} s/generation; "
+                      f"same fitness rows and champion: {same}")
+    finally:
+        if saved is None:
+            os.environ.pop("ROVER_NATIVE_NET", None)
+        else:
+            os.environ["ROVER_NATIVE_NET"] = saved
+    return status
 
 
 if __name__ == "__main__":

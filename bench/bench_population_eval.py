@@ -1,24 +1,24 @@
-"""Benchmark 3 (partial): population network evaluation vs a neat-python `activate` loop.
+"""Benchmark 3: population network evaluation vs a neat-python `activate` loop (target >= 50x, exact).
 
 All networks of a 730-input population (indoor.ini, full_direct, a few generations evolved so genomes
-have hidden nodes and differ in gene order) evaluated three ways, against
-`neat.nn.FeedForwardNetwork.activate` called once per (genome, observation):
+have hidden nodes and differ in gene order) evaluated against `neat.nn.FeedForwardNetwork.activate`
+called once per (genome, observation), all in CPU seconds of this process, in the same run:
 
-* **exact, batched over observations** (`ExactBatchNetwork`): one genome, a batch of observations
-  (e.g. a recorded trace). Each node's sum runs over its links *in neat's link order*, vectorised
-  across the batch only, so every element sees exactly neat's sequence of float operations
-  (``((0.0 + v1*w1) + v2*w2) + ...``, Python 3.11 `sum`, via a row-wise `cumsum`, which is an
-  accumulate and so strictly sequential); bias/response/activation are applied
-  per element with neat's own functions (numpy's SIMD tanh/exp may differ in the last bit). Checked
-  bit for bit against neat here. Usable wherever a whole trace is known in advance (verification
-  replays); NOT for closed-loop episodes, whose next observation depends on this action.
-* **exact, lockstep over genomes** (`ExactLockstepPopulation`): one observation per genome (N rovers
-  stepping together), links padded into slots and masked, again summed in each genome's own order.
-  Same accumulate trick with one row per genome; each genome reads its sum at its own link count.
-* **float matmul** (benchmark-only, NOT exact): dense weight matrices and BLAS. Different summation
-  order, so results differ in the last bits (max |diff| printed); never used in evolution.
+* **native, lockstep population** (`toolkit.native_net.NativePopulation`, the benchmark's claim):
+  N genomes, one observation each -> N outputs in ONE C call of the exact interpreter (neat's node
+  order and link order, neat's float operations, glibc libm as CPython calls it). Checked bit for
+  bit against neat here. PASS/FAIL is printed against the 50x target.
+* **native, single genome** (`toolkit.native_net.NativeNetwork`, what `NetworkPolicy` uses in every
+  episode step): one C call per (genome, observation), fed an ndarray row (`activate_array`) or a
+  Python list (`activate`, the drop-in; the list -> doubles conversion is most of its cost).
+* earlier numpy attempts, for reference (``--numpy``): **exact, batched over observations**
+  (`ExactBatchNetwork`: one genome, a batch of observations, each node's sum as a row-wise `cumsum`
+  in neat's link order -- an accumulate, so strictly sequential, Python 3.11 `sum` exactly; only
+  where a whole trace is known in advance), **exact, lockstep over genomes**
+  (`ExactLockstepPopulation`, the same trick with one column per genome), and **float matmul**
+  (dense weights and BLAS: a different summation order, NOT exact, never used in evolution).
 
-    python bench/bench_population_eval.py [--pop 100] [--batch 200] [--generations 3]
+    python bench/bench_population_eval.py [--pop 100] [--batch 300] [--generations 3] [--numpy]
 """
 
 from __future__ import annotations
@@ -38,7 +38,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import neat  # noqa: E402
 from neat.aggregations import sum_aggregation  # noqa: E402
 
-from toolkit import neat_speedups  # noqa: E402
+from toolkit import native_net, neat_speedups  # noqa: E402
+
+TARGET = 50.0
 
 
 class ExactBatchNetwork:
@@ -200,63 +202,144 @@ def evolved_population(pop_size: int, generations: int, seed: int) -> tuple[list
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pop", type=int, default=100)
-    ap.add_argument("--batch", type=int, default=300, help="observations per genome (batched mode)")
+    ap.add_argument("--batch", type=int, default=300, help="observations per genome")
     ap.add_argument("--generations", type=int, default=3, help="evolve first, so genomes have hidden nodes")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--numpy", action="store_true", help="also time the earlier numpy methods")
     args = ap.parse_args(argv)
 
+    lib = native_net.library()
+    if lib is None:
+        print(f"native evaluation unavailable: {native_net.unavailable_reason()}")
+        return 1
     genomes, config = evolved_population(args.pop, args.generations, args.seed)
     nets = [neat.nn.FeedForwardNetwork.create(g, config) for g in genomes]
     hidden = sum(1 for net in nets if len(net.node_evals) > 2)
+    links = sum(len(e[5]) for net in nets for e in net.node_evals)
     rng = np.random.default_rng(args.seed)
     obs = rng.uniform(0.0, 1.0, size=(args.batch, 730))
-    print(
-        f"pop {len(nets)} networks, 730 inputs, {hidden} with hidden nodes; batch {args.batch} observations/genome"
-    )
-
-    # Baseline: neat-python's activate, one call per (genome, observation).
-    t0 = time.process_time()
-    ref = np.array([[net.activate(row) for row in obs.tolist()] for net in nets])  # (N, B, O)
-    base = time.process_time() - t0
-    calls = len(nets) * args.batch
-    print("CPU seconds of this process (time.process_time), all from this run:")
-    print(f"neat-python activate loop       {base:8.3f} s  ({1e6 * base / calls:6.1f} us/call)")
+    rows = obs.tolist()
+    print(f"pop {len(nets)} networks, 730 inputs, {hidden} with hidden nodes, {links / len(nets):.0f} links each "
+          f"on average; {args.batch} observations/genome; library {lib.path.name}")
 
     t0 = time.process_time()
-    batched = np.array([ExactBatchNetwork(net).activate_batch(obs) for net in nets])
-    t_batch = time.process_time() - t0
-    ok = bits_equal(batched, ref)
-    print(
-        f"exact, batched over obs         {t_batch:8.3f} s  ratio {base / t_batch:6.1f}x  bit-identical: {ok}"
-    )
-
-    steps = args.batch
+    pop = native_net.NativePopulation(nets)
+    t_pop_setup = time.process_time() - t0
+    assert pop.native_count == len(nets), pop.fallback_reasons
     t0 = time.process_time()
-    lock = ExactLockstepPopulation(nets)
-    lock_out = np.array([lock.activate(np.repeat(obs[s : s + 1], len(nets), axis=0)) for s in range(steps)])
-    t_lock = time.process_time() - t0
-    ok_lock = bits_equal(np.transpose(lock_out, (1, 0, 2)), ref[:, :steps])
-    t_base_steps = base * steps / args.batch
-    print(
-        f"exact, lockstep over genomes    {t_lock:8.3f} s  ratio {t_base_steps / t_lock:6.1f}x  "
-        f"bit-identical: {ok_lock}  (incl. set-up)"
-    )
+    singles = [native_net.NativeNetwork(net) for net in nets]
+    t_setup = time.process_time() - t0
+    n, calls = len(nets), len(nets) * args.batch
 
-    run = dense_matmul_factory(nets, genomes, config)
-    t0 = time.process_time()
-    dense = np.array([run(np.repeat(obs[s : s + 1], len(nets), axis=0)) for s in range(args.batch)])
-    t_dense = time.process_time() - t0
-    direct_only = [g for g, net in enumerate(nets) if len(net.node_evals) == 2]
-    diff = (
-        float(np.max(np.abs(np.transpose(dense, (1, 0, 2))[direct_only] - ref[direct_only])))
-        if direct_only
-        else 0.0
-    )
-    print(
-        f"float matmul (BENCHMARK ONLY)   {t_dense:8.3f} s  ratio {base / t_dense:6.1f}x  NOT exact: max |diff| "
-        f"{diff:.3g} on the {len(direct_only)} direct-only genomes"
-    )
-    return 0 if ok and ok_lock else 1
+    def step_obs(b: int) -> np.ndarray:
+        """The N rovers' observations of step b, assembled (untimed) just before the call, as a lockstep
+        evaluator would assemble them from its N envs."""
+        return np.ascontiguousarray(np.repeat(obs[b : b + 1], n, axis=0))
+
+    def blocks() -> dict[str, tuple[float, np.ndarray]]:
+        """Each method timed on its own, all its calls back to back (warm caches, as the baseline)."""
+        res = {}
+        t0 = time.process_time()
+        res["neat"] = (0.0, np.array([[net.activate(row) for row in rows] for net in nets]))
+        res["neat"] = (time.process_time() - t0, res["neat"][1])
+        out = np.empty((n, 2))
+        pop_out = np.empty((args.batch, n, 2))
+        t_pop = 0.0
+        for b in range(args.batch):
+            this = step_obs(b)
+            t0 = time.process_time()
+            pop.activate(this, out)
+            t_pop += time.process_time() - t0
+            pop_out[b] = out
+        res["pop"] = (t_pop, np.transpose(pop_out, (1, 0, 2)))
+        obs_rows = list(obs)
+        t0 = time.process_time()
+        got = np.array([[single.activate_array(row) for row in obs_rows] for single in singles])
+        res["array"] = (time.process_time() - t0, got)
+        t0 = time.process_time()
+        got = np.array([[single.activate(row) for row in rows] for single in singles])
+        res["list"] = (time.process_time() - t0, got)
+        return res
+
+    def interleaved() -> dict[str, tuple[float, np.ndarray]]:
+        """All four in one loop, observation by observation: every method sees the same load, and each
+        native call finds its ~2 MB (weights, link sources, observations) evicted by neat's ~15 MB of
+        Python objects -- the cache-cold case of a lockstep evaluator between env steps."""
+        spent = dict.fromkeys(("neat", "pop", "array", "list"), 0.0)
+        outs = {k: np.empty((n, args.batch, 2)) for k in spent}
+        out = np.empty((n, 2))
+        for b in range(args.batch):
+            row, row_arr, this = rows[b], obs[b], step_obs(b)
+            t0 = time.process_time()
+            outs["neat"][:, b] = [net.activate(row) for net in nets]
+            t1 = time.process_time()
+            pop.activate(this, out)
+            t2 = time.process_time()
+            outs["array"][:, b] = [single.activate_array(row_arr) for single in singles]
+            t3 = time.process_time()
+            outs["list"][:, b] = [single.activate(row) for single in singles]
+            t4 = time.process_time()
+            outs["pop"][:, b] = out
+            for k, dt in zip(spent, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+                spent[k] += dt
+        return {k: (spent[k], outs[k]) for k in spent}
+
+    labels = {"pop": "native, lockstep population     ", "array": "native, single genome (ndarray) ",
+              "list": "native, single genome (list)    "}
+    notes = {"pop": "", "array": "  (NetworkPolicy's path)", "list": "  (drop-in activate(list) -> list)"}
+    ok = True
+    verdict = "FAIL"
+    warm: tuple[float, np.ndarray] = (0.0, np.empty(0))
+    for phase, (title, run) in enumerate((
+            ("each method timed in its own block, warm caches (the benchmark's measure)", blocks),
+            ("interleaved per observation, caches shared with neat's loop (cache-cold native calls)", interleaved))):
+        res = run()
+        base, ref = res["neat"]
+        if phase == 0:
+            warm = (base, ref)
+        print(f"CPU seconds of this process (time.process_time), same run -- {title}:")
+        print(f"neat-python activate loop        {base:8.3f} s  ({1e6 * base / calls:6.1f} us/call)  reference")
+        for key in ("pop", "array", "list"):
+            t, got = res[key]
+            same = bits_equal(got, ref)
+            ok = ok and same
+            extra = notes[key]
+            if key == "pop":
+                mark = "PASS" if same and base / t >= TARGET else "FAIL"
+                if phase == 0:
+                    verdict = mark
+                extra = f"  {mark} (target >= {TARGET:.0f}x)" + ("" if phase == 0 else ", reported only")
+            print(f"{labels[key]} {t:8.3f} s  ({1e6 * t / calls:6.2f} us/call)  ratio {base / t:6.1f}x  "
+                  f"bit-identical: {same}{extra}")
+    print(f"set-up from neat's networks: population {t_pop_setup:.3f} s for {n} networks (once per generation), "
+          f"single {1e3 * t_setup / n:.2f} ms per network")
+
+    if args.numpy:  # against the warm baseline (block-timed, as these were always measured)
+        base, ref = warm
+        t0 = time.process_time()
+        batched = np.array([ExactBatchNetwork(net).activate_batch(obs) for net in nets])
+        t_batch = time.process_time() - t0
+        ok_b = bits_equal(batched, ref)
+        print(f"numpy exact, batched over obs    {t_batch:8.3f} s  ratio {base / t_batch:6.1f}x  bit-identical: {ok_b}")
+        t0 = time.process_time()
+        lock = ExactLockstepPopulation(nets)
+        lock_out = np.array([lock.activate(np.repeat(obs[s : s + 1], len(nets), axis=0)) for s in range(args.batch)])
+        t_lock = time.process_time() - t0
+        ok_l = bits_equal(np.transpose(lock_out, (1, 0, 2)), ref)
+        print(f"numpy exact, lockstep            {t_lock:8.3f} s  ratio {base / t_lock:6.1f}x  bit-identical: {ok_l}"
+              "  (incl. set-up)")
+        run = dense_matmul_factory(nets, genomes, config)
+        t0 = time.process_time()
+        dense = np.array([run(np.repeat(obs[s : s + 1], len(nets), axis=0)) for s in range(args.batch)])
+        t_dense = time.process_time() - t0
+        direct_only = [g for g, net in enumerate(nets) if len(net.node_evals) == 2]
+        diff = (float(np.max(np.abs(np.transpose(dense, (1, 0, 2))[direct_only] - ref[direct_only])))
+                if direct_only else 0.0)
+        print(f"float matmul (BENCHMARK ONLY)    {t_dense:8.3f} s  ratio {base / t_dense:6.1f}x  NOT exact: "
+              f"max |diff| {diff:.3g} on the {len(direct_only)} direct-only genomes")
+        ok = ok and ok_b and ok_l
+    print(f"benchmark 3 (lockstep population, exact, >= {TARGET:.0f}x): {verdict}")
+    return 0 if ok and verdict == "PASS" else 1
 
 
 if __name__ == "__main__":

@@ -87,17 +87,28 @@ class EnvSpec:
 
 
 class NetworkPolicy:
-    """obs -> action through neat-python's own network; `reset()` clears recurrent state per episode.
+    """obs -> action through neat-python's network; `reset()` clears recurrent state per episode.
 
     Outputs are clipped to the action box [-1, 1]: tanh already lies there, relu/sigmoid outputs
     may not, and the env contract takes normalised (v, omega).
+
+    `net` is neat-python's own network (the reference). By default it is evaluated through
+    `toolkit.native_net` (`native`: the same bits, ~50x faster at 730 inputs); `native=False`, the
+    environment variable ``ROVER_NATIVE=0``, a missing C compiler, or a genome the interpreter
+    cannot run exactly (custom functions, ...) evaluate `net` itself (`native` is then None).
     """
 
-    def __init__(self, genome: Any, config: Any) -> None:
+    def __init__(self, genome: Any, config: Any, native: bool = True) -> None:
         self.genome = genome
         self.config = config
         self.recurrent = not config.genome_config.feed_forward
         self.net = self._build()
+        self.native: Any = None
+        if native:
+            from toolkit.native_net import native_network
+
+            fast = native_network(self.net)
+            self.native = fast if fast is not self.net else None
 
     def _build(self) -> Any:
         from toolkit.bundle import make_network
@@ -107,10 +118,16 @@ class NetworkPolicy:
     def reset(self) -> None:
         if self.recurrent:
             self.net.reset()
+            if self.native is not None:
+                self.native.reset()
 
     def __call__(self, obs: Sequence[float]) -> np.ndarray:
-        # ndarray.tolist() gives the same Python floats as float(x) per item, ~5x cheaper at 730 inputs.
-        out = self.net.activate(obs.tolist() if hasattr(obs, "tolist") else [float(x) for x in obs])
+        if self.native is not None:
+            # the ndarray straight into C (no list round trip); lists go through struct's float packing
+            out = self.native.activate_array(obs)
+        else:
+            # ndarray.tolist() gives the same Python floats as float(x) per item, ~5x cheaper at 730 inputs.
+            out = self.net.activate(obs.tolist() if hasattr(obs, "tolist") else [float(x) for x in obs])
         return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0)
 
 
