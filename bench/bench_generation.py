@@ -1,6 +1,6 @@
 """Benchmark 5: end-to-end seconds per generation, pop 100, 3000-step episodes, 2 workers (target <= 60 s).
 
-``python bench/bench_generation.py [--quick] [--workers 2] [--generations 2] [--native {both,on,off}]``
+``python bench/bench_generation.py [--quick] [--workers 2] [--generations 2] [--native {both,on,off}] [--lockstep]``
 
 Runs ``toolkit.evolve.run_evolution`` (the code ``toolkit evolve`` runs: neat-python
 reproduction, ``GenomeEvaluator`` process pool, episode seeds, checkpoints) in a temporary
@@ -16,6 +16,13 @@ with the exact native interpreter ``toolkit.native_net`` that ``NetworkPolicy`` 
 default ("after"); the pool workers inherit the setting. Because the interpreter is bit-exact
 the two runs must evolve the same populations: the benchmark checks that every generation's
 fitness statistics and the champion's genome are identical.
+
+``--lockstep`` adds a third run of every case, native networks evaluated by
+``GenomeEvaluator(lockstep=True)`` (``toolkit.lockstep``: each worker steps its chunk of genomes
+together, one env per genome, all networks in one C call per step), and checks that it evolves the
+same populations and champion as the per-genome runs. Its line gives the measured seconds per
+generation only (its per-step network cost is not that of the per-genome path, so the
+projection below is not computed for it).
 
 Episodes of young genomes end early (stagnation, collisions), so a measured generation is
 cheaper than one of a late run where rovers drive for the full 300 s. The benchmark therefore
@@ -48,7 +55,8 @@ FITNESS_COLUMNS = ("best_fitness", "mean_fitness", "stdev_fitness", "num_species
                    "champion_fitness", "validation_fitness", "env_steps")
 
 
-def run_case(label: str, sectors: int, pop: int, generations: int, workers: int, native: bool) -> dict[str, Any]:
+def run_case(label: str, sectors: int, pop: int, generations: int, workers: int, native: bool,
+             lockstep: bool = False) -> dict[str, Any]:
     from toolkit.evolve import EvolveOptions, run_evolution
 
     # ROVER_NATIVE_NET, not ROVER_NATIVE: the latter would also turn off sim.native's LIDAR kernel
@@ -58,8 +66,17 @@ def run_case(label: str, sectors: int, pop: int, generations: int, workers: int,
                              workers=workers, episodes=1, lidar_sectors=sectors, goal_mode="beacons",
                              max_time_s=MAX_STEPS * 0.1, control_dt=0.1, checkpoint_every=1000, progress=False)
         t0 = time.perf_counter()
-        result = run_evolution(opts)
+        if lockstep:
+            import functools
+
+            from toolkit.evaluators import GenomeEvaluator
+
+            result = run_evolution(opts, make_evaluator=functools.partial(GenomeEvaluator, lockstep=True))
+        else:
+            result = run_evolution(opts)
         total = time.perf_counter() - t0
+        if lockstep:
+            return _lockstep_summary(label, result, total, workers)
         cost = _per_step_cost(result.champion, opts)
         cost_base = _per_step_cost(result.champion, opts, steps=200, pymunk_lidar=True)
     policy_step = cost["native" if native else "neat"]
@@ -87,9 +104,28 @@ def run_case(label: str, sectors: int, pop: int, generations: int, workers: int,
           f"projected {RESEARCH_S / projection:.1f}x (on 2 cores)")
     fitness = [tuple(r[c] for c in FITNESS_COLUMNS) for r in rows]
     champion = pickle.dumps(result.champion.genome, protocol=4)
-    return {"generation_s": gen_s, "projection_s": projection, "steps_per_s": rate, "per_step_s": per_step,
+    return {"generation_s": gen_s, "eval_s": eval_s, "projection_s": projection, "steps_per_s": rate, "per_step_s": per_step,
             "missing_steps": max(0.0, pop * MAX_STEPS - steps), "workers": workers,
             "policy_s": policy_step, "fitness": fitness, "champion": champion, "cost": cost}
+
+
+def _generation_figures(rows: list[dict[str, Any]]) -> tuple[float, float, float]:
+    gen_s = sum(float(r["generation_seconds"]) for r in rows) / len(rows)
+    eval_s = sum(float(r["eval_seconds"]) for r in rows) / len(rows)
+    steps = sum(float(r["env_steps"]) for r in rows) / len(rows)
+    return gen_s, eval_s, steps
+
+
+def _lockstep_summary(label: str, result: Any, total: float, workers: int) -> dict[str, Any]:
+    rows = result.rows
+    gen_s, eval_s, steps = _generation_figures(rows)
+    rate = steps / eval_s if eval_s > 0 else 0.0
+    print(f"{label}, native interpreter, lockstep chunks: {len(rows)} generation(s), run {total:.1f} s incl. start-up")
+    print(f"  measured   {gen_s:7.1f} s/generation (evaluation {eval_s:.1f} s, {steps:,.0f} env steps, "
+          f"{rate:,.0f} steps/s over {workers} workers; bookkeeping {gen_s - eval_s:.1f} s)")
+    return {"generation_s": gen_s, "eval_s": eval_s, "steps_per_s": rate,
+            "fitness": [tuple(r[c] for c in FITNESS_COLUMNS) for r in rows],
+            "champion": pickle.dumps(result.champion.genome, protocol=4)}
 
 
 def _warm_up(sectors: int, workers: int) -> None:
@@ -184,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generations", type=int, default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-speedups", action="store_true", help="neat-python's own reproduction/speciation")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="also run every case with GenomeEvaluator(lockstep=True) (native networks) and check "
+                             "it evolves the same populations")
     parser.add_argument("--only", choices=("rays", "sectors"), default=None)
     parser.add_argument("--native", choices=("both", "on", "off"), default="both",
                         help="network evaluation: neat-python's activate (off), the native interpreter (on), or both "
@@ -210,6 +249,17 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             _warm_up(sectors, args.workers)
             res = {native: run_case(label, sectors, args.pop, generations, args.workers, native) for native in modes}
+            if args.lockstep:
+                lock = run_case(label, sectors, args.pop, generations, args.workers, True, lockstep=True)
+                ref = res[modes[-1]]
+                same = lock["fitness"] == ref["fitness"] and lock["champion"] == ref["champion"]
+                status |= 0 if same else 1
+                named = [(name, res[m]) for m, name in ((False, "neat activate"), (True, "per-genome native"))
+                         if m in res] + [("lockstep", lock)]
+                gens = ", ".join(f"{name} {r['generation_s']:.1f}" for name, r in named)
+                evals = ", ".join(f"{name} {r['eval_s']:.1f}" for name, r in named)
+                print(f"  => {label}: measured s/generation {gens} (of which evaluation {evals}; consecutive "
+                      f"runs: load differs); lockstep same fitness rows and champion: {same}")
             if len(res) == 2:
                 off, on = res[False], res[True]
                 same = off["fitness"] == on["fitness"] and off["champion"] == on["champion"]

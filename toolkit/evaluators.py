@@ -176,6 +176,25 @@ def _worker_evaluate(task: tuple[Any, tuple[int, ...]]) -> tuple[float, int]:
     return evaluate_genome(genome, _WORKER["config"], _WORKER["env"], seeds)
 
 
+def _env_cache(envs: list[Any], spec: EnvSpec) -> Callable[[int], list[Any]]:
+    """`n -> envs[:n]`, making envs for `spec` as needed (lockstep: one env, one pymunk space, per genome)."""
+
+    def get(n: int) -> list[Any]:
+        while len(envs) < n:
+            envs.append(spec.make())
+        return envs[:n]
+
+    return get
+
+
+def _worker_evaluate_chunk(task: tuple[list[Any], tuple[int, ...]]) -> list[tuple[float, int]]:
+    from toolkit.lockstep import evaluate_lockstep
+
+    genomes, seeds = task
+    envs = _WORKER.setdefault("envs", [_WORKER["env"]])
+    return evaluate_lockstep(genomes, _WORKER["config"], _env_cache(envs, _WORKER["spec"]), seeds)
+
+
 def _worker_call(task: tuple[Callable[..., Any], tuple[Any, ...]]) -> Any:
     func, args = task
     return func(_WORKER["env"], *args)
@@ -193,6 +212,12 @@ class GenomeEvaluator:
     `seeds_for(generation)` gives the generation's episode seeds; `generation` is set by the caller
     before each `Population.run` step (it reads `population.generation`). Counts env steps so the
     run can report steps per second.
+
+    `lockstep` (off by default): each worker (or the process itself, workers=1) gets a chunk of
+    genomes and evaluates them together with `toolkit.lockstep.evaluate_lockstep` -- one env per
+    genome of the chunk, all networks in one native call per step. The fitness and step counts are
+    the same bits as the per-genome path; `lockstep_chunks` chunks per worker (default 2) balance
+    episodes that end at different steps.
     """
 
     def __init__(
@@ -201,9 +226,15 @@ class GenomeEvaluator:
         spec: EnvSpec,
         seeds_for: Callable[[int], list[int]],
         workers: int = 1,
+        lockstep: bool = False,
+        lockstep_chunks: int = 2,
     ) -> None:
         if workers < 1:
             raise ValueError("workers must be >= 1")
+        if lockstep_chunks < 1:
+            raise ValueError("lockstep_chunks must be >= 1")
+        self.lockstep = bool(lockstep)
+        self.lockstep_chunks = int(lockstep_chunks)
         self.config_text = config_text
         self.spec = spec
         self.seeds_for = seeds_for
@@ -214,6 +245,7 @@ class GenomeEvaluator:
         self._pool: Any = None
         self._env: Any = None
         self._config: Any = None
+        self._envs: list[Any] = []  # lockstep, workers=1: one env per genome (the first is _env)
 
     # context manager: the pool must be closed even when evolution raises
     def __enter__(self) -> GenomeEvaluator:
@@ -231,6 +263,9 @@ class GenomeEvaluator:
                 self._pool.close()
             self._pool.join()
             self._pool = None
+        for env in self._envs[1:]:
+            env.close()
+        self._envs = []
         if self._env is not None:
             self._env.close()
             self._env = None
@@ -256,6 +291,8 @@ class GenomeEvaluator:
         """(fitness, steps) for each genome, in order."""
         self._ensure()
         seeds = tuple(int(s) for s in seeds)
+        if self.lockstep:
+            return self._evaluate_lockstep(genomes, seeds)
         if self._pool is not None:
             chunk = max(1, math.ceil(len(genomes) / (self.workers * 4)))
             return self._pool.map(_worker_evaluate, [(g, seeds) for g in genomes], chunksize=chunk)
@@ -263,6 +300,25 @@ class GenomeEvaluator:
         py_state, np_state = random.getstate(), np.random.get_state()
         try:
             return [evaluate_genome(g, self._config, self._env, seeds) for g in genomes]
+        finally:
+            random.setstate(py_state)
+            np.random.set_state(np_state)
+
+    def _evaluate_lockstep(self, genomes: Sequence[Any], seeds: tuple[int, ...]) -> list[tuple[float, int]]:
+        from toolkit.lockstep import evaluate_lockstep
+
+        if not genomes:
+            return []
+        if self._pool is not None:
+            size = max(1, math.ceil(len(genomes) / (self.workers * self.lockstep_chunks)))
+            chunks = [list(genomes[i:i + size]) for i in range(0, len(genomes), size)]
+            parts = self._pool.map(_worker_evaluate_chunk, [(c, seeds) for c in chunks], chunksize=1)
+            return [r for part in parts for r in part]
+        if not self._envs:
+            self._envs.append(self._env)
+        py_state, np_state = random.getstate(), np.random.get_state()
+        try:
+            return evaluate_lockstep(genomes, self._config, _env_cache(self._envs, self.spec), seeds)
         finally:
             random.setstate(py_state)
             np.random.set_state(np_state)

@@ -99,6 +99,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-fast-neat", action="store_true",
                    help="use stock neat-python reproduction instead of the toolkit's exact speed-up "
                         "(same offspring either way; for comparison only)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="evaluate each worker's genomes together: one env per genome, one native network call "
+                        "per step (same fitness bit for bit; docs/performance.md section 3)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -136,9 +139,17 @@ def run(args: argparse.Namespace) -> int:
     if args.dask is not None or args.dask_local is not None:
         import functools
 
+        if args.lockstep:
+            raise ToolkitError("--lockstep does not combine with --dask/--dask-local (Dask workers take one genome each)")
         from toolkit.dask_evaluator import make_evaluator  # only imported (and needs dask) when asked for
 
         factory = functools.partial(make_evaluator, dask_address=args.dask, dask_local=args.dask_local)
+    elif args.lockstep:
+        import functools
+
+        from toolkit.evaluators import GenomeEvaluator
+
+        factory = functools.partial(GenomeEvaluator, lockstep=True)
     result = run_evolution(opts, make_evaluator=factory)
     c = result.champion
     scored = (f"mean of {opts.validation_episodes} fixed validation maps" if opts.validation_episodes
