@@ -5,6 +5,14 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 SYSSTAMP := .sysdeps.stamp
 WORKERS ?= 2
+# RL=0 skips the optional [rl] extra (CPU-only torch + stable-baselines3, ~200 MB); tests/rl then skip.
+# The +cpu torch pinned in pyproject.toml is installed first, alone, from TORCH_INDEX (the CPU wheel
+# index; TORCH_INDEX= to use only pip's configured indexes), then everything else without that index.
+RL      ?= 1
+TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
+comma   := ,
+EXTRAS  := test,dev$(if $(filter 1,$(RL)),$(comma)rl)
+TORCH_PIN := $(shell sed -n 's/^ *"\(torch==[^"]*\)",*$$/\1/p' pyproject.toml)
 DEMO_DIR ?= runs/demo
 
 # System tools the tests use: C compilers, Graphviz, cppcheck, cross toolchains, can-utils.
@@ -34,7 +42,8 @@ $(STAMP): pyproject.toml | $(SYSSTAMP)
 	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) on PATH"; exit 1; }
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[test,dev]"
+	$(if $(filter 1,$(RL)),$(BIN)/python -m pip install -q --no-deps "$(TORCH_PIN)" $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)))
+	$(BIN)/python -m pip install -q -e ".[$(EXTRAS)]"
 	@touch $@
 
 install: $(STAMP) $(NODESTAMP)

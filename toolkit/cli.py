@@ -23,6 +23,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("verify", "toolkit.commands.verify", "prove the compiled target is bit-identical to neat-python"),
     ("sitl", "toolkit.commands.sitl", "run the compiled firmware against the simulator over CAN/MAVLink"),
     ("compare", "toolkit.commands.compare", "write a markdown report comparing evolution runs"),
+    ("finetune", "toolkit.commands.finetune", "fine-tune a champion's own sparse graph with PPO (needs the [rl] extra)"),
+    ("baseline", "toolkit.commands.baseline", "train a deep-RL baseline (SAC, 3x256 MLP) on a scenario (needs [rl])"),
 ]
 
 
