@@ -107,7 +107,11 @@ def report_boards(board: str | None, numeric: str) -> tuple[str, ...]:
 def run(args: argparse.Namespace) -> int:
     from codegen.export import export_program, write_files_atomic
     from codegen.render import check_name
+    from toolkit.rl.policies import is_rl_policy_file  # reads 4 bytes; never imports torch
 
+    if is_rl_policy_file(args.path):
+        raise ToolkitError(f"{args.path} is an RL policy (toolkit baseline sac), not a genome: export it with "
+                           "`toolkit baseline export MODEL --out DIR` (float32 C)")
     try:
         check_name(args.name)
     except ValueError as exc:
