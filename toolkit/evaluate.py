@@ -1,16 +1,22 @@
-"""`toolkit eval`: a champion against the greedy heuristic on held-out layouts (the research's Table 1).
+"""`toolkit eval`: a champion against the baselines on held-out layouts (the research's Table 1).
 
 Held-out means the seeds come from `toolkit.evaluators.heldout_seeds`, a range training never draws
-from, so every layout here is one the champion has never seen. Champion and heuristic run on the
-*same* seeds, so the two rows differ only by the controller. The heuristic has privileged map
-knowledge: it is the reference the research compares against, not a fair opponent.
+from, so every layout here is one the champion has never seen. Champion and baselines run on the
+*same* seeds, so the rows differ only by the controller. Two baselines (`sim.baselines`):
+
+    heuristic  the research's rule-based comparison row, from the rover's own sensors only (the
+               observation the network gets, plus its own odometry and memory)
+    planner    privileged: reads the map, plans on a grid, knows the patrol schedule; an upper
+               bound on this simulator, not a fair opponent
 
 Columns, averaged over trials:
     success rate              fraction of episodes with every target visited and a return to start
+                              (rescue: 3 of 4 survivors)
     avg collisions            collisions per episode
     avg time to complete (s)  simulated seconds, over successful episodes only (None if none succeeded)
     % area explored           reachable 5 m cells visited, percent
     avg reward                the shaped fitness of the episode (what evolution maximised)
+plus, for rescue, survivors found and, for inspection, checkpoints visited (mean +- sd).
 """
 
 from __future__ import annotations
@@ -33,14 +39,33 @@ COLUMNS = [
     ("area_explored_pct", "% area explored"),
     ("avg_reward", "avg reward"),
 ]
-CONTROLLERS = ("champion", "heuristic")
+CONTROLLERS = ("champion", "heuristic", "planner")  # every row a report can have, in table order
+BASELINES = ("heuristic", "planner")  # the rows besides the champion, `--baselines`' choices
+DEFAULT_BASELINES = BASELINES
+ROW_TITLES = {"champion": "NEAT champion", "heuristic": "heuristic (sensors only)",
+              "planner": "planner (privileged map)"}
+# the scenario's extra column: mean (and spread) of targets reached per episode
+TARGET_COLUMNS = {"rescue": "survivors found", "inspection": "checkpoints (mean +- sd)"}
 
 _CONFIG_CACHE: dict[str, Any] = {}
+
+
+def parse_baselines(text: str | None) -> tuple[str, ...]:
+    """`--baselines heuristic,planner` (or `none`) as a tuple of row names, checked."""
+    if text is None:
+        return DEFAULT_BASELINES
+    names = tuple(n.strip() for n in text.split(",") if n.strip() and n.strip() != "none")
+    unknown = [n for n in names if n not in BASELINES]
+    if unknown:
+        raise ToolkitError(f"--baselines: unknown {', '.join(unknown)} (choose from {', '.join(BASELINES)}, or none)")
+    return tuple(dict.fromkeys(names))
 
 
 def _episode_record(result: Any, keep_trajectory: bool) -> dict[str, Any]:
     rec = {
         "success": bool(result.success),
+        "targets_visited": int(result.targets_visited),
+        "num_targets": int(result.num_targets),
         "collisions": int(result.collisions),
         "time_s": float(result.time_s),
         "area_explored": float(result.area_explored),
@@ -53,33 +78,38 @@ def _episode_record(result: Any, keep_trajectory: bool) -> dict[str, Any]:
     return rec
 
 
-def run_trial(env: Any, config_text: str, genome: Any, seed: int, keep_trajectory: bool) -> dict[str, Any]:
-    """Champion and heuristic on one held-out seed (module-level so pool workers can run it)."""
+def run_trial(env: Any, config_text: str, genome: Any, seed: int, keep_trajectory: bool,
+              baselines: tuple[str, ...] = DEFAULT_BASELINES) -> dict[str, Any]:
+    """Champion and the chosen baselines on one held-out seed (module-level so pool workers can run it)."""
     from sim.baselines import make_baseline
     from toolkit.neat_config import config_from_text
 
     config = _CONFIG_CACHE.get(config_text)
     if config is None:
         config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))
+    trial: dict[str, Any] = {"seed": int(seed)}
     champion = run_policy_episode(env, NetworkPolicy(genome, config), seed)
-    heuristic = run_policy_episode(env, make_baseline(env), seed)  # the scenario's research baseline
-    return {
-        "seed": int(seed),
-        "champion": _episode_record(champion, keep_trajectory),
-        "heuristic": _episode_record(heuristic, keep_trajectory),
-    }
+    trial["champion"] = _episode_record(champion, keep_trajectory)
+    for kind in baselines:  # the scenario's sensor-only heuristic and its privileged planner
+        result = run_policy_episode(env, make_baseline(env, kind), seed)
+        trial[kind] = _episode_record(result, keep_trajectory)
+    return trial
 
 
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """One table row from per-episode records."""
     n = len(episodes)
     wins = [e for e in episodes if e["success"]]
+    reached = np.array([e.get("targets_visited", 0) for e in episodes], dtype=np.float64)
     return {
         "success_rate": len(wins) / n,
         "avg_collisions": sum(e["collisions"] for e in episodes) / n,
         "avg_time_to_complete_s": (sum(e["time_s"] for e in wins) / len(wins)) if wins else None,
         "area_explored_pct": 100.0 * sum(e["area_explored"] for e in episodes) / n,
         "avg_reward": sum(e["fitness"] for e in episodes) / n,
+        "targets_mean": float(reached.mean()),
+        "targets_sd": float(reached.std()),
+        "num_targets": max((int(e.get("num_targets", 0)) for e in episodes), default=0),
         "successes": len(wins),
         "episodes": n,
     }
@@ -99,11 +129,17 @@ class EvalReport:
     trials: list[dict[str, Any]] = field(default_factory=list)
     champion_meta: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def controllers(self) -> list[str]:
+        """The rows this report has, in table order."""
+        return [c for c in CONTROLLERS if c in self.rows]
+
     def to_json(self) -> dict[str, Any]:
         trials = [{k: v for k, v in t.items()} for t in self.trials]
         for t in trials:
-            for c in CONTROLLERS:
+            for c in self.controllers:
                 t[c] = {k: v for k, v in t[c].items() if k != "trajectory"}
+        extra = {"targets": TARGET_COLUMNS[self.scenario]} if self.scenario in TARGET_COLUMNS else {}
         return {
             "champion": self.champion_path,
             "champion_meta": self.champion_meta,
@@ -115,24 +151,31 @@ class EvalReport:
             "max_time_s": self.max_time_s,
             "columns": [key for key, _ in COLUMNS],
             "column_titles": {key: title for key, title in COLUMNS},
+            "extra_columns": extra,  # the scenario's target count: rows' targets_mean / targets_sd
+            "controllers": self.controllers,
+            "row_titles": {c: ROW_TITLES[c] for c in self.controllers},
             "rows": self.rows,
             "episodes": trials,
         }
 
     def table(self) -> str:
-        """The side-by-side table, as printed."""
-        head = ["controller"] + [title for _, title in COLUMNS]
+        """The side-by-side table, as printed: the champion, then each baseline."""
+        extra = TARGET_COLUMNS.get(self.scenario)
+        head = ["controller"] + [title for _, title in COLUMNS] + ([extra] if extra else [])
         body = []
-        for name in CONTROLLERS:
+        for name in self.controllers:
             r = self.rows[name]
-            body.append([
-                name,
+            row = [
+                ROW_TITLES[name],
                 f"{100 * r['success_rate']:.0f}% ({r['successes']}/{r['episodes']})",
                 f"{r['avg_collisions']:.2f}",
                 "-" if r["avg_time_to_complete_s"] is None else f"{r['avg_time_to_complete_s']:.1f}",
                 f"{r['area_explored_pct']:.1f}",
                 f"{r['avg_reward']:.1f}",
-            ])
+            ]
+            if extra:
+                row.append(f"{r['targets_mean']:.2f} +- {r['targets_sd']:.2f} of {r['num_targets']}")
+            body.append(row)
         widths = [max(len(row[i]) for row in [head] + body) for i in range(len(head))]
 
         def fmt(row: list[str]) -> str:
@@ -150,8 +193,13 @@ def evaluate_champion(
     workers: int = 1,
     max_time_s: float | None = None,
     keep_trajectories: int = 1,
+    baselines: tuple[str, ...] | list[str] = DEFAULT_BASELINES,
 ) -> EvalReport:
-    """Run champion and heuristic on `trials` held-out seeds; the first `keep_trajectories` keep paths."""
+    """Run the champion and `baselines` on `trials` held-out seeds; the first `keep_trajectories` keep paths."""
+    baselines = tuple(baselines)
+    unknown = [b for b in baselines if b not in BASELINES]
+    if unknown:
+        raise ToolkitError(f"unknown baseline {', '.join(unknown)} (choose from {', '.join(BASELINES)})")
     if trials < 1:
         raise ToolkitError(f"--trials must be at least 1, got {trials}")
     if workers < 1:
@@ -168,10 +216,10 @@ def evaluate_champion(
         raise ToolkitError(f"--max-time must be positive, got {max_time_s}")
     spec = EnvSpec(scenario, bundle.layout, max_time_s=float(max_time_s))
     seeds = heldout_seeds(seed, trials)
-    tasks = [(bundle.config_text, bundle.genome, s, i < keep_trajectories) for i, s in enumerate(seeds)]
+    tasks = [(bundle.config_text, bundle.genome, s, i < keep_trajectories, baselines) for i, s in enumerate(seeds)]
     with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, trials)) as ev:
         results = ev.map_env(run_trial, tasks)
-    rows = {c: summarise([r[c] for r in results]) for c in CONTROLLERS}
+    rows = {c: summarise([r[c] for r in results]) for c in CONTROLLERS if c == "champion" or c in baselines}
     return EvalReport(
         champion_path=str(champion_path),
         scenario=scenario,
@@ -220,7 +268,7 @@ def _json_default(obj: Any) -> Any:
 
 
 def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> Path:
-    """Both controllers' paths on the map of one held-out trial (walls, debris, targets, fire, start)."""
+    """Every controller's path on the map of one held-out trial (walls, debris, targets, fire, start)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,15 +289,15 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
             _draw_world(ax, world, mpatches)
         elif space is not None:
             _draw_space(ax, space)
-        colours = {"champion": "tab:blue", "heuristic": "tab:orange"}
-        for name in CONTROLLERS:
+        colours = {"champion": "tab:blue", "heuristic": "tab:orange", "planner": "tab:gray"}
+        for name in report.controllers:
             rec = t[name]
             xy = np.asarray(rec["trajectory"], dtype=np.float64)
             if len(xy) == 0:
                 continue
             outcome = "success" if rec["success"] else "fail"
             ax.plot(xy[:, 0], xy[:, 1], color=colours[name], lw=1.6,
-                    label=f"{name}: {outcome}, reward {rec['fitness']:.0f}, {rec['collisions']} coll.")
+                    label=f"{ROW_TITLES[name]}: {outcome}, reward {rec['fitness']:.0f}, {rec['collisions']} coll.")
             ax.plot(xy[-1, 0], xy[-1, 1], marker="x", color=colours[name], ms=9)
         first = np.asarray(t["champion"]["trajectory"], dtype=np.float64)
         if len(first):

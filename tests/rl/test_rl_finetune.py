@@ -88,7 +88,7 @@ def test_eval_takes_the_finetuned_bundle(tiny_run):
     from toolkit.evaluate import evaluate_champion
 
     report = evaluate_champion(tiny_run / "champion.pkl", trials=1, seed=0, workers=1, max_time_s=5.0)
-    assert set(report.rows) == {"champion", "heuristic"} and report.rows["champion"]["episodes"] == 1
+    assert {"champion", "heuristic"} <= set(report.rows) and report.rows["champion"]["episodes"] == 1
 
 
 def test_scenario_mismatch_is_refused(tmp_path, capsys):

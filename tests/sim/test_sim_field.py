@@ -353,6 +353,6 @@ def test_make_baseline_picks_the_scenario_heuristic():
     from sim.heuristic_inspection import GreedyCheckpointHeuristic
     from sim.heuristic_rescue import SpiralSweepHeuristic
 
-    assert type(make_baseline(RoverIndoorEnv())) is GreedyRoomHeuristic
-    assert type(make_baseline(gym.make("RoverRescue-v0"))) is SpiralSweepHeuristic
-    assert type(make_baseline(RoverInspectionEnv())) is GreedyCheckpointHeuristic
+    assert type(make_baseline(RoverIndoorEnv(), kind="planner")) is GreedyRoomHeuristic
+    assert type(make_baseline(gym.make("RoverRescue-v0"), kind="planner")) is SpiralSweepHeuristic
+    assert type(make_baseline(RoverInspectionEnv(), kind="planner")) is GreedyCheckpointHeuristic

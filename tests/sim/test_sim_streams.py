@@ -89,7 +89,7 @@ def stream_hash(scenario: str, sectors: int | None, goal: str, seeds: tuple[int,
     kwargs = {} if max_time_s is None else {"max_time_s": max_time_s}
     env = ENVS[scenario](layout=layout, **kwargs)
     h = hashlib.sha256()
-    heuristic = make_baseline(env) if driver == "heuristic" else None
+    heuristic = make_baseline(env, kind="planner") if driver == "heuristic" else None
     for seed in seeds:
         obs, info = env.reset(seed=seed)
         if heuristic is not None:

@@ -1,7 +1,9 @@
-"""Evaluate a champion against the greedy heuristic on held-out layouts never used in training.
+"""Evaluate a champion against the baselines on held-out layouts never used in training.
 
 Prints the research's Table 1 columns (success rate, average collisions, average time to complete,
-% area explored, average reward) for both controllers on the same seeds.
+% area explored, average reward; rescue also survivors found, inspection checkpoints mean +- sd)
+for the champion, the sensor-only heuristic (the research's comparison row) and the privileged
+planner (an upper bound), all on the same seeds.
 """
 
 from __future__ import annotations
@@ -20,13 +22,17 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: all cores)")
     p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
                    help="simulated seconds per episode (default: what the champion trained with)")
+    p.add_argument("--baselines", default="heuristic,planner", metavar="LIST",
+                   help="baseline rows beside the champion, comma-separated: heuristic (rule-based, the rover's "
+                        "own sensors only: the research's comparison), planner (privileged map knowledge: an "
+                        "upper bound), or none (default: heuristic,planner)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the table and every episode as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE",
-                   help="draw both controllers' trajectories on the map of the first held-out layout (PNG)")
+                   help="draw every controller's trajectory on the map of the first held-out layout (PNG)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from toolkit.evaluate import evaluate_champion, plot_trajectories, write_json
+    from toolkit.evaluate import evaluate_champion, parse_baselines, plot_trajectories, write_json
     from toolkit.evaluators import default_workers
 
     report = evaluate_champion(
@@ -37,10 +43,17 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers if args.workers is not None else default_workers(),
         max_time_s=args.max_time_s,
         keep_trajectories=1 if args.plot else 0,
+        baselines=parse_baselines(args.baselines),
     )
     print(f"{report.scenario}: {len(report.seeds)} held-out layouts (seed {report.seed}), "
           f"{report.max_time_s:g} s episodes, layout {report.layout_name}")
     print(report.table())
+    notes = {"heuristic": "heuristic: rule-based, from the rover's own sensors and odometry only "
+                          "(the research's comparison row)",
+             "planner": "planner: privileged map knowledge, grid path planning (an upper bound, not a fair opponent)"}
+    for name in report.controllers:
+        if name in notes:
+            print(f"  {notes[name]}")
     if args.json:
         print(f"wrote {write_json(report, args.json)}")
     if args.plot:
