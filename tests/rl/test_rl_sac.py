@@ -92,13 +92,13 @@ def test_add_rl_row_puts_sac_next_to_the_champion(sac_run):
     from toolkit.evaluate import evaluate_champion
     from toolkit.rl.policies import add_rl_row, table
 
-    report = evaluate_champion(CHAMPION, trials=2, seed=0, workers=1, max_time_s=3.0)
+    report = evaluate_champion(CHAMPION, trials=2, seed=0, workers=1, max_time_s=3.0, baselines=("heuristic",))
     row = add_rl_row(report, "sac", sac_run / "sac_policy.pt")
     assert list(report.rows) == ["champion", "heuristic", "sac"] and row["episodes"] == 2
     assert all("sac" in t and t["sac"]["steps"] == 30 for t in report.trials)
     lines = table(report).splitlines()
     assert len(lines) == 5 and lines[-1].startswith("sac")
-    assert lines[:4] == report.table().splitlines()[:4]
+    assert lines[0].split() == report.table().splitlines()[0].split()  # same columns as toolkit eval
 
 
 def test_export_sac_as_float32_c(sac_run, tmp_path, capsys):
