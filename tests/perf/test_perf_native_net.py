@@ -30,7 +30,7 @@ from toolkit.neat_config import config_from_text, render_config
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "codegen"))
 
-from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, make_genome, zoo_config_text  # noqa: E402
+from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, grid_genome, make_genome, zoo_config_text  # noqa: E402
 
 pytestmark = pytest.mark.skipif(native_net.library() is None, reason="no C compiler: native evaluation unavailable")
 
@@ -42,22 +42,6 @@ def _neat_net(genome: Any, config: Any) -> Any:
     if config.genome_config.feed_forward:
         return neat.nn.FeedForwardNetwork.create(genome, config)
     return neat.nn.RecurrentNetwork.create(genome, config)
-
-
-def _grid_genome(act: str, agg: str, n_links: int, seed: int, config: neat.Config) -> neat.DefaultGenome:
-    """One output node, `n_links` input links (as tests/codegen/test_zoo.py builds its grid)."""
-    rng = random.Random(seed)
-    gc = config.genome_config
-    g = neat.DefaultGenome(seed)
-    node = neat.genes.DefaultNodeGene(0)
-    node.bias, node.response = rng.gauss(0, 1), rng.choice((1.0, -1.0, rng.gauss(1, 0.7)))
-    node.activation, node.aggregation, node.time_constant = act, agg, 1.0
-    g.nodes[0] = node
-    for j in range(n_links):
-        cg = neat.genes.DefaultConnectionGene((gc.input_keys[j], 0), innovation=j + 1)
-        cg.weight, cg.enabled = rng.choice((1.0, -1.0, rng.gauss(0, 2))), True
-        g.connections[cg.key] = cg
-    return g
 
 
 def _run(net: Any, seq: list[list[float]]) -> list[list[float] | None]:
@@ -102,7 +86,7 @@ def zoo() -> list[tuple[str, Any, Any]]:
     for i, act in enumerate(ALL_ACTIVATIONS):
         for j, agg in enumerate(ALL_AGGREGATIONS):
             n_links = (i + j) % 8 if agg == "median" else (i + j) % 5  # 0 links too: empty aggregations
-            cases.append((f"grid-{act}-{agg}", _grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config),
+            cases.append((f"grid-{act}-{agg}", grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config),
                           grid_config))
     for seed in range(14):
         for ff in (True, False):
@@ -212,7 +196,7 @@ def test_median_nan_order_and_empty_aggregations() -> None:
     config = config_from_text(zoo_config_text(True, num_inputs=63, num_outputs=1, num_hidden=0))
     rng = random.Random(5)
     for n_links in (3, 4, 7, 31, 62, 63):
-        g = _grid_genome("identity", "median", n_links, n_links, config)
+        g = grid_genome("identity", "median", n_links, n_links, config)
         ref = _neat_net(g, config)
         nat = native_net.NativeNetwork(_neat_net(g, config))
         seq = [[rng.choice((math.nan, -math.nan, 0.0, -0.0, math.inf, rng.gauss(0, 1))) for _ in range(63)]
@@ -222,7 +206,7 @@ def test_median_nan_order_and_empty_aggregations() -> None:
 
 def test_median_over_64_links_falls_back_to_neat() -> None:
     config = config_from_text(zoo_config_text(True, num_inputs=70, num_outputs=1, num_hidden=0))
-    g = _grid_genome("identity", "median", 64, 1, config)
+    g = grid_genome("identity", "median", 64, 1, config)
     net = _neat_net(g, config)
     assert native_net.native_network(net) is net
     assert "median over 64" in (native_net.supported(net) or "")
