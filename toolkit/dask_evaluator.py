@@ -264,8 +264,16 @@ class _DaskClient:
         if executor is None:
             return
         if terminate:
-            for proc in list(getattr(executor, "_processes", {}).values()):
+            procs = list(getattr(executor, "_processes", {}).values())
+            for proc in procs:
                 proc.terminate()
+            for proc in procs:
+                # SIGTERM can be caught or deferred (a handler installed by a library, a long C
+                # call); a bridge that outlives its parent would hold the cluster, so escalate.
+                proc.join(timeout=3)
+                if proc.is_alive():
+                    proc.kill()
+                    proc.join(timeout=5)
             executor.shutdown(wait=False, cancel_futures=True)
             return
         try:
