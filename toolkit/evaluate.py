@@ -128,11 +128,34 @@ class EvalReport:
     rows: dict[str, dict[str, Any]]
     trials: list[dict[str, Any]] = field(default_factory=list)
     champion_meta: dict[str, Any] = field(default_factory=dict)
+    row_titles: dict[str, str] = field(default_factory=dict)  # titles of rows added by `add_row`
 
     @property
     def controllers(self) -> list[str]:
-        """The rows this report has, in table order."""
-        return [c for c in CONTROLLERS if c in self.rows]
+        """The rows this report has, in table order: champion and baselines, then added rows."""
+        return [c for c in CONTROLLERS if c in self.rows] + [c for c in self.rows if c not in CONTROLLERS]
+
+    def title(self, name: str) -> str:
+        """A row's title in the table, the JSON and the plot legend."""
+        return self.row_titles.get(name) or ROW_TITLES.get(name, name)
+
+    def add_row(self, name: str, title: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
+        """Another controller run on this report's very seeds (one record per trial, in order).
+
+        Rows compare only when they ran the same layouts for the same time, so the count must match
+        and a name already in the table is refused rather than overwritten.
+        """
+        if name in self.rows:
+            raise ToolkitError(f"the report already has a row {name!r}")
+        if len(episodes) != len(self.trials):
+            raise ToolkitError(f"row {name!r}: {len(episodes)} episodes for {len(self.trials)} held-out layouts")
+        for trial, episode in zip(self.trials, episodes, strict=True):
+            if "seed" in episode and int(episode["seed"]) != int(trial["seed"]):
+                raise ToolkitError(f"row {name!r}: episode on seed {episode['seed']}, the table's is {trial['seed']}")
+            trial[name] = {k: v for k, v in episode.items() if k != "seed"}
+        self.rows[name] = summarise([t[name] for t in self.trials])
+        self.row_titles[name] = title
+        return self.rows[name]
 
     def to_json(self) -> dict[str, Any]:
         trials = [{k: v for k, v in t.items()} for t in self.trials]
@@ -153,7 +176,7 @@ class EvalReport:
             "column_titles": {key: title for key, title in COLUMNS},
             "extra_columns": extra,  # the scenario's target count: rows' targets_mean / targets_sd
             "controllers": self.controllers,
-            "row_titles": {c: ROW_TITLES[c] for c in self.controllers},
+            "row_titles": {c: self.title(c) for c in self.controllers},
             "rows": self.rows,
             "episodes": trials,
         }
@@ -166,7 +189,7 @@ class EvalReport:
         for name in self.controllers:
             r = self.rows[name]
             row = [
-                ROW_TITLES[name],
+                self.title(name),
                 f"{100 * r['success_rate']:.0f}% ({r['successes']}/{r['episodes']})",
                 f"{r['avg_collisions']:.2f}",
                 "-" if r["avg_time_to_complete_s"] is None else f"{r['avg_time_to_complete_s']:.1f}",
@@ -241,6 +264,32 @@ def evaluate_champion(
     )
 
 
+def check_same_observations(bundle: ChampionBundle, path: str | Path, scenario: str, layout: dict[str, Any]) -> None:
+    """A second bundle compares with the champion only on the same scenario and sensor layout."""
+    if bundle.scenario != scenario:
+        raise ToolkitError(f"{path}: champion was evolved for scenario {bundle.scenario!r}, not {scenario!r}")
+    if bundle.layout != layout:
+        raise ToolkitError(f"{path}: sensor layout {bundle.layout.get('name', '?')!r} differs from the "
+                           f"champion's {layout.get('name', '?')!r}")
+
+
+def add_champion_row(report: EvalReport, path: str | Path, name: str = "finetuned",
+                     title: str = "NEAT + PPO (fine-tuned)", workers: int = 1) -> dict[str, Any]:
+    """Another champion bundle (e.g. `toolkit finetune`'s) as a row of `report`, on its very seeds.
+
+    It must be for the report's scenario and read the same sensor layout, since rows compare only
+    on the same observations; the first trial keeps its path when the report's does.
+    """
+    bundle = ChampionBundle.load(path)
+    check_same_observations(bundle, path, report.scenario, _layout_of(report))
+    spec = EnvSpec(report.scenario, bundle.layout, max_time_s=report.max_time_s)
+    keep = [i == 0 and "trajectory" in t["champion"] for i, t in enumerate(report.trials)]
+    tasks = [(bundle.config_text, bundle.genome, s, k, ()) for s, k in zip(report.seeds, keep, strict=True)]
+    with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, len(tasks))) as ev:
+        results = ev.map_env(run_trial, tasks)
+    return report.add_row(name, title, [r["champion"] for r in results])
+
+
 def _bundle_max_time(bundle: ChampionBundle) -> float:
     """The episode length the champion trained with (from its command), else the scenario's task limit."""
     import shlex
@@ -290,14 +339,19 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
         elif space is not None:
             _draw_space(ax, space)
         colours = {"champion": "tab:blue", "heuristic": "tab:orange", "planner": "tab:gray"}
+        spare = iter(["tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"])
         for name in report.controllers:
+            if name not in colours:
+                colours[name] = next(spare, "black")
+            if "trajectory" not in t[name]:
+                continue
             rec = t[name]
             xy = np.asarray(rec["trajectory"], dtype=np.float64)
             if len(xy) == 0:
                 continue
             outcome = "success" if rec["success"] else "fail"
             ax.plot(xy[:, 0], xy[:, 1], color=colours[name], lw=1.6,
-                    label=f"{ROW_TITLES[name]}: {outcome}, reward {rec['fitness']:.0f}, {rec['collisions']} coll.")
+                    label=f"{report.title(name)}: {outcome}, reward {rec['fitness']:.0f}, {rec['collisions']} coll.")
             ax.plot(xy[-1, 0], xy[-1, 1], marker="x", color=colours[name], ms=9)
         first = np.asarray(t["champion"]["trajectory"], dtype=np.float64)
         if len(first):

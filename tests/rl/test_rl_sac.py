@@ -90,15 +90,35 @@ def test_loader_refuses_foreign_files(tmp_path, capsys):
 
 def test_add_rl_row_puts_sac_next_to_the_champion(sac_run):
     from toolkit.evaluate import evaluate_champion
-    from toolkit.rl.policies import add_rl_row, table
+    from toolkit.rl.policies import add_rl_row
 
     report = evaluate_champion(CHAMPION, trials=2, seed=0, workers=1, max_time_s=3.0, baselines=("heuristic",))
     row = add_rl_row(report, "sac", sac_run / "sac_policy.pt")
     assert list(report.rows) == ["champion", "heuristic", "sac"] and row["episodes"] == 2
     assert all("sac" in t and t["sac"]["steps"] == 30 for t in report.trials)
-    lines = table(report).splitlines()
-    assert len(lines) == 5 and lines[-1].startswith("sac")
-    assert lines[0].split() == report.table().splitlines()[0].split()  # same columns as toolkit eval
+    lines = report.table().splitlines()
+    assert len(lines) == 5 and lines[-1].startswith("SAC MLP 256 x 256 x 256")
+    with pytest.raises(ToolkitError, match="already has a row"):
+        add_rl_row(report, "sac", sac_run / "sac_policy.pt")
+
+
+def test_eval_cli_sac_row(sac_run, tmp_path, capsys):
+    from toolkit.cli import main
+
+    js = tmp_path / "eval.json"
+    assert main(["eval", str(CHAMPION), "--trials", "2", "--seed", "0", "--workers", "1", "--max-time", "3",
+                 "--baselines", "heuristic", "--sac", str(sac_run), "--json", str(js)]) == 0
+    out = capsys.readouterr().out
+    assert "SAC MLP 256 x 256 x 256" in out and "NEAT champion" in out
+    data = json.loads(js.read_text())
+    assert data["controllers"] == ["champion", "heuristic", "sac"]
+    assert data["row_titles"]["sac"] == "SAC MLP 256 x 256 x 256"
+    assert [e["sac"]["steps"] for e in data["episodes"]] == [30, 30]
+    # a file that is not a policy fails before any episode runs, naming the file
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a zip")
+    assert main(["eval", str(CHAMPION), "--trials", "50", "--sac", str(bad)]) == 2
+    assert "bad.pt" in capsys.readouterr().err
 
 
 def test_export_sac_as_float32_c(sac_run, tmp_path, capsys):

@@ -26,25 +26,57 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="baseline rows beside the champion, comma-separated: heuristic (rule-based, the rover's "
                         "own sensors only: the research's comparison), planner (privileged map knowledge: an "
                         "upper bound), or none (default: heuristic,planner)")
+    p.add_argument("--finetuned", type=Path, default=None, metavar="CHAMPION",
+                   help="also evaluate this bundle (e.g. toolkit finetune's DIR/champion.pkl) on the same "
+                        "layouts, as the row 'NEAT + PPO (fine-tuned)'; same scenario and sensor layout required")
+    p.add_argument("--sac", type=Path, default=None, metavar="POLICY",
+                   help="also evaluate an RL policy (toolkit baseline sac's DIR or DIR/sac_policy.pt) on the same "
+                        "layouts, as its own row; needs the [rl] extra")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the table and every episode as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE",
                    help="draw every controller's trajectory on the map of the first held-out layout (PNG)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from toolkit.evaluate import evaluate_champion, parse_baselines, plot_trajectories, write_json
+    from toolkit.evaluate import (
+        add_champion_row,
+        check_same_observations,
+        evaluate_champion,
+        parse_baselines,
+        plot_trajectories,
+        write_json,
+    )
     from toolkit.evaluators import default_workers
 
+    workers = args.workers if args.workers is not None else default_workers()
+    # extra rows are checked before the long evaluation starts: a wrong file fails in a second
+    if args.finetuned is not None or args.sac is not None:
+        from toolkit.bundle import ChampionBundle
+
+        champion = ChampionBundle.load(args.champion)
+        scenario = args.scenario or champion.scenario
+        if args.finetuned is not None:
+            check_same_observations(ChampionBundle.load(args.finetuned), args.finetuned, scenario, champion.layout)
+        if args.sac is not None:
+            from toolkit.rl.policies import check_compatible, load_rl_policy
+
+            check_compatible(load_rl_policy(args.sac), scenario, champion.layout)
     report = evaluate_champion(
         args.champion,
         scenario=args.scenario,
         trials=args.trials,
         seed=args.seed,
-        workers=args.workers if args.workers is not None else default_workers(),
+        workers=workers,
         max_time_s=args.max_time_s,
         keep_trajectories=1 if args.plot else 0,
         baselines=parse_baselines(args.baselines),
     )
+    if args.finetuned is not None:
+        add_champion_row(report, args.finetuned, workers=workers)
+    if args.sac is not None:
+        from toolkit.rl.policies import add_rl_row
+
+        add_rl_row(report, "sac", args.sac, workers=workers)
     print(f"{report.scenario}: {len(report.seeds)} held-out layouts (seed {report.seed}), "
           f"{report.max_time_s:g} s episodes, layout {report.layout_name}")
     print(report.table())

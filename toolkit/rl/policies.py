@@ -215,7 +215,8 @@ def check_compatible(policy: RLPolicy, scenario: str, layout: dict[str, Any]) ->
 
 def evaluate_rl_policy(path: str | Path, trials: int = 50, seed: int = 0, workers: int = 1,
                        max_time_s: float | None = None, layout: dict[str, Any] | None = None,
-                       scenario: str | None = None, seeds: list[int] | None = None) -> dict[str, Any]:
+                       scenario: str | None = None, seeds: list[int] | None = None,
+                       keep_trajectories: int = 0) -> dict[str, Any]:
     """The policy on `toolkit eval`'s held-out seeds: one table row (`toolkit.evaluate.summarise`).
 
     Same seeds, env spec and columns as `toolkit eval CHAMPION --trials N --seed S`, so the row sits
@@ -233,7 +234,7 @@ def evaluate_rl_policy(path: str | Path, trials: int = 50, seed: int = 0, worker
     seeds = list(seeds) if seeds is not None else heldout_seeds(seed, trials)
     trials = len(seeds)
     p = str(_resolve(path))
-    tasks = [(p, s, False) for s in seeds]
+    tasks = [(p, s, i < keep_trajectories) for i, s in enumerate(seeds)]
     if min(workers, trials) > 1:
         with _context().Pool(min(workers, trials), initializer=_init_env, initargs=(spec,)) as pool:
             episodes = pool.map(_pool_trial, tasks, chunksize=1)
@@ -258,7 +259,8 @@ def _pool_trial(task: tuple[str, int, bool]) -> dict[str, Any]:
     return run_rl_trial(_WORKER_ENV["env"], *task)
 
 
-def add_rl_row(report: Any, name: str, path: str | Path, workers: int = 1) -> dict[str, Any]:
+def add_rl_row(report: Any, name: str, path: str | Path, workers: int = 1,
+               title: str | None = None) -> dict[str, Any]:
     """Add a row `name` for the policy at `path` to a `toolkit.evaluate.EvalReport`, on its very seeds.
 
     Same held-out seeds, episode length, scenario and sensor layout as the champion's row (a policy
@@ -267,33 +269,12 @@ def add_rl_row(report: Any, name: str, path: str | Path, workers: int = 1) -> di
     from toolkit.bundle import ChampionBundle
 
     layout = ChampionBundle.load(report.champion_path).layout
-    check_compatible(load_rl_policy(path), report.scenario, layout)
+    policy = load_rl_policy(path)
+    check_compatible(policy, report.scenario, layout)
+    keep = 1 if report.trials and "trajectory" in report.trials[0]["champion"] else 0
     res = evaluate_rl_policy(path, workers=workers, max_time_s=report.max_time_s, layout=layout,
-                             scenario=report.scenario, seeds=list(report.seeds))
-    report.rows[name] = res["row"]
-    for trial, episode in zip(report.trials, res["episodes"], strict=True):
-        trial[name] = {k: v for k, v in episode.items() if k != "seed"}
-    return res["row"]
-
-
-def table(report: Any) -> str:
-    """`EvalReport.table()` over every row of the report (champion, heuristic, then added RL rows)."""
-    from toolkit.evaluate import COLUMNS
-
-    head = ["controller"] + [title for _, title in COLUMNS]
-    body = []
-    for name, r in report.rows.items():
-        body.append([
-            name,
-            f"{100 * r['success_rate']:.0f}% ({r['successes']}/{r['episodes']})",
-            f"{r['avg_collisions']:.2f}",
-            "-" if r["avg_time_to_complete_s"] is None else f"{r['avg_time_to_complete_s']:.1f}",
-            f"{r['area_explored_pct']:.1f}",
-            f"{r['avg_reward']:.1f}",
-        ])
-    widths = [max(len(row[i]) for row in [head] + body) for i in range(len(head))]
-
-    def fmt(row: list[str]) -> str:
-        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True)))
-
-    return "\n".join([fmt(head), "  ".join("-" * w for w in widths)] + [fmt(row) for row in body])
+                             scenario=report.scenario, seeds=list(report.seeds), keep_trajectories=keep)
+    if title is None:
+        hidden = [int(h) for h in policy.data["arch"]["hidden"]]
+        title = f"{policy.algorithm.upper()} MLP {' x '.join(map(str, hidden))}" if hidden else policy.algorithm
+    return report.add_row(name, title, res["episodes"])
