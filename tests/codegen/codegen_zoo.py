@@ -106,6 +106,18 @@ def grid_genome(act: str, agg: str, n_links: int, seed: int, config: neat.Config
     return g
 
 
+
+def zoo_grid(config: neat.Config):
+    """``(i, j, act, agg, genome)`` for every activation x aggregation pair of the zoo's grid.
+
+    One definition of the grid (link counts, seeds) for every zoo that walks it, so the codegen and
+    numerics zoos test the same genomes. Median gets 3..7 links so its sort paths are covered.
+    """
+    for i, act in enumerate(ALL_ACTIVATIONS):
+        for j, agg in enumerate(ALL_AGGREGATIONS):
+            n_links = 3 + (i + j) % 5 if agg == "median" else 1 + (i + j) % 4
+            yield i, j, act, agg, grid_genome(act, agg, n_links, 1000 + 10 * i + j, config)
+
 def zoo_config_text(feed_forward: bool, num_inputs: int = 5, num_outputs: int = 3, num_hidden: int = 2) -> str:
     return CONFIG_TEMPLATE.format(num_inputs=num_inputs, num_outputs=num_outputs, num_hidden=num_hidden,
                                   feed_forward=feed_forward, activations=" ".join(ALL_ACTIVATIONS),

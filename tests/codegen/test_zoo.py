@@ -15,7 +15,7 @@ from pathlib import Path
 import neat
 import pytest
 from codegen_multi import build_multi, run_multi
-from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, grid_genome, make_genome, zoo_config_text
+from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, make_genome, zoo_config_text, zoo_grid
 
 from codegen.ir import Program, compile_genome
 from codegen.render import render
@@ -73,11 +73,8 @@ def _make_case(name: str, genome, config, ff: bool, seed: int, random_count: int
 def zoo() -> list[Case]:
     cases: list[Case] = []
     grid_config = config_from_text(zoo_config_text(True, num_inputs=7, num_outputs=1, num_hidden=0))
-    for i, act in enumerate(ALL_ACTIVATIONS):
-        for j, agg in enumerate(ALL_AGGREGATIONS):
-            n_links = 3 + (i + j) % 5 if agg == "median" else 1 + (i + j) % 4
-            g = grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config)
-            cases.append(_make_case(f"grid-{act}-{agg}", g, grid_config, True, i * 7 + j, 30))
+    for i, j, act, agg, g in zoo_grid(grid_config):
+        cases.append(_make_case(f"grid-{act}-{agg}", g, grid_config, True, i * 7 + j, 30))
     for seed in ZOO_SEEDS:
         for ff in (True, False):
             g, cfg = make_genome(seed, ff)

@@ -34,7 +34,7 @@ from typing import Any
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "codegen"))
-from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, grid_genome, make_genome, zoo_config_text  # noqa: E402
+from codegen_zoo import ALL_ACTIVATIONS, ALL_AGGREGATIONS, make_genome, zoo_config_text, zoo_grid  # noqa: E402
 
 from codegen.ir import Program, compile_genome  # noqa: E402
 from codegen.numerics import fixed as fx  # noqa: E402
@@ -98,13 +98,10 @@ def _fixed_twin(program: Program) -> Program:
 def zoo() -> list[Member]:
     members: list[Member] = []
     grid_config = config_from_text(zoo_config_text(True, num_inputs=7, num_outputs=1, num_hidden=0))
-    for i, act in enumerate(ALL_ACTIVATIONS):
-        for j, agg in enumerate(ALL_AGGREGATIONS):
-            n_links = 3 + (i + j) % 5 if agg == "median" else 1 + (i + j) % 4
-            g = grid_genome(act, agg, n_links, 1000 + 10 * i + j, grid_config)
-            validate_genome(g, grid_config, True)
-            prog = compile_genome(g, grid_config.genome_config, True)
-            members.append(Member(f"grid-{act}-{agg}", prog, _traces(prog, i * 7 + j)))
+    for i, j, act, agg, g in zoo_grid(grid_config):
+        validate_genome(g, grid_config, True)
+        prog = compile_genome(g, grid_config.genome_config, True)
+        members.append(Member(f"grid-{act}-{agg}", prog, _traces(prog, i * 7 + j)))
     for seed in ZOO_SEEDS:
         for ff in (True, False):
             g, cfg = make_genome(seed, ff)
