@@ -43,6 +43,7 @@ from toolkit.checkpoints import RunCheckpointer, restore_checkpoint
 from toolkit.errors import ToolkitError
 from toolkit.evaluators import EnvSpec, GenomeEvaluator, training_seeds, validation_seeds
 from toolkit.neat_config import config_from_text, render_config
+from toolkit.option_checks import Rule, check_rules, rules
 
 STATS_COLUMNS = [
     "generation",
@@ -482,50 +483,39 @@ def scenario_max_time(scenario: str) -> float:
         raise ToolkitError(f"unknown scenario {scenario!r}") from None
 
 
-# (option attribute, flag, check, what the check demands): one line per numeric option, so each
-# error names the flag a user typed and the rule it broke.
-_BOUNDS: tuple[tuple[str, str, Callable[[Any], bool], str], ...] = (
-    ("generations", "--generations", lambda v: v >= 1, "at least 1"),
-    ("pop", "--pop", lambda v: v >= 2, "at least 2"),
-    ("workers", "--workers", lambda v: v >= 1, "at least 1"),
-    ("episodes", "--episodes", lambda v: v >= 1, "at least 1"),
-    ("lidar_sectors", "--lidar-sectors", lambda v: v >= 0, "0 (all rays) or positive"),
-    ("max_time_s", "--max-time", lambda v: v > 0, "positive"),
-    ("control_dt", "--control-dt", lambda v: v > 0, "positive"),
-    ("validation_episodes", "--validation-episodes", lambda v: v >= 0, "0 (off) or positive"),
-    ("validation_candidates", "--validation-candidates", lambda v: v >= 1, "at least 1"),
-    ("checkpoint_every", "--checkpoint-every", lambda v: v >= 1, "at least 1"),
-    ("seed", "--seed", lambda v: v >= 0, "non-negative"),
+# one line per numeric option, so each error names the flag a user typed and the rule it broke
+_BOUNDS: tuple[Rule, ...] = (
+    *rules("at least 1", "generations"),
+    *rules("at least 2", "pop"),
+    *rules("at least 1", "workers", "episodes"),
+    *rules("0 (all rays) or positive", "lidar_sectors"),
+    *rules("positive", "max_time_s", "control_dt"),
+    *rules("0 (off) or positive", "validation_episodes"),
+    *rules("at least 1", "validation_candidates", "checkpoint_every"),
+    *rules("non-negative", "seed", "init_clones"),
+    *rules("at least 1", "novelty_k"),
+    *rules("0 (off) or positive", "stagnation_boost"),
 )
 
 
 def _validate(opts: EvolveOptions) -> None:
     if opts.max_time_s is None:
         opts.max_time_s = scenario_max_time(opts.scenario)
-    for attr, flag, ok, must in _BOUNDS:
-        value = getattr(opts, attr)
-        if not ok(value):
-            raise ToolkitError(f"{flag} must be {must}, got {value}")
+    check_rules(opts, _BOUNDS)
     if not 0.0 <= opts.novelty_weight <= 1.0:
         raise ToolkitError(f"--novelty-weight must be in [0, 1], got {opts.novelty_weight}")
-    if opts.novelty_k < 1:
-        raise ToolkitError(f"--novelty-k must be at least 1, got {opts.novelty_k}")
     if opts.reinject_every < 0 or opts.reinject < 0:
         raise ToolkitError("--reinject-every and --reinject must be non-negative")
     if bool(opts.reinject_every) != bool(opts.reinject):
         raise ToolkitError("--reinject-every K and --reinject N go together (both positive)")
     if opts.reinject >= opts.pop:
         raise ToolkitError(f"--reinject {opts.reinject} must be smaller than --pop {opts.pop}")
-    if opts.stagnation_boost < 0:
-        raise ToolkitError(f"--stagnation-boost must be 0 (off) or positive, got {opts.stagnation_boost}")
     if opts.stagnation_boost and opts.boost_generations < 1:
         raise ToolkitError(f"--boost-generations must be at least 1, got {opts.boost_generations}")
     for name in ("boost_conn_add", "boost_node_add"):
         v = getattr(opts, name)
         if v is not None and not 0.0 <= v <= 1.0:
             raise ToolkitError(f"--{name.replace('_', '-')} must be a probability in [0, 1], got {v}")
-    if opts.init_clones < 0:
-        raise ToolkitError(f"--init-clones must be non-negative, got {opts.init_clones}")
 
 
 def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvaluator] | None = None) -> EvolveResult:

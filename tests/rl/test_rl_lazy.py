@@ -38,3 +38,23 @@ def test_missing_torch_is_one_clear_line(monkeypatch, capsys):
     assert main(["finetune", "champions/indoor.pkl", "--out", "unused"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and INSTALL_HINT in err and "download.pytorch.org/whl/cpu" in err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["finetune", "champions/indoor.pkl", "--out", "{tmp}/f", "--steps", "0"], "--steps must be at least 1, got 0"),
+        (["finetune", "champions/indoor.pkl", "--out", "{tmp}/f", "--vf-lr", "0"], "--vf-lr must be positive"),
+        (["finetune", "champions/indoor.pkl", "--out", "{tmp}/f", "--max-time", "-1"], "--max-time must be positive"),
+        (["baseline", "sac", "--out", "{tmp}/s", "--learning-starts", "-1"], "--learning-starts must be non-negative"),
+        (["baseline", "sac", "--out", "{tmp}/s", "--batch-size", "0"], "--batch-size must be at least 1"),
+    ],
+)
+def test_rl_options_are_checked_by_name(argv, message, tmp_path, capsys):
+    pytest.importorskip("torch")
+    pytest.importorskip("stable_baselines3")
+    from toolkit.cli import main
+
+    assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # refused before anything is written

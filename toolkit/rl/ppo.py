@@ -40,6 +40,7 @@ from stable_baselines3.common.preprocessing import get_flattened_obs_dim
 from torch import nn
 
 from toolkit.errors import ToolkitError
+from toolkit.option_checks import check_rules, rules
 from toolkit.rl.graph import (
     NeatGraphModule,
     UnsupportedGenome,
@@ -180,18 +181,12 @@ class FinetuneOptions:
     progress: bool = True
 
     def validate(self) -> None:
-        for name in ("steps", "n_steps", "batch_size", "n_epochs"):
-            if getattr(self, name) < 1:
-                raise ToolkitError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
-        if self.seed < 0:
-            raise ToolkitError(f"--seed must be non-negative, got {self.seed}")
-        for name in ("lr", "vf_lr", "reward_scale"):
-            if not getattr(self, name) > 0:
-                raise ToolkitError(f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
-        if self.max_time_s is not None and not self.max_time_s > 0:
-            raise ToolkitError(f"--max-time must be positive, got {self.max_time_s}")
-        if self.validation_episodes < 0 or self.check_vectors < 0 or self.check_steps < 0:
-            raise ToolkitError("--validation-episodes, --check-vectors and --check-steps must be non-negative")
+        check_rules(self, (
+            *rules("at least 1", "steps", "n_steps", "batch_size", "n_epochs"),
+            *rules("non-negative", "seed", "validation_episodes", "check_vectors", "check_steps"),
+            *rules("positive", "lr", "vf_lr", "reward_scale"),
+            *rules("positive", "max_time_s", optional=True),
+        ))
 
     def command(self, max_time_s: float) -> str:
         """The effective command line (every option spelled out), recorded in the new bundle."""

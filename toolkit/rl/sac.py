@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from toolkit.errors import ToolkitError
+from toolkit.option_checks import check_rules, rules
 
 
 @dataclass
@@ -45,15 +46,12 @@ class SacOptions:
     progress: bool = True
 
     def validate(self) -> None:
-        for name in ("steps", "batch_size", "buffer_size", "train_freq"):
-            if getattr(self, name) < 1:
-                raise ToolkitError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
-        if self.seed < 0 or self.learning_starts < 0 or self.validation_episodes < 0:
-            raise ToolkitError("--seed, --learning-starts and --validation-episodes must be non-negative")
-        if not self.lr > 0 or not self.reward_scale > 0:
-            raise ToolkitError("--lr and --reward-scale must be positive")
-        if self.max_time_s is not None and not self.max_time_s > 0:
-            raise ToolkitError(f"--max-time must be positive, got {self.max_time_s}")
+        check_rules(self, (
+            *rules("at least 1", "steps", "batch_size", "buffer_size", "train_freq"),
+            *rules("non-negative", "seed", "learning_starts", "validation_episodes"),
+            *rules("positive", "lr", "reward_scale"),
+            *rules("positive", "max_time_s", optional=True),
+        ))
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ToolkitError(f"--hidden must be positive layer widths, got {self.hidden}")
 
