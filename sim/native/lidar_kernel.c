@@ -82,6 +82,21 @@ static int near_enough(double ax, double ay, double ex, double ey, double range_
     return cx * cx + cy * cy < range_m2;
 }
 
+/* One ray (direction dx, dy) against one segment in the rover frame (start ax, ay; edge ex, ey;
+ * axe = ax * ey - ay * ex): where it hits, *slot becomes the nearer of itself and the hit's range.
+ * Each product is its own statement, as numpy evaluates the windowed arrays. */
+static void ray_hit(double ax, double ay, double ex, double ey, double axe, double dx, double dy, double *slot) {
+    double den = dx * ey;
+    den -= dy * ex;
+    double tt = axe / den;
+    double num = ax * dy;
+    num -= ay * dx;
+    double uu = num / den;
+    if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
+        *slot = np_min(*slot, tt);
+    }
+}
+
 /* Window of a segment: first ray index (floor of the lower endpoint angle, in rays) and count,
  * as in FastLidar._windows. Returns 0 when the window is not finite: numpy's np.repeat raises
  * ValueError there (a NaN count), and so does the caller (RL_BAD_WINDOW). */
@@ -226,16 +241,7 @@ int rl_scan(const rl_args *a) {
             if (mask != NULL && !mask[r]) {
                 continue;
             }
-            double dx = cos_t[r], dy = sin_t[r];
-            double den = dx * ey;
-            den -= dy * ex;
-            double tt = axe / den;
-            double num = ax * dy;
-            num -= ay * dx;
-            double uu = num / den;
-            if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
-                out3[r3] = np_min(out3[r3], tt);
-            }
+            ray_hit(ax, ay, ex, ey, axe, cos_t[r], sin_t[r], &out3[r3]);
         }
     }
     for (i = 0; i < n; i++) {
@@ -289,16 +295,7 @@ int rl_scan_many(const double *poses_cs, int64_t count, const double *st, int64_
                 if (r < 0) {
                     r += n;
                 }
-                double dx = cos_t[r], dy = sin_t[r];
-                double den = dx * ey;
-                den -= dy * ex;
-                double tt = axe / den;
-                double num = ax * dy;
-                num -= ay * dx;
-                double uu = num / den;
-                if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
-                    o[r] = np_min(o[r], tt);
-                }
+                ray_hit(ax, ay, ex, ey, axe, cos_t[r], sin_t[r], &o[r]);
             }
         }
     }
