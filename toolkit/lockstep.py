@@ -38,8 +38,8 @@ from toolkit import native_net
 
 __all__ = ["LockstepNetworks", "evaluate_lockstep", "run_lockstep_episode"]
 
-_ROW = native_net._H["row"]
-_ACTIVE = native_net._H["active"]
+_ROW = native_net.HEADER_COLUMNS["row"]
+_ACTIVE = native_net.HEADER_COLUMNS["active"]
 
 
 class LockstepNetworks:
@@ -58,13 +58,12 @@ class LockstepNetworks:
         self.pop = native_net.NativePopulation(nets, strict=True)
         self.nets = self.pop.nets
         self.num_inputs, self.num_outputs = self.pop.num_inputs, self.pop.num_outputs
-        self._packed = self.pop._packed
-        self._run = self.pop._run
-        self._pos = {int(g): p for p, g in enumerate(self.pop._rows.tolist())}  # genome -> packed index
+        self._headers = self.pop.headers
+        self._pos = {int(g): p for p, g in enumerate(self.pop.native_genomes)}  # genome -> header row
         self._fallback = set(self.pop.fallback)
         self._selected: list[int] = []
         self._sub_pos = np.zeros(0, dtype=np.int64)
-        self._hdr = np.zeros((1, len(native_net._HDR_FIELDS)), dtype=np.int64)
+        self._hdr = np.zeros((1, len(native_net.HEADER_COLUMNS)), dtype=np.int64)
         self._fb: list[tuple[int, int]] = []
         self.select(range(len(self.nets)))
 
@@ -76,8 +75,8 @@ class LockstepNetworks:
 
     def _sync(self) -> None:
         # the subset's recurrent buffer flips back into the population's headers
-        if self._packed is not None and self._sub_pos.size:
-            self._packed.hdr[self._sub_pos, _ACTIVE] = self._hdr[: self._sub_pos.size, _ACTIVE]
+        if self._headers is not None and self._sub_pos.size:
+            self._headers[self._sub_pos, _ACTIVE] = self._hdr[: self._sub_pos.size, _ACTIVE]
 
     def select(self, genomes: Sequence[int] | range) -> None:
         """Evaluate these genomes (row r of `activate`'s obs is genome ``genomes[r]``) from now on."""
@@ -86,8 +85,8 @@ class LockstepNetworks:
         native_rows = [(r, self._pos[g]) for r, g in enumerate(self._selected) if g in self._pos]
         self._fb = [(r, g) for r, g in enumerate(self._selected) if g in self._fallback]
         self._sub_pos = np.array([p for _r, p in native_rows], dtype=np.int64)
-        if self._packed is not None and native_rows:
-            hdr = np.ascontiguousarray(self._packed.hdr[self._sub_pos])
+        if self._headers is not None and native_rows:
+            hdr = np.ascontiguousarray(self._headers[self._sub_pos])
             hdr[:, _ROW] = [r for r, _p in native_rows]
             self._hdr = hdr
 
@@ -106,18 +105,8 @@ class LockstepNetworks:
         out = np.empty((m, self.num_outputs), dtype=np.float64)
         n_native = int(self._sub_pos.size)
         if n_native:
-            packed = self._packed
-            c = packed.c
-            saved = (c.hdr, c.n_genomes)
-            c.hdr, c.n_genomes = self._hdr.ctypes.data, n_native
-            c.obs, c.obs_stride = obs.ctypes.data, self.num_inputs
-            c.out, c.out_stride = out.ctypes.data, self.num_outputs
-            try:
-                failed = self._run(packed.ptr)
-            finally:
-                c.hdr, c.n_genomes = saved
-            if failed:
-                status = packed.status[:n_native]
+            status = self.pop.run_headers(self._hdr[:n_native], obs, out)
+            if status is not None:
                 if np.any(status == native_net.STATUS_BAD):
                     raise RuntimeError("native network: invalid program (this is a bug)")
                 bad = np.nonzero(status)[0].tolist()

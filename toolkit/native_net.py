@@ -92,6 +92,7 @@ ENV_SWITCH_NET = "ROVER_NATIVE_NET"  # =0: only this network evaluator off (comp
 _HDR_FIELDS = ("n_in", "n_slots", "node0", "n_nodes", "out0", "n_out", "value0", "recurrent", "row", "active")
 _NODE_FIELDS = ("dst", "act", "agg", "n_links", "pair")
 _H = {f: i for i, f in enumerate(_HDR_FIELDS)}
+HEADER_COLUMNS: dict[str, int] = dict(_H)  # a genome's header row: column of each field (row, active, ...)
 _N = {f: i for i, f in enumerate(_NODE_FIELDS)}
 # Aggregation loops the interpreter template implements (by neat-python built-in name).
 _AGGREGATION_LOOPS = frozenset({"sum", "mean", "median", "product", "max", "min", "maxabs"})
@@ -685,6 +686,42 @@ class NativePopulation:
                                 f"{np.nonzero(self.raised)[0].tolist()})")
         return out
 
+    @property
+    def native_genomes(self) -> list[int]:
+        """Indices into `nets` that the C interpreter runs, in the order of `headers` rows."""
+        return self._rows.tolist()
+
+    @property
+    def headers(self) -> np.ndarray | None:
+        """The per-genome header rows the C call reads (one per `native_genomes` entry; None if none).
+
+        Writable: a recurrent network's double buffer flips its ``active`` column at each call.
+        """
+        return None if self._packed is None else self._packed.hdr
+
+    def run_headers(self, hdr: np.ndarray, obs: np.ndarray, out: np.ndarray) -> np.ndarray | None:
+        """One C call over the header rows `hdr` instead of the whole population.
+
+        `hdr` holds copies of some `headers` rows whose ``row`` column names the obs/out row each
+        reads and writes (a subset evaluated in lockstep, `toolkit.lockstep`). Returns None, or the
+        per-row status (nonzero where a genome failed) when any failed. The population's own
+        headers are left as they were.
+        """
+        if self._packed is None:
+            raise ValueError("no genome of this population runs natively")
+        if hdr.dtype != np.int64 or hdr.ndim != 2 or hdr.shape[1] != len(_HDR_FIELDS) or not hdr.flags.c_contiguous:
+            raise ValueError(f"hdr must be a C-contiguous int64 array of shape (n, {len(_HDR_FIELDS)})")
+        c = self._packed.c
+        saved = (c.hdr, c.n_genomes)
+        c.hdr, c.n_genomes = hdr.ctypes.data, len(hdr)
+        c.obs, c.obs_stride = obs.ctypes.data, self.num_inputs
+        c.out, c.out_stride = out.ctypes.data, self.num_outputs
+        try:
+            failed = self._run(self._packed.ptr)
+        finally:
+            c.hdr, c.n_genomes = saved
+        return self._packed.status[: len(hdr)].copy() if failed else None
+
     def reset(self, which: Sequence[int] | None = None) -> None:
         """Fresh state for all networks or for the genome indices in `which` (episodes ending apart)."""
         targets = range(len(self.nets)) if which is None else [int(g) for g in which]
@@ -711,5 +748,5 @@ def supported(net: Any) -> str | None:
     return None
 
 
-__all__ = ["NativeNetwork", "NativePopulation", "NativeUnavailable", "Unsupported", "build_library", "cache_dir",
+__all__ = ["HEADER_COLUMNS", "NativeNetwork", "NativePopulation", "NativeUnavailable", "Unsupported", "build_library", "cache_dir",
            "enabled", "library", "make_network", "native_network", "supported", "unavailable_reason"]
