@@ -50,9 +50,10 @@ genomes, and whole episodes):
   have yet (neat raises KeyError), network classes other than neat's own two, and any interpreter
   other than CPython 3.11 (its ``sum`` is not 3.11's).
 
-Build: on first use into ``${XDG_CACHE_HOME:-~/.cache}/rover-toolkit/native/``, file name keyed by
-a hash of the rendered sources, the compiler (path and ``--version``) and the flags; compiled into a
-temporary file then ``os.replace``d, so parallel pytest-xdist workers and pool workers are safe.
+Build: on first use into ``${XDG_CACHE_HOME:-~/.cache}/rover-toolkit/native/`` by the toolkit's one
+builder, ``sim.native.build.build_shared``: file name keyed by a hash of the rendered sources, the
+compiler (resolved path, size, mtime) and the flags; compiled in a private folder then
+``os.replace``d, so parallel pytest-xdist workers and pool workers are safe.
 Flags: ``-std=c99 -O2 -ffp-contract=off -fno-fast-math`` (docs/compiler.md). Compiler: ``$CC`` or
 the first of gcc, cc, clang. No compiler (or a failed build): neat-python's networks, with one
 ``RuntimeWarning`` per process. ``ROVER_NATIVE=0`` (every native path of the toolkit, the LIDAR
@@ -64,14 +65,8 @@ from __future__ import annotations
 
 import ctypes
 import errno
-import hashlib
 import os
-import platform
-import shlex
-import shutil
 import struct
-import subprocess
-import tempfile
 import threading
 import warnings
 from collections.abc import Sequence
@@ -80,6 +75,8 @@ from typing import Any
 
 import neat
 import numpy as np
+
+from sim.native import build as native_build
 
 ABI = 1
 PREFIX = "rvn"  # the name the compiler's controller template is rendered under
@@ -158,30 +155,8 @@ def _sources() -> tuple[dict[str, str], list[str], list[str]]:
 
 # ---- build and load --------------------------------------------------------------------------
 
-def cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "rover-toolkit" / "native"
-
-
-def _find_compiler() -> list[str] | None:
-    cc = os.environ.get("CC")
-    if cc:
-        cmd = shlex.split(cc)
-        if cmd and shutil.which(cmd[0]):
-            return [shutil.which(cmd[0]) or cmd[0], *cmd[1:]]
-    for name in ("gcc", "cc", "clang"):
-        path = shutil.which(name)
-        if path:
-            return [path]
-    return None
-
-
-def _compiler_id(cmd: list[str]) -> str:
-    try:
-        out = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=60).stdout
-    except (OSError, subprocess.TimeoutExpired):
-        return "unknown"
-    return out.strip().splitlines()[0] if out.strip() else "unknown"
+cache_dir = native_build.cache_dir
+_find_compiler = native_build.compiler_command  # module-level so tests can take the compiler away
 
 
 class _Library:
@@ -212,42 +187,14 @@ def build_library(directory: Path | None = None) -> _Library:
     cc = _find_compiler()
     if cc is None:
         raise NativeUnavailable("no C compiler found (set CC, or install gcc)")
-    key = hashlib.sha256()
-    for name in sorted(files):
-        key.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    key.update("\0".join([*cc, _compiler_id(cc), *CFLAGS, *LDFLAGS, platform.machine(), str(ABI)]).encode())
-    name = f"rover_native_{key.hexdigest()[:20]}.so"
-    if directory is not None:
-        places = [Path(directory)]
-    else:  # an unwritable cache (read-only home) falls back to a private temporary directory
-        places = [cache_dir(), Path(tempfile.gettempdir()) / f"rover-toolkit-native-{getattr(os, 'getuid', lambda: 0)()}"]
-    errors = []
-    for place in places:
-        target = place / name
-        try:
-            if not target.exists():
-                place.mkdir(parents=True, exist_ok=True)
-                _compile(cc, files, place, target)
-            return _Library(target, acts, aggs)
-        except OSError as exc:
-            errors.append(f"{place}: {exc}")
-    raise NativeUnavailable("cannot build or load the library: " + "; ".join(errors))
-
-
-def _compile(cc: list[str], files: dict[str, str], directory: Path, target: Path) -> None:
-    work = Path(tempfile.mkdtemp(prefix=".build-", dir=directory))
     try:
-        for name, text in files.items():
-            (work / name).write_text(text)
-        tmp_out = work / "out.so"
-        proc = subprocess.run([*cc, *CFLAGS, "-o", str(tmp_out), str(work / "native_net.c"), *LDFLAGS],
-                              capture_output=True, text=True, timeout=300)
-        if proc.returncode != 0 or not tmp_out.exists():
-            tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
-            raise NativeUnavailable(f"{' '.join(cc)} failed: " + " | ".join(tail))
-        os.replace(tmp_out, target)  # atomic: a concurrent builder just replaces it with identical bytes
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
+        return native_build.build_shared(
+            "rover_native", files, "native_net.c", CFLAGS, cc, lambda path: _Library(path, acts, aggs),
+            libs=LDFLAGS, extra_key=[f"abi {ABI}"], directories=None if directory is None else [Path(directory)])
+    except RuntimeError as exc:  # BuildError included; NativeUnavailable (a foreign ABI) passes through
+        if isinstance(exc, NativeUnavailable):
+            raise
+        raise NativeUnavailable(f"cannot build or load the library: {exc}") from None
 
 
 _LOCK = threading.Lock()

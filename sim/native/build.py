@@ -1,4 +1,7 @@
-"""Build-on-first-use of the simulator's small C kernels, loaded with ctypes.
+"""Build-on-first-use of the toolkit's small C kernels, loaded with ctypes.
+
+`build_shared` is the one builder: the simulator's LIDAR kernel (`load`) and the network
+interpreter of `toolkit.native_net` both go through it.
 
 Why compile at run time instead of shipping an extension module: the kernels are a few hundred
 lines of C99 that must reproduce numpy's float64 results bit for bit (sim/native/lidar_kernel.c
@@ -9,9 +12,9 @@ lets a machine without a compiler run everything through the numpy code (slower,
 How it stays safe:
 
 * the library is cached under ``${XDG_CACHE_HOME:-~/.cache}/rover-toolkit/native/``, named by a
-  hash of the source, the compiler (resolved path, size, mtime), the flags and the platform, so a
-  changed source or compiler never loads a stale build;
-* a build compiles into a unique temporary file in that directory and ``os.replace``-s it into
+  hash of the sources, the compiler (resolved path, size, mtime, extra ``$CC`` words), the flags
+  and the platform, so a changed source or compiler never loads a stale build;
+* a build compiles in a private folder in that directory and ``os.replace``-s the library into
   place, so parallel pytest-xdist workers, evolution workers and concurrent processes either see
   no library or a complete one, never a half-written file (two racing builds both succeed and
   one of the identical files wins);
@@ -29,13 +32,18 @@ import ctypes
 import hashlib
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
 import threading
 import warnings
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import TypeVar
+
+T = TypeVar("T")
 
 FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 _HERE = Path(__file__).resolve().parent
@@ -56,27 +64,40 @@ def cache_dir() -> Path:
 
 
 def find_compiler() -> str | None:
-    """``$CC`` if set (first word), else the first of cc, gcc, clang on PATH."""
-    names = [os.environ["CC"].split()[0]] if os.environ.get("CC", "").strip() else []
-    for name in [*names, "cc", "gcc", "clang"]:
+    """The compiler's path: ``$CC`` if set (its first word), else the first of gcc, cc, clang on PATH."""
+    names = [shlex.split(os.environ["CC"])[0]] if os.environ.get("CC", "").strip() else []
+    for name in [*names, "gcc", "cc", "clang"]:
         path = shutil.which(name)
         if path:
             return path
     return None
 
 
-def _key(source: bytes, compiler: str) -> str:
-    real = os.path.realpath(compiler)
+def compiler_command() -> list[str] | None:
+    """`find_compiler` plus the rest of ``$CC`` (``CC="gcc -m64"``) when ``$CC`` is what it found."""
+    path = find_compiler()
+    if path is None:
+        return None
+    words = shlex.split(os.environ.get("CC", ""))
+    return [path, *words[1:]] if words and shutil.which(words[0]) == path else [path]
+
+
+def cache_key(files: Mapping[str, str | bytes], compiler: Sequence[str], flags: Sequence[str],
+              extra: Sequence[str] = ()) -> str:
+    """A short hash of everything the built library depends on: sources, compiler, flags, platform."""
+    real = os.path.realpath(compiler[0])
     try:
         st = os.stat(real)
         stamp = f"{st.st_size}:{st.st_mtime_ns}"
     except OSError:
         stamp = "?"
     h = hashlib.sha256()
-    for part in (source, real.encode(), stamp.encode(), " ".join(FLAGS).encode(),
-                 platform.machine().encode(), sys.platform.encode(), str(ctypes.sizeof(ctypes.c_void_p)).encode()):
-        h.update(part)
-        h.update(b"\0")
+    for fname in sorted(files):
+        text = files[fname]
+        h.update(fname.encode() + b"\0" + (text if isinstance(text, bytes) else text.encode()) + b"\0")
+    for part in (real, stamp, *compiler[1:], "|", *flags, "|", *extra, platform.machine(), sys.platform,
+                 str(ctypes.sizeof(ctypes.c_void_p))):
+        h.update(part.encode() + b"\0")
     return h.hexdigest()[:20]
 
 
@@ -92,52 +113,72 @@ class BuildError(RuntimeError):
     """The compiler ran and failed (a broken source or toolchain: no point retrying elsewhere)."""
 
 
-def _compile(compiler: str, source: Path, target: Path) -> None:
-    """Compile ``source`` into ``target`` through a temporary file in the same directory.
+def _compile(compiler: Sequence[str], files: Mapping[str, str | bytes], main: str, flags: Sequence[str],
+             libs: Sequence[str], target: Path) -> None:
+    """Compile ``files[main]`` (beside the other files) into ``target`` through a private build folder.
 
     Raises OSError when the directory is unusable, BuildError when the compiler fails.
     """
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
+    work = Path(tempfile.mkdtemp(prefix=f".build-{target.stem}.", dir=target.parent))
     try:
-        cmd = [compiler, *FLAGS, str(source), "-o", tmp, "-lm"]
+        for fname, text in files.items():
+            (work / fname).write_bytes(text if isinstance(text, bytes) else text.encode())
+        tmp = work / "out.so"
+        cmd = [*compiler, *flags, str(work / main), "-o", str(tmp), *libs]
         try:
-            run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+            run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         except (OSError, subprocess.SubprocessError) as exc:
-            raise BuildError(f"{compiler}: {exc}") from exc
-        if run.returncode != 0:
+            raise BuildError(f"{compiler[0]}: {exc}") from exc
+        if run.returncode != 0 or not tmp.exists():
             raise BuildError(f"{' '.join(cmd)} failed: {(run.stderr or run.stdout).strip()[-400:]}")
         os.chmod(tmp, 0o755)
         os.replace(tmp, target)  # atomic: readers see no file or a whole one, never a partial one
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        shutil.rmtree(work, ignore_errors=True)
 
 
-def _build_and_load(name: str) -> ctypes.CDLL:
-    source = _HERE / f"{name}.c"
-    compiler = find_compiler()
-    if compiler is None:
-        raise RuntimeError("no C compiler found (cc, gcc, clang or $CC)")
-    key = _key(source.read_bytes(), compiler)
-    errors = []
+def default_directories() -> list[Path]:
+    """The cache first; a private temporary directory when the cache is not writable."""
     user = os.getuid() if hasattr(os, "getuid") else "user"
-    # the cache first; a private temporary directory when the cache is not writable
-    for directory in (cache_dir(), Path(tempfile.gettempdir()) / f"rover-toolkit-native-{user}"):
-        target = directory / f"{name}-{key}.so"
+    return [cache_dir(), Path(tempfile.gettempdir()) / f"rover-toolkit-native-{user}"]
+
+
+def build_shared(stem: str, files: Mapping[str, str | bytes], main: str, flags: Sequence[str],
+                 compiler: Sequence[str], load: Callable[[Path], T], libs: Sequence[str] = ("-lm",),
+                 extra_key: Sequence[str] = (), directories: Sequence[Path] | None = None) -> T:
+    """Build (unless cached) the shared library ``<stem>-<key>.so`` from `files` and `load` it.
+
+    One builder for every C kernel of the toolkit (this package's LIDAR kernel and
+    `toolkit.native_net`'s interpreter), so caching, atomic replacement and fallbacks are decided
+    once. A cached file that does not load (corrupt, foreign) is rebuilt once; a directory that
+    cannot be written moves on to the next. BuildError (the compiler failed) is raised at once;
+    any other failure raises RuntimeError listing what was tried. `load` may raise its own error.
+    """
+    key = cache_key(files, compiler, [*flags, *libs], extra_key)
+    errors = []
+    for directory in (default_directories() if directories is None else directories):
+        target = Path(directory) / f"{stem}-{key}.so"
         for attempt in range(2):
             if attempt or not target.exists():
                 try:
-                    _compile(compiler, source, target)
+                    _compile(compiler, files, main, flags, libs, target)
                 except OSError as exc:  # directory not writable, disk full, ...
                     errors.append(f"{directory}: {exc}")
                     break
             try:
-                return ctypes.CDLL(str(target))
+                return load(target)
             except OSError as exc:  # a corrupt or foreign cached file: rebuild it once
                 errors.append(f"loading {target}: {exc}")
     raise RuntimeError("; ".join(errors))
+
+
+def _build_and_load(name: str) -> ctypes.CDLL:
+    compiler = compiler_command()
+    if compiler is None:
+        raise RuntimeError("no C compiler found (gcc, cc, clang or $CC)")
+    source = (_HERE / f"{name}.c").read_bytes()
+    return build_shared(name, {f"{name}.c": source}, f"{name}.c", FLAGS, compiler, lambda p: ctypes.CDLL(str(p)))
 
 
 def load(name: str) -> ctypes.CDLL | None:

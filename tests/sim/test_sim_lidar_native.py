@@ -292,12 +292,14 @@ def test_concurrent_first_builds_share_one_cache(tmp_path):
 
 
 def test_cache_key_follows_source_compiler_and_flags(monkeypatch, tmp_path):
-    compiler = build.find_compiler()
+    compiler = build.compiler_command()
     assert compiler is not None
-    key = build._key(b"int f(void);", compiler)
-    assert build._key(b"int f(void);", compiler) == key
-    assert build._key(b"int g(void);", compiler) != key
-    monkeypatch.setattr(build, "FLAGS", (*build.FLAGS, "-O3"))
-    assert build._key(b"int f(void);", compiler) != key
+    key = build.cache_key({"k.c": b"int f(void);"}, compiler, build.FLAGS)
+    assert build.cache_key({"k.c": "int f(void);"}, compiler, build.FLAGS) == key  # text or bytes
+    assert build.cache_key({"k.c": b"int g(void);"}, compiler, build.FLAGS) != key
+    assert build.cache_key({"k.c": b"int f(void);", "k.h": b""}, compiler, build.FLAGS) != key
+    assert build.cache_key({"k.c": b"int f(void);"}, compiler, (*build.FLAGS, "-O3")) != key
+    assert build.cache_key({"k.c": b"int f(void);"}, [*compiler, "-m64"], build.FLAGS) != key
+    assert build.cache_key({"k.c": b"int f(void);"}, compiler, build.FLAGS, ["abi 2"]) != key
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert build.cache_dir() == tmp_path / "rover-toolkit" / "native"
