@@ -73,6 +73,22 @@ class ChampionBundle:
     toolkit_version: str = __version__
     created: str = field(default_factory=_now_iso)
 
+    @property
+    def trained_max_time_s(self) -> float:
+        """The episode length (s) the champion trained with: its command's --max-time, else the task limit.
+
+        Evaluation and fine-tuning default to it, so a champion is judged on the task it learnt.
+        """
+        import shlex
+
+        from toolkit.evolve import scenario_max_time
+
+        try:
+            parts = shlex.split(self.command)
+            return float(parts[parts.index("--max-time") + 1])
+        except (ValueError, IndexError):
+            return scenario_max_time(self.scenario)
+
     # ---- format -------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """The plain dict that is pickled (contract format); numbers normalised to builtins."""

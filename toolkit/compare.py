@@ -255,7 +255,6 @@ def write_report(run_paths: list[str | Path], out: str | Path, labels: list[str]
                  heatmap_trials: int = 5, max_time_s: float | None = None, workers: int = 1,
                  trajectories: bool = True, network: bool = True) -> Path:
     """Write the markdown report `out` and its PNGs (named after `out`'s stem) beside it."""
-    from toolkit.evaluate import _bundle_max_time
     from toolkit.evaluators import heldout_seeds
 
     if not run_paths:
@@ -280,7 +279,7 @@ def write_report(run_paths: list[str | Path], out: str | Path, labels: list[str]
 
     curves = plot_curves(runs, fig("fitness")) if any(r.rows for r in runs) else None
     for r in runs:
-        t = max_time_s if max_time_s is not None else _bundle_max_time(r.champion)
+        t = max_time_s if max_time_s is not None else r.champion.trained_max_time_s
         if trajectories:
             r.figures["trajectory"] = trajectory_figure(r, fig(f"trajectory-{r.label}"), seed, t)
         if heatmap_trials:

@@ -234,7 +234,7 @@ def evaluate_champion(
     if scenario != bundle.scenario:
         raise ToolkitError(f"{champion_path}: champion was evolved for scenario {bundle.scenario!r}, not {scenario!r}")
     if max_time_s is None:
-        max_time_s = _bundle_max_time(bundle)
+        max_time_s = bundle.trained_max_time_s
     if not max_time_s > 0:
         raise ToolkitError(f"--max-time must be positive, got {max_time_s}")
     spec = EnvSpec(scenario, bundle.layout, max_time_s=float(max_time_s))
@@ -288,19 +288,6 @@ def add_champion_row(report: EvalReport, path: str | Path, name: str = "finetune
     with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, len(tasks))) as ev:
         results = ev.map_env(run_trial, tasks)
     return report.add_row(name, title, [r["champion"] for r in results])
-
-
-def _bundle_max_time(bundle: ChampionBundle) -> float:
-    """The episode length the champion trained with (from its command), else the scenario's task limit."""
-    import shlex
-
-    from toolkit.evolve import scenario_max_time
-
-    try:
-        parts = shlex.split(bundle.command)
-        return float(parts[parts.index("--max-time") + 1])
-    except (ValueError, IndexError):
-        return scenario_max_time(bundle.scenario)
 
 
 def write_json(report: EvalReport, path: str | Path) -> Path:

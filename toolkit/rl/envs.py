@@ -13,7 +13,6 @@ This module does not import torch.
 
 from __future__ import annotations
 
-import shlex
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,17 +29,6 @@ def episode_seed(run_seed: int, episode: int) -> int:
     """Seed of training episode `episode` of an RL run (training side: below the held-out range)."""
     state = np.random.SeedSequence([_RL_TAG, int(run_seed), int(episode)]).generate_state(1, np.uint64)
     return int(state[0] % SEED_SPACE)
-
-
-def bundle_max_time(command: str, scenario: str) -> float:
-    """The episode length (s) a champion trained with: its command's --max-time, else the task limit."""
-    from toolkit.evolve import scenario_max_time
-
-    try:
-        parts = shlex.split(command)
-        return float(parts[parts.index("--max-time") + 1])
-    except (ValueError, IndexError):
-        return scenario_max_time(scenario)
 
 
 @dataclass

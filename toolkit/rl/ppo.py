@@ -247,7 +247,7 @@ def finetune(opts: FinetuneOptions, log: Any = print) -> dict[str, Any]:
     from toolkit.bundle import ChampionBundle
     from toolkit.evaluators import EnvSpec, validation_seeds
     from toolkit.rl.callbacks import ProgressAndEpisodes
-    from toolkit.rl.envs import EpisodeLog, TrainingEnv, bundle_max_time, episode_seed
+    from toolkit.rl.envs import EpisodeLog, TrainingEnv, episode_seed
 
     opts.validate()
     setup_torch(opts.seed)
@@ -269,7 +269,7 @@ def finetune(opts: FinetuneOptions, log: Any = print) -> dict[str, Any]:
         raise ToolkitError(f"{opts.champion}: cannot compile: {exc}") from None
     if module.num_outputs != 2:
         raise ToolkitError(f"{opts.champion}: the rover takes 2 actions, the genome has {module.num_outputs} outputs")
-    max_time_s = float(opts.max_time_s) if opts.max_time_s is not None else bundle_max_time(parent.command, scenario)
+    max_time_s = float(opts.max_time_s) if opts.max_time_s is not None else parent.trained_max_time_s
     spec = EnvSpec(scenario, parent.layout, max_time_s=max_time_s)
     log(f"champion {opts.champion}: {len(program.nodes)} nodes, {program.num_links} links after pruning, "
         f"{module.num_parameters} trainable parameters (weights, biases, responses); scenario {scenario}, "

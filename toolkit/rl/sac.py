@@ -75,7 +75,7 @@ def train_sac(opts: SacOptions, log: Any = print) -> dict[str, Any]:
     from toolkit.evaluators import EnvSpec, run_policy_episode, validation_seeds
     from toolkit.evolve import scenario_max_time
     from toolkit.rl.callbacks import ProgressAndEpisodes
-    from toolkit.rl.envs import EpisodeLog, TrainingEnv, bundle_max_time
+    from toolkit.rl.envs import EpisodeLog, TrainingEnv
     from toolkit.rl.policies import load_rl_policy, save_sac_policy
     from toolkit.rl.ppo import setup_torch
 
@@ -89,7 +89,7 @@ def train_sac(opts: SacOptions, log: Any = print) -> dict[str, Any]:
         if like.scenario != opts.scenario:
             raise ToolkitError(f"--like {opts.like}: champion is for scenario {like.scenario!r}, not {opts.scenario!r}")
         layout = dict(like.layout)
-        default_time = bundle_max_time(like.command, like.scenario)
+        default_time = like.trained_max_time_s
     else:
         from sim.layout import make_layout
 
