@@ -11,11 +11,31 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pymunk
 
 
 class EpisodeStateMixin:
     """Expects the env to hold world, cells, explored, reachable, stagnation, fitness, control_dt,
-    max_time_s, success, collisions, visited, physics and a `sim_time` property."""
+    max_time_s, success, collisions, visited, physics, steps and gymnasium's np_random."""
+
+    @property
+    def space(self) -> pymunk.Space:
+        """The pymunk space of the current episode (after ``reset``)."""
+        if self.physics is None:
+            raise RuntimeError("call reset() first")
+        return self.physics.space
+
+    @property
+    def sim_time(self) -> float:
+        return self.steps * self.control_dt
+
+    def _world_seed(self, seed: int | None, options: dict[str, Any]) -> int:
+        """The map of this episode: ``options["world_seed"]``, else the reset seed, else a draw."""
+        if "world_seed" in options:
+            return int(options["world_seed"])
+        if seed is not None:
+            return int(seed)
+        return int(self.np_random.integers(0, 2**31 - 1))
 
     def _visit_cell(self, x: float, y: float) -> int:
         """1 if (x, y) is in a 5 m cell not visited before this episode (the exploration bonus)."""

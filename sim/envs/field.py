@@ -22,7 +22,6 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
-import pymunk
 
 from sim.envs.episode_state import EpisodeStateMixin
 from sim.fitness import TERMS, FitnessAccumulator, FitnessConstants, StagnationDetector
@@ -102,28 +101,12 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         return self.returned
 
     # -- Gymnasium API ---------------------------------------------------------------------
-    @property
-    def space(self) -> pymunk.Space:
-        """The pymunk space of the current episode (after ``reset``)."""
-        if self.physics is None:
-            raise RuntimeError("call reset() first")
-        return self.physics.space
 
-    @property
-    def sim_time(self) -> float:
-        return self.steps * self.control_dt
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        options = options or {}
-        if "world_seed" in options:
-            world_seed = int(options["world_seed"])
-        elif seed is not None:
-            world_seed = int(seed)
-        else:
-            world_seed = int(self.np_random.integers(0, 2**31 - 1))
-        self.world = self.world_factory(world_seed)
+        self.world = self.world_factory(self._world_seed(seed, options or {}))
         n = len(self.world.targets)
         if self.layout.goal_mode == "beacons" and self.layout.num_targets < n:
             raise ValueError(f"world has {n} targets, layout {self.layout.name!r} has beacons for "

@@ -12,7 +12,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pymunk
 
 from sim.envs.episode_state import EpisodeStateMixin
 from sim.fitness import FITNESS, TERMS, FitnessAccumulator, StagnationDetector
@@ -63,24 +62,11 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.sensors: SensorSuite | None = None
         self.trail: list[tuple[float, float]] = []
 
-    @property
-    def space(self) -> pymunk.Space:
-        """The pymunk space of the current episode (after ``reset``)."""
-        if self.physics is None:
-            raise RuntimeError("call reset() first")
-        return self.physics.space
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        options = options or {}
-        if "world_seed" in options:
-            world_seed = int(options["world_seed"])
-        elif seed is not None:
-            world_seed = int(seed)
-        else:
-            world_seed = int(self.np_random.integers(0, 2**31 - 1))
-        self.world = self.world_factory(world_seed)
+        self.world = self.world_factory(self._world_seed(seed, options or {}))
         if len(self.world.targets) != self.layout.num_targets:
             raise ValueError(f"world has {len(self.world.targets)} targets, layout "
                              f"{self.layout.name!r} expects {self.layout.num_targets}")
@@ -141,9 +127,6 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         return self._finish_step(x=x, y=y, new_targets=new_targets, returned=returned, new_cells=new_cells,
                                  travelled=travelled, impacts=impacts, entries=entries, severe=severe)
 
-    @property
-    def sim_time(self) -> float:
-        return self.steps * self.control_dt
 
     def _observe(self) -> np.ndarray:
         # every sensor is in its declared range by construction (ranges <= range_m, sin/cos,
