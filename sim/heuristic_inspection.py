@@ -10,29 +10,15 @@ never waits at a barrier. Cells cost 1 / traction (the roads are faster). It sti
 
 from __future__ import annotations
 
-import math
-
-import gymnasium as gym
 import numpy as np
 
-from sim.heuristic import GreedyRoomHeuristic
+from sim.heuristic import FieldPlanner
 from sim.worlds.features import ScheduledGate
 from sim.worlds.world import Rect, World
 
-PLAN_RESOLUTION_M = 0.5
 
-
-class GreedyCheckpointHeuristic(GreedyRoomHeuristic):
+class GreedyCheckpointHeuristic(FieldPlanner):
     """``policy(obs) -> action`` for ``RoverInspection-v0``, planning on the env's plant."""
-
-    front_cone_rad = math.radians(30.0)  # rubble beside the path must not slow the sweep to a crawl
-    unstick_speed = 0.5
-    plan_clearances = (0.7, 0.55, 0.42, 0.36)  # open ground: keep well clear of the piles
-    unstick_away = True
-    stagnation_warning_s = 2.0
-
-    def __init__(self, env: gym.Env, speed: float = 1.0) -> None:
-        super().__init__(env, speed=speed, resolution=PLAN_RESOLUTION_M, bounded_fields=True)
 
     def _plan_world(self, world: World) -> None:
         """Plan in time, not metres: a cell costs 1 / traction, so the concrete roads win."""

@@ -17,12 +17,11 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from sim.heuristic import GreedyRoomHeuristic
+from sim.heuristic import FieldPlanner
 from sim.sensors import BEACON_RADIUS_M
 from sim.worlds.grid import distance_field
 from sim.worlds.world import Rect, World
 
-PLAN_RESOLUTION_M = 0.5
 LANE_SPACING_M = 10.0  # twice the beacon range: the sweep misses no open ground
 WAYPOINT_STEP_M = 10.0
 WAYPOINT_REACHED_M = 4.0  # well inside the 5 m beacon range; closer invites dead ends
@@ -64,17 +63,11 @@ def spiral_points(cx: float, cy: float, width: float, height: float,
     return pts
 
 
-class SpiralSweepHeuristic(GreedyRoomHeuristic):
+class SpiralSweepHeuristic(FieldPlanner):
     """``policy(obs) -> action`` for ``RoverRescue-v0``: sweep outwards, detour to lit beacons."""
 
-    front_cone_rad = math.radians(30.0)  # rubble beside the path must not slow the sweep to a crawl
-    unstick_speed = 0.5
-    plan_clearances = (0.7, 0.55, 0.42, 0.36)  # open ground: keep well clear of the piles
-    unstick_away = True
-    stagnation_warning_s = 2.0
-
     def __init__(self, env: gym.Env, speed: float = 1.0) -> None:
-        super().__init__(env, speed=speed, resolution=PLAN_RESOLUTION_M, bounded_fields=True)
+        super().__init__(env, speed=speed)
         self._waypoints: list[tuple[float, float]] = []
 
     def _plan_world(self, world: World) -> None:
