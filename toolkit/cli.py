@@ -17,7 +17,7 @@ from toolkit.errors import ToolkitError
 # (subcommand, module, one-line help). Order is the pipeline order shown in --help.
 COMMANDS: list[tuple[str, str, str]] = [
     ("evolve", "toolkit.commands.evolve", "evolve a controller with NEAT in the simulator"),
-    ("eval", "toolkit.commands.eval", "evaluate a champion against the heuristic on held-out seeds"),
+    ("eval", "toolkit.commands.eval", "evaluate a champion against the baselines (heuristic, planner) on held-out seeds"),
     ("inspect", "toolkit.commands.inspect", "show a genome's pruning report, IR and network picture"),
     ("export", "toolkit.commands.export", "compile a genome to dependency-free C or MicroPython"),
     ("verify", "toolkit.commands.verify", "prove the compiled target is bit-identical to neat-python"),

@@ -4,10 +4,11 @@ Per run directory (what `toolkit evolve --out` wrote) the report shows:
 
 * a summary table (scenario, features, generations, champion fitness and size, seconds/generation)
   and, where an eval JSON (`toolkit eval --json`) lies in the run directory, the eval columns for
-  the champion and the scenario's heuristic (success %, % area explored, collisions, time, reward);
+  every row it holds: the champion, the sensor-only heuristic, the privileged planner and any added
+  rows (success %, % area explored, collisions, time, reward);
 * fitness curves: best and mean per generation, every run on one plot (e.g. transfer vs fresh);
   runs with novelty search plot their objective (the shaped reward), not the novelty score;
-* trajectories of the champion and the heuristic on one held-out map (`toolkit.evaluate`);
+* trajectories of the champion, the heuristic and the planner on one held-out map (`toolkit.evaluate`);
 * exploration heatmaps: the fraction of held-out episodes in which the champion visited each 5 m
   cell, one panel per run (with and without novelty / exploration reward, when such runs are given);
 * the champion's network drawn with Graphviz (`codegen.graph.to_dot` of the compiled program).
@@ -244,7 +245,9 @@ def _eval_table(runs: list[RunInfo]) -> list[str]:
     lines = ["| run | controller | " + " | ".join(t for _k, t in COLUMNS) + " | held-out episodes |",
              "|---|---|" + "---:|" * (len(COLUMNS) + 1)]
     for r in with_eval:
-        for name, row in r.eval["rows"].items():
+        titles = r.eval.get("row_titles", {})
+        for key, row in r.eval["rows"].items():
+            name = titles.get(key, key)
             cells = [f"{100 * row['success_rate']:.0f}%", _fmt(row["avg_collisions"], ".2f"),
                      _fmt(row["avg_time_to_complete_s"]), _fmt(row["area_explored_pct"]), _fmt(row["avg_reward"])]
             lines.append(f"| {r.label} | {name} | " + " | ".join(cells) + f" | {row.get('episodes', '-')} |")
@@ -308,7 +311,7 @@ def write_report(run_paths: list[str | Path], out: str | Path, labels: list[str]
         md += ["## Fitness per generation", "", "Best (solid) and population mean (dashed) per generation, all runs "
                "on one plot.", "", f"![fitness curves]({rel(curves)})", ""]
     if trajectories:
-        md += ["## Trajectories: NEAT champion and heuristic", ""]
+        md += ["## Trajectories: NEAT champion, heuristic (sensors only) and planner (privileged map)", ""]
         for r in runs:
             md += [f"### {r.label}", "", f"![trajectories {r.label}]({rel(r.figures['trajectory'])})", ""]
     if heat is not None:

@@ -29,8 +29,9 @@ def test_compare_writes_a_report_with_every_figure(serial_run: Path, tmp_path: P
     for heading in ("## Runs", "## Held-out evaluation", "## Fitness per generation", "## Trajectories",
                     "## Exploration heatmaps", "## Champion networks"):
         assert heading in md
-    # the eval table comes from plain/eval.json, for the champion and the heuristic
-    assert re.search(r"\| plain \| champion \| \d+% \|", md) and re.search(r"\| plain \| heuristic \| \d+% \|", md)
+    # the eval table comes from plain/eval.json: every row, under the titles toolkit eval prints
+    assert re.search(r"\| plain \| NEAT champion \| \d+% \|", md)
+    assert re.search(r"\| plain \| heuristic \(sensors only\) \| \d+% \|", md)
     assert "| novelty | indoor | novelty |" in md
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert {"report-fitness.png", "report-heatmaps.png", "report-trajectory-plain.png",
