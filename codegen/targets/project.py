@@ -16,8 +16,10 @@ from codegen.numerics.render_modes import ModeSpec, render_c
 from codegen.targets.errors import TargetError
 from codegen.templating import TEMPLATE_ROOT, render
 
-BOARDS = ("host", "cortex-m4", "avr")
-_PIO = {"cortex-m4": ("ststm32", "nucleo_f401re", "nucleo_f401re"), "avr": ("atmelavr", "uno", "uno")}
+BOARDS = ("host", "cortex-m4", "cortex-m0", "avr")
+_PIO = {"cortex-m4": ("ststm32", "nucleo_f401re", "nucleo_f401re"),
+        "cortex-m0": ("ststm32", "nucleo_f030r8", "nucleo_f030r8"),
+        "avr": ("atmelavr", "uno", "uno")}
 
 
 def project_files(program: Program, spec: ModeSpec, board: str, name: str = "controller") -> dict[str, str]:
@@ -27,7 +29,10 @@ def project_files(program: Program, spec: ModeSpec, board: str, name: str = "con
     if board == "avr" and spec.numeric != "fixed":
         raise TargetError("the AVR project needs --numeric fixed (ATmega328P has no FPU; double is 32-bit there)")
     controller = render_c(program, spec, name)
+    from codegen.targets.cortex_m import BOARD_FLAGS
+
     ctx = {"name": name, "NAME": name.upper(), "board": board, "mode": spec.label(), "numeric": spec.numeric,
+           "cpu_flags": " ".join(BOARD_FLAGS.get(board, ())),
            "T": spec.ctype, "value_doc": {"fixed": f"Q{31 - spec.frac_bits}.{spec.frac_bits} integers",
                                           "float32": "floats", "float64": "doubles"}[spec.numeric]}
     files: dict[str, str] = dict(controller)
@@ -45,7 +50,7 @@ def project_files(program: Program, spec: ModeSpec, board: str, name: str = "con
         files[sketch + f"{name}.ino"] = render("boards/project/sketch.ino.j2", **ctx)
         for fname, text in controller.items():
             files[sketch + fname] = text
-    if board == "cortex-m4":
+    if board in BOARD_FLAGS:  # the Cortex-M boards: the same startup (FPU enabled only where there is one)
         for fname in ("startup.c", "link.ld"):
             files[fname] = (TEMPLATE_ROOT / "boards" / "cortex_m" / fname).read_text()
     return files

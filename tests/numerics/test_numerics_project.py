@@ -38,12 +38,20 @@ def test_host_project_builds_and_runs(walker, spec: ModeSpec, tmp_path: Path) ->
 
 
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing")
-def test_cortex_m4_project_builds(walker, tmp_path: Path) -> None:  # noqa: ANN001
-    files = project.write_project(walker, ModeSpec("float32", "portable"), "cortex-m4", tmp_path)
+@pytest.mark.parametrize(("board", "spec", "cpu"), [
+    ("cortex-m4", ModeSpec("float32", "portable"), "Tag_CPU_name: \"7E-M\""),
+    ("cortex-m0", ModeSpec("fixed"), "Tag_CPU_name: \"6S-M\""),
+], ids=["cortex-m4", "cortex-m0"])
+def test_cortex_m_project_builds(walker, board: str, spec: ModeSpec, cpu: str, tmp_path: Path) -> None:  # noqa: ANN001
+    files = project.write_project(walker, spec, board, tmp_path)
     assert (tmp_path / "platformio.ini").is_file() and (tmp_path / "arduino/controller/controller.ino") in files
     proc = subprocess.run(["make", "-s", "-C", str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "controller.elf").is_file()
+    elf = tmp_path / "controller.elf"
+    assert elf.is_file()
+    if shutil.which("arm-none-eabi-readelf"):  # the build really is for that core
+        attrs = subprocess.run(["arm-none-eabi-readelf", "-A", str(elf)], capture_output=True, text=True).stdout
+        assert cpu in attrs, attrs
 
 
 @pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="avr-gcc missing")
