@@ -127,13 +127,14 @@ def cpython_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[
 
 
 def vm_outputs(program: Program, spec: ModeSpec, traces: Sequence[Sequence[Sequence[Any]]], *, mpy: bool = False,
-               measure_alloc: bool = False) -> tuple[list[list[list[Any]]], int | None]:
+               measure_alloc: bool = False, name: str = "controller") -> tuple[list[list[list[Any]]], int | None]:
     """Run the mode's MicroPython module in the real VM (optionally as .mpy)."""
     from codegen.targets import micropython_vm as vm
 
-    src = render_micropython(program, spec)["controller.py"]
+    src = render_micropython(program, spec, name)[f"{name}.py"]
     module: str | bytes = vm.compile_mpy(src) if mpy else src
-    run = vm.run_traces(module, traces, fixed=spec.numeric == "fixed", mpy=mpy, measure_alloc=measure_alloc)
+    run = vm.run_traces(module, traces, fixed=spec.numeric == "fixed", mpy=mpy, measure_alloc=measure_alloc,
+                        module_name=name)
     return run.outputs, run.heap_bytes
 
 
@@ -214,8 +215,10 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
                 micropython_vm: bool = True, mpy: bool = True,
                 float64_outputs: Sequence[Sequence[Sequence[float]]] | None = None,
                 opt_levels: Sequence[str] = ("-O2",), cpython: bool = False,
-                extra_flags: Sequence[str] = (), log: Any = None) -> ModeReport:
+                extra_flags: Sequence[str] = (), log: Any = None, name: str = "controller") -> ModeReport:
     """Open-loop verification of one numeric mode on every requested real target.
+
+    ``name`` is the file and symbol prefix the code is rendered and built under, as exported.
 
     ``traces`` are float64 input vectors (reset before each trace); they are converted once for the
     mode. Targets: host C per compiler and optimisation level, each Cortex-M board in Unicorn
@@ -250,12 +253,13 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
             continue
         for opt in opt_levels:
             label = f"host-{cc}" if opt == "-O2" else f"host-{cc} {opt}"  # plain host-gcc: -O2
-            compare(label, host_outputs(program, spec, conv, cc=cc, opt=opt, extra_flags=extra_flags))
+            compare(label, host_outputs(program, spec, conv, cc=cc, opt=opt, extra_flags=extra_flags, name=name))
     for board in boards:
         if board == "host":
             continue
-        b, res = cortex_m.build_and_run(render_c(program, spec), board, conv, program.num_inputs,
-                                        program.num_outputs, ctype=spec.ctype, count=spec.numeric != "float64")
+        b, res = cortex_m.build_and_run(render_c(program, spec, name), board, conv, program.num_inputs,
+                                        program.num_outputs, ctype=spec.ctype, name=name,
+                                        count=spec.numeric != "float64")
         compare(board, [r.outputs for r in res])
         calls = [n for r in res for n in r.instructions_per_call]
         meas[board] = {"flash": b.linked_delta.flash, "ram": b.linked_delta.ram,
@@ -263,11 +267,11 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
                        "instructions_max": max(calls) if calls else -1}
     if cpython:
         compare(f"micropython module under CPython {platform.python_version()}",
-                cpython_outputs(program, spec, conv))
+                cpython_outputs(program, spec, conv, name=name))
     if micropython_vm and spec.numeric != "float32" and not (spec.numeric == "float64" and spec.math == "libm"):
         for as_mpy in (False, True) if mpy else (False,):
             label = "micropython-vm" + ("-mpy" if as_mpy else "")
-            got, heap = vm_outputs(program, spec, conv, mpy=as_mpy, measure_alloc=spec.numeric == "fixed")
+            got, heap = vm_outputs(program, spec, conv, mpy=as_mpy, measure_alloc=spec.numeric == "fixed", name=name)
             compare(label, got)
             if heap:
                 bad[label + "-heap"] = f"activate_into allocated {heap} bytes"

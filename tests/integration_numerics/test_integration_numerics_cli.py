@@ -159,13 +159,16 @@ def test_verify_float32_host_vs_m4(bipedal: list[str], tmp_path: Path) -> None:
 @needs_arm
 @needs_vm
 def test_verify_fixed_host_m4_m0_vm(bipedal: list[str], tmp_path: Path) -> None:
-    rc, rep = verify([*bipedal, "--numeric", "fixed", "--board", "host,cortex-m4,cortex-m0", *FAST], tmp_path)
+    # --name: every target builds the code under the exported prefix, as `export --name` writes it
+    rc, rep = verify([*bipedal, "--numeric", "fixed", "--board", "host,cortex-m4,cortex-m0", "--name", "rover_ctl",
+                      *FAST], tmp_path)
     assert rc == 0 and rep["bit_identical"], rep.get("mismatches")
+    assert rep["name"] == "rover_ctl"
     assert {"cortex-m4", "cortex-m0"} <= {t["target"] for t in rep["targets"]} and rep["frac_bits"] == 16
     assert all(t["comparisons"] > 0 and t["mismatch"] is None for t in rep["targets"])
     assert max(rep["max_abs_error"]) < 0.1
     rc, rep = verify([*bipedal, "--target", "micropython", "--vm", "micropython", "--numeric", "fixed",
-                      "--frac-bits", "12", "--random", "100"], tmp_path, "vm.json")
+                      "--frac-bits", "12", "--random", "100", "--name", "rover_ctl"], tmp_path, "vm.json")
     assert rc == 0 and rep["bit_identical"], rep.get("mismatches")
     assert "micropython-vm-heap" not in rep["mismatches"]  # activate_into allocates nothing
     rc, rep = verify([*bipedal, "--target", "micropython", "--numeric", "fixed", "--random", "50"], tmp_path, "cp.json")

@@ -257,7 +257,7 @@ def _run_mode(args: argparse.Namespace, loaded: Any, program: Any, spec: Any, bo
         rep = verify_mode(program, spec, traces, compilers=compilers if "host" in boards else (),
                           boards=[b for b in boards if b != "host"], micropython_vm=vm == "micropython", mpy=True,
                           cpython=vm == "cpython", opt_levels=opt_levels, extra_flags=shlex.split(args.cflags),
-                          log=lambda m: print(m, flush=True)).to_dict()
+                          log=lambda m: print(m, flush=True), name=args.name).to_dict()
     except (OSError, RuntimeError) as exc:  # a ToolkitError (TargetError, UnsupportedError) passes through
         raise ToolkitError(f"cannot run the target: {exc}") from None
     if not rep["targets"]:
@@ -269,7 +269,7 @@ def _run_mode(args: argparse.Namespace, loaded: Any, program: Any, spec: Any, bo
 
     report: dict[str, Any] = {
         "bit_identical": rep["bit_identical"], **_mode_fields(spec, args.target, boards, vm),
-        "target": args.target, "seed": args.seed,
+        "target": args.target, "seed": args.seed, "name": args.name,
         "targets": [{"target": t, "comparisons": rep["comparisons"].get(t, 0), "mismatch": rep["mismatches"].get(t),
                      "first_mismatch": rep["first_mismatches"].get(t)} for t in rep["targets"]],
         "mismatches": rep["mismatches"], "measurements": rep["measurements"],
