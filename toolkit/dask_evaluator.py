@@ -258,7 +258,8 @@ class _DaskClient:
 
         `terminate` (after an error or Ctrl-C, as `GenomeEvaluator.close` has it): a map may still
         be running in the bridge, and a polite close would queue behind it, so the bridge process is
-        terminated instead; a LocalCluster's nannies notice their parent is gone and exit.
+        terminated instead (SIGTERM, then SIGKILL if it is still alive 3 s later; each join waits at
+        most 3 + 5 s); a LocalCluster's nannies notice their parent is gone and exit.
         """
         executor, self._executor = self._executor, None
         if executor is None:

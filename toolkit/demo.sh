@@ -9,7 +9,7 @@
 #      then export + bit-exact verify of their C;
 #   8. with the [rl] extra installed: a short PPO fine-tune of the indoor champion (topology fixed),
 #      its bit-exact verify, and an eval with NEAT and NEAT + PPO side by side.
-# Without a shipped champion, steps 2-6 use the champion of step 1.
+# Without a shipped champion, steps 2-6 and 8 use the champion of step 1.
 set -euo pipefail
 out="${1:-runs/demo}"
 tk=".venv/bin/toolkit"

@@ -223,16 +223,8 @@ def evaluate_champion(
     unknown = [b for b in baselines if b not in BASELINES]
     if unknown:
         raise ToolkitError(f"unknown baseline {', '.join(unknown)} (choose from {', '.join(BASELINES)})")
-    if trials < 1:
-        raise ToolkitError(f"--trials must be at least 1, got {trials}")
-    if workers < 1:
-        raise ToolkitError(f"--workers must be at least 1, got {workers}")
-    if seed < 0:
-        raise ToolkitError(f"--seed must be non-negative, got {seed}")
-    bundle = ChampionBundle.load(champion_path)
-    scenario = scenario or bundle.scenario
-    if scenario != bundle.scenario:
-        raise ToolkitError(f"{champion_path}: champion was evolved for scenario {bundle.scenario!r}, not {scenario!r}")
+    bundle = check_eval_request(champion_path, scenario, trials, workers, seed)
+    scenario = bundle.scenario
     if max_time_s is None:
         max_time_s = bundle.trained_max_time_s
     if not max_time_s > 0:
@@ -262,6 +254,21 @@ def evaluate_champion(
             "enabled_connections": sum(1 for c in bundle.genome.connections.values() if c.enabled),
         },
     )
+
+
+def check_eval_request(champion_path: str | Path, scenario: str | None, trials: int, workers: int,
+                       seed: int) -> ChampionBundle:
+    """The champion, once the numbers and the scenario asked for are known to be usable."""
+    if trials < 1:
+        raise ToolkitError(f"--trials must be at least 1, got {trials}")
+    if workers < 1:
+        raise ToolkitError(f"--workers must be at least 1, got {workers}")
+    if seed < 0:
+        raise ToolkitError(f"--seed must be non-negative, got {seed}")
+    bundle = ChampionBundle.load(champion_path)
+    if scenario is not None and scenario != bundle.scenario:
+        raise ToolkitError(f"{champion_path}: champion was evolved for scenario {bundle.scenario!r}, not {scenario!r}")
+    return bundle
 
 
 def check_same_observations(bundle: ChampionBundle, path: str | Path, scenario: str, layout: dict[str, Any]) -> None:

@@ -656,8 +656,17 @@ class NativePopulation:
         """
         if self._packed is None:
             raise ValueError("no genome of this population runs natively")
+        # the C code trusts every offset it is given: check what a caller controls before the call
         if hdr.dtype != np.int64 or hdr.ndim != 2 or hdr.shape[1] != len(_HDR_FIELDS) or not hdr.flags.c_contiguous:
             raise ValueError(f"hdr must be a C-contiguous int64 array of shape (n, {len(_HDR_FIELDS)})")
+        if len(hdr) > len(self._rows):
+            raise ValueError(f"hdr has {len(hdr)} rows, the population runs {len(self._rows)} genomes natively")
+        for arr, width, what in ((obs, self.num_inputs, "obs"), (out, self.num_outputs, "out")):
+            if arr.dtype != np.float64 or arr.ndim != 2 or arr.shape[1] != width or not arr.flags.c_contiguous:
+                raise ValueError(f"{what} must be a C-contiguous float64 array of shape (m, {width})")
+        rows = hdr[:, _H["row"]]
+        if len(hdr) and (rows.min() < 0 or rows.max() >= min(len(obs), len(out))):
+            raise ValueError(f"hdr rows must index obs/out rows (0..{min(len(obs), len(out)) - 1})")
         c = self._packed.c
         saved = (c.hdr, c.n_genomes)
         c.hdr, c.n_genomes = hdr.ctypes.data, len(hdr)

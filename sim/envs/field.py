@@ -102,7 +102,6 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
 
     # -- Gymnasium API ---------------------------------------------------------------------
 
-
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)

@@ -62,7 +62,6 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.sensors: SensorSuite | None = None
         self.trail: list[tuple[float, float]] = []
 
-
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
@@ -126,7 +125,6 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
 
         return self._finish_step(x=x, y=y, new_targets=new_targets, returned=returned, new_cells=new_cells,
                                  travelled=travelled, impacts=impacts, entries=entries, severe=severe)
-
 
     def _observe(self) -> np.ndarray:
         # every sensor is in its declared range by construction (ranges <= range_m, sin/cos,

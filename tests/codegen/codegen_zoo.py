@@ -106,7 +106,6 @@ def grid_genome(act: str, agg: str, n_links: int, seed: int, config: neat.Config
     return g
 
 
-
 def zoo_grid(config: neat.Config):
     """``(i, j, act, agg, genome)`` for every activation x aggregation pair of the zoo's grid.
 

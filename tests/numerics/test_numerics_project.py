@@ -38,11 +38,12 @@ def test_host_project_builds_and_runs(walker, spec: ModeSpec, tmp_path: Path) ->
 
 
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing")
-@pytest.mark.parametrize(("board", "spec", "cpu"), [
-    ("cortex-m4", ModeSpec("float32", "portable"), "Tag_CPU_name: \"7E-M\""),
-    ("cortex-m0", ModeSpec("fixed"), "Tag_CPU_name: \"6S-M\""),
+@pytest.mark.parametrize(("board", "spec", "cpu", "estack"), [
+    ("cortex-m4", ModeSpec("float32", "portable"), "Tag_CPU_name: \"7E-M\"", 0x20000000 + 96 * 1024),
+    ("cortex-m0", ModeSpec("fixed"), "Tag_CPU_name: \"6S-M\"", 0x20000000 + 8 * 1024),
 ], ids=["cortex-m4", "cortex-m0"])
-def test_cortex_m_project_builds(walker, board: str, spec: ModeSpec, cpu: str, tmp_path: Path) -> None:  # noqa: ANN001
+def test_cortex_m_project_builds(walker, board: str, spec: ModeSpec, cpu: str, estack: int,  # noqa: ANN001
+                                 tmp_path: Path) -> None:
     files = project.write_project(walker, spec, board, tmp_path)
     assert (tmp_path / "platformio.ini").is_file() and (tmp_path / "arduino/controller/controller.ino") in files
     proc = subprocess.run(["make", "-s", "-C", str(tmp_path)], capture_output=True, text=True)
@@ -52,6 +53,10 @@ def test_cortex_m_project_builds(walker, board: str, spec: ModeSpec, cpu: str, t
     if shutil.which("arm-none-eabi-readelf"):  # the build really is for that core
         attrs = subprocess.run(["arm-none-eabi-readelf", "-A", str(elf)], capture_output=True, text=True).stdout
         assert cpu in attrs, attrs
+    # linked for the board's part (STM32 flash base, its RAM size), not the emulator's map
+    nm = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True).stdout
+    symbols = {line.split()[-1]: int(line.split()[0], 16) for line in nm.splitlines() if len(line.split()) == 3}
+    assert symbols["_estack"] == estack and symbols["vector_table"] >= 0x08000000
 
 
 @pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="avr-gcc missing")

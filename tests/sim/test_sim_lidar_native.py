@@ -267,7 +267,8 @@ def test_failed_build_falls_back(monkeypatch, tmp_path):
     monkeypatch.setattr(build, "_WARNED", set())
     with pytest.warns(RuntimeWarning, match="broken toolchain"):
         assert build.load("lidar_kernel") is None
-    assert not list((tmp_path / "cache").rglob("*.tmp"))  # nothing half-written left behind
+    # nothing half-written left behind: no build folder, no library
+    assert not [p for p in (tmp_path / "cache").rglob("*") if p.name.startswith(".build-") or p.suffix == ".so"]
 
 
 _BUILD_ONE = """

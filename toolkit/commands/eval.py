@@ -40,6 +40,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from toolkit.evaluate import (
         add_champion_row,
+        check_eval_request,
         check_same_observations,
         evaluate_champion,
         parse_baselines,
@@ -53,8 +54,8 @@ def run(args: argparse.Namespace) -> int:
     if args.finetuned is not None or args.sac is not None:
         from toolkit.bundle import ChampionBundle
 
-        champion = ChampionBundle.load(args.champion)
-        scenario = args.scenario or champion.scenario
+        champion = check_eval_request(args.champion, args.scenario, args.trials, workers, args.seed)
+        scenario = champion.scenario
         if args.finetuned is not None:
             check_same_observations(ChampionBundle.load(args.finetuned), args.finetuned, scenario, champion.layout)
         if args.sac is not None:

@@ -47,7 +47,8 @@ class SacOptions:
 
     def validate(self) -> None:
         check_rules(self, (
-            *rules("at least 1", "steps", "batch_size", "buffer_size", "train_freq"),
+            *rules("at least 1", "steps", "batch_size", "buffer_size"),
+            ("train_freq", "SacOptions.train_freq", lambda v: v >= 1, "at least 1"),  # no CLI flag
             *rules("non-negative", "seed", "learning_starts", "validation_episodes"),
             *rules("positive", "lr", "reward_scale"),
             *rules("positive", "max_time_s", optional=True),
