@@ -28,31 +28,39 @@ stand-in that has nothing else).
 
 Shared behaviour (``ReactiveBaseline``):
 
-* local navigation: among 72 headings, those whose swept corridor (rover width plus margin) the
-  free-space map shows free for a look-ahead distance, the one closest to the goal bearing (with
-  hysteresis); speed falls with the free distance ahead, never meeting anything at 0.5 m/s;
-* bug-style boundary following when that stalls: follow the obstacle on one side until the goal
-  is closer than where following began and its direction is free; the side flips, with a
-  doubled time limit, when that takes too long;
-* a hazard reflex (heat or gas rising steeply past a threshold: turn aside, the other side if it
-  keeps rising, then back) and a stagnation guard (the env ends an episode that moves under
-  0.5 m in 5 s: drive towards the most open direction first).
+* local navigation: among 72 headings, those whose swept corridor (the body's width, preferably
+  with a margin) the free-space map shows free for a look-ahead distance, the one closest to the
+  goal bearing (with hysteresis); speed falls with the free distance ahead, never meeting
+  anything at 0.5 m/s (a severe impact ends the episode);
+* bug-style boundary following when that stalls: keep a wall on one side at a set distance
+  (left/right-hand rule) until the goal is closer than where following began and its direction
+  is free, or the obstacle has been gone round (then the other side next time); the side flips,
+  with a doubled time limit, when it takes too long;
+* turning back on an arc or as a three-point turn, never on the spot: turning on the spot and
+  driving back nets no displacement, and the env ends an episode that moves under 0.5 m in 5 s;
+  a stagnation guard drives out a metre when the last seconds came close to that;
+* a hazard rule: the level falls off linearly over 3 m outside a fire or plume, so its gradient,
+  fitted over the last metres driven, points at the hazard; above a threshold the wanted heading
+  is turned to slide along the level's contour (away from it when very close).
 
 Scenario logic:
 
-* ``ReactiveRoomSearch`` (indoor): drive the hallway, centred, away from the exit; turn in to a lit
-  target beacon; once it is visited, back along the breadcrumbs to the hallway; reverse at the
-  hallway's end; remembered targets nearest first; home along the breadcrumbs after all five.
+* ``ReactiveRoomSearch`` (indoor): drive the hallway, centred, away from the exit; at an opening
+  on a side where a target is lit, turn towards it until the beacon flips and go in only if that
+  bearing points through the opening; once the target is visited, back along the breadcrumbs to
+  the hallway; turn back at the hallway's end; at the same dead end a second time with targets
+  still missing, follow walls through the rooms to get round it (debris can close the hallway;
+  side doors between rooms keep the floor solvable); home along the breadcrumbs after all five.
+  With ``goal_mode="vector"`` the same routine, the goal's bearing read from the vector.
 * ``ReactiveSpiralSearch`` (rescue): an outward square spiral from the base in the odometry frame,
-  lanes 10 m apart (twice the beacon range), diverting to a survivor whose beacon lights; home
-  (bug-style towards the odometry origin) after three, or four when time allows.
+  lanes 12 m apart (twice the beacon range plus a survivor's size), diverting to a survivor
+  whose beacon lights; sweep points given up against something far out mark the area's edge;
+  home (towards the odometry origin) after three, or four when time allows. With the goal
+  vector it goes greedily where the vector points instead of sweeping.
 * ``ReactiveCheckpointSearch`` (inspection): greedy to the nearest checkpoint bearing: the goal
   vector points at the nearest unvisited checkpoint, then home; bug-style round equipment,
   fences and shut gates. A beacon layout gives no bearing beyond 5 m: it sweeps like the rescue
   controller, then heads home by dead reckoning.
-
-With ``goal_mode="vector"`` indoor and rescue follow the goal vector greedily as well: it already
-encodes the nearest unvisited target, then home, so the search is replaced by the sensor.
 """
 
 from __future__ import annotations
@@ -1068,12 +1076,8 @@ class ReactiveRoomSearch(ReactiveBaseline):
         if abs(along) > 5.0:  # well past it (rooms are ~10 m wide: its door is within about 4 m of it)
             want = axis if along > 0.0 else wrap(axis + math.pi)
             if abs(wrap(want - self._explore_dir)) > 0.5 * math.pi:
-                self._explore_dir = want
+                self._explore_dir = want  # (not a dead end: the ordinary arc turn will do)
                 self._reversals += 1
-                self.turn_back(self._explore_dir)
-                out = self._turning()
-                if out is not None:
-                    return out
         aligned = abs(wrap(self.heading - self._explore_dir)) < math.radians(25.0) and self._in_hallway()
         for side in (1.0, -1.0):
             if aligned:
@@ -1286,6 +1290,25 @@ class ReactiveRoomSearch(ReactiveBaseline):
         return self._explore_dir + side * math.radians(centre)
 
 
+def lawnmower_waypoints(forward: float, spacing: float = 12.0, half_width: float = 60.0, lanes: int = 16,
+                        step: float = 12.0) -> list[tuple[float, float]]:
+    """Points every ``step`` along lanes across ``forward`` (+-``half_width``), ``spacing`` apart ahead."""
+    fx, fy = math.cos(forward), math.sin(forward)
+    sx, sy = -fy, fx  # across, to the left
+    pts: list[tuple[float, float]] = []
+    n = max(1, int(round(half_width / step)))
+    for lane in range(lanes):
+        ahead = lane * spacing
+        offsets = [k * half_width / n for k in range(-n, n + 1)]
+        if lane % 2:
+            offsets.reverse()
+        if lane == 0:
+            offsets = [o for o in offsets if o >= 0.0] + list(reversed([o for o in offsets if o < 0.0]))
+        for o in offsets:
+            pts.append((ahead * fx + o * sx, ahead * fy + o * sy))
+    return pts
+
+
 def spiral_waypoints(spacing: float = 10.0, step: float = 10.0, rings: int = 12, start_dir: float = 0.0
                      ) -> list[tuple[float, float]]:
     """Points every ``step`` along a square spiral out of the origin (legs 1, 1, 2, 2, ... x spacing)."""
@@ -1418,10 +1441,20 @@ class ReactiveCheckpointSearch(ReactiveSpiralSearch):
     scenario = "inspection"
     surface_scale = 0.8  # gravel (0.7) with concrete roads (1.0): the drive's average on a plant
 
+    def _reset_scenario(self) -> None:
+        super()._reset_scenario()
+        # the rover starts at the plant's edge (its gate), facing in: lanes across, stepping inwards
+        self._waypoints = None
+
+    def _sweep(self) -> tuple[float, float]:
+        if self._waypoints is None:
+            self._waypoints = lawnmower_waypoints(self.home_heading, spacing=self.lane_m, step=self.lane_m)
+        return super()._sweep()
+
     def _should_home(self) -> bool:
         if self.decoder.beacons is None:
             return False  # the goal vector itself points home once every checkpoint is done
-        return bool(self.tracker.visited.all())
+        return bool(self.tracker.visited.all()) or self.max_time_s - self.t < self._time_to_home()
 
 
 REACTIVE_BASELINES: dict[str, type[ReactiveBaseline]] = {

@@ -1,12 +1,16 @@
-"""`toolkit eval`: the research's Table 1 columns for champion and heuristic on held-out layouts."""
+"""`toolkit eval`: the research's Table 1 columns for the champion, the sensor-only heuristic and the
+privileged planner on held-out layouts."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import pytest
+
 from toolkit.cli import main
-from toolkit.evaluate import COLUMNS, evaluate_champion
+from toolkit.errors import ToolkitError
+from toolkit.evaluate import COLUMNS, EvalReport, evaluate_champion, parse_baselines, summarise
 from toolkit.evaluators import HELDOUT_SEED_BASE, heldout_seeds
 
 TABLE_COLUMNS = ["success_rate", "avg_collisions", "avg_time_to_complete_s", "area_explored_pct", "avg_reward"]
@@ -20,13 +24,16 @@ def test_eval_cli_json_table_and_plot(serial_run: Path, tmp_path: Path, capsys) 
     out = capsys.readouterr().out
     for _, title in COLUMNS:
         assert title in out
-    assert "champion" in out and "heuristic" in out
+    # one row each: the champion, the rule-based heuristic on sensors only, the privileged planner
+    for title in ("NEAT champion", "heuristic (sensors only)", "planner (privileged map)"):
+        assert title in out
 
     data = json.loads(js.read_text())
     assert data["columns"] == TABLE_COLUMNS
     assert data["heldout_seeds"] == heldout_seeds(5, 3)
     assert all(s >= HELDOUT_SEED_BASE for s in data["heldout_seeds"])  # never a training layout
-    for name in ("champion", "heuristic"):
+    assert data["controllers"] == ["champion", "heuristic", "planner"] == list(data["rows"])
+    for name in ("champion", "heuristic", "planner"):
         row = data["rows"][name]
         assert set(TABLE_COLUMNS) <= set(row)
         eps = [e[name] for e in data["episodes"]]
@@ -37,6 +44,7 @@ def test_eval_cli_json_table_and_plot(serial_run: Path, tmp_path: Path, capsys) 
         assert abs(row["area_explored_pct"] - 100 * sum(e["area_explored"] for e in eps) / 3) < 1e-9
         wins = [e["time_s"] for e in eps if e["success"]]
         assert row["avg_time_to_complete_s"] == (sum(wins) / len(wins) if wins else None)
+        assert abs(row["targets_mean"] - sum(e["targets_visited"] for e in eps) / 3) < 1e-12
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -53,3 +61,71 @@ def test_eval_defaults_to_the_training_episode_length(serial_run: Path) -> None:
     report = evaluate_champion(serial_run / "champion.pkl", trials=1, seed=0, workers=1, keep_trajectories=0)
     assert report.max_time_s == 10.0
     assert report.rows["champion"]["episodes"] == 1
+
+
+def test_eval_baselines_option_chooses_the_rows(serial_run: Path, tmp_path: Path, capsys) -> None:
+    js = tmp_path / "eval.json"
+    assert main(["eval", str(serial_run / "champion.pkl"), "--trials", "1", "--workers", "1", "--max-time", "5",
+                 "--baselines", "heuristic", "--json", str(js)]) == 0
+    out = capsys.readouterr().out
+    assert "heuristic (sensors only)" in out and "planner" not in out
+    data = json.loads(js.read_text())
+    assert list(data["rows"]) == ["champion", "heuristic"] and set(data["episodes"][0]) == {"seed", "champion",
+                                                                                           "heuristic"}
+    assert main(["eval", str(serial_run / "champion.pkl"), "--trials", "1", "--workers", "1", "--max-time", "5",
+                 "--baselines", "none"]) == 0
+    assert "heuristic" not in capsys.readouterr().out
+    assert main(["eval", str(serial_run / "champion.pkl"), "--trials", "1", "--baselines", "oracle"]) == 2
+    assert "oracle" in capsys.readouterr().err
+    assert parse_baselines("planner, heuristic,planner") == ("planner", "heuristic")
+    with pytest.raises(ToolkitError):
+        evaluate_champion(serial_run / "champion.pkl", trials=1, baselines=["greedy"])
+
+
+def test_eval_finetuned_row_runs_a_second_bundle_on_the_same_layouts(serial_run: Path, tmp_path: Path,
+                                                                      capsys) -> None:
+    """The same bundle as its own 'fine-tuned' row must reproduce the champion's episodes exactly."""
+    champ = str(serial_run / "champion.pkl")
+    js, png = tmp_path / "eval.json", tmp_path / "traj.png"
+    assert main(["eval", champ, "--trials", "2", "--workers", "2", "--max-time", "5", "--baselines", "none",
+                 "--finetuned", champ, "--json", str(js), "--plot", str(png)]) == 0
+    assert "NEAT + PPO (fine-tuned)" in capsys.readouterr().out
+    data = json.loads(js.read_text())
+    assert data["controllers"] == ["champion", "finetuned"]
+    assert data["rows"]["finetuned"] == data["rows"]["champion"]
+    assert [e["finetuned"] for e in data["episodes"]] == [e["champion"] for e in data["episodes"]]
+    assert png.stat().st_size > 10_000
+    # another scenario's champion cannot share the table; refused before anything runs
+    rescue = Path(__file__).resolve().parents[2] / "champions" / "rescue.pkl"
+    assert main(["eval", champ, "--trials", "50", "--finetuned", str(rescue)]) == 2
+    assert "scenario" in capsys.readouterr().err
+
+
+def test_report_add_row_refuses_mismatched_episodes(serial_run: Path) -> None:
+    report = evaluate_champion(serial_run / "champion.pkl", trials=2, seed=0, workers=1, max_time_s=3.0,
+                               keep_trajectories=0, baselines=())
+    eps = [t["champion"] for t in report.trials]
+    with pytest.raises(ToolkitError, match="2 held-out layouts"):
+        report.add_row("other", "other", eps[:1])
+    with pytest.raises(ToolkitError, match="seed"):
+        report.add_row("other", "other", [{**e, "seed": -1} for e in eps])
+    with pytest.raises(ToolkitError, match="already has a row"):
+        report.add_row("champion", "again", eps)
+    report.add_row("copy", "a copy", eps)
+    assert report.controllers == ["champion", "copy"] and report.title("copy") == "a copy"
+    assert report.table().splitlines()[-1].startswith("a copy")
+
+
+def test_eval_table_has_the_scenario_target_column() -> None:
+    episodes = [{"success": s, "collisions": 0, "time_s": 100.0, "area_explored": 0.5, "fitness": 1.0,
+                 "targets_visited": v, "num_targets": 4} for s, v in ((True, 3), (False, 1))]
+    row = summarise(episodes)
+    assert row["targets_mean"] == 2.0 and row["targets_sd"] == 1.0 and row["num_targets"] == 4
+    rows = {"champion": row, "heuristic": row, "planner": row}
+    rescue = EvalReport("c.pkl", "rescue", 0, [1, 2], "rescue-s16-beacons", 1200.0, rows)
+    assert "survivors found" in rescue.table() and "2.00 +- 1.00 of 4" in rescue.table()
+    assert rescue.to_json()["extra_columns"] == {"targets": "survivors found"}
+    inspection = EvalReport("c.pkl", "inspection", 0, [1, 2], "x", 1500.0, rows)
+    assert "checkpoints (mean +- sd)" in inspection.table()
+    indoor = EvalReport("c.pkl", "indoor", 0, [1, 2], "x", 300.0, {"champion": row})
+    assert "+-" not in indoor.table() and indoor.controllers == ["champion"]
