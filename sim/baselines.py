@@ -29,7 +29,6 @@ PLANNERS = {"indoor": GreedyRoomHeuristic, "rescue": SpiralSweepHeuristic,
             "inspection": GreedyCheckpointHeuristic}
 HEURISTICS = dict(REACTIVE_BASELINES)
 BASELINE_KINDS = {"heuristic": HEURISTICS, "planner": PLANNERS}
-BASELINE_TITLES = {"heuristic": "heuristic (sensors only)", "planner": "planner (privileged map)"}
 # the table of each kind, by scenario (kept under its old name: before the sensor-only
 # heuristics existed it held the planners, which callers should now ask for as kind="planner")
 BASELINES = PLANNERS

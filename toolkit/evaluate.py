@@ -129,6 +129,11 @@ class EvalReport:
     trials: list[dict[str, Any]] = field(default_factory=list)
     champion_meta: dict[str, Any] = field(default_factory=dict)
     row_titles: dict[str, str] = field(default_factory=dict)  # titles of rows added by `add_row`
+    layout: dict[str, Any] = field(default_factory=dict)  # the champion's sensor layout (every row reads it)
+
+    def champion_layout(self) -> dict[str, Any]:
+        """The sensor layout every row runs with (read from the champion file if not recorded)."""
+        return self.layout or ChampionBundle.load(self.champion_path).layout
 
     @property
     def controllers(self) -> list[str]:
@@ -241,6 +246,7 @@ def evaluate_champion(
         seed=seed,
         seeds=seeds,
         layout_name=str(bundle.layout.get("name", "?")),
+        layout=bundle.layout,
         max_time_s=float(max_time_s),
         rows=rows,
         trials=results,
@@ -288,7 +294,7 @@ def add_champion_row(report: EvalReport, path: str | Path, name: str = "finetune
     on the same observations; the first trial keeps its path when the report's does.
     """
     bundle = ChampionBundle.load(path)
-    check_same_observations(bundle, path, report.scenario, _layout_of(report))
+    check_same_observations(bundle, path, report.scenario, report.champion_layout())
     spec = EnvSpec(report.scenario, bundle.layout, max_time_s=report.max_time_s)
     keep = [i == 0 and "trajectory" in t["champion"] for i, t in enumerate(report.trials)]
     tasks = [(bundle.config_text, bundle.genome, s, k, ()) for s, k in zip(report.seeds, keep, strict=True)]
@@ -321,7 +327,7 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
     t = report.trials[trial]
     if "trajectory" not in t["champion"]:
         raise ToolkitError(f"trial {trial} was run without trajectories")
-    spec = EnvSpec(report.scenario, _layout_of(report), max_time_s=report.max_time_s)
+    spec = EnvSpec(report.scenario, report.champion_layout(), max_time_s=report.max_time_s)
     env = spec.make()
     try:
         env.reset(seed=t["seed"])
@@ -368,10 +374,6 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
     finally:
         env.close()
     return path
-
-
-def _layout_of(report: EvalReport) -> dict[str, Any]:
-    return ChampionBundle.load(report.champion_path).layout
 
 
 def _rect_patch(mpatches: Any, r: Any, **kw: Any) -> Any:

@@ -266,11 +266,8 @@ def add_rl_row(report: Any, name: str, path: str | Path, workers: int = 1,
     Same held-out seeds, episode length, scenario and sensor layout as the champion's row (a policy
     trained on another layout is refused). Each trial record gets the policy's episode under `name`.
     """
-    from toolkit.bundle import ChampionBundle
-
-    layout = ChampionBundle.load(report.champion_path).layout
-    policy = load_rl_policy(path)
-    check_compatible(policy, report.scenario, layout)
+    layout = report.champion_layout()
+    policy = load_rl_policy(path)  # for the title; evaluate_rl_policy checks it against the layout
     keep = 1 if report.trials and "trajectory" in report.trials[0]["champion"] else 0
     res = evaluate_rl_policy(path, workers=workers, max_time_s=report.max_time_s, layout=layout,
                              scenario=report.scenario, seeds=list(report.seeds), keep_trajectories=keep)
