@@ -192,6 +192,22 @@ def test_toolkit_evolve_dask_gives_the_serial_champion(dask_evaluator: Any, tmp_
     assert [r["env_steps"] for r in dask.rows] == [r["env_steps"] for r in serial.rows]
 
 
+def _os_state(pid: int) -> str:
+    """The kernel's view of a process: "gone", or its /proc state letter ("Z": dead, not yet reaped).
+
+    Asked of the kernel rather than of `Process.is_alive()`, which reports a child as running when
+    another thread collected its exit status first (multiprocessing's poll treats ECHILD as "not
+    yet"). CI saw `is_alive()` true 10 s after close() had sent SIGTERM and then SIGKILL, twice in
+    full xdist runs and never alone or under a synthetic load: a lost exit status is the likely
+    explanation; a process that really still runs (any state but Z) still fails this check.
+    """
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return "gone"
+
+
 def test_terminate_kills_the_bridge_only(dask_evaluator: Any) -> None:
     """close(terminate=True) (GenomeEvaluator.__exit__ after an error) must not hang or hurt the cluster."""
     text = config_text(num_inputs=4, pop=6)
@@ -203,5 +219,5 @@ def test_terminate_kills_the_bridge_only(dask_evaluator: Any) -> None:
     bridge = next(iter(par.dask._executor._processes.values()))
     par.dask.close(terminate=True)
     bridge.join(timeout=10)
-    assert not bridge.is_alive()
+    assert _os_state(bridge.pid) in ("gone", "Z"), (bridge, _os_state(bridge.pid))
     assert dask_evaluator.map_env(worker_pid, [(0,)])  # the module's cluster still works
