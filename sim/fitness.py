@@ -86,6 +86,18 @@ class FitnessAccumulator:
             self.totals[key] += value
         return terms
 
+    def charge_time(self, seconds: float) -> float:
+        """Add the time term for ``seconds`` not driven (``charge_early_end``); returns the charge.
+
+        Why: an episode that ends early by getting stuck or crashing stops the clock, so without
+        this charge stopping dead after 5 s (-105) scores better than any search that has not yet
+        found a target (about -1 per second driven). Charging the unused time makes failing early
+        cost what failing late costs, and leaves exploring as the way up.
+        """
+        charge = self.constants.time_per_s * max(0.0, float(seconds))
+        self.totals["time"] += charge
+        return charge
+
     @property
     def total(self) -> float:
         return float(sum(self.totals.values()))

@@ -67,6 +67,7 @@ class EnvSpec:
     layout: dict[str, Any]
     max_time_s: float = 300.0
     control_dt: float = 0.1
+    charge_early_end: bool = False  # training option of the env (``FitnessAccumulator.charge_time``)
 
     def make(self, render_mode: str | None = None) -> Any:
         """A fresh environment for this spec (imports the simulator, which registers the env ids)."""
@@ -81,6 +82,8 @@ class EnvSpec:
 
             raise ToolkitError(f"unknown scenario {self.scenario!r} (known: {', '.join(ENV_IDS)})") from None
         kwargs: dict[str, Any] = {"layout": self.layout, "max_time_s": self.max_time_s, "control_dt": self.control_dt}
+        if self.charge_early_end:
+            kwargs["charge_early_end"] = True
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
         return gymnasium.make(env_id, **kwargs)

@@ -82,6 +82,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "boost_node_add": None,
     "init_from": None,
     "init_clones": 20,
+    "charge_early_end": False,
 }
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
@@ -128,6 +129,7 @@ class EvolveOptions:
     boost_node_add: float | None = None
     init_from: Path | None = None
     init_clones: int = 20
+    charge_early_end: bool = False
 
     def features(self) -> dict[str, Any]:
         """The feature options as plain builtins (for run metadata / checkpoints)."""
@@ -139,7 +141,7 @@ class EvolveOptions:
     def any_feature(self) -> bool:
         f = self.features()
         return any(f[k] != FEATURE_DEFAULTS[k] for k in ("recurrent", "novelty", "no_exploration", "reinject_every",
-                                                         "stagnation_boost", "init_from"))
+                                                         "stagnation_boost", "init_from", "charge_early_end"))
 
     def feature_args(self) -> list[str]:
         """Command-line flags of the features that are on (empty for a plain run)."""
@@ -150,6 +152,8 @@ class EvolveOptions:
             parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
         if self.no_exploration:
             parts.append("--no-exploration")
+        if self.charge_early_end:
+            parts.append("--charge-early-end")
         if self.reinject_every:
             parts += ["--reinject-every", str(self.reinject_every), "--reinject", str(self.reinject)]
         if self.stagnation_boost:
@@ -589,7 +593,8 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
     elif stats_path.exists():
         stats_path.unlink()
 
-    spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt))
+    spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt),
+                   charge_early_end=bool(opts.charge_early_end))
     seeds_for = _SeedsFor(opts.seed, opts.episodes)
     t0 = time.perf_counter()
     factory = make_evaluator or GenomeEvaluator

@@ -16,7 +16,8 @@ import pymunk
 
 class EpisodeStateMixin:
     """Expects the env to hold world, cells, explored, reachable, stagnation, fitness, control_dt,
-    max_time_s, success, collisions, visited, physics, steps and gymnasium's np_random."""
+    max_time_s, success, collisions, visited, physics, steps and gymnasium's np_random; optionally
+    ``charge_early_end`` (a training option: see ``FitnessAccumulator.charge_time``)."""
 
     @property
     def space(self) -> pymunk.Space:
@@ -55,6 +56,8 @@ class EpisodeStateMixin:
                                   dt=self.control_dt, travelled_m=travelled, collisions=len(impacts),
                                   hazard_entries=entries, stuck=stuck)
         terminated = returned or severe or stuck
+        if terminated and not returned and getattr(self, "charge_early_end", False):
+            terms["time"] += self.fitness.charge_time(self.max_time_s - self.sim_time)
         truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
         obs = self._observe()
         info = self._info(terms)

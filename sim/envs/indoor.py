@@ -42,13 +42,16 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
     def __init__(self, layout: SensorLayout | dict | None = None, control_dt: float = 0.1,
                  max_time_s: float = 300.0, render_mode: str | None = None,
                  allow_reverse: bool = False,
-                 world_factory: Callable[[int], World] | None = None) -> None:
+                 world_factory: Callable[[int], World] | None = None,
+                 charge_early_end: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.layout = coerce_layout(layout, "indoor")
         self.control_dt = float(control_dt)
         self.max_time_s = float(max_time_s)
         self.render_mode = render_mode
+        # training option: an early end (stuck, severe crash) is charged the unused time
+        self.charge_early_end = bool(charge_early_end)
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         # seed -> world; tests and later scenarios substitute their own floors here
         self.world_factory = world_factory or indoor_world

@@ -115,3 +115,39 @@ def test_exploration_is_capped():
         acc.step(new_cells=1)
     assert acc.totals["exploration"] == FITNESS.exploration_per_cell * FITNESS.exploration_cap_cells
     assert set(acc.totals) == set(TERMS)
+
+
+# ---- charge_early_end (the training option `toolkit evolve --charge-early-end`) -------------------
+def test_charge_early_end_bills_the_unused_time_of_a_stuck_episode():
+    world = box_world(10.0, 10.0, targets=[Rect(1.0, 8.0, 2.0, 9.0)], start=(5.0, 5.0, 0.0))
+    env = scripted_env(world, max_time_s=60.0, charge_early_end=True)
+    env.reset(seed=0)
+    infos, terminated, _ = run(env, [np.zeros(2)] * 100)  # the reward still sums the step's terms
+    assert terminated and infos[-1]["stuck"] and len(infos) == 50
+    # 5 s driven + 55 s charged = the whole 60 s at -1/s, plus the stagnation penalty
+    assert infos[-1]["fitness_terms"]["time"] == pytest.approx(-60.0)
+    assert infos[-1]["fitness"] == pytest.approx(-60.0 - 100.0)
+    assert infos[-1]["reward_terms"]["time"] == pytest.approx(-0.1 - 55.0)
+
+
+def test_charge_early_end_bills_a_severe_crash_and_leaves_full_episodes_alone():
+    world = box_world(10.0, 10.0, targets=[Rect(1.0, 8.0, 2.0, 9.0)], start=(8.05, 5.0, 0.0))
+    plain, charged = scripted_env(world), scripted_env(world, charge_early_end=True)
+    results = []
+    for env in (plain, charged):
+        env.reset(seed=0)
+        infos, terminated, _ = run(env, [FORWARD] * 50)
+        assert terminated and infos[-1]["severe_collision"]
+        results.append(infos[-1])
+    unused = 300.0 - results[1]["sim_time"]
+    assert results[1]["fitness"] == pytest.approx(results[0]["fitness"] - unused)
+    # an episode that runs to the time limit is charged nothing extra
+    world = box_world(10.0, 10.0, targets=[Rect(1.0, 8.0, 2.0, 9.0)], start=(5.0, 5.0, 0.0))
+    totals = []
+    for charge in (False, True):
+        env = scripted_env(world, max_time_s=2.0, charge_early_end=charge)
+        env.reset(seed=0)
+        infos, _terminated, truncated = run(env, [TURN_LEFT] * 100)
+        assert truncated
+        totals.append(infos[-1]["fitness"])
+    assert totals[0] == totals[1]

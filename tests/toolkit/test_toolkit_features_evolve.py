@@ -173,3 +173,24 @@ def test_feature_options_are_validated(tmp_path: Path) -> None:
         run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, novelty=True, novelty_weight=2.0, **TINY))
     with pytest.raises(ToolkitError, match="no such champion"):
         run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, init_from=tmp_path / "nope.pkl", **TINY))
+
+
+def test_charge_early_end_reaches_the_training_env_and_the_command(tmp_path: Path) -> None:
+    from toolkit.evaluators import EnvSpec
+
+    assert EnvSpec("rescue", _rescue_layout(), max_time_s=30.0).make().unwrapped.charge_early_end is False
+    env = EnvSpec("rescue", _rescue_layout(), max_time_s=30.0, charge_early_end=True).make()
+    assert env.unwrapped.charge_early_end is True
+    r = run_evolution(EvolveOptions(out=tmp_path / "ce", generations=1, workers=1, charge_early_end=True, **TINY))
+    assert "--charge-early-end" in r.champion.command
+    assert json.loads((tmp_path / "ce" / "run.json").read_text())["charge_early_end"] is True
+    # the charge changes training fitness only: a genome that stops dead scores -100 - 10 s (the whole
+    # 10 s episode at -1/s) rather than -105, so every mean is at most the plain run's
+    plain = run_evolution(EvolveOptions(out=tmp_path / "pl", generations=1, workers=1, **TINY))
+    assert float(r.rows[0]["best_fitness"]) <= float(plain.rows[0]["best_fitness"])
+
+
+def _rescue_layout() -> dict:
+    from sim.layout import make_layout
+
+    return make_layout("rescue").to_dict()

@@ -78,6 +78,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="nearest neighbours in the novelty score (default 15)")
     g.add_argument("--no-exploration", action="store_true", default=None, dest="no_exploration",
                    help="ablation: leave the exploration (new-cell) term out of the fitness")
+    g.add_argument("--charge-early-end", action="store_true", default=None, dest="charge_early_end",
+                   help="charge an episode that ends early (stuck, severe crash) the time term of the seconds it "
+                        "did not drive, so stopping dead is no longer safer than searching (training only: eval "
+                        "reports the standard reward)")
     g.add_argument("--reinject-every", type=int, default=None, metavar="K", dest="reinject_every",
                    help="every K generations replace the --reinject N weakest offspring with fresh minimal genomes")
     g.add_argument("--reinject", type=int, default=None, metavar="N", help="genomes re-injected (with --reinject-every)")
