@@ -102,9 +102,14 @@ def test_add_rl_row_puts_sac_next_to_the_champion(sac_run):
         add_rl_row(report, "sac", sac_run / "sac_policy.pt")
 
 
-def test_eval_cli_sac_row(sac_run, tmp_path, capsys):
+def test_eval_cli_sac_row(sac_run, tmp_path, capsys, monkeypatch):
     from toolkit.cli import main
+    from toolkit.rl import policies
 
+    loads = []
+    real_load = policies.load_rl_policy
+    monkeypatch.setattr(policies, "load_rl_policy", lambda path: loads.append(path) or real_load(path))
+    monkeypatch.setattr(policies, "_POLICY_CACHE", {})
     js = tmp_path / "eval.json"
     assert main(["eval", str(CHAMPION), "--trials", "2", "--seed", "0", "--workers", "1", "--max-time", "3",
                  "--baselines", "heuristic", "--sac", str(sac_run), "--json", str(js)]) == 0
@@ -114,6 +119,7 @@ def test_eval_cli_sac_row(sac_run, tmp_path, capsys):
     assert data["controllers"] == ["champion", "heuristic", "sac"]
     assert data["row_titles"]["sac"] == "SAC MLP 256 x 256 x 256"
     assert [e["sac"]["steps"] for e in data["episodes"]] == [30, 30]
+    assert len(loads) == 1  # checked, titled and run from one load of the file
     # a file that is not a policy fails before any episode runs, naming the file
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a zip")

@@ -59,9 +59,9 @@ def run(args: argparse.Namespace) -> int:
         if args.finetuned is not None:
             check_same_observations(ChampionBundle.load(args.finetuned), args.finetuned, scenario, champion.layout)
         if args.sac is not None:
-            from toolkit.rl.policies import check_compatible, load_rl_policy
+            from toolkit.rl.policies import cached_policy, check_compatible
 
-            check_compatible(load_rl_policy(args.sac), scenario, champion.layout)
+            check_compatible(cached_policy(args.sac), scenario, champion.layout)
     report = evaluate_champion(
         args.champion,
         scenario=args.scenario,

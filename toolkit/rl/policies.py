@@ -180,14 +180,22 @@ def save_sac_policy(path: str | Path, model: Any, *, scenario: str, layout: dict
 
 
 # ---- evaluation with toolkit eval's table -----------------------------------------------------------
-_POLICY_CACHE: dict[str, RLPolicy] = {}
+_POLICY_CACHE: dict[tuple[str, int, int], RLPolicy] = {}
 
 
-def cached_policy(path: str) -> RLPolicy:
-    """One loaded policy per process (pool workers load it once)."""
-    pol = _POLICY_CACHE.get(path)
+def cached_policy(path: str | Path) -> RLPolicy:
+    """One load per policy file per process: `toolkit eval --sac` checks, titles and runs the same file,
+    and pool workers load it once. Keyed by the resolved path and the file's mtime and size, so a
+    policy retrained in place is loaded afresh; a missing file raises what `load_rl_policy` raises."""
+    p = _resolve(path)
+    try:
+        st = p.stat()
+    except OSError:
+        return load_rl_policy(path)
+    key = (str(p), st.st_mtime_ns, st.st_size)
+    pol = _POLICY_CACHE.get(key)
     if pol is None:
-        pol = _POLICY_CACHE.setdefault(path, load_rl_policy(path))
+        pol = _POLICY_CACHE.setdefault(key, load_rl_policy(path))
     return pol
 
 
@@ -225,7 +233,7 @@ def evaluate_rl_policy(path: str | Path, trials: int = 50, seed: int = 0, worker
     from toolkit.evaluate import summarise
     from toolkit.evaluators import EnvSpec, _context, heldout_seeds
 
-    policy = load_rl_policy(path)
+    policy = cached_policy(path)
     if layout is not None:
         check_compatible(policy, scenario or policy.scenario, layout)
     spec = EnvSpec(scenario or policy.scenario, layout or policy.layout,
@@ -267,7 +275,7 @@ def add_rl_row(report: Any, name: str, path: str | Path, workers: int = 1,
     trained on another layout is refused). Each trial record gets the policy's episode under `name`.
     """
     layout = report.champion_layout()
-    policy = load_rl_policy(path)  # for the title; evaluate_rl_policy checks it against the layout
+    policy = cached_policy(path)  # for the title; evaluate_rl_policy checks it against the layout
     keep = 1 if report.trials and "trajectory" in report.trials[0]["champion"] else 0
     res = evaluate_rl_policy(path, workers=workers, max_time_s=report.max_time_s, layout=layout,
                              scenario=report.scenario, seeds=list(report.seeds), keep_trajectories=keep)
