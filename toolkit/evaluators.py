@@ -68,6 +68,7 @@ class EnvSpec:
     max_time_s: float = 300.0
     control_dt: float = 0.1
     charge_early_end: bool = False  # training option of the env (``FitnessAccumulator.charge_time``)
+    collision_penalty: float | None = None  # training option: per-collision cost (None = the scenario's)
 
     def make(self, render_mode: str | None = None) -> Any:
         """A fresh environment for this spec (imports the simulator, which registers the env ids)."""
@@ -84,6 +85,8 @@ class EnvSpec:
         kwargs: dict[str, Any] = {"layout": self.layout, "max_time_s": self.max_time_s, "control_dt": self.control_dt}
         if self.charge_early_end:
             kwargs["charge_early_end"] = True
+        if self.collision_penalty is not None:
+            kwargs["collision_penalty"] = float(self.collision_penalty)
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
         return gymnasium.make(env_id, **kwargs)

@@ -83,6 +83,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "init_from": None,
     "init_clones": 20,
     "charge_early_end": False,
+    "collision_penalty": None,
 }
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
@@ -130,6 +131,7 @@ class EvolveOptions:
     init_from: Path | None = None
     init_clones: int = 20
     charge_early_end: bool = False
+    collision_penalty: float | None = None  # None = the scenario's (-500 per collision)
 
     def features(self) -> dict[str, Any]:
         """The feature options as plain builtins (for run metadata / checkpoints)."""
@@ -141,7 +143,8 @@ class EvolveOptions:
     def any_feature(self) -> bool:
         f = self.features()
         return any(f[k] != FEATURE_DEFAULTS[k] for k in ("recurrent", "novelty", "no_exploration", "reinject_every",
-                                                         "stagnation_boost", "init_from", "charge_early_end"))
+                                                         "stagnation_boost", "init_from", "charge_early_end",
+                                                         "collision_penalty"))
 
     def feature_args(self) -> list[str]:
         """Command-line flags of the features that are on (empty for a plain run)."""
@@ -154,6 +157,8 @@ class EvolveOptions:
             parts.append("--no-exploration")
         if self.charge_early_end:
             parts.append("--charge-early-end")
+        if self.collision_penalty is not None:
+            parts += ["--collision-penalty", f"{self.collision_penalty:g}"]
         if self.reinject_every:
             parts += ["--reinject-every", str(self.reinject_every), "--reinject", str(self.reinject)]
         if self.stagnation_boost:
@@ -499,6 +504,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("non-negative", "seed", "init_clones"),
     *rules("at least 1", "novelty_k"),
     *rules("0 (off) or positive", "stagnation_boost"),
+    *rules("non-negative", "collision_penalty", optional=True),
 )
 
 
@@ -594,7 +600,7 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         stats_path.unlink()
 
     spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt),
-                   charge_early_end=bool(opts.charge_early_end))
+                   charge_early_end=bool(opts.charge_early_end), collision_penalty=opts.collision_penalty)
     seeds_for = _SeedsFor(opts.seed, opts.episodes)
     t0 = time.perf_counter()
     factory = make_evaluator or GenomeEvaluator

@@ -8,16 +8,20 @@ exactly one way, so that a fitness means the same thing in every scenario.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pymunk
 
+from sim.fitness import FitnessConstants
+
 
 class EpisodeStateMixin:
     """Expects the env to hold world, cells, explored, reachable, stagnation, fitness, control_dt,
     max_time_s, success, collisions, visited, physics, steps and gymnasium's np_random; optionally
-    ``charge_early_end`` (a training option: see ``FitnessAccumulator.charge_time``)."""
+    ``charge_early_end`` (a training option: see ``FitnessAccumulator.charge_time``) and
+    ``collision_penalty`` (see ``_episode_constants``)."""
 
     @property
     def space(self) -> pymunk.Space:
@@ -29,6 +33,17 @@ class EpisodeStateMixin:
     @property
     def sim_time(self) -> float:
         return self.steps * self.control_dt
+
+    def _episode_constants(self, base: FitnessConstants) -> FitnessConstants:
+        """The scenario's fitness constants, with ``collision_penalty`` (a training option) applied.
+
+        Why an override and not new constants: evolution on the 200 m plant has to cross a valley
+        (a controller that heads for a checkpoint hits equipment long before it avoids it well, and
+        each contact costs -500), so a run may train with a milder per-collision cost; evaluation
+        always builds the env without it and reports the research's reward.
+        """
+        penalty = getattr(self, "collision_penalty", None)
+        return base if penalty is None else replace(base, collision=-abs(float(penalty)))
 
     def _world_seed(self, seed: int | None, options: dict[str, Any]) -> int:
         """The map of this episode: ``options["world_seed"]``, else the reset seed, else a draw."""

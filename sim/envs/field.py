@@ -67,7 +67,7 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
                  max_time_s: float | None = None, render_mode: str | None = None,
                  allow_reverse: bool = False,
                  world_factory: Callable[[int], World] | None = None,
-                 charge_early_end: bool = False) -> None:
+                 charge_early_end: bool = False, collision_penalty: float | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.layout = coerce_layout(layout, self.scenario)
@@ -76,6 +76,10 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         self.render_mode = render_mode
         # training option: an early end (stuck, severe crash) is charged the unused time
         self.charge_early_end = bool(charge_early_end)
+        # training option: per-collision cost instead of the scenario's (None = the research's)
+        if collision_penalty is not None and not (math.isfinite(collision_penalty) and collision_penalty >= 0):
+            raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty!r}")
+        self.collision_penalty = None if collision_penalty is None else float(collision_penalty)
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         self.world_factory = world_factory or self.default_world
         low = np.array([spec.low for spec in self.layout.inputs], dtype=np.float64)
@@ -125,7 +129,7 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         self.steps = 0
         self.in_hazard = [zone.contains(x, y) for zone in self.world.hazards]
         self.in_plume = [plume.distance(x, y, 0.0) < 0.0 for plume in self.world.plumes]
-        self.fitness = FitnessAccumulator(self.fitness_constants)
+        self.fitness = FitnessAccumulator(self._episode_constants(self.fitness_constants))
         self.stagnation = StagnationDetector(self.control_dt, self.fitness_constants)
         self.stagnation.reset(x, y)
         self.collisions = 0

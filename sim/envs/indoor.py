@@ -6,6 +6,7 @@ actions, bit for bit). Without a seed the floor number is drawn from the env's R
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from functools import lru_cache
 from typing import Any
@@ -43,7 +44,7 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
                  max_time_s: float = 300.0, render_mode: str | None = None,
                  allow_reverse: bool = False,
                  world_factory: Callable[[int], World] | None = None,
-                 charge_early_end: bool = False) -> None:
+                 charge_early_end: bool = False, collision_penalty: float | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.layout = coerce_layout(layout, "indoor")
@@ -52,6 +53,10 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.render_mode = render_mode
         # training option: an early end (stuck, severe crash) is charged the unused time
         self.charge_early_end = bool(charge_early_end)
+        # training option: per-collision cost instead of the scenario's (None = the research's)
+        if collision_penalty is not None and not (math.isfinite(collision_penalty) and collision_penalty >= 0):
+            raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty!r}")
+        self.collision_penalty = None if collision_penalty is None else float(collision_penalty)
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         # seed -> world; tests and later scenarios substitute their own floors here
         self.world_factory = world_factory or indoor_world
@@ -83,7 +88,7 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.explored = int(self.world.reachable_cells[self.world.cell_of(x, y)])
         self.reachable = int(self.world.reachable_cells.sum())
         self.in_hazard = [zone.contains(x, y) for zone in self.world.hazards]
-        self.fitness = FitnessAccumulator(FITNESS)
+        self.fitness = FitnessAccumulator(self._episode_constants(FITNESS))
         self.stagnation = StagnationDetector(self.control_dt, FITNESS)
         self.stagnation.reset(x, y)
         self.steps = 0

@@ -151,3 +151,21 @@ def test_charge_early_end_bills_a_severe_crash_and_leaves_full_episodes_alone():
         assert truncated
         totals.append(infos[-1]["fitness"])
     assert totals[0] == totals[1]
+
+
+def test_collision_penalty_replaces_the_per_collision_cost_only():
+    world = box_world(10.0, 10.0, targets=[Rect(1.0, 8.0, 2.0, 9.0)], start=(8.05, 5.0, 0.0))
+    lasts = []
+    for penalty in (None, 50.0, 0.0):
+        env = scripted_env(world, collision_penalty=penalty)
+        env.reset(seed=0)
+        infos, terminated, _ = run(env, [FORWARD] * 50)
+        assert terminated and infos[-1]["severe_collision"] and infos[-1]["collisions"] == 1
+        lasts.append(infos[-1])
+    assert [last["fitness_terms"]["collision"] for last in lasts] == [-500.0, -50.0, 0.0]
+    for last in lasts[1:]:  # every other term, and the collision count eval reports, are unchanged
+        assert {k: v for k, v in last["fitness_terms"].items() if k != "collision"} == \
+               {k: v for k, v in lasts[0]["fitness_terms"].items() if k != "collision"}
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="collision_penalty"):
+            scripted_env(world, collision_penalty=bad)

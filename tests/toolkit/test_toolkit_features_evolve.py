@@ -194,3 +194,15 @@ def _rescue_layout() -> dict:
     from sim.layout import make_layout
 
     return make_layout("rescue").to_dict()
+
+
+def test_collision_penalty_reaches_the_training_env_and_the_command(tmp_path: Path) -> None:
+    from toolkit.evaluators import EnvSpec
+
+    env = EnvSpec("rescue", _rescue_layout(), max_time_s=30.0, collision_penalty=50.0).make()
+    env.reset(seed=0)
+    assert env.unwrapped.fitness.constants.collision == -50.0
+    r = run_evolution(EvolveOptions(out=tmp_path / "cp", generations=1, workers=1, collision_penalty=50.0, **TINY))
+    assert "--collision-penalty 50" in r.champion.command
+    with pytest.raises(ToolkitError, match="--collision-penalty must be non-negative"):
+        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, collision_penalty=-5.0, **TINY))

@@ -82,6 +82,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="charge an episode that ends early (stuck, severe crash) the time term of the seconds it "
                         "did not drive, so stopping dead is no longer safer than searching (training only: eval "
                         "reports the standard reward)")
+    g.add_argument("--collision-penalty", type=float, default=None, metavar="P", dest="collision_penalty",
+                   help="train with a cost of P per collision instead of the scenario's 500 (training only: eval "
+                        "reports the standard reward and counts every collision)")
     g.add_argument("--reinject-every", type=int, default=None, metavar="K", dest="reinject_every",
                    help="every K generations replace the --reinject N weakest offspring with fresh minimal genomes")
     g.add_argument("--reinject", type=int, default=None, metavar="N", help="genomes re-injected (with --reinject-every)")
