@@ -8,6 +8,7 @@ exactly one way, so that a fitness means the same thing in every scenario.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -19,9 +20,8 @@ from sim.fitness import FitnessConstants
 
 class EpisodeStateMixin:
     """Expects the env to hold world, cells, explored, reachable, stagnation, fitness, control_dt,
-    max_time_s, success, collisions, visited, physics, steps and gymnasium's np_random; optionally
-    ``charge_early_end`` (a training option: see ``FitnessAccumulator.charge_time``) and
-    ``collision_penalty`` (see ``_episode_constants``)."""
+    max_time_s, success, collisions, visited, physics, steps and gymnasium's np_random, and the
+    training options set by ``_set_training_options``."""
 
     @property
     def space(self) -> pymunk.Space:
@@ -34,6 +34,17 @@ class EpisodeStateMixin:
     def sim_time(self) -> float:
         return self.steps * self.control_dt
 
+    def _set_training_options(self, charge_early_end: bool, collision_penalty: float | None) -> None:
+        """The env keywords of `toolkit evolve --charge-early-end` / `--collision-penalty` (both envs).
+
+        ``charge_early_end``: an early end (stuck, severe crash) is charged the unused time.
+        ``collision_penalty``: per-collision cost instead of the scenario's (None = the research's).
+        """
+        if collision_penalty is not None and not (math.isfinite(collision_penalty) and collision_penalty >= 0):
+            raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty!r}")
+        self.charge_early_end = bool(charge_early_end)
+        self.collision_penalty = None if collision_penalty is None else float(collision_penalty)
+
     def _episode_constants(self, base: FitnessConstants) -> FitnessConstants:
         """The scenario's fitness constants, with ``collision_penalty`` (a training option) applied.
 
@@ -42,8 +53,8 @@ class EpisodeStateMixin:
         each contact costs -500), so a run may train with a milder per-collision cost; evaluation
         always builds the env without it and reports the research's reward.
         """
-        penalty = getattr(self, "collision_penalty", None)
-        return base if penalty is None else replace(base, collision=-abs(float(penalty)))
+        penalty = self.collision_penalty
+        return base if penalty is None else replace(base, collision=-penalty)
 
     def _world_seed(self, seed: int | None, options: dict[str, Any]) -> int:
         """The map of this episode: ``options["world_seed"]``, else the reset seed, else a draw."""
@@ -71,7 +82,7 @@ class EpisodeStateMixin:
                                   dt=self.control_dt, travelled_m=travelled, collisions=len(impacts),
                                   hazard_entries=entries, stuck=stuck)
         terminated = returned or severe or stuck
-        if terminated and not returned and getattr(self, "charge_early_end", False):
+        if terminated and not returned and self.charge_early_end:
             terms["time"] += self.fitness.charge_time(self.max_time_s - self.sim_time)
         truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
         obs = self._observe()

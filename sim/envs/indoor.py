@@ -6,7 +6,6 @@ actions, bit for bit). Without a seed the floor number is drawn from the env's R
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from functools import lru_cache
 from typing import Any
@@ -51,12 +50,7 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.control_dt = float(control_dt)
         self.max_time_s = float(max_time_s)
         self.render_mode = render_mode
-        # training option: an early end (stuck, severe crash) is charged the unused time
-        self.charge_early_end = bool(charge_early_end)
-        # training option: per-collision cost instead of the scenario's (None = the research's)
-        if collision_penalty is not None and not (math.isfinite(collision_penalty) and collision_penalty >= 0):
-            raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty!r}")
-        self.collision_penalty = None if collision_penalty is None else float(collision_penalty)
+        self._set_training_options(charge_early_end, collision_penalty)
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         # seed -> world; tests and later scenarios substitute their own floors here
         self.world_factory = world_factory or indoor_world
