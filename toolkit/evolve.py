@@ -504,7 +504,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("non-negative", "seed", "init_clones"),
     *rules("at least 1", "novelty_k"),
     *rules("0 (off) or positive", "stagnation_boost"),
-    *rules("non-negative", "collision_penalty", optional=True),
+    *rules("finite and non-negative", "collision_penalty", optional=True),
 )
 
 

@@ -7,6 +7,7 @@ and `toolkit baseline sac` validate through `check_rules`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -20,6 +21,7 @@ _KINDS: dict[str, Callable[[Any], bool]] = {
     "at least 2": lambda v: v >= 2,
     "positive": lambda v: v > 0,
     "non-negative": lambda v: v >= 0,
+    "finite and non-negative": lambda v: math.isfinite(v) and v >= 0,
     "0 (off) or positive": lambda v: v >= 0,
     "0 (all rays) or positive": lambda v: v >= 0,
 }

@@ -204,5 +204,7 @@ def test_collision_penalty_reaches_the_training_env_and_the_command(tmp_path: Pa
     assert env.unwrapped.fitness.constants.collision == -50.0
     r = run_evolution(EvolveOptions(out=tmp_path / "cp", generations=1, workers=1, collision_penalty=50.0, **TINY))
     assert "--collision-penalty 50" in r.champion.command
-    with pytest.raises(ToolkitError, match="--collision-penalty must be non-negative"):
-        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, collision_penalty=-5.0, **TINY))
+    for bad in (-5.0, float("inf"), float("nan")):  # refused before the run directory is written
+        with pytest.raises(ToolkitError, match="--collision-penalty must be finite and non-negative"):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, collision_penalty=bad, **TINY))
+        assert not (tmp_path / "x").exists()
