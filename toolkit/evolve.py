@@ -70,6 +70,7 @@ RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_t
 # metadata under "features" only when one is on, and restored from the checkpoint on --resume.
 FEATURE_DEFAULTS: dict[str, Any] = {
     "recurrent": False,
+    "hidden": 0,
     "novelty": False,
     "novelty_weight": 1.0,
     "novelty_k": 15,
@@ -118,6 +119,7 @@ class EvolveOptions:
     fast_neat: bool = True
     # ---- opt-in features (FEATURE_DEFAULTS; all off by default) ----
     recurrent: bool = False
+    hidden: int = 0  # hidden nodes every first-generation genome starts with (config num_hidden)
     novelty: bool = False
     novelty_weight: float = 1.0
     novelty_k: int = 15
@@ -142,7 +144,7 @@ class EvolveOptions:
 
     def any_feature(self) -> bool:
         f = self.features()
-        return any(f[k] != FEATURE_DEFAULTS[k] for k in ("recurrent", "novelty", "no_exploration", "reinject_every",
+        return any(f[k] != FEATURE_DEFAULTS[k] for k in ("recurrent", "hidden", "novelty", "no_exploration", "reinject_every",
                                                          "stagnation_boost", "init_from", "charge_early_end",
                                                          "collision_penalty"))
 
@@ -151,6 +153,8 @@ class EvolveOptions:
         parts: list[str] = []
         if self.recurrent:
             parts.append("--recurrent")
+        if self.hidden:
+            parts += ["--hidden", str(self.hidden)]
         if self.novelty:
             parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
         if self.no_exploration:
@@ -501,7 +505,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("positive", "max_time_s", "control_dt"),
     *rules("0 (off) or positive", "validation_episodes"),
     *rules("at least 1", "validation_candidates", "checkpoint_every"),
-    *rules("non-negative", "seed", "init_clones"),
+    *rules("non-negative", "seed", "init_clones", "hidden"),
     *rules("at least 1", "novelty_k"),
     *rules("0 (off) or positive", "stagnation_boost"),
     *rules("finite and non-negative", "collision_penalty", optional=True),
@@ -562,6 +566,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             from toolkit.features import recurrent_config
 
             config_text = recurrent_config(config_text)
+        if opts.hidden:
+            from toolkit.features import hidden_config
+
+            config_text = hidden_config(config_text, opts.hidden)
         config = config_from_text(config_text)
         if opts.init_from is not None and not Path(opts.init_from).is_file():
             raise ToolkitError(f"--init-from {opts.init_from}: no such champion file")

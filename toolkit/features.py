@@ -42,6 +42,25 @@ def recurrent_config(text: str) -> str:
     return out
 
 
+def hidden_config(text: str, hidden: int) -> str:
+    """The run's config text with `num_hidden = hidden` (`--hidden`).
+
+    Why: the research starts from `num_hidden = 0`, and on the field maps evolution never grew the
+    hidden nodes that obstacle avoidance needs (the turn is a product of "blocked ahead" and "which
+    side is open"). With `initial_connection = full_direct` neat-python wires every input to each
+    hidden node, each hidden node to the outputs and the inputs straight to the outputs, so the
+    search starts where that gating is a matter of weights, not of rare structural mutations.
+    """
+    from toolkit.neat_config import config_from_text, set_items
+
+    try:
+        out = set_items(text, {"num_hidden": int(hidden)})
+    except ValueError as exc:
+        raise ToolkitError(str(exc)) from None
+    config_from_text(out)
+    return out
+
+
 # ---- objective and detailed evaluation ---------------------------------------------------------
 @dataclass(frozen=True)
 class Objective:

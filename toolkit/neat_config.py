@@ -22,11 +22,13 @@ from toolkit.errors import ToolkitError
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 # Items a run may rewrite, with their section. Anything else is the shipped experiment.
-# num_inputs follows the sensor layout, pop_size --pop, feed_forward --recurrent (toolkit.features).
+# num_inputs follows the sensor layout, pop_size --pop, feed_forward --recurrent and num_hidden
+# --hidden (toolkit.features).
 _REWRITABLE = {
     "num_inputs": "DefaultGenome",
     "pop_size": "NEAT",
     "feed_forward": "DefaultGenome",
+    "num_hidden": "DefaultGenome",
 }
 
 

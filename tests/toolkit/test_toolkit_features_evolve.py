@@ -18,7 +18,7 @@ from toolkit.bundle import ChampionBundle
 from toolkit.cli import main
 from toolkit.errors import ToolkitError
 from toolkit.evolve import FEATURE_COLUMNS, STATS_COLUMNS, EvolveOptions, read_stats, run_evolution
-from toolkit.features import evaluate_detailed, recurrent_config
+from toolkit.features import evaluate_detailed, hidden_config, recurrent_config
 from toolkit.novelty import NoveltySearch, knn_novelty
 
 TINY = dict(pop=8, episodes=2, max_time_s=10.0, seed=3, progress=False, validation_episodes=2)
@@ -38,6 +38,29 @@ def test_recurrent_config_rewrites_only_feed_forward(indoor_text: str) -> None:
     out = recurrent_config(indoor_text)
     diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
     assert [b.replace(" ", "") for _a, b in diff] == ["feed_forward=False"]
+
+
+# ---- hidden nodes from the start ---------------------------------------------------------------
+def test_hidden_config_rewrites_only_num_hidden(indoor_text: str) -> None:
+    out = hidden_config(indoor_text, 4)
+    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
+    assert [b.replace(" ", "") for _a, b in diff] == ["num_hidden=4"]
+
+
+def test_hidden_run_starts_from_fully_connected_hidden_nodes(tmp_path: Path) -> None:
+    r = run_evolution(EvolveOptions(out=tmp_path / "h", generations=1, workers=1, hidden=3, **TINY))
+    g = r.champion.genome  # a first-generation genome: neat-python's initial wiring, unmutated
+    n_in = len(r.champion.layout["inputs"])
+    hidden = [k for k in g.nodes if k not in (0, 1)]
+    assert len(hidden) == 3
+    # full_direct with hidden nodes: inputs -> hidden, hidden -> outputs, and inputs -> outputs
+    assert len(g.connections) == n_in * 3 + 3 * 2 + n_in * 2
+    assert {(a, b) for (a, b) in g.connections if b in hidden} == {(-i, h) for i in range(1, n_in + 1) for h in hidden}
+    assert "--hidden 3" in r.champion.command
+    assert "num_hidden              = 3" in (tmp_path / "h" / "config.ini").read_text()
+    with pytest.raises(ToolkitError, match="--hidden must be non-negative, got -1"):
+        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, hidden=-1, **TINY))
+    assert not (tmp_path / "x").exists()
 
 
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:

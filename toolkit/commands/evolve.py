@@ -68,6 +68,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("evolution features (opt-in; see docs/evolution.md)")
     g.add_argument("--recurrent", action="store_true", default=None,
                    help="evolve recurrent networks (config feed_forward = False); export/verify/SITL handle them")
+    g.add_argument("--hidden", type=int, default=None, metavar="N",
+                   help="start every first-generation genome with N hidden nodes, fully connected (config "
+                        "num_hidden; default 0, the research's)")
     g.add_argument("--novelty", action="store_true", default=None,
                    help="novelty search: k-nearest novelty of a behaviour descriptor (final position, coverage) "
                         "against the generation and an archive")
