@@ -19,6 +19,7 @@ import numpy as np
 
 from sim.heuristic import FieldPlanner
 from sim.sensors import BEACON_RADIUS_M
+from sim.spiral import square_spiral
 from sim.worlds.grid import distance_field
 from sim.worlds.world import Rect, World
 
@@ -42,25 +43,15 @@ def spiral_points(cx: float, cy: float, width: float, height: float,
                   margin: float = MAP_MARGIN_M) -> list[tuple[float, float]]:
     """Points every ``step`` along a square spiral out of (cx, cy), only those on the map.
 
-    Legs go east, north, west, south with lengths 1, 1, 2, 2, 3, 3, ... times ``spacing``;
-    the spiral stops once a whole ring lies off the map.
+    The spiral stops once a whole ring lies off the map.
     """
-    pts: list[tuple[float, float]] = [(cx, cy)]
-    x, y = cx, cy
-    dirs = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
     reach = math.hypot(max(cx, width - cx), max(cy, height - cy))
-    k = 0
-    while (k // 2) * spacing <= 2.0 * reach + spacing:
-        dx, dy = dirs[k % 4]
-        length = (k // 2 + 1) * spacing
-        n = max(1, int(round(length / step)))
-        for i in range(1, n + 1):
-            px, py = x + dx * length * i / n, y + dy * length * i / n
-            if margin <= px <= width - margin and margin <= py <= height - margin:
-                pts.append((px, py))
-        x, y = x + dx * length, y + dy * length
-        k += 1
-    return pts
+    legs = 0
+    while (legs // 2) * spacing <= 2.0 * reach + spacing:
+        legs += 1
+    on_map = [(px, py) for px, py in square_spiral(spacing, step, legs, (cx, cy))
+              if margin <= px <= width - margin and margin <= py <= height - margin]
+    return [(cx, cy), *on_map]
 
 
 class SpiralSweepHeuristic(FieldPlanner):

@@ -75,6 +75,7 @@ import numpy as np
 from sim.layout import TILT_FULL_SCALE_DEG, SensorLayout, coerce_layout
 from sim.lidar import sector_index
 from sim.sensors import BEACON_RADIUS_M, GOAL_VECTOR_SCALE_M, HEAT_FALLOFF_M
+from sim.spiral import square_spiral
 from sim.worlds.features import slope_traction
 
 TWO_PI = 2.0 * math.pi
@@ -1309,22 +1310,6 @@ def lawnmower_waypoints(forward: float, spacing: float = 12.0, half_width: float
     return pts
 
 
-def spiral_waypoints(spacing: float = 10.0, step: float = 10.0, rings: int = 12, start_dir: float = 0.0
-                     ) -> list[tuple[float, float]]:
-    """Points every ``step`` along a square spiral out of the origin (legs 1, 1, 2, 2, ... x spacing)."""
-    pts: list[tuple[float, float]] = []
-    x = y = 0.0
-    for k in range(2 * rings):
-        a = start_dir + k * 0.5 * math.pi
-        dx, dy = math.cos(a), math.sin(a)
-        length = (k // 2 + 1) * spacing
-        n = max(1, int(round(length / step)))
-        for i in range(1, n + 1):
-            pts.append((x + dx * length * i / n, y + dy * length * i / n))
-        x, y = x + dx * length, y + dy * length
-    return pts
-
-
 class ReactiveSpiralSearch(ReactiveBaseline):
     """Rescue: outward square spiral from the base, divert to lit survivor beacons, home after three.
 
@@ -1349,7 +1334,7 @@ class ReactiveSpiralSearch(ReactiveBaseline):
     sweep_bug = False  # open ground: no boundary following to sweep points (a blocked one is given up)
 
     def _reset_scenario(self) -> None:
-        self._waypoints = spiral_waypoints(spacing=self.lane_m, step=self.lane_m, rings=10)
+        self._waypoints = square_spiral(self.lane_m, self.lane_m, legs=20)
         self._wp = 0
         self._wp_since = 0.0
         self._homing = False
