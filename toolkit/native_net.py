@@ -155,7 +155,6 @@ def _sources() -> tuple[dict[str, str], list[str], list[str]]:
 
 # ---- build and load --------------------------------------------------------------------------
 
-cache_dir = native_build.cache_dir
 _find_compiler = native_build.compiler_command  # module-level so tests can take the compiler away
 
 
@@ -704,5 +703,5 @@ def supported(net: Any) -> str | None:
     return None
 
 
-__all__ = ["HEADER_COLUMNS", "NativeNetwork", "NativePopulation", "NativeUnavailable", "Unsupported", "build_library", "cache_dir",
+__all__ = ["HEADER_COLUMNS", "NativeNetwork", "NativePopulation", "NativeUnavailable", "Unsupported", "build_library",
            "enabled", "library", "make_network", "native_network", "supported", "unavailable_reason"]

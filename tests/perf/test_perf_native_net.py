@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from codegen.verify import bits, compare_bits, default_sequences
+from sim.native import build as native_build
 from toolkit import native_net
 from toolkit.neat_config import config_from_text, render_config
 
@@ -97,7 +98,7 @@ def zoo() -> list[tuple[str, Any, Any]]:
 
 def test_library_is_built_with_the_exactness_flags() -> None:
     lib = native_net.library()
-    assert lib is not None and lib.path.parent == native_net.cache_dir()
+    assert lib is not None and lib.path.parent == native_build.cache_dir()
     assert "-ffp-contract=off" in native_net.CFLAGS and not any("fast-math" in f and "no" not in f
                                                                  for f in native_net.CFLAGS)
     assert set(lib.act_id) == set(ALL_ACTIVATIONS)  # every built-in activation, from the compiler's template
