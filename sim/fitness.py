@@ -98,6 +98,11 @@ class FitnessAccumulator:
         self.totals["time"] += charge
         return charge
 
+    def add_shaping(self, term: str, value: float) -> float:
+        """Add a training-only shaping ``value`` to ``term`` (``goal_progress``); returns it."""
+        self.totals[term] += value
+        return value
+
     @property
     def total(self) -> float:
         return float(sum(self.totals.values()))

@@ -69,6 +69,7 @@ class EnvSpec:
     control_dt: float = 0.1
     charge_early_end: bool = False  # training option of the env (``FitnessAccumulator.charge_time``)
     collision_penalty: float | None = None  # training option: per-collision cost (None = the scenario's)
+    goal_progress: float = 0.0  # training option: reward per metre closed on the next goal (0 = off)
 
     def make(self, render_mode: str | None = None) -> Any:
         """A fresh environment for this spec (imports the simulator, which registers the env ids)."""
@@ -87,6 +88,8 @@ class EnvSpec:
             kwargs["charge_early_end"] = True
         if self.collision_penalty is not None:
             kwargs["collision_penalty"] = float(self.collision_penalty)
+        if self.goal_progress:
+            kwargs["goal_progress"] = float(self.goal_progress)
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
         return gymnasium.make(env_id, **kwargs)

@@ -85,6 +85,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "init_clones": 20,
     "charge_early_end": False,
     "collision_penalty": None,
+    "goal_progress": 0.0,
 }
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
@@ -134,6 +135,7 @@ class EvolveOptions:
     init_clones: int = 20
     charge_early_end: bool = False
     collision_penalty: float | None = None  # None = the scenario's (-500 per collision)
+    goal_progress: float = 0.0  # reward per metre closed on the next goal (training only; 0 = off)
 
     def features(self) -> dict[str, Any]:
         """The feature options as plain builtins (for run metadata / checkpoints)."""
@@ -146,7 +148,7 @@ class EvolveOptions:
         f = self.features()
         return any(f[k] != FEATURE_DEFAULTS[k] for k in ("recurrent", "hidden", "novelty", "no_exploration", "reinject_every",
                                                          "stagnation_boost", "init_from", "charge_early_end",
-                                                         "collision_penalty"))
+                                                         "collision_penalty", "goal_progress"))
 
     def feature_args(self) -> list[str]:
         """Command-line flags of the features that are on (empty for a plain run)."""
@@ -163,6 +165,8 @@ class EvolveOptions:
             parts.append("--charge-early-end")
         if self.collision_penalty is not None:
             parts += ["--collision-penalty", f"{self.collision_penalty:g}"]
+        if self.goal_progress:
+            parts += ["--goal-progress", f"{self.goal_progress:g}"]
         if self.reinject_every:
             parts += ["--reinject-every", str(self.reinject_every), "--reinject", str(self.reinject)]
         if self.stagnation_boost:
@@ -509,6 +513,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("at least 1", "novelty_k"),
     *rules("0 (off) or positive", "stagnation_boost"),
     *rules("finite and non-negative", "collision_penalty", optional=True),
+    *rules("finite and non-negative", "goal_progress"),
 )
 
 
@@ -608,7 +613,8 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         stats_path.unlink()
 
     spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt),
-                   charge_early_end=bool(opts.charge_early_end), collision_penalty=opts.collision_penalty)
+                   charge_early_end=bool(opts.charge_early_end), collision_penalty=opts.collision_penalty,
+                   goal_progress=float(opts.goal_progress))
     seeds_for = _SeedsFor(opts.seed, opts.episodes)
     t0 = time.perf_counter()
     factory = make_evaluator or GenomeEvaluator

@@ -16,6 +16,7 @@ import numpy as np
 import pymunk
 
 from sim.fitness import FitnessConstants
+from sim.sensors import next_goal
 
 
 class EpisodeStateMixin:
@@ -34,16 +35,49 @@ class EpisodeStateMixin:
     def sim_time(self) -> float:
         return self.steps * self.control_dt
 
-    def _set_training_options(self, charge_early_end: bool, collision_penalty: float | None) -> None:
-        """The env keywords of `toolkit evolve --charge-early-end` / `--collision-penalty` (both envs).
+    def _set_training_options(self, charge_early_end: bool, collision_penalty: float | None,
+                              goal_progress: float = 0.0) -> None:
+        """The env keywords of `toolkit evolve --charge-early-end` / `--collision-penalty` /
+        `--goal-progress` (both envs).
 
         ``charge_early_end``: an early end (stuck, severe crash) is charged the unused time.
         ``collision_penalty``: per-collision cost instead of the scenario's (None = the research's).
+        ``goal_progress``: reward per metre of progress towards the next goal (0 = off).
         """
         if collision_penalty is not None and not (math.isfinite(collision_penalty) and collision_penalty >= 0):
             raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty!r}")
+        if not (math.isfinite(goal_progress) and goal_progress >= 0):
+            raise ValueError(f"goal_progress must be a finite number >= 0, got {goal_progress!r}")
         self.charge_early_end = bool(charge_early_end)
         self.collision_penalty = None if collision_penalty is None else float(collision_penalty)
+        self.goal_progress = float(goal_progress)
+
+    def _goal_distance(self, x: float, y: float, visited: np.ndarray) -> float:
+        gx, gy = next_goal(x, y, self.world, visited)
+        return math.hypot(gx - x, gy - y)
+
+    def _start_goal_progress(self, x: float, y: float) -> None:
+        """At reset: the potential of the first step (distance to the nearest target)."""
+        if self.goal_progress:
+            self._progress_visited = self.visited.copy()
+            self._progress_d = self._goal_distance(x, y, self._progress_visited)
+
+    def _add_goal_progress(self, x: float, y: float, terms: dict[str, float]) -> None:
+        """``goal_progress`` x the metres this step closed on the step's goal, into the goal term.
+
+        Why: on the 200 m plant a checkpoint pays +500 only when reached, so a controller that
+        heads for it and is stopped by the first tank scores no better than one that wanders;
+        evolution got no signal towards goal-following. This is potential-based shaping (Ng,
+        Harada and Russell, 1999) with the potential -distance to the goal the goal vector shows
+        (the nearest unvisited target, then the start): within the leg to one goal the shaping
+        sums to the distance closed, so circling earns nothing. The goal of a step is taken with
+        the visited set from before the step, so reaching a target and turning to the next one
+        is not charged the jump in distance.
+        """
+        d = self._goal_distance(x, y, self._progress_visited)
+        terms["goal"] += self.fitness.add_shaping("goal", self.goal_progress * (self._progress_d - d))
+        self._progress_visited = self.visited.copy()
+        self._progress_d = self._goal_distance(x, y, self._progress_visited)
 
     def _episode_constants(self, base: FitnessConstants) -> FitnessConstants:
         """The scenario's fitness constants, with ``collision_penalty`` (a training option) applied.
@@ -84,6 +118,8 @@ class EpisodeStateMixin:
         terminated = returned or severe or stuck
         if terminated and not returned and self.charge_early_end:
             terms["time"] += self.fitness.charge_time(self.max_time_s - self.sim_time)
+        if self.goal_progress:
+            self._add_goal_progress(x, y, terms)
         truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
         obs = self._observe()
         info = self._info(terms)

@@ -43,14 +43,15 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
                  max_time_s: float = 300.0, render_mode: str | None = None,
                  allow_reverse: bool = False,
                  world_factory: Callable[[int], World] | None = None,
-                 charge_early_end: bool = False, collision_penalty: float | None = None) -> None:
+                 charge_early_end: bool = False, collision_penalty: float | None = None,
+                 goal_progress: float = 0.0) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.layout = coerce_layout(layout, "indoor")
         self.control_dt = float(control_dt)
         self.max_time_s = float(max_time_s)
         self.render_mode = render_mode
-        self._set_training_options(charge_early_end, collision_penalty)
+        self._set_training_options(charge_early_end, collision_penalty, goal_progress)
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         # seed -> world; tests and later scenarios substitute their own floors here
         self.world_factory = world_factory or indoor_world
@@ -83,6 +84,7 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.reachable = int(self.world.reachable_cells.sum())
         self.in_hazard = [zone.contains(x, y) for zone in self.world.hazards]
         self.fitness = FitnessAccumulator(self._episode_constants(FITNESS))
+        self._start_goal_progress(x, y)
         self.stagnation = StagnationDetector(self.control_dt, FITNESS)
         self.stagnation.reset(x, y)
         self.steps = 0

@@ -169,3 +169,42 @@ def test_collision_penalty_replaces_the_per_collision_cost_only():
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="collision_penalty"):
             scripted_env(world, collision_penalty=bad)
+
+
+# ---- goal_progress (the training option `toolkit evolve --goal-progress`) -------------------------
+def test_goal_progress_pays_the_metres_closed_on_each_leg_and_changes_nothing_else():
+    # the fire-and-back run above: out along y = 5 to the target (centre x = 11.1), reached at
+    # x = 10.25; from then on the goal is the start (x = 2.05): 0.8 m further out, half a turn on the
+    # spot, back to x = 2.95. Leg 1 closes 11.1 - 2.05 - (11.1 - 10.25) = 8.2 m; the leg home
+    # telescopes to (10.25 - 2.05) - (2.95 - 2.05) = 7.3 m, the 0.8 m out and back included.
+    world = box_world(30.0, 10.0, targets=[Rect(10.2, 4.0, 12.0, 6.0)],
+                      hazards=[Rect(6.2, 4.0, 7.0, 6.0)], start_zone=Rect(0.0, 3.0, 3.0, 7.0))
+    actions = [FORWARD] * 90 + [TURN_LEFT] * 20 + [FORWARD] * 81
+    lasts, poses = [], []
+    for w in (0.0, 10.0):
+        env = scripted_env(world, goal_progress=w)
+        env.reset(seed=0)
+        infos, terminated, _ = run(env, actions)
+        assert terminated and infos[-1]["success"]
+        lasts.append(infos[-1])
+        poses.append([inf["pose"] for inf in infos])
+    assert poses[0] == poses[1]  # shaping never touches the dynamics
+    assert lasts[1]["fitness_terms"]["goal"] - lasts[0]["fitness_terms"]["goal"] == pytest.approx(10.0 * 15.5, abs=1e-6)
+    assert {k: v for k, v in lasts[1]["fitness_terms"].items() if k != "goal"} == \
+           {k: v for k, v in lasts[0]["fitness_terms"].items() if k != "goal"}
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="goal_progress"):
+            scripted_env(world, goal_progress=bad)
+
+
+def test_goal_progress_earns_nothing_for_circling():
+    world = box_world(30.0, 10.0, targets=[Rect(20.0, 4.0, 22.0, 6.0)])
+    env = scripted_env(world, goal_progress=10.0)
+    env.reset(seed=0)
+    # a 3 m square (east towards the target, north, west, south; quarter turns on the spot) ends
+    # where it started, so the shaping sums to zero although the first side earned 3 m of it
+    infos, terminated, truncated = run(env, ([FORWARD] * 30 + [TURN_LEFT] * 10) * 4)
+    assert len(infos) == 160 and not (terminated or truncated)
+    assert infos[-1]["pose"][:2] == pytest.approx((2.05, 5.0), abs=1e-9)
+    assert max(inf["fitness_terms"]["goal"] for inf in infos) == pytest.approx(10.0 * 3.0, abs=1e-6)
+    assert infos[-1]["fitness_terms"]["goal"] == pytest.approx(0.0, abs=1e-6)

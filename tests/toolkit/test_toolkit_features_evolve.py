@@ -231,3 +231,17 @@ def test_collision_penalty_reaches_the_training_env_and_the_command(tmp_path: Pa
         with pytest.raises(ToolkitError, match="--collision-penalty must be finite and non-negative"):
             run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, collision_penalty=bad, **TINY))
         assert not (tmp_path / "x").exists()
+
+
+def test_goal_progress_reaches_the_training_env_and_the_command(tmp_path: Path) -> None:
+    from toolkit.evaluators import EnvSpec
+
+    assert EnvSpec("rescue", _rescue_layout(), max_time_s=30.0).make().unwrapped.goal_progress == 0.0
+    assert EnvSpec("rescue", _rescue_layout(), max_time_s=30.0, goal_progress=5.0).make().unwrapped.goal_progress == 5.0
+    r = run_evolution(EvolveOptions(out=tmp_path / "gp", generations=1, workers=1, goal_progress=5.0, **TINY))
+    assert "--goal-progress 5" in r.champion.command
+    assert json.loads((tmp_path / "gp" / "run.json").read_text())["goal_progress"] == 5.0
+    for bad in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ToolkitError, match="--goal-progress must be finite and non-negative"):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, goal_progress=bad, **TINY))
+        assert not (tmp_path / "x").exists()

@@ -88,6 +88,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--collision-penalty", type=float, default=None, metavar="P", dest="collision_penalty",
                    help="train with a cost of P per collision instead of the scenario's 500 (training only: eval "
                         "reports the standard reward and counts every collision)")
+    g.add_argument("--goal-progress", type=float, default=None, metavar="W", dest="goal_progress",
+                   help="train with W per metre closed on the next goal (the target the goal vector shows): "
+                        "potential-based shaping towards the targets (training only; default 0, off)")
     g.add_argument("--reinject-every", type=int, default=None, metavar="K", dest="reinject_every",
                    help="every K generations replace the --reinject N weakest offspring with fresh minimal genomes")
     g.add_argument("--reinject", type=int, default=None, metavar="N", help="genomes re-injected (with --reinject-every)")
