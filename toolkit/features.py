@@ -30,16 +30,21 @@ _CONFIG_CACHE: dict[str, Any] = {}
 
 
 # ---- config text -------------------------------------------------------------------------------
-def recurrent_config(text: str) -> str:
-    """The run's config text with `feed_forward = False` (recurrent networks, `--recurrent`)."""
+def _rewritten(text: str, items: dict[str, object]) -> str:
+    """`text` with the run-time `items` rewritten, checked by neat-python now, not in a worker."""
     from toolkit.neat_config import config_from_text, set_items
 
     try:
-        out = set_items(text, {"feed_forward": False})
+        out = set_items(text, items)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
-    config_from_text(out)  # fail now, not in a worker
+    config_from_text(out)
     return out
+
+
+def recurrent_config(text: str) -> str:
+    """The run's config text with `feed_forward = False` (recurrent networks, `--recurrent`)."""
+    return _rewritten(text, {"feed_forward": False})
 
 
 def hidden_config(text: str, hidden: int) -> str:
@@ -51,14 +56,7 @@ def hidden_config(text: str, hidden: int) -> str:
     hidden node, each hidden node to the outputs and the inputs straight to the outputs, so the
     search starts where that gating is a matter of weights, not of rare structural mutations.
     """
-    from toolkit.neat_config import config_from_text, set_items
-
-    try:
-        out = set_items(text, {"num_hidden": int(hidden)})
-    except ValueError as exc:
-        raise ToolkitError(str(exc)) from None
-    config_from_text(out)
-    return out
+    return _rewritten(text, {"num_hidden": int(hidden)})
 
 
 # ---- objective and detailed evaluation ---------------------------------------------------------
