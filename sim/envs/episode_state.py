@@ -62,7 +62,7 @@ class EpisodeStateMixin:
             self._progress_visited = self.visited.copy()
             self._progress_d = self._goal_distance(x, y, self._progress_visited)
 
-    def _add_goal_progress(self, x: float, y: float, terms: dict[str, float]) -> None:
+    def _add_goal_progress(self, x: float, y: float, new_targets: int, terms: dict[str, float]) -> None:
         """``goal_progress`` x the metres this step closed on the step's goal, into the goal term.
 
         Why: on the 200 m plant a checkpoint pays +500 only when reached, so a controller that
@@ -72,12 +72,14 @@ class EpisodeStateMixin:
         (the nearest unvisited target, then the start): within the leg to one goal the shaping
         sums to the distance closed, so circling earns nothing. The goal of a step is taken with
         the visited set from before the step, so reaching a target and turning to the next one
-        is not charged the jump in distance.
+        is not charged the jump in distance; only then (``new_targets``) does the goal change.
         """
         d = self._goal_distance(x, y, self._progress_visited)
         terms["goal"] += self.fitness.add_shaping("goal", self.goal_progress * (self._progress_d - d))
-        self._progress_visited = self.visited.copy()
-        self._progress_d = self._goal_distance(x, y, self._progress_visited)
+        if new_targets:
+            self._progress_visited = self.visited.copy()
+            d = self._goal_distance(x, y, self._progress_visited)
+        self._progress_d = d
 
     def _episode_constants(self, base: FitnessConstants) -> FitnessConstants:
         """The scenario's fitness constants, with ``collision_penalty`` (a training option) applied.
@@ -119,7 +121,7 @@ class EpisodeStateMixin:
         if terminated and not returned and self.charge_early_end:
             terms["time"] += self.fitness.charge_time(self.max_time_s - self.sim_time)
         if self.goal_progress:
-            self._add_goal_progress(x, y, terms)
+            self._add_goal_progress(x, y, new_targets, terms)
         truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
         obs = self._observe()
         info = self._info(terms)
