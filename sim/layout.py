@@ -7,6 +7,7 @@ serialises to plain JSON types only (``to_dict``) and rebuilds itself from them 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -178,6 +179,7 @@ def make_layout(
     lidar_rays: int = LIDAR_RAYS,
     num_targets: int | None = None,
     tilt: bool | None = None,
+    lidar_range_m: float | None = None,
 ) -> SensorLayout:
     """Build the layout for a scenario; ``lidar_sectors=None`` keeps all rays.
 
@@ -187,6 +189,11 @@ def make_layout(
     controller transfers between scenarios only when the layouts match input for input: use
     ``goal_mode="vector"`` (two inputs whatever the target count) and the same ``tilt`` and
     ``lidar_sectors`` everywhere (indoor with ``tilt=True`` reads zeros there).
+
+    ``lidar_range_m`` (default: the scenario's, 10 m indoors, 20 m outside) is where the ranges are
+    clipped and what they are a fraction of. A shorter range spends the input's [0, 1] on the metres
+    that matter for avoidance (at 20 m an obstacle 1.2 m ahead reads 0.06); the layout's name says
+    so, and a controller only runs with the range it was evolved for.
     """
     if num_targets is None:
         num_targets = SCENARIO_TARGETS.get(scenario, INDOOR_TARGETS)
@@ -196,7 +203,10 @@ def make_layout(
         raise ValueError(f"goal_mode must be one of {GOAL_MODES}, got {goal_mode!r}")
     if lidar_sectors is not None and not 1 <= lidar_sectors <= lidar_rays:
         raise ValueError(f"lidar_sectors must be in [1, {lidar_rays}] or None, got {lidar_sectors}")
-    range_m = INDOOR_RANGE_M if scenario == "indoor" else OUTDOOR_RANGE_M
+    default_range = INDOOR_RANGE_M if scenario == "indoor" else OUTDOOR_RANGE_M
+    range_m = default_range if lidar_range_m is None else float(lidar_range_m)
+    if not (math.isfinite(range_m) and range_m > 0.0):
+        raise ValueError(f"lidar_range_m must be a positive number of metres, got {lidar_range_m!r}")
     inputs: list[InputSpec] = _lidar_inputs(lidar_rays, lidar_sectors, range_m)
     inputs.append(InputSpec("heading_sin", -1.0, 1.0, "", "sine of the heading (compass)"))
     inputs.append(InputSpec("heading_cos", -1.0, 1.0, "", "cosine of the heading (compass)"))
@@ -205,6 +215,8 @@ def make_layout(
         inputs.extend(_tilt_inputs())
     inputs.append(InputSpec("hazard", 0.0, 1.0, "level", "heat/gas level at the rover's position"))
     lidar_tag = f"r{lidar_rays}" if lidar_sectors is None else f"s{lidar_sectors}"
+    if range_m != default_range:
+        lidar_tag += f"-{range_m:g}m"
     return SensorLayout(
         name=f"{scenario}-{lidar_tag}-{goal_mode}" + ("-tilt" if tilt else ""),
         scenario=scenario,

@@ -65,7 +65,7 @@ STATS_COLUMNS = [
 
 # Options that define the experiment: on --resume they come from the checkpoint and may not differ.
 RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop",
-            "validation_episodes", "validation_candidates")
+            "validation_episodes", "validation_candidates", "lidar_range_m")
 # The opt-in evolution features (docs/evolution.md), with their "off" values. Stored in the run
 # metadata under "features" only when one is on, and restored from the checkpoint on --resume.
 FEATURE_DEFAULTS: dict[str, Any] = {
@@ -105,6 +105,7 @@ class EvolveOptions:
     episodes: int = 3
     lidar_sectors: int = 16  # 0 = all 720 rays
     goal_mode: str = "beacons"
+    lidar_range_m: float | None = None  # None = the scenario's (indoor 10 m, outside 20 m)
     max_time_s: float | None = None  # None = the scenario's task limit (sim.fitness.SCENARIO_MAX_TIME_S)
     control_dt: float = 0.1
     checkpoint_every: int = 1
@@ -192,6 +193,7 @@ class EvolveOptions:
             "--episodes", str(self.episodes),
             "--lidar-sectors", str(self.lidar_sectors),
             "--goal-mode", self.goal_mode,
+            *(["--lidar-range", f"{self.lidar_range_m:g}"] if self.lidar_range_m is not None else []),
             "--max-time", f"{self.max_time_s:g}",
             "--control-dt", f"{self.control_dt:g}",
             "--validation-episodes", str(self.validation_episodes),
@@ -237,12 +239,13 @@ class EvolveResult:
         return sum(float(r["generation_seconds"]) for r in rows) / max(1, len(rows))
 
 
-def make_layout_for(scenario: str, lidar_sectors: int, goal_mode: str) -> Any:
-    """The sim's sensor layout for the CLI's `--lidar-sectors` (0 = full rays) and `--goal-mode`."""
+def make_layout_for(scenario: str, lidar_sectors: int, goal_mode: str, lidar_range_m: float | None = None) -> Any:
+    """The sim's sensor layout for the CLI's `--lidar-sectors` (0 = full rays), `--goal-mode`, `--lidar-range`."""
     from sim.layout import make_layout
 
     try:
-        return make_layout(scenario, lidar_sectors=None if lidar_sectors == 0 else lidar_sectors, goal_mode=goal_mode)
+        return make_layout(scenario, lidar_sectors=None if lidar_sectors == 0 else lidar_sectors, goal_mode=goal_mode,
+                           lidar_range_m=lidar_range_m)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
 
@@ -507,6 +510,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("at least 1", "workers", "episodes"),
     *rules("0 (all rays) or positive", "lidar_sectors"),
     *rules("positive", "max_time_s", "control_dt"),
+    *rules("finite and positive", "lidar_range_m", optional=True),
     *rules("0 (off) or positive", "validation_episodes"),
     *rules("at least 1", "validation_candidates", "checkpoint_every"),
     *rules("non-negative", "seed", "init_clones", "hidden"),
@@ -564,7 +568,7 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             raise ToolkitError(f"checkpoint is at generation {start}; --generations {opts.generations} is already done "
                                "(it is the run's total, not the number of extra generations)")
     else:
-        layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode)
+        layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode, opts.lidar_range_m)
         layout_dict = layout.to_dict()
         config_text = render_config(opts.scenario, num_inputs=layout.width, pop_size=opts.pop)
         if opts.recurrent:

@@ -20,6 +20,7 @@ _KINDS: dict[str, Callable[[Any], bool]] = {
     "at least 1": lambda v: v >= 1,
     "at least 2": lambda v: v >= 2,
     "positive": lambda v: v > 0,
+    "finite and positive": lambda v: math.isfinite(v) and v > 0,
     "non-negative": lambda v: v >= 0,
     "finite and non-negative": lambda v: math.isfinite(v) and v >= 0,
     "0 (off) or positive": lambda v: v >= 0,
@@ -29,7 +30,10 @@ _KINDS: dict[str, Callable[[Any], bool]] = {
 
 def flag_of(attr: str) -> str:
     """The command-line flag of an options attribute (``max_time_s`` is ``--max-time``)."""
-    return "--max-time" if attr == "max_time_s" else "--" + attr.replace("_", "-")
+    return _FLAGS.get(attr) or "--" + attr.replace("_", "-")
+
+
+_FLAGS = {"max_time_s": "--max-time", "lidar_range_m": "--lidar-range"}  # attributes with a unit suffix
 
 
 def rules(kind: str, *attrs: str, optional: bool = False) -> tuple[Rule, ...]:

@@ -22,6 +22,7 @@ def _bred_champion(
     seed: int = 8,
     lidar_sectors: int | None = 16,
     goal_mode: str = "beacons",
+    lidar_range_m: float | None = None,
 ) -> Path:
     import neat
 
@@ -29,7 +30,8 @@ def _bred_champion(
     from toolkit.bundle import ChampionBundle
     from toolkit.neat_config import config_from_text, render_config
 
-    layout = make_layout("indoor", lidar_sectors=lidar_sectors, goal_mode=goal_mode).to_dict()
+    layout = make_layout("indoor", lidar_sectors=lidar_sectors, goal_mode=goal_mode,
+                         lidar_range_m=lidar_range_m).to_dict()
     text = render_config("indoor", num_inputs=len(layout["inputs"]), pop_size=4)
     if not feed_forward:
         text = re.sub(r"(?m)^feed_forward\s*=.*$", "feed_forward = False", text)
@@ -73,6 +75,14 @@ def vector_champion_path(tmp_path_factory) -> Path:
     """A champion of the goal-vector layout (GOAL_VECTOR frame, NAMED_VALUE_FLOAT GOAL_DX/DY)."""
     return _bred_champion(
         tmp_path_factory.mktemp("champion_vec") / "champion.pkl", seed=8, goal_mode="vector"
+    )
+
+
+@pytest.fixture(scope="session")
+def short_range_champion_path(tmp_path_factory) -> Path:
+    """A champion of a 4 m LIDAR layout (`--lidar-range 4`): the wire's full scale follows the layout."""
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_4m") / "champion.pkl", seed=5, lidar_range_m=4.0
     )
 
 

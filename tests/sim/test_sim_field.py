@@ -356,3 +356,20 @@ def test_make_baseline_picks_the_scenario_heuristic():
     assert type(make_baseline(RoverIndoorEnv(), kind="planner")) is GreedyRoomHeuristic
     assert type(make_baseline(gym.make("RoverRescue-v0"), kind="planner")) is SpiralSweepHeuristic
     assert type(make_baseline(RoverInspectionEnv(), kind="planner")) is GreedyCheckpointHeuristic
+
+
+def test_a_shorter_lidar_range_clips_and_rescales_the_same_ranges():
+    """Same map, same drive: every LIDAR input at 5 m is min(1, 4 x the 20 m input); nothing else moves."""
+    envs = [RoverInspectionEnv(layout=make_layout("inspection", 4, "vector", lidar_range_m=m), max_time_s=30.0)
+            for m in (None, 5.0)]
+    obs = [e.reset(seed=3)[0] for e in envs]
+    seen_near = seen_far = False
+    for step in range(120):
+        action = np.array([1.0, 0.3 if step < 60 else -0.5])
+        far, near = obs
+        np.testing.assert_allclose(near[:4], np.minimum(1.0, far[:4] * 4.0), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(near[4:], far[4:])
+        seen_near |= bool((far[:4] < 0.25).any())
+        seen_far |= bool((far[:4] > 0.25).any())
+        obs = [e.step(action)[0] for e in envs]
+    assert seen_near and seen_far  # both sides of the 5 m clip were exercised

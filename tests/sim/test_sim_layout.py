@@ -45,3 +45,16 @@ def test_rejects_bad_options():
         make_layout(goal_mode="compass")
     with pytest.raises(ValueError):
         make_layout(lidar_sectors=0)
+
+
+def test_lidar_range_is_a_layout_option_named_in_the_layout():
+    layout = make_layout("inspection", lidar_sectors=4, goal_mode="vector", lidar_range_m=5.0)
+    assert layout.lidar_range_m == 5.0 and layout.name == "inspection-s4-5m-vector-tilt"
+    assert layout.inputs[0].unit == "fraction of 5 m"
+    assert SensorLayout.from_dict(json.loads(json.dumps(layout.to_dict()))) == layout
+    # the scenario's own range given explicitly is the default layout, name and all
+    assert make_layout("inspection", 4, "vector", lidar_range_m=20.0) == make_layout("inspection", 4, "vector")
+    assert make_layout(lidar_range_m=4).name == "indoor-s16-4m-beacons"
+    for bad in (0.0, -3.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="lidar_range_m must be a positive number of metres"):
+            make_layout("rescue", lidar_range_m=bad)

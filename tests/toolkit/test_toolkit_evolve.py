@@ -53,8 +53,6 @@ def test_smoke_run_writes_a_loadable_champion_that_reproduces_its_fitness(serial
     assert len(champ.layout["inputs"]) == champ.config().genome_config.num_inputs == 29
     assert champ.fitness == rows[-1]["champion_fitness"]
 
-    # Evaluation is a pure function of (genome, config, seeds): the champion's generation's seeds give
-    # back exactly the fitness evolution recorded, in a fresh environment.
     # Evaluation is a pure function of (genome, config, seeds): the run's validation maps give back
     # exactly the fitness evolution recorded for the champion, in a fresh environment.
     env = EnvSpec("indoor", champ.layout, max_time_s=10.0).make()
@@ -120,6 +118,35 @@ def test_resume_refuses_conflicting_experiment_options(serial_run: Path, capsys)
                  "--seed", "4", "--out", str(serial_run.parent / "elsewhere")])
     assert code == 2
     assert "seed=4 (checkpoint: 3)" in capsys.readouterr().err
+
+
+def test_lidar_range_goes_into_the_champion_layout_and_the_command(tmp_path: Path, tiny: dict, capsys) -> None:
+    r = run_evolution(EvolveOptions(out=tmp_path / "r4", generations=1, workers=1, scenario="rescue",
+                                    lidar_range_m=4.0, **tiny))
+    layout = r.champion.layout
+    assert layout["lidar_range_m"] == 4.0 and layout["name"] == "rescue-s16-4m-beacons-tilt"
+    assert "--lidar-range 4 " in r.champion.command
+    # the recorded fitness is what the champion's own layout gives back, not the default 20 m one
+    from sim.layout import make_layout
+
+    for layout_used, same in ((layout, True), (make_layout("rescue").to_dict(), False)):
+        env = EnvSpec("rescue", layout_used, max_time_s=10.0).make()
+        try:
+            fitness, _ = evaluate_genome(r.champion.genome, r.champion.config(), env, validation_seeds(3, 5))
+        finally:
+            env.close()
+        assert (fitness == r.champion.fitness) is same
+    for bad in ("0", "-2", "nan", "inf"):
+        assert main(["evolve", "--lidar-range", bad, "--out", str(tmp_path / "bad"), "--no-progress"]) == 2
+        assert f"--lidar-range must be finite and positive, got {float(bad)}" in capsys.readouterr().err
+        assert not (tmp_path / "bad").exists()
+
+
+def test_resume_refuses_another_lidar_range(serial_run: Path, capsys) -> None:
+    code = main(["evolve", "--resume", str(serial_run / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
+                 "--lidar-range", "5", "--out", str(serial_run.parent / "elsewhere2")])
+    assert code == 2
+    assert "lidar_range_m=5.0 (checkpoint: None)" in capsys.readouterr().err
 
 
 def test_refuses_to_overwrite_a_run(serial_run: Path, tiny: dict) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import pytest
@@ -65,10 +66,19 @@ def test_clones_are_the_champion_and_the_rest_are_mutated(champion: Path, tmp_pa
 
 def test_transfer_across_scenarios_matches_inputs_by_name(champion: Path, tmp_path: Path) -> None:
     # inspection's layout has every indoor input (plus tilt): the champion transfers
-    r = run_evolution(EvolveOptions(out=tmp_path / "insp", generations=1, seed=2, scenario="inspection",
-                                    init_from=champion, init_clones=4, pop=6, episodes=1, max_time_s=8.0,
-                                    progress=False, workers=1, validation_episodes=1))
+    # (its LIDAR inputs are fractions of 10 m, inspection's of 20 m: allowed, with a warning that
+    # names the --lidar-range that keeps the distances; given it, no warning)
+    with pytest.warns(UserWarning, match="fractions of 10 m, this run's of 20 m; pass --lidar-range 10"):
+        r = run_evolution(EvolveOptions(out=tmp_path / "insp", generations=1, seed=2, scenario="inspection",
+                                        init_from=champion, init_clones=4, pop=6, episodes=1, max_time_s=8.0,
+                                        progress=False, workers=1, validation_episodes=1))
     assert r.champion.scenario == "inspection" and len(r.champion.layout["inputs"]) == 31
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = run_evolution(EvolveOptions(out=tmp_path / "insp10", generations=1, seed=2, scenario="inspection",
+                                        init_from=champion, init_clones=4, pop=6, episodes=1, max_time_s=8.0,
+                                        progress=False, workers=1, validation_episodes=1, lidar_range_m=10.0))
+    assert r.champion.layout["lidar_range_m"] == 10.0
     # rescue has 4 survivors, not 5 targets: the champion reads target4_*, which rescue lacks
     with pytest.raises(ToolkitError, match=r"sensor layouts differ.*target4_left, target4_right"):
         run_evolution(EvolveOptions(out=tmp_path / "resc", generations=1, seed=2, scenario="rescue",

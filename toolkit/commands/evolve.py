@@ -20,6 +20,7 @@ DEFAULTS = {
     "episodes": 3,
     "lidar_sectors": 16,
     "goal_mode": "beacons",
+    "lidar_range_m": None,  # the scenario's LIDAR range
     "max_time_s": None,  # the scenario's task limit
     "control_dt": 0.1,
     "validation_episodes": 5,
@@ -45,6 +46,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="pool the 720 LIDAR rays into K min-range sectors; 0 = all 720 rays (default 16)")
     p.add_argument("--goal-mode", choices=["beacons", "vector"], default=None, dest="goal_mode",
                    help="goal inputs: left/right beacons per target, or a vector to the next target (default beacons)")
+    p.add_argument("--lidar-range", type=float, default=None, metavar="METRES", dest="lidar_range_m",
+                   help="clip the LIDAR ranges at METRES and scale them to [0, 1] of it (default: the scenario's, "
+                        "indoor 10, outside 20); a shorter range spends the inputs on the near obstacles")
     p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
                    help="simulated seconds per episode (default: the scenario's task limit: indoor 300, rescue 1200, "
                         "inspection 1500)")
