@@ -71,6 +71,7 @@ RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_t
 FEATURE_DEFAULTS: dict[str, Any] = {
     "recurrent": False,
     "hidden": 0,
+    "aggregations": None,
     "novelty": False,
     "novelty_weight": 1.0,
     "novelty_k": 15,
@@ -87,6 +88,10 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "collision_penalty": None,
     "goal_progress": 0.0,
 }
+# The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
+# (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
+FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "novelty", "no_exploration", "reinject_every",
+                    "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
                    "reinjected", "conn_add_prob", "node_add_prob", "boost_left"]
@@ -122,6 +127,7 @@ class EvolveOptions:
     # ---- opt-in features (FEATURE_DEFAULTS; all off by default) ----
     recurrent: bool = False
     hidden: int = 0  # hidden nodes every first-generation genome starts with (config num_hidden)
+    aggregations: str | None = None  # e.g. "sum,min,max": the config's aggregation_options (None = sum only)
     novelty: bool = False
     novelty_weight: float = 1.0
     novelty_k: int = 15
@@ -147,9 +153,7 @@ class EvolveOptions:
 
     def any_feature(self) -> bool:
         f = self.features()
-        return any(f[k] != FEATURE_DEFAULTS[k] for k in ("recurrent", "hidden", "novelty", "no_exploration", "reinject_every",
-                                                         "stagnation_boost", "init_from", "charge_early_end",
-                                                         "collision_penalty", "goal_progress"))
+        return any(f[k] != FEATURE_DEFAULTS[k] for k in FEATURE_SWITCHES)
 
     def feature_args(self) -> list[str]:
         """Command-line flags of the features that are on (empty for a plain run)."""
@@ -158,6 +162,8 @@ class EvolveOptions:
             parts.append("--recurrent")
         if self.hidden:
             parts += ["--hidden", str(self.hidden)]
+        if self.aggregations is not None:
+            parts += ["--aggregations", self.aggregations]
         if self.novelty:
             parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
         if self.no_exploration:
@@ -535,6 +541,10 @@ def _validate(opts: EvolveOptions) -> None:
         raise ToolkitError(f"--reinject {opts.reinject} must be smaller than --pop {opts.pop}")
     if opts.stagnation_boost and opts.boost_generations < 1:
         raise ToolkitError(f"--boost-generations must be at least 1, got {opts.boost_generations}")
+    if opts.aggregations is not None:
+        from toolkit.features import parse_aggregations
+
+        opts.aggregations = ",".join(parse_aggregations(opts.aggregations))
     for name in ("boost_conn_add", "boost_node_add"):
         v = getattr(opts, name)
         if v is not None and not 0.0 <= v <= 1.0:
@@ -579,6 +589,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             from toolkit.features import hidden_config
 
             config_text = hidden_config(config_text, opts.hidden)
+        if opts.aggregations is not None:
+            from toolkit.features import aggregations_config
+
+            config_text = aggregations_config(config_text, opts.aggregations)
         config = config_from_text(config_text)
         if opts.init_from is not None and not Path(opts.init_from).is_file():
             raise ToolkitError(f"--init-from {opts.init_from}: no such champion file")

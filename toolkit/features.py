@@ -14,6 +14,7 @@ travels in the checkpoint's run metadata).
   `create_new`, with the run's initial-connection innovation numbers).
 * `--stagnation-boost P`: `StagnationBoost` (structural mutation rates raised for a while).
 * `--init-from CHAMPION`: see `toolkit.transfer`.
+* `--aggregations sum,min,max`: the config's aggregation options (`aggregations_config`).
 """
 
 from __future__ import annotations
@@ -57,6 +58,43 @@ def hidden_config(text: str, hidden: int) -> str:
     search starts where that gating is a matter of weights, not of rare structural mutations.
     """
     return _rewritten(text, {"num_hidden": int(hidden)})
+
+
+# Aggregations `--aggregations` may offer: neat-python's built-ins that every target compiles,
+# fixed-point included (median is left out: codegen.numerics.fixed refuses it; a test checks the
+# set against codegen's).
+EVOLVABLE_AGGREGATIONS = ("sum", "product", "min", "max", "maxabs", "mean")
+
+
+def parse_aggregations(text: str) -> tuple[str, ...]:
+    """`--aggregations sum,min,max` as names, checked: known, compilable, `sum` (the default) among them."""
+    names = tuple(n.strip() for n in str(text).split(",") if n.strip())
+    bad = [n for n in names if n not in EVOLVABLE_AGGREGATIONS]
+    if bad:
+        raise ToolkitError(f"--aggregations: {', '.join(bad)} not among {', '.join(EVOLVABLE_AGGREGATIONS)} "
+                           "(the neat-python built-ins every export target compiles)")
+    if "sum" not in names:
+        raise ToolkitError("--aggregations must include sum: the config's aggregation_default, which new "
+                           "and first-generation nodes start with")
+    if len(set(names)) != len(names):
+        raise ToolkitError(f"--aggregations lists a name twice: {text}")
+    return names
+
+
+def aggregations_config(text: str, names: str) -> str:
+    """The run's config text offering `names` as node aggregations (`--aggregations`).
+
+    Why: a rule that beats the rescue heuristic turns when the *nearest* of the front sectors is
+    close, min(sectors 0, 1, 15); with the mean instead it scores -2228 against +1747
+    (champions/rescue.md). A `sum` node cannot compute a minimum, a `min` node does so with one
+    node. Nodes still start as `sum` (aggregation_default); each node's aggregation mutates at the
+    config's `activation_mutate_rate`, the rate the research gave the other per-node choice.
+    """
+    from toolkit.neat_config import config_from_text
+
+    chosen = parse_aggregations(names)
+    rate = config_from_text(text).genome_config.activation_mutate_rate
+    return _rewritten(text, {"aggregation_options": " ".join(chosen), "aggregation_mutate_rate": rate})
 
 
 # ---- objective and detailed evaluation ---------------------------------------------------------

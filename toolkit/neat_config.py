@@ -23,12 +23,14 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 # Items a run may rewrite, with their section. Anything else is the shipped experiment.
 # num_inputs follows the sensor layout, pop_size --pop, feed_forward --recurrent and num_hidden
-# --hidden (toolkit.features).
+# --hidden, the aggregation items --aggregations (toolkit.features).
 _REWRITABLE = {
     "num_inputs": "DefaultGenome",
     "pop_size": "NEAT",
     "feed_forward": "DefaultGenome",
     "num_hidden": "DefaultGenome",
+    "aggregation_options": "DefaultGenome",
+    "aggregation_mutate_rate": "DefaultGenome",
 }
 
 

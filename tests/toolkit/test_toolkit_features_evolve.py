@@ -18,7 +18,13 @@ from toolkit.bundle import ChampionBundle
 from toolkit.cli import main
 from toolkit.errors import ToolkitError
 from toolkit.evolve import FEATURE_COLUMNS, STATS_COLUMNS, EvolveOptions, read_stats, run_evolution
-from toolkit.features import evaluate_detailed, hidden_config, recurrent_config
+from toolkit.features import (
+    EVOLVABLE_AGGREGATIONS,
+    aggregations_config,
+    evaluate_detailed,
+    hidden_config,
+    recurrent_config,
+)
 from toolkit.novelty import NoveltySearch, knn_novelty
 
 TINY = dict(pop=8, episodes=2, max_time_s=10.0, seed=3, progress=False, validation_episodes=2)
@@ -61,6 +67,52 @@ def test_hidden_run_starts_from_fully_connected_hidden_nodes(tmp_path: Path) -> 
     with pytest.raises(ToolkitError, match="--hidden must be non-negative, got -1"):
         run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, hidden=-1, **TINY))
     assert not (tmp_path / "x").exists()
+
+
+# ---- aggregations ------------------------------------------------------------------------------
+def test_aggregations_config_rewrites_only_the_aggregation_items(indoor_text: str) -> None:
+    out = aggregations_config(indoor_text, "sum,min,max")
+    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
+    assert [b.replace(" ", "") for _a, b in diff] == ["aggregation_options=summinmax", "aggregation_mutate_rate=0.1"]
+
+
+def test_evolvable_aggregations_are_builtins_every_target_compiles() -> None:
+    import neat
+
+    from codegen.numerics.fixed import SUPPORTED_AGGREGATIONS
+
+    assert set(EVOLVABLE_AGGREGATIONS) <= SUPPORTED_AGGREGATIONS
+    assert set(EVOLVABLE_AGGREGATIONS) <= set(neat.aggregations.AggregationFunctionSet().functions)
+
+
+def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path) -> None:
+    from toolkit.checkpoints import restore_checkpoint
+
+    out = tmp_path / "agg"
+    r = run_evolution(EvolveOptions(out=out, generations=3, workers=1, hidden=2, aggregations=" sum, min,max",
+                                    **TINY))
+    assert "--aggregations sum,min,max" in r.champion.command
+    assert json.loads((out / "run.json").read_text())["aggregations"] == "sum,min,max"
+    pop, _ = restore_checkpoint(out / "checkpoints" / "neat-checkpoint-3")
+    used = {n.aggregation for g in pop.population.values() for n in g.nodes.values()}
+    assert used <= {"sum", "min", "max"} and used & {"min", "max"}
+    # a min/max genome's network is neat-python's own arithmetic in the native evaluator as well
+    from toolkit import native_net
+    from toolkit.bundle import make_network
+
+    config = r.champion.config()
+    genome = next(g for g in pop.population.values() if any(n.aggregation != "sum" for n in g.nodes.values()))
+    if native_net.library() is not None:
+        nat = native_net.NativeNetwork(make_network(genome, config))
+        ref = make_network(genome, config)
+        rng = np.random.default_rng(0)
+        for x in rng.uniform(-1.0, 1.0, size=(50, config.genome_config.num_inputs)):
+            assert list(nat.activate(list(x))) == list(ref.activate(list(x)))
+    for bad, why in (("sum,median", "median not among"), ("min,max", "must include sum"),
+                     ("sum,sum", "a name twice"), ("sum,softmax", "softmax not among")):
+        with pytest.raises(ToolkitError, match=why):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, aggregations=bad, **TINY))
+        assert not (tmp_path / "x").exists()
 
 
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:

@@ -75,6 +75,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--hidden", type=int, default=None, metavar="N",
                    help="start every first-generation genome with N hidden nodes, fully connected (config "
                         "num_hidden; default 0, the research's)")
+    g.add_argument("--aggregations", default=None, metavar="NAMES",
+                   help="node aggregations evolution may choose, comma-separated, sum among them (e.g. sum,min,max: "
+                        "a min node computes the nearest of several sectors); config aggregation_options, "
+                        "mutated at activation_mutate_rate; default sum only, the research's")
     g.add_argument("--novelty", action="store_true", default=None,
                    help="novelty search: k-nearest novelty of a behaviour descriptor (final position, coverage) "
                         "against the generation and an archive")
