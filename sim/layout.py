@@ -172,6 +172,11 @@ def _tilt_inputs() -> list[InputSpec]:
     ]
 
 
+def default_lidar_range_m(scenario: str) -> float:
+    """The LIDAR's full scale when a layout names none: the indoor rooms are smaller than its 20 m reach."""
+    return INDOOR_RANGE_M if scenario == "indoor" else OUTDOOR_RANGE_M
+
+
 def make_layout(
     scenario: str = "indoor",
     lidar_sectors: int | None = 16,
@@ -203,7 +208,7 @@ def make_layout(
         raise ValueError(f"goal_mode must be one of {GOAL_MODES}, got {goal_mode!r}")
     if lidar_sectors is not None and not 1 <= lidar_sectors <= lidar_rays:
         raise ValueError(f"lidar_sectors must be in [1, {lidar_rays}] or None, got {lidar_sectors}")
-    default_range = INDOOR_RANGE_M if scenario == "indoor" else OUTDOOR_RANGE_M
+    default_range = default_lidar_range_m(scenario)
     range_m = default_range if lidar_range_m is None else float(lidar_range_m)
     if not (math.isfinite(range_m) and range_m > 0.0):
         raise ValueError(f"lidar_range_m must be a positive number of metres, got {lidar_range_m!r}")

@@ -102,8 +102,10 @@ def test_resume_continues_exactly(serial_run: Path, tmp_path: Path) -> None:
     out = tmp_path / "resumed"
     shutil.copytree(serial_run, out)
     (out / "champion.pkl").unlink()  # the checkpoint itself carries the champion so far
+    # repeating the run's own options is no conflict, however they are spelled: the checkpoint
+    # records "the scenario's range" (indoor 10 m) as None
     code = main(["evolve", "--resume", str(out / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
-                 "--workers", "1", "--no-progress"])
+                 "--workers", "1", "--no-progress", "--seed", "3", "--lidar-range", "10"])
     assert code == 0
     a = ChampionBundle.load(serial_run / "champion.pkl")
     b = ChampionBundle.load(out / "champion.pkl")

@@ -85,7 +85,7 @@ def test_evolvable_aggregations_are_builtins_every_target_compiles() -> None:
     assert set(EVOLVABLE_AGGREGATIONS) <= set(neat.aggregations.AggregationFunctionSet().functions)
 
 
-def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path) -> None:
+def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path, capsys) -> None:
     from toolkit.checkpoints import restore_checkpoint
 
     out = tmp_path / "agg"
@@ -108,6 +108,13 @@ def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path) -> None:
         rng = np.random.default_rng(0)
         for x in rng.uniform(-1.0, 1.0, size=(50, config.genome_config.num_inputs)):
             assert list(nat.activate(list(x))) == list(ref.activate(list(x)))
+    # on --resume the run's own list, spelled another way, is no conflict; another list is
+    resume = ["evolve", "--resume", str(out / "checkpoints" / "neat-checkpoint-2"), "--generations", "3",
+              "--workers", "1", "--no-progress"]
+    assert main([*resume, "--aggregations", "sum,max"]) == 2
+    assert "aggregations='sum,max' (checkpoint: 'sum,min,max')" in capsys.readouterr().err
+    assert main([*resume, "--aggregations", "sum, min, max"]) == 0
+    assert _sig(ChampionBundle.load(out / "champion.pkl").genome) == _sig(r.champion.genome)
     for bad, why in (("sum,median", "median not among"), ("min,max", "must include sum"),
                      ("sum,sum", "a name twice"), ("sum,softmax", "softmax not among")):
         with pytest.raises(ToolkitError, match=why):

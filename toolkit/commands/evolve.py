@@ -191,11 +191,12 @@ def _check_resume_conflicts(args: argparse.Namespace) -> None:
 
     _, meta = restore_checkpoint(args.resume)
     saved = meta["options"]
+    scenario = saved.get("scenario", DEFAULTS["scenario"])
     clashes = []
     for key in DEFAULTS:
         given = getattr(args, key)
         was = saved.get(key, DEFAULTS[key])
-        if given is not None and given != was:
+        if given is not None and _canonical(key, given, scenario) != _canonical(key, was, scenario):
             clashes.append(f"{key}={given!r} (checkpoint: {was!r})")
     from toolkit.evolve import FEATURE_DEFAULTS
 
@@ -203,7 +204,26 @@ def _check_resume_conflicts(args: argparse.Namespace) -> None:
     for key, default in FEATURE_DEFAULTS.items():
         given = getattr(args, key, None)
         was = saved_features.get(key, default)
-        if given is not None and (str(given) if key == "init_from" else given) != was:
+        if given is not None and _canonical(key, given, scenario) != _canonical(key, was, scenario):
             clashes.append(f"{key}={given!r} (checkpoint: {was!r})")
     if clashes:
         raise ToolkitError("--resume continues the checkpointed experiment; these options differ: " + ", ".join(clashes))
+
+
+def _canonical(key: str, value: object, scenario: str) -> object:
+    """One spelling per meaning, so that repeating a run's own option on --resume is not a conflict.
+
+    Why: a checkpoint records `None` for "the scenario's LIDAR range" and the normalised
+    `--aggregations` list; `--lidar-range 20` or `--aggregations "sum, max"` say the same thing.
+    """
+    if key == "lidar_range_m":
+        from sim.layout import default_lidar_range_m
+
+        return float(value) if value is not None else default_lidar_range_m(scenario)
+    if key == "aggregations" and value is not None:
+        from toolkit.features import parse_aggregations
+
+        return parse_aggregations(str(value))
+    if key == "init_from" and value is not None:
+        return str(value)
+    return value
