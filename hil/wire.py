@@ -53,6 +53,9 @@ class WireLayout:
     fd: bool = False
     parts_can: tuple[Part, ...] = field(default=())
     parts_mavlink: tuple[Part, ...] = field(default=())
+    # the layout's lidar_encoding is "proximity": inputs are 1 - d/R. The wire still carries the
+    # distance, a physical quantity the LIDAR reports; only the firmware's last step differs.
+    lidar_proximity: bool = False
 
     @property
     def lidar_range_mm(self) -> int:
@@ -91,6 +94,7 @@ class WireLayout:
             "fd": self.fd,
             "can_parts": len(self.parts_can),
             "mavlink_parts": len(self.parts_mavlink),
+            **({"lidar_encoding": "proximity"} if self.lidar_proximity else {}),
         }
 
 
@@ -149,7 +153,15 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
         fd=fd,
         parts_can=tuple(parts_can),
         parts_mavlink=tuple(parts_mav),
+        lidar_proximity=_proximity(layout),
     )
+
+
+def _proximity(layout: dict) -> bool:
+    encoding = layout.get("lidar_encoding", "range")
+    if encoding not in ("range", "proximity"):
+        raise ValueError(f"layout lidar_encoding {encoding!r} is neither 'range' nor 'proximity'")
+    return encoding == "proximity"
 
 
 # --- exact quantisation (mirrored in firmware_templates/firmware/fw_quant.h) -------------------------
@@ -169,12 +181,25 @@ def q_round(x: float, scale: float, lo: int, hi: int) -> int:
     return int(min(max(y, lo), hi))
 
 
+def _range_fraction(x: float, wl: WireLayout) -> float:
+    """An input as the fraction of full scale the LIDAR measured (what the wire's distance encodes)."""
+    x = float(x)
+    if math.isnan(x):
+        return 0.0  # a NaN reading goes out as an obstacle at 0 m, whichever the encoding
+    return 1.0 - x if wl.lidar_proximity else x
+
+
+def _input(fraction: float, wl: WireLayout) -> float:
+    """The firmware's last step: the distance's fraction of full scale -> the input (fw_lidar_input)."""
+    return 1.0 - fraction if wl.lidar_proximity else fraction
+
+
 def lidar_to_mm(x: float, wl: WireLayout) -> int:
-    return q_round(x, float(wl.lidar_range_mm), 0, wl.lidar_range_mm)
+    return q_round(_range_fraction(x, wl), float(wl.lidar_range_mm), 0, wl.lidar_range_mm)
 
 
 def mm_to_lidar(mm: int, wl: WireLayout) -> float:
-    return float(mm) / float(wl.lidar_range_mm)
+    return _input(float(mm) / float(wl.lidar_range_mm), wl)
 
 
 def unit_to_raw(x: float) -> int:
@@ -217,7 +242,7 @@ def f32(x: float) -> float:
 
 def lidar_to_cm(x: float, wl: WireLayout) -> int:
     """OBSTACLE_DISTANCE in cm; a full-range reading is sent as max_distance + 1 ("no obstacle")."""
-    x = _finite_or_zero(float(x))
+    x = _range_fraction(x, wl)
     if x >= 1.0:
         return wl.lidar_range_cm + 1
     return q_round(x, float(wl.lidar_range_cm), 0, wl.lidar_range_cm)
@@ -225,8 +250,8 @@ def lidar_to_cm(x: float, wl: WireLayout) -> int:
 
 def cm_to_lidar(cm: int, wl: WireLayout) -> float:
     if cm > wl.lidar_range_cm:
-        return 1.0
-    return float(cm) / float(wl.lidar_range_cm)
+        return _input(1.0, wl)
+    return _input(float(cm) / float(wl.lidar_range_cm), wl)
 
 
 @dataclass(frozen=True)

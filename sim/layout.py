@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 LIDAR_RAYS = 720
 INDOOR_RANGE_M = 10.0
 OUTDOOR_RANGE_M = 20.0
@@ -22,6 +24,9 @@ SCENARIO_TARGETS = {"indoor": 5, "rescue": 4, "inspection": 5}
 TILT_SCENARIOS = ("rescue", "inspection")
 TILT_FULL_SCALE_DEG = 30.0  # a tilt input of +-1 means a slope of 30 degrees or more
 TILT_NAMES = ("tilt_pitch", "tilt_roll")
+# How a LIDAR distance d becomes an input: "range" d/R (1 = nothing within R), or "proximity"
+# 1 - d/R (0 = nothing within R), the Braitenberg convention in which a weight acts only near things.
+LIDAR_ENCODINGS = ("range", "proximity")
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,28 @@ class SensorLayout:
     goal_mode: str
     num_targets: int
     inputs: tuple[InputSpec, ...] = field(default_factory=tuple)
+    lidar_encoding: str = "range"
+
+    @property
+    def proximity(self) -> bool:
+        """Whether the LIDAR inputs read 1 - d/R (near = high) rather than d/R."""
+        return self.lidar_encoding == "proximity"
+
+    def encode_lidar(self, ranges_m: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Distances in metres (already within [0, R]) -> the LIDAR inputs, into `out` if given.
+
+        The one place both environments turn metres into inputs, so the encoding cannot differ
+        between the indoor and the field scenarios.
+        """
+        out = np.divide(ranges_m, self.lidar_range_m, out=out)
+        if self.proximity:
+            np.subtract(1.0, out, out=out)
+        return out
+
+    def decode_lidar(self, values: np.ndarray) -> np.ndarray:
+        """The LIDAR inputs -> distances in metres (the reactive baselines read metres)."""
+        fraction = 1.0 - values if self.proximity else values
+        return fraction * self.lidar_range_m
 
     @property
     def width(self) -> int:
@@ -87,8 +114,12 @@ class SensorLayout:
         return TILT_NAMES[0] in self.names
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able dict (str, int, float, None, list, dict only) for bundles."""
-        return {
+        """Plain JSON-able dict (str, int, float, None, list, dict only) for bundles.
+
+        `lidar_encoding` is written only when it is not the original "range", so every layout
+        and bundle made before the option reads, and writes, exactly as it did.
+        """
+        data = {
             "name": self.name,
             "scenario": self.scenario,
             "lidar_rays": int(self.lidar_rays),
@@ -98,6 +129,9 @@ class SensorLayout:
             "num_targets": int(self.num_targets),
             "inputs": [spec.to_dict() for spec in self.inputs],
         }
+        if self.lidar_encoding != "range":
+            data["lidar_encoding"] = self.lidar_encoding
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SensorLayout:
@@ -111,10 +145,20 @@ class SensorLayout:
             goal_mode=str(data["goal_mode"]),
             num_targets=int(data["num_targets"]),
             inputs=tuple(InputSpec.from_dict(item) for item in data["inputs"]),
+            lidar_encoding=_checked_encoding(data.get("lidar_encoding", "range")),
         )
 
 
-def _lidar_inputs(rays: int, sectors: int | None, range_m: float) -> list[InputSpec]:
+def _checked_encoding(encoding: Any) -> str:
+    if encoding not in LIDAR_ENCODINGS:
+        raise ValueError(f"lidar_encoding must be one of {LIDAR_ENCODINGS}, got {encoding!r}")
+    return str(encoding)
+
+
+def _lidar_inputs(rays: int, sectors: int | None, range_m: float, proximity: bool = False) -> list[InputSpec]:
+    unit = f"1 - fraction of {range_m:g} m" if proximity else f"fraction of {range_m:g} m"
+    what = "nearness (1 - range / full scale)" if proximity else "range"
+    pooled = "nearness of the nearest return (1 - minimum range / full scale)" if proximity else "minimum range"
     if sectors is None:
         step = 360.0 / rays
         return [
@@ -122,8 +166,8 @@ def _lidar_inputs(rays: int, sectors: int | None, range_m: float) -> list[InputS
                 f"lidar_{i:03d}",
                 0.0,
                 1.0,
-                f"fraction of {range_m:g} m",
-                f"range along the ray at {i * step:g} deg counter-clockwise from the heading",
+                unit,
+                f"{what} along the ray at {i * step:g} deg counter-clockwise from the heading",
             )
             for i in range(rays)
         ]
@@ -133,8 +177,8 @@ def _lidar_inputs(rays: int, sectors: int | None, range_m: float) -> list[InputS
             f"sector_{k:02d}",
             0.0,
             1.0,
-            f"fraction of {range_m:g} m",
-            f"minimum range over the sector centred {k * width:g} deg counter-clockwise from the "
+            unit,
+            f"{pooled} over the sector centred {k * width:g} deg counter-clockwise from the "
             f"heading ({width:g} deg wide)",
         )
         for k in range(sectors)
@@ -185,6 +229,7 @@ def make_layout(
     num_targets: int | None = None,
     tilt: bool | None = None,
     lidar_range_m: float | None = None,
+    lidar_encoding: str = "range",
 ) -> SensorLayout:
     """Build the layout for a scenario; ``lidar_sectors=None`` keeps all rays.
 
@@ -199,6 +244,11 @@ def make_layout(
     clipped and what they are a fraction of. A shorter range spends the input's [0, 1] on the metres
     that matter for avoidance (at 20 m an obstacle 1.2 m ahead reads 0.06); the layout's name says
     so, and a controller only runs with the range it was evolved for.
+
+    ``lidar_encoding="proximity"`` feeds 1 - d/R instead of d/R. Why: with d/R every sector reads
+    1 in the open, so a weight from a sector is also a constant bias there, and evolution must
+    change it together with the output's bias; with proximity a weight does nothing until an
+    obstacle comes within R, so "turn away when something is near" is one weight on its own.
     """
     if num_targets is None:
         num_targets = SCENARIO_TARGETS.get(scenario, INDOOR_TARGETS)
@@ -212,7 +262,8 @@ def make_layout(
     range_m = default_range if lidar_range_m is None else float(lidar_range_m)
     if not (math.isfinite(range_m) and range_m > 0.0):
         raise ValueError(f"lidar_range_m must be a positive number of metres, got {lidar_range_m!r}")
-    inputs: list[InputSpec] = _lidar_inputs(lidar_rays, lidar_sectors, range_m)
+    lidar_encoding = _checked_encoding(lidar_encoding)
+    inputs: list[InputSpec] = _lidar_inputs(lidar_rays, lidar_sectors, range_m, lidar_encoding == "proximity")
     inputs.append(InputSpec("heading_sin", -1.0, 1.0, "", "sine of the heading (compass)"))
     inputs.append(InputSpec("heading_cos", -1.0, 1.0, "", "cosine of the heading (compass)"))
     inputs.extend(_goal_inputs(goal_mode, num_targets))
@@ -222,6 +273,8 @@ def make_layout(
     lidar_tag = f"r{lidar_rays}" if lidar_sectors is None else f"s{lidar_sectors}"
     if range_m != default_range:
         lidar_tag += f"-{range_m:g}m"
+    if lidar_encoding == "proximity":
+        lidar_tag += "-prox"
     return SensorLayout(
         name=f"{scenario}-{lidar_tag}-{goal_mode}" + ("-tilt" if tilt else ""),
         scenario=scenario,
@@ -231,6 +284,7 @@ def make_layout(
         goal_mode=goal_mode,
         num_targets=num_targets,
         inputs=tuple(inputs),
+        lidar_encoding=lidar_encoding,
     )
 
 

@@ -138,7 +138,7 @@ class ObservationDecoder:
 
     def ranges(self, obs: np.ndarray) -> np.ndarray:
         """Sector ranges in metres (a ray layout pooled to ``RAY_POOL_SECTORS`` sectors)."""
-        lidar = obs[: self.lidar_width] * self.range_m
+        lidar = self.layout.decode_lidar(obs[: self.lidar_width])
         if self._order is None:
             return lidar.astype(np.float64, copy=True)
         return np.minimum.reduceat(lidar[self._order], self._bounds)

@@ -144,9 +144,9 @@ class SensorSuite:
         width = len(goal)
         obs = np.empty(k + 3 + width)
         if layout.lidar_sectors is not None:
-            np.divide(np.minimum.reduceat(raw[self._order], self._bounds), layout.lidar_range_m, out=obs[:k])
+            layout.encode_lidar(np.minimum.reduceat(raw[self._order], self._bounds), out=obs[:k])
         else:
-            np.divide(raw, layout.lidar_range_m, out=obs[:k])  # ranges are in [0, range_m]: no clipping
+            layout.encode_lidar(raw, out=obs[:k])  # ranges are in [0, range_m]: no clipping
         obs[k] = math.sin(theta)
         obs[k + 1] = math.cos(theta)
         obs[k + 2:k + 2 + width] = goal

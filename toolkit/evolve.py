@@ -65,7 +65,7 @@ STATS_COLUMNS = [
 
 # Options that define the experiment: on --resume they come from the checkpoint and may not differ.
 RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop",
-            "validation_episodes", "validation_candidates", "lidar_range_m")
+            "validation_episodes", "validation_candidates", "lidar_range_m", "lidar_encoding")
 # The opt-in evolution features (docs/evolution.md), with their "off" values. Stored in the run
 # metadata under "features" only when one is on, and restored from the checkpoint on --resume.
 FEATURE_DEFAULTS: dict[str, Any] = {
@@ -111,6 +111,7 @@ class EvolveOptions:
     lidar_sectors: int = 16  # 0 = all 720 rays
     goal_mode: str = "beacons"
     lidar_range_m: float | None = None  # None = the scenario's (indoor 10 m, outside 20 m)
+    lidar_encoding: str = "range"  # or "proximity": 1 - d/R (sim.layout.LIDAR_ENCODINGS)
     max_time_s: float | None = None  # None = the scenario's task limit (sim.fitness.SCENARIO_MAX_TIME_S)
     control_dt: float = 0.1
     checkpoint_every: int = 1
@@ -200,6 +201,7 @@ class EvolveOptions:
             "--lidar-sectors", str(self.lidar_sectors),
             "--goal-mode", self.goal_mode,
             *(["--lidar-range", f"{self.lidar_range_m:g}"] if self.lidar_range_m is not None else []),
+            *(["--lidar-encoding", self.lidar_encoding] if self.lidar_encoding != "range" else []),
             "--max-time", f"{self.max_time_s:g}",
             "--control-dt", f"{self.control_dt:g}",
             "--validation-episodes", str(self.validation_episodes),
@@ -245,13 +247,15 @@ class EvolveResult:
         return sum(float(r["generation_seconds"]) for r in rows) / max(1, len(rows))
 
 
-def make_layout_for(scenario: str, lidar_sectors: int, goal_mode: str, lidar_range_m: float | None = None) -> Any:
-    """The sim's sensor layout for the CLI's `--lidar-sectors` (0 = full rays), `--goal-mode`, `--lidar-range`."""
+def make_layout_for(scenario: str, lidar_sectors: int, goal_mode: str, lidar_range_m: float | None = None,
+                    lidar_encoding: str = "range") -> Any:
+    """The sim's sensor layout for the CLI's `--lidar-sectors` (0 = full rays), `--goal-mode`, `--lidar-range`,
+    `--lidar-encoding`."""
     from sim.layout import make_layout
 
     try:
         return make_layout(scenario, lidar_sectors=None if lidar_sectors == 0 else lidar_sectors, goal_mode=goal_mode,
-                           lidar_range_m=lidar_range_m)
+                           lidar_range_m=lidar_range_m, lidar_encoding=lidar_encoding)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
 
@@ -578,7 +582,8 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             raise ToolkitError(f"checkpoint is at generation {start}; --generations {opts.generations} is already done "
                                "(it is the run's total, not the number of extra generations)")
     else:
-        layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode, opts.lidar_range_m)
+        layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode, opts.lidar_range_m,
+                                 opts.lidar_encoding)
         layout_dict = layout.to_dict()
         config_text = render_config(opts.scenario, num_inputs=layout.width, pop_size=opts.pop)
         if opts.recurrent:

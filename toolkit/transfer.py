@@ -42,26 +42,32 @@ def input_map(src_layout: dict[str, Any], dst_layout: dict[str, Any], used: set[
             f"--init-from {source}: sensor layouts differ: the champion ({src_layout.get('name', '?')}) reads "
             f"{', '.join(missing)}, which this run's layout ({dst_layout.get('name', '?')}) does not have"
         )
-    _check_same_lidar_range(src_layout, dst_layout, {-k - 1 for k in used}, source)
+    _check_same_lidar_meaning(src_layout, dst_layout, {-k - 1 for k in used}, source)
     return {-(i + 1): -(where[name] + 1) for i, name in enumerate(src)}
 
 
-def _check_same_lidar_range(src_layout: dict[str, Any], dst_layout: dict[str, Any], read: set[int],
+def _check_same_lidar_meaning(src_layout: dict[str, Any], dst_layout: dict[str, Any], read: set[int],
                             source: str) -> None:
-    """Warn when the champion's LIDAR inputs (indices `read`) are fractions of another range than this run's.
+    """Warn when the champion's LIDAR inputs (`read`) are fractions of another range; refuse another encoding.
 
     Same names, other distances: indoors a weight sees fractions of 10 m, outside of 20 m. Transfer
     across scenarios has always worked that way (the weights then fire at twice the distance, and
     evolution adapts them), so it stays allowed; the warning says how to match (`--lidar-range`).
     Which inputs are LIDAR the layout itself says (`SensorLayout.lidar_width`, the leading ones).
+    Another `lidar_encoding` (range d/R against proximity 1 - d/R) is refused instead: there every
+    LIDAR weight would turn the rover towards what it learnt to avoid.
     """
-    src_m, dst_m = src_layout.get("lidar_range_m"), dst_layout.get("lidar_range_m")
-    if src_m is None or dst_m is None or src_m == dst_m:
-        return
     from sim.layout import SensorLayout
 
     lidar_width = SensorLayout.from_dict(src_layout).lidar_width
-    if any(i < lidar_width for i in read):
+    if not any(i < lidar_width for i in read):
+        return
+    src_e, dst_e = (str(lay.get("lidar_encoding", "range")) for lay in (src_layout, dst_layout))
+    if src_e != dst_e:  # not a matter of scale: every LIDAR weight would act the other way round
+        raise ToolkitError(f"--init-from {source}: the champion's LIDAR inputs are encoded as {src_e}, this run's "
+                           f"as {dst_e}; pass --lidar-encoding {src_e} to transfer it")
+    src_m, dst_m = src_layout.get("lidar_range_m"), dst_layout.get("lidar_range_m")
+    if src_m is not None and dst_m is not None and src_m != dst_m:
         warnings.warn(f"--init-from {source}: the champion's LIDAR inputs are fractions of {src_m:g} m, this run's "
                       f"of {dst_m:g} m; pass --lidar-range {src_m:g} to keep the distances its weights learnt",
                       stacklevel=3)

@@ -163,7 +163,7 @@ static void on_obstacle_distance(fw_core_t *c, const mavlink_message_t *m)
     }
     for (s = 0; s < fw_mav_lidar_count[k]; s++) {
         uint16_t d = od.distances[fw_mav_lidar_count[k] - 1u - s];
-        v[s] = d > FW_LIDAR_RANGE_CM ? 1.0 : (double)d / (double)FW_LIDAR_RANGE_CM;
+        v[s] = fw_lidar_input(d > FW_LIDAR_RANGE_CM ? 1.0 : (double)d / (double)FW_LIDAR_RANGE_CM);
     }
     fw_core_part(c, k, (uint32_t)(od.time_usec / 1000u), fw_mav_lidar_first[k], v, fw_mav_lidar_count[k]);
 }

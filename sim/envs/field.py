@@ -197,9 +197,9 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         raw = self.sensors.lidar_ranges(self.physics)
         self.sensors.last_ranges = raw  # the heuristics read it: no second scan
         if layout.lidar_sectors is not None:
-            ranges = np.minimum.reduceat(raw[self._order], self._bounds) / layout.lidar_range_m
+            ranges = layout.encode_lidar(np.minimum.reduceat(raw[self._order], self._bounds))
         else:
-            ranges = raw / layout.lidar_range_m
+            ranges = layout.encode_lidar(raw)
         parts = [ranges, np.array(compass(theta))]
         if layout.goal_mode == "beacons":
             lit = beacons(x, y, theta, world.targets, self.visited)

@@ -23,6 +23,7 @@ def _bred_champion(
     lidar_sectors: int | None = 16,
     goal_mode: str = "beacons",
     lidar_range_m: float | None = None,
+    lidar_encoding: str = "range",
 ) -> Path:
     import neat
 
@@ -31,7 +32,7 @@ def _bred_champion(
     from toolkit.neat_config import config_from_text, render_config
 
     layout = make_layout("indoor", lidar_sectors=lidar_sectors, goal_mode=goal_mode,
-                         lidar_range_m=lidar_range_m).to_dict()
+                         lidar_range_m=lidar_range_m, lidar_encoding=lidar_encoding).to_dict()
     text = render_config("indoor", num_inputs=len(layout["inputs"]), pop_size=4)
     if not feed_forward:
         text = re.sub(r"(?m)^feed_forward\s*=.*$", "feed_forward = False", text)
@@ -83,6 +84,16 @@ def short_range_champion_path(tmp_path_factory) -> Path:
     """A champion of a 4 m LIDAR layout (`--lidar-range 4`): the wire's full scale follows the layout."""
     return _bred_champion(
         tmp_path_factory.mktemp("champion_4m") / "champion.pkl", seed=5, lidar_range_m=4.0
+    )
+
+
+@pytest.fixture(scope="session")
+def proximity_champion_path(tmp_path_factory) -> Path:
+    """A champion of a proximity layout (`--lidar-encoding proximity`, 4 m): the firmware turns the
+    wire's distances into 1 - d/R."""
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_prox") / "champion.pkl", seed=6, lidar_range_m=4.0,
+        lidar_encoding="proximity",
     )
 
 

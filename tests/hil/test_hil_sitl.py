@@ -88,6 +88,14 @@ def test_short_lidar_range_layout(short_range_champion_path, build_root, bus):
     assert r["layout"]["lidar_range_mm"] == 4000
 
 
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_proximity_encoded_layout(proximity_champion_path, build_root, bus):
+    ctrl = controller_from_source(proximity_champion_path)
+    r = run_sitl(ctrl, opts(build_root, bus=bus, steps=40))
+    assert_identical(r)
+    assert r["layout"]["lidar_encoding"] == "proximity" and r["layout"]["lidar_range_mm"] == 4000
+
+
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
 def test_firmware_builds_pedantic_clean(controller, tmp_path, cc):
     from hil import wire

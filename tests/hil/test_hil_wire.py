@@ -72,6 +72,25 @@ def test_quantisation_is_exact_where_it_can_be(layout):
     assert q[0] == 1.0  # full range travels as max_distance + 1, "no obstacle"
 
 
+def test_proximity_layout_sends_distances_and_decodes_to_one_minus_the_fraction():
+    """The wire carries the distance whatever the encoding; the input side flips it (as the firmware does)."""
+    from sim.layout import make_layout
+
+    ranged = wire.wire_layout(make_layout(lidar_range_m=4.0).to_dict())
+    prox = wire.wire_layout(make_layout(lidar_range_m=4.0, lidar_encoding="proximity").to_dict())
+    assert prox.lidar_proximity and not ranged.lidar_proximity
+    assert "lidar_encoding" not in ranged.to_dict() and prox.to_dict()["lidar_encoding"] == "proximity"
+    for frac in (0.0, 0.25, 0.5, 1.0):
+        assert wire.lidar_to_mm(1.0 - frac, prox) == wire.lidar_to_mm(frac, ranged)
+        assert wire.lidar_to_cm(1.0 - frac, prox) == wire.lidar_to_cm(frac, ranged)
+        assert wire.mm_to_lidar(wire.lidar_to_mm(1.0 - frac, prox), prox) == 1.0 - frac
+    assert wire.cm_to_lidar(prox.lidar_range_cm + 1, prox) == 0.0  # "no obstacle" = nothing near
+    # a NaN reading goes out as an obstacle at 0 m in both encodings
+    assert wire.lidar_to_mm(math.nan, prox) == wire.lidar_to_mm(math.nan, ranged) == 0
+    with pytest.raises(ValueError, match="lidar_encoding"):
+        wire.wire_layout({**make_layout().to_dict(), "lidar_encoding": "inverse"})
+
+
 def test_crc_and_dlc_checks_reject_corruption(layout):
     wl = wire.wire_layout(layout)
     w = CanWire(wl)

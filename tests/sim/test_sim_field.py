@@ -373,3 +373,27 @@ def test_a_shorter_lidar_range_clips_and_rescales_the_same_ranges():
         seen_far |= bool((far[:4] > 0.25).any())
         obs = [e.step(action)[0] for e in envs]
     assert seen_near and seen_far  # both sides of the 5 m clip were exercised
+
+
+@pytest.mark.parametrize("cls", [RoverIndoorEnv, RoverInspectionEnv])
+def test_proximity_encoding_is_one_minus_the_range_inputs(cls):
+    """Same map, same drive: each proximity input is exactly 1 - the range input; nothing else moves.
+
+    Both envs go through SensorLayout.encode_lidar, and the reactive decoder gets the same metres back.
+    """
+    from sim.reactive_baselines import ObservationDecoder
+
+    layouts = [make_layout(cls.scenario, 4, "vector", lidar_range_m=10.0, lidar_encoding=e)
+               for e in ("range", "proximity")]
+    envs = [cls(layout=lay, max_time_s=30.0) for lay in layouts]
+    decoders = [ObservationDecoder(lay) for lay in layouts]
+    obs = [e.reset(seed=3)[0] for e in envs]
+    near = False
+    for step in range(80):
+        ranged, prox = obs
+        np.testing.assert_array_equal(prox[:4], 1.0 - ranged[:4])
+        np.testing.assert_array_equal(prox[4:], ranged[4:])
+        np.testing.assert_allclose(decoders[1].ranges(prox), decoders[0].ranges(ranged), rtol=0, atol=1e-12)
+        near |= bool((prox[:4] > 0.0).any())
+        obs = [e.step(np.array([1.0, 0.4 if step < 40 else -0.4]))[0] for e in envs]
+    assert near  # something came within the 10 m range, so the encoding was exercised off its free value

@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 
 from sim.layout import SensorLayout, make_layout
@@ -58,3 +59,23 @@ def test_lidar_range_is_a_layout_option_named_in_the_layout():
     for bad in (0.0, -3.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="lidar_range_m must be a positive number of metres"):
             make_layout("rescue", lidar_range_m=bad)
+
+
+def test_proximity_encoding_is_named_and_round_trips_and_range_layouts_are_unchanged():
+    prox = make_layout("inspection", 4, "vector", lidar_range_m=1.5, lidar_encoding="proximity")
+    assert prox.proximity and prox.name == "inspection-s4-1.5m-prox-vector-tilt"
+    assert prox.inputs[0].unit == "1 - fraction of 1.5 m"
+    data = json.loads(json.dumps(prox.to_dict()))
+    assert data["lidar_encoding"] == "proximity" and SensorLayout.from_dict(data) == prox
+    # a range layout's dict has no new key, so every bundle made before the option is unchanged
+    plain = make_layout("inspection", 4, "vector").to_dict()
+    assert "lidar_encoding" not in plain and SensorLayout.from_dict(plain).lidar_encoding == "range"
+    # the encoding is exact at both ends and decodes back to metres
+    values = prox.encode_lidar(np.array([0.0, 0.75, 1.5]))
+    assert values.tolist() == [1.0, 0.5, 0.0]
+    assert prox.decode_lidar(values).tolist() == [0.0, 0.75, 1.5]
+    for bad in ("inverse", None):
+        with pytest.raises(ValueError, match="lidar_encoding must be one of"):
+            make_layout(lidar_encoding=bad)
+        with pytest.raises(ValueError, match="lidar_encoding must be one of"):
+            SensorLayout.from_dict({**plain, "lidar_encoding": bad})

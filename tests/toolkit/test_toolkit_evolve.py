@@ -144,6 +144,22 @@ def test_lidar_range_goes_into_the_champion_layout_and_the_command(tmp_path: Pat
         assert not (tmp_path / "bad").exists()
 
 
+def test_proximity_encoding_goes_into_the_layout_the_command_and_the_checkpoint(tmp_path: Path, tiny: dict,
+                                                                                capsys) -> None:
+    r = run_evolution(EvolveOptions(out=tmp_path / "px", generations=1, workers=1, lidar_range_m=4.0,
+                                    lidar_encoding="proximity", **tiny))
+    assert r.champion.layout["lidar_encoding"] == "proximity"
+    assert r.champion.layout["name"] == "indoor-s16-4m-prox-beacons"
+    assert "--lidar-range 4 --lidar-encoding proximity " in r.champion.command
+    resume = ["evolve", "--resume", str(tmp_path / "px" / "checkpoints" / "neat-checkpoint-1"), "--generations", "2",
+              "--out", str(tmp_path / "px2")]
+    assert main([*resume, "--lidar-encoding", "range"]) == 2
+    assert "lidar_encoding='range' (checkpoint: 'proximity')" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["evolve", "--lidar-encoding", "inverse", "--out", str(tmp_path / "bad")])
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "px2").exists()
+
+
 def test_resume_refuses_another_lidar_range(serial_run: Path, capsys) -> None:
     code = main(["evolve", "--resume", str(serial_run / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
                  "--lidar-range", "5", "--out", str(serial_run.parent / "elsewhere2")])

@@ -79,6 +79,12 @@ def test_transfer_across_scenarios_matches_inputs_by_name(champion: Path, tmp_pa
                                         init_from=champion, init_clones=4, pop=6, episodes=1, max_time_s=8.0,
                                         progress=False, workers=1, validation_episodes=1, lidar_range_m=10.0))
     assert r.champion.layout["lidar_range_m"] == 10.0
+    # proximity inputs are not a rescaling of ranges: that transfer is refused, with the flag that matches
+    with pytest.raises(ToolkitError, match="encoded as range, this run's as proximity; pass --lidar-encoding range"):
+        run_evolution(EvolveOptions(out=tmp_path / "prox", generations=1, seed=2, scenario="inspection",
+                                    init_from=champion, pop=6, episodes=1, max_time_s=8.0, progress=False,
+                                    workers=1, lidar_range_m=10.0, lidar_encoding="proximity"))
+    assert not (tmp_path / "prox").exists()
     # rescue has 4 survivors, not 5 targets: the champion reads target4_*, which rescue lacks
     with pytest.raises(ToolkitError, match=r"sensor layouts differ.*target4_left, target4_right"):
         run_evolution(EvolveOptions(out=tmp_path / "resc", generations=1, seed=2, scenario="rescue",

@@ -21,6 +21,7 @@ DEFAULTS = {
     "lidar_sectors": 16,
     "goal_mode": "beacons",
     "lidar_range_m": None,  # the scenario's LIDAR range
+    "lidar_encoding": "range",
     "max_time_s": None,  # the scenario's task limit
     "control_dt": 0.1,
     "validation_episodes": 5,
@@ -49,6 +50,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lidar-range", type=float, default=None, metavar="METRES", dest="lidar_range_m",
                    help="clip the LIDAR ranges at METRES and scale them to [0, 1] of it (default: the scenario's, "
                         "indoor 10, outside 20); a shorter range spends the inputs on the near obstacles")
+    p.add_argument("--lidar-encoding", choices=["range", "proximity"], default=None, dest="lidar_encoding",
+                   help="LIDAR inputs as range d/R (1 = free) or proximity 1 - d/R (0 = free), in which a weight "
+                        "acts only when something is within range (default range)")
     p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
                    help="simulated seconds per episode (default: the scenario's task limit: indoor 300, rescue 1200, "
                         "inspection 1500)")
