@@ -84,6 +84,7 @@ def render_layout_sources(wl: WireLayout, scales: wire.MavScales) -> dict[str, s
         mav_increment=_f32_hex(mavlink_increment(wl)),
         v_max_hex=float(scales.v_max_mps).hex(),
         w_max_hex=float(scales.omega_max_rps).hex(),
+        tilt_full_scale_hex=wire.TILT_FULL_SCALE_RAD.hex(),
     )
     part_index = {p.name: i for i, p in enumerate(wl.parts_can)}
     link_can = env.get_template("link_can.c.j2").render(
@@ -91,6 +92,7 @@ def render_layout_sources(wl: WireLayout, scales: wire.MavScales) -> dict[str, s
         part_index=part_index,
         has_beacons="BEACONS" in part_index,
         has_vector="GOAL_VECTOR" in part_index,
+        has_tilt="TILT" in part_index,
     )
     return {"fw_layout.h": layout_h, "link_can.c": link_can, "rover_can.dbc": render_dbc(wl)}
 

@@ -27,6 +27,7 @@ IDS = {
     "BEACONS": 0x121,
     "GOAL_VECTOR": 0x122,
     "HAZARD": 0x123,
+    "TILT": 0x124,  # only in layouts with the tilt inputs
     "LIDAR_BASE": 0x200,
 }
 
@@ -71,6 +72,7 @@ def render_dbc(wl: WireLayout, version: str = "0.1.0") -> str:
         n_lidar=wl.n_lidar,
         layout_name=wl.name,
         fd=wl.fd,
+        tilt=wl.tilt,
     )
 
 
@@ -148,6 +150,9 @@ class CanWire:
             elif part.kind == "goal_vector":
                 raw["GOAL_DX"] = wire.unit_to_raw(obs[part.first])
                 raw["GOAL_DY"] = wire.unit_to_raw(obs[part.first + 1])
+            elif part.kind == "tilt":
+                raw["TILT_PITCH"] = wire.unit_to_raw(obs[part.first])
+                raw["TILT_ROLL"] = wire.unit_to_raw(obs[part.first + 1])
             elif part.kind == "hazard":
                 raw["HAZARD"] = wire.hazard_to_raw(obs[part.first])
             out.append(self._encode(self.frame_id(part), raw))
@@ -186,6 +191,8 @@ class CanWire:
                 vals += [float((int(raw["LEFT"]) >> t) & 1), float((int(raw["RIGHT"]) >> t) & 1)]
         elif part.kind == "goal_vector":
             vals = [wire.raw_to_unit(int(raw["GOAL_DX"])), wire.raw_to_unit(int(raw["GOAL_DY"]))]
+        elif part.kind == "tilt":
+            vals = [wire.raw_to_unit(int(raw["TILT_PITCH"])), wire.raw_to_unit(int(raw["TILT_ROLL"]))]
         else:
             vals = [wire.raw_to_hazard(min(int(raw["HAZARD"]), wire.HAZARD_SCALE))]
         return SensorFrame(i, int(raw["SEQ"]), vals)
@@ -226,6 +233,10 @@ def quantise_observation_can(obs, wl: WireLayout) -> list[float]:
     else:
         out[g] = wire.raw_to_unit(wire.unit_to_raw(obs[g]))
         out[g + 1] = wire.raw_to_unit(wire.unit_to_raw(obs[g + 1]))
+    if wl.tilt:
+        t = wl.tilt_index
+        out[t] = wire.raw_to_unit(wire.unit_to_raw(obs[t]))
+        out[t + 1] = wire.raw_to_unit(wire.unit_to_raw(obs[t + 1]))
     h = wl.hazard_index
     out[h] = wire.raw_to_hazard(wire.hazard_to_raw(obs[h]))
     return out

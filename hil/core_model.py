@@ -49,7 +49,15 @@ class CoreModel:
         if self.reset_net:
             self.reset_net()
 
-    def part(self, index: int, key: int, first: int, values: Sequence[float]) -> None:
+    def part(
+        self,
+        index: int,
+        key: int,
+        first: int,
+        values: Sequence[float],
+        also: tuple[int, Sequence[float]] | None = None,
+    ) -> None:
+        """`also`: a second input range of the same part (fw_core_part2; MAVLink ATTITUDE's tilt)."""
         if self.have and key != self.staging_key:
             self.stale += len(self.have)
             self.have.clear()
@@ -58,6 +66,8 @@ class CoreModel:
             self.duplicates += 1
             return
         self.staging[first : first + len(values)] = list(values)
+        if also is not None:
+            self.staging[also[0] : also[0] + len(also[1])] = list(also[1])
         self.have.add(index)
 
     def sync(self, frame: int, time_ms: int, expected_key: int) -> bool:

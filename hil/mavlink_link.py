@@ -1,8 +1,8 @@
 """The simulator's end of the MAVLink link: pymavlink encodes and parses, UDP on 127.0.0.1.
 
 Message mapping (also in link_mavlink.c and docs/sitl.md): OBSTACLE_DISTANCE for the lidar (body
-FRD, clockwise, several messages with increment_f/angle_offset), ATTITUDE.yaw for the heading,
-NAMED_VALUE_INT "BEACONS"/"SIM_SYNC", NAMED_VALUE_FLOAT "GOAL_DX"/"GOAL_DY"/"HAZARD". Commands
+FRD, clockwise, several messages with increment_f/angle_offset), ATTITUDE.yaw for the heading
+(and, in tilt layouts, ATTITUDE.pitch/roll for the tilt inputs: radians, 30 deg = 1), NAMED_VALUE_INT "BEACONS"/"SIM_SYNC", NAMED_VALUE_FLOAT "GOAL_DX"/"GOAL_DY"/"HAZARD". Commands
 come back as SET_POSITION_TARGET_LOCAL_NED (body frame, vx + yaw_rate). The simulator is MAVLink
 system 51; the firmware is the vehicle, system 1, component 1 (autopilot).
 """
@@ -52,6 +52,10 @@ def quantise_observation_mavlink(obs: Any, wl: wire.WireLayout) -> list[float]:
     c = wl.compass_index
     yaw = wire.heading_to_yaw(obs[c], obs[c + 1])
     out[c], out[c + 1] = math.sin(yaw), math.cos(yaw)
+    if wl.tilt:
+        t = wl.tilt_index
+        out[t] = wire.rad_to_tilt(wire.tilt_to_rad(obs[t]))
+        out[t + 1] = wire.rad_to_tilt(wire.tilt_to_rad(obs[t + 1]))
     g = wl.goal_index
     if wl.goal_mode == "beacons":
         for j in range(2 * wl.num_targets):
@@ -70,8 +74,7 @@ class MavlinkSimLink:
     def __init__(
         self, wl: wire.WireLayout, scales: wire.MavScales, sign: bool = False, log_path: str | None = None
     ) -> None:
-        if wl.goal_mode == "beacons" and wl.num_targets > wire.MAX_BEACON_TARGETS_MAVLINK:
-            raise ValueError(f"MAVLink BEACONS carries at most {wire.MAX_BEACON_TARGETS_MAVLINK} targets")
+        wire.require_bus(wl, "mavlink")
         self.wl, self.scales, self.sign = wl, scales, sign
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -137,7 +140,11 @@ class MavlinkSimLink:
             out.append(m.pack(tx))
         c = wl.compass_index
         yaw = wire.heading_to_yaw(obs[c], obs[c + 1])
-        out.append(tx.attitude_encode(t_ms, 0.0, 0.0, yaw, 0.0, 0.0, 0.0).pack(tx))
+        roll = pitch = 0.0
+        if wl.tilt:
+            pitch = wire.tilt_to_rad(obs[wl.tilt_index])
+            roll = wire.tilt_to_rad(obs[wl.tilt_index + 1])
+        out.append(tx.attitude_encode(t_ms, roll, pitch, yaw, 0.0, 0.0, 0.0).pack(tx))
         g = wl.goal_index
         if wl.goal_mode == "beacons":
             if wl.num_targets:
@@ -195,7 +202,12 @@ class MavlinkSimLink:
                 model.part(k, m.time_usec // 1000, ch["first"], vals)
             elif t == "ATTITUDE":
                 y = float(m.yaw)
-                model.part(len(self.chunks), m.time_boot_ms, wl.compass_index, [math.sin(y), math.cos(y)])
+                tilt = (
+                    (wl.tilt_index, [wire.rad_to_tilt(m.pitch), wire.rad_to_tilt(m.roll)]) if wl.tilt else None
+                )
+                model.part(
+                    len(self.chunks), m.time_boot_ms, wl.compass_index, [math.sin(y), math.cos(y)], also=tilt
+                )
             elif t == "NAMED_VALUE_INT":
                 name = _name(m.name)
                 if name == "SIM_SYNC":

@@ -181,6 +181,7 @@ def _t_ms(info: dict[str, Any]) -> int:
 def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
     """One SITL episode; returns the report (see docs/sitl.md). Never hangs, never raises on faults."""
     wl = wire.wire_layout(ctrl.layout, fd=opts.fd)
+    wire.require_bus(wl, opts.bus)  # before a firmware is built for a wire that cannot carry it
     scales = wire.MavScales(opts.v_max_mps, opts.omega_max_rps)
     fw = build_firmware(ctrl.sources, wl, opts.bus, scales, build_root=opts.build_root)
     plan = FaultPlan(parse_faults(opts.faults), seed=opts.seed)

@@ -14,9 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sim.layout import TILT_FULL_SCALE_DEG, TILT_NAMES
+
 # Fixed-point scales of the CAN wire: powers of two so that raw * scale is exact.
 UNIT_SCALE = 16384  # heading sin/cos, goal vector, command (v, omega): int16, 2**-14 per LSB
 HAZARD_SCALE = 32768  # hazard in [0, 1]: uint16, 2**-15 per LSB
+# MAVLink ATTITUDE.pitch/roll are radians: a tilt input is the angle over this double (30 deg),
+# rendered into fw_layout.h as a hex float so the firmware divides by the very same value.
+TILT_FULL_SCALE_RAD = math.radians(TILT_FULL_SCALE_DEG)
 
 # Lockstep frame modes reported by the firmware with each command (fw_core.h, FW_MODE_*).
 MODE_FRESH, MODE_HOLD, MODE_FAILSAFE, MODE_BOOT = 0, 1, 2, 3
@@ -26,6 +31,11 @@ STATE_BOOT, STATE_OK, STATE_FAILSAFE = 0, 1, 2
 
 MAVLINK_LIDAR_SLOTS = 72  # OBSTACLE_DISTANCE.distances[72]
 MAX_BEACON_TARGETS_MAVLINK = 15  # NAMED_VALUE_INT "BEACONS": left bits 0..14, right bits 16..30
+MAX_BEACON_TARGETS_CAN = 24  # BEACONS frame: two 24-bit fields
+
+
+class WireError(ValueError):
+    """A layout the SITL wire cannot carry (the CLI reports it as a usage error, not a traceback)."""
 
 
 @dataclass(frozen=True)
@@ -33,10 +43,16 @@ class Part:
     """One sensor message of a complete set: which inputs it carries."""
 
     name: str
-    kind: str  # "lidar" | "compass" | "beacons" | "goal_vector" | "hazard" (mavlink: + "goal_dx"/"goal_dy")
+    # "lidar" | "compass" | "beacons" | "goal_vector" | "tilt" | "hazard" (mavlink: + "goal_dx"/"goal_dy")
+    kind: str
     first: int  # index of the first input it fills
     count: int  # number of inputs it fills
     chunk: int = 0  # lidar chunk index
+    # A second input range filled by the same message. MAVLink's ATTITUDE carries the heading and
+    # the tilt, which are not contiguous in the layout; one message stays one part so that a
+    # duplicated or stale ATTITUDE counts once, as every other message does.
+    first2: int = 0
+    count2: int = 0
 
 
 @dataclass(frozen=True)
@@ -56,6 +72,8 @@ class WireLayout:
     # the layout's lidar_encoding is "proximity": inputs are 1 - d/R. The wire still carries the
     # distance, a physical quantity the LIDAR reports; only the firmware's last step differs.
     lidar_proximity: bool = False
+    # the layout has tilt_pitch, tilt_roll just before hazard (the field scenarios' default)
+    tilt: bool = False
 
     @property
     def lidar_range_mm(self) -> int:
@@ -79,6 +97,11 @@ class WireLayout:
         return self.n_lidar + 2
 
     @property
+    def tilt_index(self) -> int:
+        """First of the two tilt inputs (meaningful only when `tilt`): just before hazard."""
+        return self.width - 3
+
+    @property
     def hazard_index(self) -> int:
         return self.width - 1
 
@@ -95,6 +118,7 @@ class WireLayout:
             "can_parts": len(self.parts_can),
             "mavlink_parts": len(self.parts_mavlink),
             **({"lidar_encoding": "proximity"} if self.lidar_proximity else {}),
+            **({"tilt": True} if self.tilt else {}),
         }
 
 
@@ -106,16 +130,25 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
     goal_mode = str(layout.get("goal_mode", "beacons"))
     num_targets = int(layout.get("num_targets", 0))
     names = tuple(str(i["name"] if isinstance(i, dict) else i[0]) for i in layout.get("inputs", ()))
+    # derived from the names, as SensorLayout.tilt is, so every layout dict ever saved reads the same
+    tilt = TILT_NAMES[0] in names
     goal_width = 2 * num_targets if goal_mode == "beacons" else 2
-    width = n_lidar + 2 + goal_width + 1
+    width = n_lidar + 2 + goal_width + (2 if tilt else 0) + 1
     if names and len(names) != width:
-        raise ValueError(
-            f"layout has {len(names)} inputs, the wire expects {width} (lidar+compass+goal+hazard)"
+        raise WireError(
+            f"layout has {len(names)} inputs, the wire expects {width} "
+            f"(lidar+compass+goal{'+tilt' if tilt else ''}+hazard)"
         )
     if names and (names[n_lidar] != "heading_sin" or names[-1] != "hazard"):
-        raise ValueError(f"layout input order differs from the contract: {names[n_lidar]!r} .. {names[-1]!r}")
-    if goal_mode == "beacons" and num_targets > 24:
-        raise ValueError("the CAN BEACONS frame carries at most 24 targets")
+        raise WireError(f"layout input order differs from the contract: {names[n_lidar]!r} .. {names[-1]!r}")
+    if tilt and names[width - 3 : width - 1] != TILT_NAMES:
+        raise WireError(
+            f"layout input order differs from the contract: tilt inputs must come just before hazard, "
+            f"found {names[width - 3 : width - 1]!r}"
+        )
+    if goal_mode == "beacons" and num_targets > MAX_BEACON_TARGETS_CAN:
+        raise WireError(f"the CAN BEACONS frame carries at most {MAX_BEACON_TARGETS_CAN} targets")
+    tilt_index = width - 3
     per = 31 if fd else 3
     parts_can: list[Part] = []
     for k in range(math.ceil(n_lidar / per)):
@@ -127,6 +160,8 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
             parts_can.append(Part("BEACONS", "beacons", n_lidar + 2, goal_width))
     else:
         parts_can.append(Part("GOAL_VECTOR", "goal_vector", n_lidar + 2, 2))
+    if tilt:
+        parts_can.append(Part("TILT", "tilt", tilt_index, 2))
     parts_can.append(Part("HAZARD", "hazard", width - 1, 1))
     parts_mav: list[Part] = []
     for k in range(math.ceil(n_lidar / MAVLINK_LIDAR_SLOTS)):
@@ -134,7 +169,10 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
         parts_mav.append(
             Part(f"OBSTACLE_DISTANCE_{k}", "lidar", first, min(MAVLINK_LIDAR_SLOTS, n_lidar - first), k)
         )
-    parts_mav.append(Part("ATTITUDE", "compass", n_lidar, 2))
+    if tilt:  # ATTITUDE.pitch/roll: the same message as the heading, hence the same part
+        parts_mav.append(Part("ATTITUDE", "compass", n_lidar, 2, first2=tilt_index, count2=2))
+    else:
+        parts_mav.append(Part("ATTITUDE", "compass", n_lidar, 2))
     if goal_mode == "beacons":
         if num_targets:
             parts_mav.append(Part("BEACONS", "beacons", n_lidar + 2, goal_width))
@@ -154,13 +192,22 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
         parts_can=tuple(parts_can),
         parts_mavlink=tuple(parts_mav),
         lidar_proximity=_proximity(layout),
+        tilt=tilt,
     )
+
+
+def require_bus(wl: WireLayout, bus: str) -> None:
+    """Refuse, before anything is built, a layout that `bus` cannot carry."""
+    if bus not in ("can", "mavlink"):
+        raise WireError(f"unknown bus {bus!r}")
+    if bus == "mavlink" and wl.goal_mode == "beacons" and wl.num_targets > MAX_BEACON_TARGETS_MAVLINK:
+        raise WireError(f"MAVLink BEACONS carries at most {MAX_BEACON_TARGETS_MAVLINK} targets")
 
 
 def _proximity(layout: dict) -> bool:
     encoding = layout.get("lidar_encoding", "range")
     if encoding not in ("range", "proximity"):
-        raise ValueError(f"layout lidar_encoding {encoding!r} is neither 'range' nor 'proximity'")
+        raise WireError(f"layout lidar_encoding {encoding!r} is neither 'range' nor 'proximity'")
     return encoding == "proximity"
 
 
@@ -277,3 +324,19 @@ def mav_action(vx: float, yaw_rate: float, scales: MavScales) -> tuple[float, fl
 def heading_to_yaw(s: float, c: float) -> float:
     """ATTITUDE.yaw (float32 radians) from the sin/cos the simulator gives."""
     return f32(math.atan2(float(s), float(c)))
+
+
+def tilt_to_rad(x: float) -> float:
+    """ATTITUDE.pitch/roll (float32 radians) from a tilt input.
+
+    The input is clamped first (NaN -> 0, [-1, 1], as the firmware will read it anyway), so the
+    angle on the wire is always a finite float32 within +-30 deg.
+    """
+    return f32(clip_command(x) * TILT_FULL_SCALE_RAD)
+
+
+def rad_to_tilt(rad: float) -> float:
+    """The firmware's tilt input from ATTITUDE.pitch/roll: one division by the rendered double,
+    then `fw_clip_unit`. The clamp matters: float32(30 deg in rad) exceeds the double, so a full
+    slope would read 1 + 3e-8, and another sender may report a slope steeper than 30 deg."""
+    return clip_command(float(rad) / TILT_FULL_SCALE_RAD)

@@ -35,8 +35,15 @@ void fw_core_malformed(fw_core_t *c)
 
 void fw_core_part(fw_core_t *c, uint32_t part, uint32_t key, uint32_t first, const double *vals, uint32_t n)
 {
+    fw_core_part2(c, part, key, first, vals, n, 0u, vals, 0u);
+}
+
+void fw_core_part2(fw_core_t *c, uint32_t part, uint32_t key, uint32_t first, const double *vals, uint32_t n,
+                   uint32_t first2, const double *vals2, uint32_t n2)
+{
     uint32_t i;
-    if (part >= FW_NUM_PARTS || first > FW_NUM_INPUTS || n > FW_NUM_INPUTS - first) {
+    if (part >= FW_NUM_PARTS || first > FW_NUM_INPUTS || n > FW_NUM_INPUTS - first || first2 > FW_NUM_INPUTS ||
+        n2 > FW_NUM_INPUTS - first2) {
         c->malformed++;
         return;
     }
@@ -51,6 +58,9 @@ void fw_core_part(fw_core_t *c, uint32_t part, uint32_t key, uint32_t first, con
     }
     for (i = 0; i < n; i++) {
         c->staging[first + i] = vals[i];
+    }
+    for (i = 0; i < n2; i++) {
+        c->staging[first2 + i] = vals2[i];
     }
     c->have[part] = 1;
     c->have_count++;

@@ -52,6 +52,11 @@ void fw_core_init(fw_core_t *c, uint32_t deadline_ms);
 void fw_core_malformed(fw_core_t *c);
 /* A decoded sensor part: n values for inputs [first, first+n). */
 void fw_core_part(fw_core_t *c, uint32_t part, uint32_t key, uint32_t first, const double *vals, uint32_t n);
+/* One part whose inputs lie in two ranges, [first, first+n) and [first2, first2+n2): MAVLink's
+ * ATTITUDE carries the heading and the tilt, which the layout keeps apart. One message stays one
+ * part, so a repeated or late ATTITUDE is counted once, like every other message. */
+void fw_core_part2(fw_core_t *c, uint32_t part, uint32_t key, uint32_t first, const double *vals, uint32_t n,
+                   uint32_t first2, const double *vals2, uint32_t n2);
 /* SYNC closes the exchange. Returns 1 when a command must be sent, 0 for a duplicate SYNC. */
 int fw_core_sync(fw_core_t *c, uint32_t frame, uint32_t time_ms, uint32_t expected_key);
 /* Wall-clock watchdog of a board whose simulator/bus went silent. Returns 1 when it just engaged. */

@@ -5,6 +5,7 @@
  * Sensors arrive as standard messages where they exist, the rest as NAMED_VALUE_* (docs/sitl.md):
  *   OBSTACLE_DISTANCE (body FRD, several messages with increment_f/angle_offset)  lidar
  *   ATTITUDE.yaw                                                                   heading sin/cos
+ *   ATTITUDE.pitch, .roll (radians / FW_TILT_FULL_SCALE_RAD, clamped; tilt layouts) tilt pitch, roll
  *   NAMED_VALUE_INT "BEACONS" (left bits 0..14, right bits 16..30)                 beacons
  *   NAMED_VALUE_FLOAT "GOAL_DX", "GOAL_DY", "HAZARD"                               goal vector, hazard
  *   NAMED_VALUE_INT "SIM_SYNC" (value = frame counter)                             closes the exchange
@@ -16,6 +17,7 @@
 #include <math.h>
 #include <string.h>
 #include "fw.h"
+#include "fw_quant.h"
 #include "hal.h"
 #define FW_LAYOUT_TABLES
 #include "fw_layout.h"
@@ -180,7 +182,18 @@ static void on_message(fw_t *fw, const mavlink_message_t *m)
         double yaw = (double)mavlink_msg_attitude_get_yaw(m);
         v[0] = sin(yaw);
         v[1] = cos(yaw);
+#ifdef FW_TILT_INDEX
+        {
+            /* the same message fills the tilt inputs, apart from the heading's: one part, two ranges */
+            double t[2];
+            t[0] = fw_clip_unit((double)mavlink_msg_attitude_get_pitch(m) / FW_TILT_FULL_SCALE_RAD);
+            t[1] = fw_clip_unit((double)mavlink_msg_attitude_get_roll(m) / FW_TILT_FULL_SCALE_RAD);
+            fw_core_part2(c, FW_MAV_PART_ATTITUDE, mavlink_msg_attitude_get_time_boot_ms(m), FW_COMPASS_INDEX, v, 2u,
+                          FW_TILT_INDEX, t, 2u);
+        }
+#else
         fw_core_part(c, FW_MAV_PART_ATTITUDE, mavlink_msg_attitude_get_time_boot_ms(m), FW_COMPASS_INDEX, v, 2u);
+#endif
         break;
     }
     case MAVLINK_MSG_ID_NAMED_VALUE_INT: {

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import random
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -24,16 +25,27 @@ def _bred_champion(
     goal_mode: str = "beacons",
     lidar_range_m: float | None = None,
     lidar_encoding: str = "range",
+    scenario: str = "indoor",
+    tilt: bool | None = None,
+    num_targets: int | None = None,
+    wired_inputs: tuple[str, ...] = (),
 ) -> Path:
+    """A mutated seed genome saved as a bundle of `scenario` (its default layout options unless given).
+
+    `wired_inputs` pins an enabled connection from each named input to both outputs (weights +-2):
+    whatever the mutations did, those inputs then move the command, so an input the firmware
+    decoded wrongly cannot go unnoticed in a bit-for-bit comparison.
+    """
     import neat
 
     from sim.layout import make_layout
     from toolkit.bundle import ChampionBundle
     from toolkit.neat_config import config_from_text, render_config
 
-    layout = make_layout("indoor", lidar_sectors=lidar_sectors, goal_mode=goal_mode,
-                         lidar_range_m=lidar_range_m, lidar_encoding=lidar_encoding).to_dict()
-    text = render_config("indoor", num_inputs=len(layout["inputs"]), pop_size=4)
+    layout = make_layout(scenario, lidar_sectors=lidar_sectors, goal_mode=goal_mode, tilt=tilt,
+                         num_targets=num_targets, lidar_range_m=lidar_range_m,
+                         lidar_encoding=lidar_encoding).to_dict()
+    text = render_config(scenario, num_inputs=len(layout["inputs"]), pop_size=4)
     if not feed_forward:
         text = re.sub(r"(?m)^feed_forward\s*=.*$", "feed_forward = False", text)
     config = config_from_text(text)
@@ -43,8 +55,18 @@ def _bred_champion(
     random.seed(seed)
     for _ in range(25):
         genome.mutate(config.genome_config)
+    gc = config.genome_config
+    names = [spec["name"] for spec in layout["inputs"]]
+    for name in wired_inputs:
+        for out_key, weight in zip(gc.output_keys[:2], (2.0, -2.0), strict=True):
+            key = (-(names.index(name) + 1), out_key)  # neat-python input keys are -1, -2, ...
+            if key not in genome.connections:
+                innovation = gc.innovation_tracker.get_innovation_number(key[0], key[1], "add_connection")
+                genome.connections[key] = genome.create_connection(gc, key[0], key[1], innovation)
+            genome.connections[key].weight = weight
+            genome.connections[key].enabled = True
     random.setstate(rng_state)
-    ChampionBundle(genome, text, layout, "indoor", seed, 0.0, feed_forward=feed_forward).save(path)
+    ChampionBundle(genome, text, layout, scenario, seed, 0.0, feed_forward=feed_forward).save(path)
     return path
 
 
@@ -94,6 +116,32 @@ def proximity_champion_path(tmp_path_factory) -> Path:
     return _bred_champion(
         tmp_path_factory.mktemp("champion_prox") / "champion.pkl", seed=6, lidar_range_m=4.0,
         lidar_encoding="proximity",
+    )
+
+
+@pytest.fixture(scope="session")
+def breed_champion() -> Callable[..., Path]:
+    """`_bred_champion` itself, for a test that needs a layout of its own (`from conftest import`
+    would be ambiguous: every test directory has a conftest)."""
+    return _bred_champion
+
+
+@pytest.fixture(scope="session")
+def tilt_vector_champion_path(tmp_path_factory) -> Path:
+    """An inspection champion of a small tilt layout (4 sectors, goal vector): TILT frame on CAN,
+    ATTITUDE.pitch/roll on MAVLink, the tilt inputs wired to both outputs."""
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_tilt_vec") / "champion.pkl", seed=4, lidar_sectors=4,
+        goal_mode="vector", scenario="inspection", wired_inputs=("tilt_pitch", "tilt_roll"),
+    )
+
+
+@pytest.fixture(scope="session")
+def tilt_beacons_champion_path(tmp_path_factory) -> Path:
+    """A rescue champion of the field default layout (16 sectors, 4 survivor beacons, tilt)."""
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_tilt_bcn") / "champion.pkl", seed=7, scenario="rescue",
+        wired_inputs=("tilt_pitch", "tilt_roll"),
     )
 
 

@@ -62,6 +62,24 @@ def test_duplicates_never_step_twice(controller, build_root, bus):
 
 
 @pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_tilt_layout_duplicates_count_once_per_message(tilt_vector_champion_path, build_root, bus):
+    """MAVLink's ATTITUDE fills heading and tilt as one part: a repeated one is one duplicate.
+
+    Counted twice, the firmware's duplicates would exceed the datagrams duplicated. On MAVLink a
+    duplicated HEARTBEAT (one datagram every 10 frames) is no duplicate to the firmware, so there
+    the count may fall short by at most the number of heartbeats sent.
+    """
+    from hil.sitl import controller_from_source
+
+    steps = 60
+    r = run(controller_from_source(tilt_vector_champion_path), build_root, bus, "dup:0.3", steps=steps)
+    dup, seen = r["fault_counts"]["duplicated"], r["firmware_counters"]["duplicates"]
+    assert dup > 0
+    assert seen == dup if bus == "can" else 0 <= dup - seen <= steps // 10
+    assert r["modes"]["FRESH"] == r["steps"] and r["failsafe_events"] == []
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
 def test_corrupt_crc_and_dlc_are_counted_and_dropped(controller, build_root, bus):
     r = run(controller, build_root, bus, "corrupt:0.1")
     assert r["fault_counts"]["corrupted"] > 0

@@ -98,3 +98,47 @@ def test_realtime_wall_clock_watchdog_stops_the_rover(controller, build_root, wl
     finally:
         proc.stop()
         bus.shutdown()
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path, build_root, bus):
+    """Tilt values the episodes never reach (full scale, beyond it, NaN, infinities) go through the
+    real firmware; its command must be the model's each time, and must move with the tilt alone."""
+    import math
+
+    from hil.core_model import CoreModel
+    from hil.sitl import SitlOptions, controller_from_source, make_link
+
+    ctrl = controller_from_source(tilt_vector_champion_path)
+    twl = wire.wire_layout(ctrl.layout)
+    assert twl.goal_mode == "vector" and twl.tilt_index == twl.goal_index + 2
+    fw = build_firmware(ctrl.sources, twl, bus, build_root=build_root)
+    link = make_link(twl, SitlOptions(bus=bus))
+    proc = FirmwareProcess(fw.exe, [*link.firmware_args(), "--deadline-ms", "200", "--wall-deadline-ms", "0"])
+    ref = ctrl.make_reference()
+    parts = twl.parts_can if bus == "can" else twl.parts_mavlink
+    model = CoreModel(twl.width, len(parts), 200, ref.activate, ref.reset)
+    # (pitch, roll) never cancel under the pinned weights (+2 on v, -2 on omega from each)
+    tilts = [(0.0, 0.0), (0.25, 0.125), (1.0, 1.0), (2.0, 3.0), (math.nan, math.inf), (-math.inf, 0.125)]
+    commands = []
+    try:
+        link.attach(proc.start())
+        for frame, (pitch, roll) in enumerate(tilts, start=1):
+            # open ground (nothing within range), heading 0, goal ahead, no hazard: the outputs of
+            # this genome stay off saturation there, so the tilt shows in the command
+            obs = [1.0] * twl.n_lidar + [0.0, 1.0, 1.0, 0.0, pitch, roll, 0.0]
+            t_ms = 100 * frame
+            for payload in [*link.sensor_payloads(obs, frame, t_ms), link.sync_payload(frame, t_ms)]:
+                link.send(payload)
+                link.model_rx(model, payload)
+            reply = link.await_reply(frame, t_ms, 5.0)
+            assert reply is not None and reply.mode == wire.MODE_FRESH
+            assert link.observed(reply) == link.expected(model), (pitch, roll)
+            commands.append(reply.command)
+    finally:
+        rc = proc.stop()
+        link.close()
+    assert rc == 0 and not proc.crashes
+    assert model.activations == len(tilts)
+    assert len(set(commands[:3])) == 3  # the tilt, and only the tilt, changed: the firmware reads it
+    assert commands[2] == commands[3]  # beyond full scale saturates

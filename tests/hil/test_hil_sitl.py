@@ -8,6 +8,7 @@ import shutil
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import can
 import pytest
@@ -15,6 +16,7 @@ import pytest
 from hil.sitl import SitlOptions, controller_from_source, run_sitl
 
 STEPS = 120
+REPO = Path(__file__).resolve().parents[2]
 
 
 def opts(build_root, **kw) -> SitlOptions:
@@ -94,6 +96,22 @@ def test_proximity_encoded_layout(proximity_champion_path, build_root, bus):
     r = run_sitl(ctrl, opts(build_root, bus=bus, steps=40))
     assert_identical(r)
     assert r["layout"]["lidar_encoding"] == "proximity" and r["layout"]["lidar_range_mm"] == 4000
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+@pytest.mark.parametrize("champion", ["tilt_vector_champion_path", "tilt_beacons_champion_path"])
+def test_field_tilt_layout(request, build_root, bus, champion):
+    """The field layouts' tilt inputs: CAN TILT frame, MAVLink ATTITUDE.pitch/roll, bit for bit."""
+    ctrl = controller_from_source(request.getfixturevalue(champion))
+    assert ctrl.scenario in ("inspection", "rescue") and ctrl.layout["name"].endswith("-tilt")
+    r = run_sitl(ctrl, opts(build_root, bus=bus, steps=40))
+    assert_identical(r)
+    assert r["scenario"] == ctrl.scenario and r["layout"]["tilt"] is True
+    assert r["modes"]["FRESH"] == r["steps"]
+    n_lidar_frames = -(-r["layout"]["n_lidar"] // 3)
+    # CAN: one more part (TILT); MAVLink: the same parts, ATTITUDE carries the tilt too
+    assert r["layout"]["can_parts"] == n_lidar_frames + 4
+    assert r["layout"]["mavlink_parts"] == (4 if ctrl.layout["goal_mode"] == "vector" else 3) + 1
 
 
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
@@ -185,6 +203,41 @@ def test_cli_writes_report_and_a_candump_log_the_dbc_decodes(champion_path, tmp_
     assert {"SIM_SYNC", "LIDAR_0", "COMMAND", "STATUS", "COUNTERS"} <= names
     cmd = next(m for m in frames if m.arbitration_id == db.get_message_by_name("COMMAND").frame_id)
     assert set(db.decode_message(cmd.arbitration_id, bytes(cmd.data))) >= {"V", "OMEGA", "MODE"}
+
+
+@pytest.mark.parametrize("name,bus", [("rescue", "can"), ("inspection", "mavlink")])
+def test_cli_runs_the_shipped_field_champions(name, bus, tmp_path):
+    """`toolkit sitl champions/<field>.pkl`: the tilt layouts of the shipped champions go over the wire."""
+    path = REPO / "champions" / f"{name}.pkl"
+    if not path.exists():
+        pytest.skip(f"{path} is not shipped in this checkout")
+    report = tmp_path / "report.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "toolkit.cli", "sitl", str(path), "--bus", bus, "--steps", "30",
+         "--report", str(report)],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = json.loads(report.read_text())
+    assert r["bit_identical"] and r["steps"] == 30 and r["scenario"] == name
+    assert r["layout"]["tilt"] is True and r["layout"]["name"].endswith("-tilt")
+
+
+@pytest.mark.parametrize("targets,bus,limit", [(25, "can", "24"), (16, "mavlink", "15")])
+def test_cli_refuses_a_layout_the_wire_cannot_carry(breed_champion, tmp_path, targets, bus, limit):
+    """A usage error with one line and exit status 2, before any firmware is built: no traceback."""
+    path = breed_champion(tmp_path / "wide.pkl", lidar_sectors=4, num_targets=targets)
+    proc = subprocess.run(
+        [sys.executable, "-m", "toolkit.cli", "sitl", str(path), "--bus", bus, "--steps", "5"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert f"at most {limit} targets" in proc.stderr and "cannot go over the SITL wire" in proc.stderr
 
 
 def test_cli_rejects_a_bad_fault_spec(champion_path):
