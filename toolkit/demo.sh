@@ -56,7 +56,7 @@ keys = ["bit_identical", "steps", "frames_sent", "frames_dropped", "failsafe_eve
 print(json.dumps({k: r.get(k) for k in keys}, indent=1))
 PY
 
-echo "== 7/8 the other scenarios: shipped rescue and inspection champions (short eval, export, verify)"
+echo "== 7/8 the other scenarios: shipped rescue and inspection champions (short eval, export, verify, SITL over MAVLink)"
 for sc in rescue inspection; do
   c="champions/$sc.pkl"
   [ -f "$c" ] || { echo "no $c shipped; skipping"; continue; }
@@ -64,6 +64,13 @@ for sc in rescue inspection; do
       --workers "$workers" --json "$out/eval-$sc.json"
   $tk export "$c" --target c --out "$out/c-$sc"
   $tk verify "$c" --target c --steps 200 --seed 3 --report "$out/verify-c-$sc.json" | tail -n 1
+  $tk sitl "$c" --bus mavlink --seed 3 --steps 200 --report "$out/sitl-mavlink-$sc.json" > "$out/sitl-mavlink-$sc.out"
+  .venv/bin/python - "$out/sitl-mavlink-$sc.json" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1]))
+print(f"sitl mavlink {r['scenario']}: bit_identical={r['bit_identical']} steps={r['steps']} "
+      f"tilt on the wire={r['layout'].get('tilt', False)}")
+PY
 done
 
 echo "== 8/8 RL: PPO fine-tune of the indoor champion's weights, verify, eval beside the parent"
