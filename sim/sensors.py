@@ -104,7 +104,7 @@ class SensorSuite:
     ``used_inputs`` (indices into the observation, e.g. ``codegen``'s pruned ``used_inputs``)
     lets a controller that reads only some LIDAR inputs pay only for those rays: observation
     entries that are used are bit-identical to a full observation; unused LIDAR entries read
-    1.0 (nothing in range). None (the default) computes everything.
+    "nothing in range" (1.0 as a range, 0.0 as a proximity). None (the default) computes everything.
     """
 
     def __init__(self, layout: SensorLayout, world: World, used_inputs: Sequence[int] | None = None) -> None:

@@ -59,7 +59,10 @@ def _check_same_lidar_meaning(src_layout: dict[str, Any], dst_layout: dict[str, 
     """
     from sim.layout import SensorLayout
 
-    lidar_width = SensorLayout.from_dict(src_layout).lidar_width
+    try:
+        lidar_width = SensorLayout.from_dict(src_layout).lidar_width
+    except (KeyError, TypeError, ValueError):  # a bare or hand-made layout: nothing recorded to compare
+        return
     if not any(i < lidar_width for i in read):
         return
     src_e, dst_e = (str(lay.get("lidar_encoding", "range")) for lay in (src_layout, dst_layout))

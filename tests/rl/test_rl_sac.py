@@ -67,6 +67,12 @@ def test_layout_mismatch_is_refused(sac_run):
     other = make_layout("indoor", lidar_sectors=8).to_dict()
     with pytest.raises(ToolkitError, match="sensor layout"):
         check_compatible(load_rl_policy(sac_run), "indoor", other)
+    # same input names, other meaning: another LIDAR full scale, or proximity instead of range
+    policy = load_rl_policy(sac_run)
+    for key, value in (("lidar_range_m", 4.0), ("lidar_encoding", "proximity")):
+        with pytest.raises(ToolkitError, match=f"trained with LIDAR {key}"):
+            check_compatible(policy, "indoor", {**policy.layout, key: value})
+    check_compatible(policy, "indoor", dict(policy.layout))
 
 
 class _Evil:

@@ -90,3 +90,12 @@ def test_transfer_across_scenarios_matches_inputs_by_name(champion: Path, tmp_pa
         run_evolution(EvolveOptions(out=tmp_path / "resc", generations=1, seed=2, scenario="rescue",
                                     init_from=champion, pop=6, episodes=1, max_time_s=8.0, progress=False,
                                     workers=1))
+
+
+def test_input_map_of_bare_layouts_needs_only_the_names() -> None:
+    """Hand-made layouts (names only, no recorded LIDAR facts) still map by name, with no LIDAR check."""
+    from toolkit.transfer import input_map
+
+    src = {"inputs": ["sector_00", "goal_dx", "hazard"]}
+    dst = {"inputs": [{"name": n} for n in ("hazard", "sector_00", "goal_dx")]}
+    assert input_map(src, dst, {-1, -2}, "bare.pkl") == {-1: -2, -2: -3, -3: -1}
