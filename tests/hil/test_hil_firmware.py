@@ -102,8 +102,9 @@ def test_realtime_wall_clock_watchdog_stops_the_rover(controller, build_root, wl
 
 @pytest.mark.parametrize("bus", ["can", "mavlink"])
 def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path, build_root, bus):
-    """Tilt values the episodes never reach (full scale, beyond it, NaN, infinities) go through the
-    real firmware; its command must be the model's each time, and must move with the tilt alone."""
+    """Tilt observations the episodes never reach (full scale, beyond it, NaN, infinities) go through
+    the sender's clamp and the real firmware; its command must be the model's each time, and must
+    move with the tilt alone. (The sender clamps, so the firmware itself only sees values in [-1, 1].)"""
     import math
 
     from hil.core_model import CoreModel
