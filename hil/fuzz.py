@@ -152,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bus", choices=("can", "mavlink"), default="can")
     ap.add_argument("--seconds", type=int, default=60)
+    ap.add_argument("--scenario", choices=("indoor", "rescue", "inspection"), default="indoor",
+                    help="whose default layout to fuzz (rescue and inspection add the tilt decode paths)")
     ap.add_argument(
         "--seed-corpus", action="store_true", help="rewrite hil/fuzz/corpus/<bus>/seed_* from real traffic"
     )
@@ -159,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     from hil.build import build_firmware
     from sim.layout import make_layout
 
-    layout = make_layout("indoor").to_dict()
+    layout = make_layout(args.scenario).to_dict()
     wl = wire.wire_layout(layout)
     if args.seed_corpus:
         for p in seed_corpus(args.bus, wl, CORPUS / args.bus):

@@ -15,7 +15,17 @@ pytestmark = pytest.mark.skipif(shutil.which("clang") is None, reason="libFuzzer
 
 
 @pytest.mark.parametrize("bus", ["can", "mavlink"])
-def test_bounded_fuzz_run_is_clean(controller, build_root, tmp_path, bus):
+@pytest.mark.parametrize("which", ["shipped", "tilt_proximity"])
+def test_bounded_fuzz_run_is_clean(controller, breed_champion, build_root, tmp_path, bus, which):
+    """The shipped champion's layout, and a field layout with the tilt decode paths (CAN TILT
+    frame, ATTITUDE pitch/roll) and proximity LIDAR inputs."""
+    if which == "tilt_proximity":
+        from hil.sitl import controller_from_source
+
+        path = breed_champion(tmp_path / "tilt.pkl", seed=4, lidar_sectors=4, goal_mode="vector",
+                              scenario="inspection", lidar_range_m=1.5, lidar_encoding="proximity")
+        controller = controller_from_source(path)
+        assert wire.wire_layout(controller.layout).tilt
     assert sorted(p.name for p in (CORPUS / bus).iterdir()), "the seed corpus is committed"
     wl = wire.wire_layout(controller.layout)
     fw = build_firmware(controller.sources, wl, bus, build_root=build_root)
