@@ -56,8 +56,11 @@ def test_drop_fraction(controller, build_root, bus):
 @pytest.mark.parametrize("bus", ["can", "mavlink"])
 def test_duplicates_never_step_twice(controller, build_root, bus):
     r = run(controller, build_root, bus, "dup:0.3")
-    assert r["fault_counts"]["duplicated"] > 0
-    assert r["firmware_counters"]["duplicates"] == r["fault_counts"]["duplicated"]
+    dup, seen = r["fault_counts"]["duplicated"], r["firmware_counters"]["duplicates"]
+    assert dup > 0
+    # on MAVLink a duplicated HEARTBEAT (one datagram every 10 frames) is no duplicate to the
+    # firmware, so its count may fall short by at most the heartbeats sent; never exceed
+    assert seen == dup if bus == "can" else 0 <= dup - seen <= r["steps"] // 10 + 1
     assert r["modes"]["FRESH"] == r["steps"] and r["failsafe_events"] == []
 
 
