@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.layout import TILT_FULL_SCALE_DEG, TILT_NAMES
+from sim.layout import LIDAR_ENCODINGS, TILT_FULL_SCALE_DEG, TILT_NAMES
 
 # Fixed-point scales of the CAN wire: powers of two so that raw * scale is exact.
 UNIT_SCALE = 16384  # heading sin/cos, goal vector, command (v, omega): int16, 2**-14 per LSB
@@ -206,8 +206,8 @@ def require_bus(wl: WireLayout, bus: str) -> None:
 
 def _proximity(layout: dict) -> bool:
     encoding = layout.get("lidar_encoding", "range")
-    if encoding not in ("range", "proximity"):
-        raise WireError(f"layout lidar_encoding {encoding!r} is neither 'range' nor 'proximity'")
+    if encoding not in LIDAR_ENCODINGS:
+        raise WireError(f"layout lidar_encoding {encoding!r} is not one of {LIDAR_ENCODINGS}")
     return encoding == "proximity"
 
 

@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     from hil.faults import FaultSpecError, parse_faults
     from hil.firmware import FirmwareError
     from hil.sitl import SitlOptions, controller_from_source, run_sitl
-    from hil.wire import WireError, require_bus, wire_layout
+    from hil.wire import WireError
 
     try:
         parse_faults(args.fault)
@@ -108,11 +108,6 @@ def run(args: argparse.Namespace) -> int:
     ctrl = controller_from_source(args.source, args.config)
     if args.scenario:
         ctrl.scenario = args.scenario
-    try:
-        require_bus(wire_layout(ctrl.layout, fd=args.fd), args.bus)
-    except WireError as exc:
-        name = ctrl.layout.get("name", "?") if isinstance(ctrl.layout, dict) else "?"
-        raise ToolkitError(f"{args.source}: layout {name!r} cannot go over the SITL wire: {exc}") from None
     opts = SitlOptions(
         bus=args.bus,
         seed=args.seed,
@@ -131,8 +126,9 @@ def run(args: argparse.Namespace) -> int:
         report = run_sitl(ctrl, opts)
     except (BuildError, FirmwareError) as exc:
         raise ToolkitError(f"firmware: {exc}") from None
-    except WireError as exc:  # the check above should have caught it; never a traceback
-        raise ToolkitError(f"{args.source}: {exc}") from None
+    except WireError as exc:  # run_sitl checks the wire first, before any firmware is built
+        name = ctrl.layout.get("name", "?") if isinstance(ctrl.layout, dict) else "?"
+        raise ToolkitError(f"{args.source}: layout {name!r} cannot go over the SITL wire: {exc}") from None
     report["source"] = str(args.source)
     text = json.dumps(report, indent=2, default=str)
     if args.report:
