@@ -149,6 +149,22 @@ class SensorLayout:
         )
 
 
+def lidar_meaning_differences(a: dict[str, Any], b: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """``{key: (a's, b's)}`` for the LIDAR settings two layout dicts disagree on (range, encoding).
+
+    Two layouts with the same input names can still mean different things by ``sector_00``: a
+    fraction of another full scale, or nearness against range. Transfer and the SAC policies both
+    ask this one question (and then decide differently what to do about it), so it is asked here.
+    A key a dict lacks reads as its default: no range recorded (None), the "range" encoding.
+    """
+    out: dict[str, tuple[Any, Any]] = {}
+    for key, default in (("lidar_range_m", None), ("lidar_encoding", "range")):
+        mine, theirs = a.get(key, default), b.get(key, default)
+        if mine != theirs:
+            out[key] = (mine, theirs)
+    return out
+
+
 def _checked_encoding(encoding: Any) -> str:
     if encoding not in LIDAR_ENCODINGS:
         raise ValueError(f"lidar_encoding must be one of {LIDAR_ENCODINGS}, got {encoding!r}")

@@ -57,7 +57,7 @@ def _check_same_lidar_meaning(src_layout: dict[str, Any], dst_layout: dict[str, 
     Another `lidar_encoding` (range d/R against proximity 1 - d/R) is refused instead: there every
     LIDAR weight would turn the rover towards what it learnt to avoid.
     """
-    from sim.layout import SensorLayout
+    from sim.layout import SensorLayout, lidar_meaning_differences
 
     try:
         lidar_width = SensorLayout.from_dict(src_layout).lidar_width
@@ -65,12 +65,13 @@ def _check_same_lidar_meaning(src_layout: dict[str, Any], dst_layout: dict[str, 
         return
     if not any(i < lidar_width for i in read):
         return
-    src_e, dst_e = (str(lay.get("lidar_encoding", "range")) for lay in (src_layout, dst_layout))
-    if src_e != dst_e:  # not a matter of scale: every LIDAR weight would act the other way round
+    differ = lidar_meaning_differences(src_layout, dst_layout)
+    if "lidar_encoding" in differ:  # not a matter of scale: every LIDAR weight would act the other way round
+        src_e, dst_e = differ["lidar_encoding"]
         raise ToolkitError(f"--init-from {source}: the champion's LIDAR inputs are encoded as {src_e}, this run's "
                            f"as {dst_e}; pass --lidar-encoding {src_e} to transfer it")
-    src_m, dst_m = src_layout.get("lidar_range_m"), dst_layout.get("lidar_range_m")
-    if src_m is not None and dst_m is not None and src_m != dst_m:
+    src_m, dst_m = differ.get("lidar_range_m", (None, None))
+    if src_m is not None and dst_m is not None:
         warnings.warn(f"--init-from {source}: the champion's LIDAR inputs are fractions of {src_m:g} m, this run's "
                       f"of {dst_m:g} m; pass --lidar-range {src_m:g} to keep the distances its weights learnt",
                       stacklevel=3)

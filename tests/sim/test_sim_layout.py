@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.layout import SensorLayout, make_layout
+from sim.layout import SensorLayout, lidar_meaning_differences, make_layout
 
 
 @pytest.mark.parametrize(
@@ -79,3 +79,17 @@ def test_proximity_encoding_is_named_and_round_trips_and_range_layouts_are_uncha
             make_layout(lidar_encoding=bad)
         with pytest.raises(ValueError, match="lidar_encoding must be one of"):
             SensorLayout.from_dict({**plain, "lidar_encoding": bad})
+
+
+def test_lidar_meaning_differences_names_range_and_encoding_with_their_defaults():
+    plain = make_layout("inspection", 4, "vector").to_dict()
+    short = make_layout("inspection", 4, "vector", lidar_range_m=1.5).to_dict()
+    prox = make_layout("inspection", 4, "vector", lidar_range_m=1.5, lidar_encoding="proximity").to_dict()
+    assert lidar_meaning_differences(plain, dict(plain)) == {}
+    assert lidar_meaning_differences(plain, short) == {"lidar_range_m": (20.0, 1.5)}
+    assert lidar_meaning_differences(short, prox) == {"lidar_encoding": ("range", "proximity")}
+    assert lidar_meaning_differences(plain, prox) == {"lidar_range_m": (20.0, 1.5),
+                                                      "lidar_encoding": ("range", "proximity")}
+    # a dict without the keys (a bare layout) reads as no range and the range encoding
+    assert lidar_meaning_differences({}, plain) == {"lidar_range_m": (None, 20.0)}
+    assert lidar_meaning_differences({"lidar_encoding": "range"}, {}) == {}

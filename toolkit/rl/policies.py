@@ -220,11 +220,13 @@ def check_compatible(policy: RLPolicy, scenario: str, layout: dict[str, Any]) ->
         raise ToolkitError(f"{policy.source}: trained on sensor layout {policy.layout.get('name')!r} "
                            f"({len(mine)} inputs), the champion reads {layout.get('name')!r} ({len(names)} inputs)")
     # same names, other meaning: LIDAR inputs over another full scale, or proximity against range
-    for key, default in (("lidar_range_m", None), ("lidar_encoding", "range")):
-        theirs, ours = policy.layout.get(key, default), layout.get(key, default)
-        if theirs != ours:
-            raise ToolkitError(f"{policy.source}: trained with LIDAR {key} {theirs!r}, the champion's layout "
-                               f"{layout.get('name')!r} has {ours!r}")
+    from sim.layout import lidar_meaning_differences
+
+    differ = lidar_meaning_differences(policy.layout, layout)
+    if differ:
+        key, (theirs, ours) = next(iter(differ.items()))
+        raise ToolkitError(f"{policy.source}: trained with LIDAR {key} {theirs!r}, the champion's layout "
+                           f"{layout.get('name')!r} has {ours!r}")
 
 
 def evaluate_rl_policy(path: str | Path, trials: int = 50, seed: int = 0, workers: int = 1,
