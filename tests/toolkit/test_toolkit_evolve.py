@@ -178,3 +178,15 @@ def test_training_and_heldout_seeds_are_disjoint_and_deterministic() -> None:
     assert max(train) < HELDOUT_SEED_BASE <= min(held)
     assert training_seeds(7, 4, 3) == training_seeds(7, 4, 3) != training_seeds(7, 5, 3)
     assert heldout_seeds(1, 5) == heldout_seeds(1, 10)[:5]
+
+
+def test_lidar_encoding_choices_are_the_layouts_own():
+    """The CLI spells the encodings out (importing sim at start-up would load gymnasium): keep them in step."""
+    import argparse
+
+    from sim.layout import LIDAR_ENCODINGS
+    from toolkit.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    action = next(a for a in sub.choices["evolve"]._actions if a.dest == "lidar_encoding")
+    assert tuple(action.choices) == LIDAR_ENCODINGS
