@@ -72,6 +72,9 @@ class SensorLayout:
     num_targets: int
     inputs: tuple[InputSpec, ...] = field(default_factory=tuple)
     lidar_encoding: str = "range"
+    # one left/right beacon pair lit by any unvisited target, instead of a pair per target
+    # (then ``num_targets`` is 1: the pairs on the inputs, which is what the wire carries)
+    pooled_beacons: bool = False
 
     @property
     def proximity(self) -> bool:
@@ -116,8 +119,9 @@ class SensorLayout:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict (str, int, float, None, list, dict only) for bundles.
 
-        `lidar_encoding` is written only when it is not the original "range", so every layout
-        and bundle made before the option reads, and writes, exactly as it did.
+        `lidar_encoding` is written only when it is not the original "range", and `pooled_beacons`
+        only when set, so every layout and bundle made before those options reads, and writes,
+        exactly as it did.
         """
         data = {
             "name": self.name,
@@ -131,6 +135,8 @@ class SensorLayout:
         }
         if self.lidar_encoding != "range":
             data["lidar_encoding"] = self.lidar_encoding
+        if self.pooled_beacons:
+            data["pooled_beacons"] = True
         return data
 
     @classmethod
@@ -146,6 +152,7 @@ class SensorLayout:
             num_targets=int(data["num_targets"]),
             inputs=tuple(InputSpec.from_dict(item) for item in data["inputs"]),
             lidar_encoding=_checked_encoding(data.get("lidar_encoding", "range")),
+            pooled_beacons=data.get("pooled_beacons", False) is True,
         )
 
 
@@ -201,7 +208,12 @@ def _lidar_inputs(rays: int, sectors: int | None, range_m: float, proximity: boo
     ]
 
 
-def _goal_inputs(goal_mode: str, num_targets: int) -> list[InputSpec]:
+def _goal_inputs(goal_mode: str, num_targets: int, pooled: bool = False) -> list[InputSpec]:
+    if pooled:
+        return [
+            InputSpec("beacon_left", 0.0, 1.0, "binary", "1 when any unvisited target is within 5 m and to the left"),
+            InputSpec("beacon_right", 0.0, 1.0, "binary", "1 when any unvisited target is within 5 m and to the right"),
+        ]
     if goal_mode == "beacons":
         specs = []
         for i in range(num_targets):
@@ -246,6 +258,7 @@ def make_layout(
     tilt: bool | None = None,
     lidar_range_m: float | None = None,
     lidar_encoding: str = "range",
+    pooled_beacons: bool = False,
 ) -> SensorLayout:
     """Build the layout for a scenario; ``lidar_sectors=None`` keeps all rays.
 
@@ -265,6 +278,12 @@ def make_layout(
     1 in the open, so a weight from a sector is also a constant bias there, and evolution must
     change it together with the output's bias; with proximity a weight does nothing until an
     obstacle comes within R, so "turn away when something is near" is one weight on its own.
+
+    ``pooled_beacons=True`` (beacons only) gives one pair, ``beacon_left``/``beacon_right``, lit by
+    any unvisited target. Why: to a controller without memory every unvisited target is alike, so
+    a pair per target only multiplies the weights to find; with one pair "steer to a lit beacon"
+    is two weights, and every target found rewards the same two. ``num_targets`` is then 1 (the
+    pairs on the inputs and on the wire), whatever the world holds.
     """
     if num_targets is None:
         num_targets = SCENARIO_TARGETS.get(scenario, INDOOR_TARGETS)
@@ -272,6 +291,10 @@ def make_layout(
         tilt = scenario in TILT_SCENARIOS
     if goal_mode not in GOAL_MODES:
         raise ValueError(f"goal_mode must be one of {GOAL_MODES}, got {goal_mode!r}")
+    if pooled_beacons:
+        if goal_mode != "beacons":
+            raise ValueError(f"pooled_beacons pools beacon pairs: it needs goal_mode 'beacons', not {goal_mode!r}")
+        num_targets = 1
     if lidar_sectors is not None and not 1 <= lidar_sectors <= lidar_rays:
         raise ValueError(f"lidar_sectors must be in [1, {lidar_rays}] or None, got {lidar_sectors}")
     default_range = default_lidar_range_m(scenario)
@@ -282,7 +305,7 @@ def make_layout(
     inputs: list[InputSpec] = _lidar_inputs(lidar_rays, lidar_sectors, range_m, lidar_encoding == "proximity")
     inputs.append(InputSpec("heading_sin", -1.0, 1.0, "", "sine of the heading (compass)"))
     inputs.append(InputSpec("heading_cos", -1.0, 1.0, "", "cosine of the heading (compass)"))
-    inputs.extend(_goal_inputs(goal_mode, num_targets))
+    inputs.extend(_goal_inputs(goal_mode, num_targets, pooled_beacons))
     if tilt:
         inputs.extend(_tilt_inputs())
     inputs.append(InputSpec("hazard", 0.0, 1.0, "level", "heat/gas level at the rover's position"))
@@ -292,7 +315,7 @@ def make_layout(
     if lidar_encoding == "proximity":
         lidar_tag += "-prox"
     return SensorLayout(
-        name=f"{scenario}-{lidar_tag}-{goal_mode}" + ("-tilt" if tilt else ""),
+        name=f"{scenario}-{lidar_tag}-{goal_mode}" + ("-pooled" if pooled_beacons else "") + ("-tilt" if tilt else ""),
         scenario=scenario,
         lidar_rays=lidar_rays,
         lidar_range_m=range_m,
@@ -301,6 +324,7 @@ def make_layout(
         num_targets=num_targets,
         inputs=tuple(inputs),
         lidar_encoding=lidar_encoding,
+        pooled_beacons=bool(pooled_beacons),
     )
 
 

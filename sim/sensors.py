@@ -31,6 +31,13 @@ def _closest_point(rect: Rect, x: float, y: float) -> tuple[float, float]:
     return (min(max(x, rect.x0), rect.x1), min(max(y, rect.y0), rect.y1))
 
 
+def pool_beacons(lit: np.ndarray) -> np.ndarray:
+    """Per-target (left, right) pairs -> one pair: lit on a side when any target is lit there."""
+    if lit.size == 0:
+        return np.zeros(2)
+    return np.array([lit[0::2].max(), lit[1::2].max()])
+
+
 def beacons(x: float, y: float, theta: float, targets: list[Rect], visited: np.ndarray,
             radius: float = BEACON_RADIUS_M) -> np.ndarray:
     """For each target: (left, right) in {0, 1}, lit when the unvisited target is within ``radius``.
@@ -139,6 +146,8 @@ class SensorSuite:
         k = self._lidar_width
         if layout.goal_mode == "beacons":
             goal: np.ndarray | tuple[float, float] = beacons(x, y, theta, self.world.targets, visited)
+            if layout.pooled_beacons:
+                goal = pool_beacons(goal)
         else:
             goal = goal_vector(x, y, theta, next_goal(x, y, self.world, visited))
         width = len(goal)

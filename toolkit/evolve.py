@@ -65,7 +65,8 @@ STATS_COLUMNS = [
 
 # Options that define the experiment: on --resume they come from the checkpoint and may not differ.
 RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop",
-            "validation_episodes", "validation_candidates", "lidar_range_m", "lidar_encoding")
+            "validation_episodes", "validation_candidates", "lidar_range_m", "lidar_encoding",
+            "pooled_beacons")
 # The opt-in evolution features (docs/evolution.md), with their "off" values. Stored in the run
 # metadata under "features" only when one is on, and restored from the checkpoint on --resume.
 FEATURE_DEFAULTS: dict[str, Any] = {
@@ -112,6 +113,7 @@ class EvolveOptions:
     goal_mode: str = "beacons"
     lidar_range_m: float | None = None  # None = the scenario's (indoor 10 m, outside 20 m)
     lidar_encoding: str = "range"  # or "proximity": 1 - d/R (sim.layout.LIDAR_ENCODINGS)
+    pooled_beacons: bool = False  # one beacon pair lit by any unvisited target (beacons only)
     max_time_s: float | None = None  # None = the scenario's task limit (sim.fitness.SCENARIO_MAX_TIME_S)
     control_dt: float = 0.1
     checkpoint_every: int = 1
@@ -202,6 +204,7 @@ class EvolveOptions:
             "--goal-mode", self.goal_mode,
             *(["--lidar-range", f"{self.lidar_range_m:g}"] if self.lidar_range_m is not None else []),
             *(["--lidar-encoding", self.lidar_encoding] if self.lidar_encoding != "range" else []),
+            *(["--pooled-beacons"] if self.pooled_beacons else []),
             "--max-time", f"{self.max_time_s:g}",
             "--control-dt", f"{self.control_dt:g}",
             "--validation-episodes", str(self.validation_episodes),
@@ -248,14 +251,15 @@ class EvolveResult:
 
 
 def make_layout_for(scenario: str, lidar_sectors: int, goal_mode: str, lidar_range_m: float | None = None,
-                    lidar_encoding: str = "range") -> Any:
+                    lidar_encoding: str = "range", pooled_beacons: bool = False) -> Any:
     """The sim's sensor layout for the CLI's `--lidar-sectors` (0 = full rays), `--goal-mode`, `--lidar-range`,
-    `--lidar-encoding`."""
+    `--lidar-encoding`, `--pooled-beacons`."""
     from sim.layout import make_layout
 
     try:
         return make_layout(scenario, lidar_sectors=None if lidar_sectors == 0 else lidar_sectors, goal_mode=goal_mode,
-                           lidar_range_m=lidar_range_m, lidar_encoding=lidar_encoding)
+                           lidar_range_m=lidar_range_m, lidar_encoding=lidar_encoding,
+                           pooled_beacons=pooled_beacons)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
 
@@ -583,7 +587,7 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
                                "(it is the run's total, not the number of extra generations)")
     else:
         layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode, opts.lidar_range_m,
-                                 opts.lidar_encoding)
+                                 opts.lidar_encoding, opts.pooled_beacons)
         layout_dict = layout.to_dict()
         config_text = render_config(opts.scenario, num_inputs=layout.width, pop_size=opts.pop)
         if opts.recurrent:

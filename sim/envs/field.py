@@ -30,7 +30,8 @@ from sim.lidar import sector_index
 from sim.physics import WorldPhysics
 from sim.render import render_world
 from sim.rover import SEVERE_IMPACT_SPEED, DriveLimits
-from sim.sensors import HEAT_FALLOFF_M, SensorSuite, beacons, compass, goal_vector, hazard_level, next_goal
+from sim.sensors import (HEAT_FALLOFF_M, SensorSuite, beacons, compass, goal_vector, hazard_level, next_goal,
+                         pool_beacons)
 from sim.worlds.features import slope_traction, tilt_inputs
 from sim.worlds.world import World
 
@@ -110,7 +111,7 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         super().reset(seed=seed)
         self.world = self.world_factory(self._world_seed(seed, options or {}))
         n = len(self.world.targets)
-        if self.layout.goal_mode == "beacons" and self.layout.num_targets < n:
+        if self.layout.goal_mode == "beacons" and not self.layout.pooled_beacons and self.layout.num_targets < n:
             raise ValueError(f"world has {n} targets, layout {self.layout.name!r} has beacons for "
                              f"{self.layout.num_targets}")
         self.physics = WorldPhysics(self.world, self.limits)
@@ -203,7 +204,9 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         parts = [ranges, np.array(compass(theta))]
         if layout.goal_mode == "beacons":
             lit = beacons(x, y, theta, world.targets, self.visited)
-            if lit.size < 2 * layout.num_targets:  # beacon slots the world has no target for
+            if layout.pooled_beacons:
+                lit = pool_beacons(lit)
+            elif lit.size < 2 * layout.num_targets:  # beacon slots the world has no target for
                 lit = np.concatenate((lit, np.zeros(2 * layout.num_targets - lit.size)))
             parts.append(lit)
         else:

@@ -69,7 +69,7 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self.world = self.world_factory(self._world_seed(seed, options or {}))
-        if len(self.world.targets) != self.layout.num_targets:
+        if not self.layout.pooled_beacons and len(self.world.targets) != self.layout.num_targets:
             raise ValueError(f"world has {len(self.world.targets)} targets, layout "
                              f"{self.layout.name!r} expects {self.layout.num_targets}")
         self.physics = WorldPhysics(self.world, self.limits)

@@ -22,6 +22,7 @@ DEFAULTS = {
     "goal_mode": "beacons",
     "lidar_range_m": None,  # the scenario's LIDAR range
     "lidar_encoding": "range",
+    "pooled_beacons": False,
     "max_time_s": None,  # the scenario's task limit
     "control_dt": 0.1,
     "validation_episodes": 5,
@@ -53,6 +54,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lidar-encoding", choices=["range", "proximity"], default=None, dest="lidar_encoding",
                    help="LIDAR inputs as range d/R (1 = free) or proximity 1 - d/R (0 = free), in which a weight "
                         "acts only when something is within range (default range)")
+    p.add_argument("--pooled-beacons", action="store_true", default=None, dest="pooled_beacons",
+                   help="with --goal-mode beacons: one left/right beacon pair, lit by any unvisited target, instead "
+                        "of a pair per target (to a memoryless controller the targets are alike: two weights to "
+                        "find, not two per target)")
     p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
                    help="simulated seconds per episode (default: the scenario's task limit: indoor 300, rescue 1200, "
                         "inspection 1500)")
