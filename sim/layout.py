@@ -328,6 +328,21 @@ def make_layout(
     )
 
 
+def per_target_twin(layout: SensorLayout) -> SensorLayout:
+    """The same layout with a beacon pair per target: what the heuristics read beside a pooled champion.
+
+    Why: the reactive heuristics track each target by its own pair (lit, lost, inferred visited),
+    which a pooled pair cannot tell apart; given the per-target pairs they see strictly more than
+    the pooled network does, so the comparison errs in the heuristic's favour. A layout without
+    pooling is its own twin.
+    """
+    if not layout.pooled_beacons:
+        return layout
+    return make_layout(layout.scenario, lidar_sectors=layout.lidar_sectors, goal_mode=layout.goal_mode,
+                       lidar_rays=layout.lidar_rays, tilt=layout.tilt, lidar_range_m=layout.lidar_range_m,
+                       lidar_encoding=layout.lidar_encoding)
+
+
 def coerce_layout(layout: SensorLayout | dict[str, Any] | None, scenario: str = "indoor") -> SensorLayout:
     """Accept the three forms the env constructor takes: layout, its dict, or None (default)."""
     if layout is None:

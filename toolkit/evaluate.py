@@ -90,10 +90,33 @@ def run_trial(env: Any, config_text: str, genome: Any, seed: int, keep_trajector
     trial: dict[str, Any] = {"seed": int(seed)}
     champion = run_policy_episode(env, NetworkPolicy(genome, config), seed)
     trial["champion"] = _episode_record(champion, keep_trajectory)
+    base_env = _baseline_env(env) if baselines else env
     for kind in baselines:  # the scenario's sensor-only heuristic and its privileged planner
-        result = run_policy_episode(env, make_baseline(env, kind), seed)
+        result = run_policy_episode(base_env, make_baseline(base_env, kind), seed)
         trial[kind] = _episode_record(result, keep_trajectory)
     return trial
+
+
+_TWIN_ENVS: dict[int, Any] = {}
+
+
+def _baseline_env(env: Any) -> Any:
+    """`env`, or beside a pooled-beacon champion the same env on the per-target twin layout.
+
+    Same map, same seed, same episode length: only the beacon inputs differ, and in the
+    heuristic's favour (`sim.layout.per_target_twin`). One twin per env, kept for the process.
+    """
+    from sim.layout import per_target_twin
+
+    raw = env.unwrapped
+    twin = per_target_twin(raw.layout)
+    if twin is raw.layout:
+        return env
+    cached = _TWIN_ENVS.get(id(env))
+    if cached is None or cached[0] is not env:
+        cached = _TWIN_ENVS[id(env)] = (env, type(raw)(layout=twin, max_time_s=raw.max_time_s,
+                                                        control_dt=raw.control_dt))
+    return cached[1]
 
 
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -130,6 +153,15 @@ class EvalReport:
     champion_meta: dict[str, Any] = field(default_factory=dict)
     row_titles: dict[str, str] = field(default_factory=dict)  # titles of rows added by `add_row`
     layout: dict[str, Any] = field(default_factory=dict)  # the champion's sensor layout (every row reads it)
+
+    @property
+    def baseline_layout_name(self) -> str | None:
+        """The layout the baselines ran on when it is not the champion's (beside a pooled-beacon champion)."""
+        from sim.layout import SensorLayout, per_target_twin
+
+        if not self.layout.get("pooled_beacons"):
+            return None
+        return per_target_twin(SensorLayout.from_dict(self.layout)).name
 
     def champion_layout(self) -> dict[str, Any]:
         """The sensor layout every row runs with (read from the champion file if not recorded)."""
@@ -173,6 +205,7 @@ class EvalReport:
             "champion_meta": self.champion_meta,
             "scenario": self.scenario,
             "layout": self.layout_name,
+            **({"baseline_layout": self.baseline_layout_name} if self.baseline_layout_name else {}),
             "seed": self.seed,
             "heldout_seeds": self.seeds,
             "trials": len(self.seeds),

@@ -30,8 +30,16 @@ from sim.lidar import sector_index
 from sim.physics import WorldPhysics
 from sim.render import render_world
 from sim.rover import SEVERE_IMPACT_SPEED, DriveLimits
-from sim.sensors import (HEAT_FALLOFF_M, SensorSuite, beacons, compass, goal_vector, hazard_level, next_goal,
-                         pool_beacons)
+from sim.sensors import (
+    HEAT_FALLOFF_M,
+    SensorSuite,
+    beacons,
+    compass,
+    goal_vector,
+    hazard_level,
+    next_goal,
+    pool_beacons,
+)
 from sim.worlds.features import slope_traction, tilt_inputs
 from sim.worlds.world import World
 

@@ -29,6 +29,7 @@ def _bred_champion(
     tilt: bool | None = None,
     num_targets: int | None = None,
     wired_inputs: tuple[str, ...] = (),
+    pooled_beacons: bool = False,
 ) -> Path:
     """A mutated seed genome saved as a bundle of `scenario` (its default layout options unless given).
 
@@ -44,7 +45,7 @@ def _bred_champion(
 
     layout = make_layout(scenario, lidar_sectors=lidar_sectors, goal_mode=goal_mode, tilt=tilt,
                          num_targets=num_targets, lidar_range_m=lidar_range_m,
-                         lidar_encoding=lidar_encoding).to_dict()
+                         lidar_encoding=lidar_encoding, pooled_beacons=pooled_beacons).to_dict()
     text = render_config(scenario, num_inputs=len(layout["inputs"]), pop_size=4)
     if not feed_forward:
         text = re.sub(r"(?m)^feed_forward\s*=.*$", "feed_forward = False", text)
@@ -133,6 +134,17 @@ def tilt_vector_champion_path(tmp_path_factory) -> Path:
     return _bred_champion(
         tmp_path_factory.mktemp("champion_tilt_vec") / "champion.pkl", seed=4, lidar_sectors=4,
         goal_mode="vector", scenario="inspection", wired_inputs=("tilt_pitch", "tilt_roll"),
+    )
+
+
+@pytest.fixture(scope="session")
+def pooled_beacons_champion_path(tmp_path_factory) -> Path:
+    """A rescue champion of a pooled-beacon proximity layout (`--pooled-beacons`): one beacon pair on
+    the wire, as for a one-target beacon layout, the pair and the tilt inputs wired to both outputs."""
+    return _bred_champion(
+        tmp_path_factory.mktemp("champion_pooled") / "champion.pkl", seed=9, scenario="rescue",
+        lidar_range_m=3.0, lidar_encoding="proximity", pooled_beacons=True,
+        wired_inputs=("beacon_left", "beacon_right", "tilt_pitch", "tilt_roll"),
     )
 
 

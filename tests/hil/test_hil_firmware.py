@@ -143,3 +143,43 @@ def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path
     assert model.activations == len(tilts)
     assert len(set(commands[:3])) == 3  # the tilt, and only the tilt, changed: the firmware reads it
     assert commands[2] == commands[3]  # beyond full scale saturates
+
+
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_firmware_reads_the_pooled_beacon_pair(pooled_beacons_champion_path, build_root, bus):
+    """`--pooled-beacons` on the wire: the one pair goes as a one-target BEACONS part. Every lit
+    combination through the real firmware gives the model's command, and the command moves with it."""
+    from hil.core_model import CoreModel
+    from hil.sitl import SitlOptions, controller_from_source, make_link
+
+    ctrl = controller_from_source(pooled_beacons_champion_path)
+    pwl = wire.wire_layout(ctrl.layout)
+    assert pwl.goal_mode == "beacons" and pwl.num_targets == 1
+    fw = build_firmware(ctrl.sources, pwl, bus, build_root=build_root)
+    link = make_link(pwl, SitlOptions(bus=bus))
+    proc = FirmwareProcess(fw.exe, [*link.firmware_args(), "--deadline-ms", "200", "--wall-deadline-ms", "0"])
+    ref = ctrl.make_reference()
+    parts = pwl.parts_can if bus == "can" else pwl.parts_mavlink
+    model = CoreModel(pwl.width, len(parts), 200, ref.activate, ref.reset)
+    lit = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)]
+    commands = []
+    try:
+        link.attach(proc.start())
+        for frame, (left, right) in enumerate(lit, start=1):
+            # open ground (proximity 0: nothing within range), heading 0, level, no hazard
+            obs = [0.0] * pwl.n_lidar + [0.0, 1.0, left, right, 0.0, 0.0, 0.0]
+            t_ms = 100 * frame
+            for payload in [*link.sensor_payloads(obs, frame, t_ms), link.sync_payload(frame, t_ms)]:
+                link.send(payload)
+                link.model_rx(model, payload)
+            reply = link.await_reply(frame, t_ms, 5.0)
+            assert reply is not None and reply.mode == wire.MODE_FRESH
+            assert link.observed(reply) == link.expected(model), (left, right)
+            commands.append(reply.command)
+    finally:
+        rc = proc.stop()
+        link.close()
+    assert rc == 0 and not proc.crashes
+    assert model.activations == len(lit)
+    assert len(set(commands[:3])) == 3  # none, one side, both: the firmware reads the pair
+    assert commands[0] == commands[4]

@@ -114,6 +114,16 @@ def test_field_tilt_layout(request, build_root, bus, champion):
     assert r["layout"]["mavlink_parts"] == (4 if ctrl.layout["goal_mode"] == "vector" else 3) + 1
 
 
+@pytest.mark.parametrize("bus", ["can", "mavlink"])
+def test_pooled_beacons_layout(pooled_beacons_champion_path, build_root, bus):
+    """`--pooled-beacons`: the pair travels as a one-target beacon layout (BEACONS frame / message), bit for bit."""
+    ctrl = controller_from_source(pooled_beacons_champion_path)
+    assert ctrl.layout["pooled_beacons"] is True and ctrl.layout["num_targets"] == 1
+    r = run_sitl(ctrl, opts(build_root, bus=bus, steps=40))
+    assert_identical(r)
+    assert r["layout"]["num_targets"] == 1 and r["layout"]["lidar_encoding"] == "proximity"
+
+
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
 def test_firmware_builds_pedantic_clean(controller, tmp_path, cc):
     from hil import wire

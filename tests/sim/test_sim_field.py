@@ -397,3 +397,30 @@ def test_proximity_encoding_is_one_minus_the_range_inputs(cls):
         near |= bool((prox[:4] > 0.0).any())
         obs = [e.step(np.array([1.0, 0.4 if step < 40 else -0.4]))[0] for e in envs]
     assert near  # something came within the 10 m range, so the encoding was exercised off its free value
+
+
+@pytest.mark.parametrize("scenario", ["rescue", "indoor"])
+def test_pooled_beacons_read_the_per_target_pairs_maximum(scenario):
+    """`pooled_beacons`: one pair, lit on a side when any unvisited target is lit there; every other input unchanged."""
+    survivors = [Rect(8.0, 4.0, 9.0, 6.0), Rect(12.0, 7.5, 13.0, 8.5), Rect(20.0, 4.0, 21.0, 6.0),
+                 Rect(35.0, 8.0, 36.0, 9.0)]
+    if scenario == "indoor":
+        survivors.append(Rect(38.0, 1.0, 39.0, 2.0))
+    world = _field_world(scenario, survivors)
+    cls = RoverRescueEnv if scenario == "rescue" else RoverIndoorEnv
+    pooled = make_layout(scenario, lidar_sectors=8, pooled_beacons=True)
+    per_target = make_layout(scenario, lidar_sectors=8)
+    assert pooled.num_targets == 1 and pooled.names[10:12] == ("beacon_left", "beacon_right")
+    envs = [cls(layout=lay, world_factory=lambda s: world) for lay in (pooled, per_target)]
+    obs = [env.reset(seed=0)[0] for env in envs]
+    seen = set()
+    n = 2 * len(survivors)
+    for action in [FORWARD] * 190 + [TURN_LEFT] * 20:
+        p, q = obs
+        assert p.shape == (pooled.width,) and q.shape == (per_target.width,)
+        pairs = q[10:10 + n].reshape(-1, 2)
+        assert (p[10], p[11]) == (pairs[:, 0].max(), pairs[:, 1].max())
+        assert np.array_equal(np.delete(p, [10, 11]), np.delete(q, range(10, 10 + n)))
+        seen.add((p[10], p[11]))
+        obs = [env.step(action)[0] for env in envs]
+    assert {(1.0, 1.0), (1.0, 0.0), (0.0, 0.0)} <= seen  # dead ahead, off to the left, none in range

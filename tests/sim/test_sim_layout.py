@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.layout import SensorLayout, lidar_meaning_differences, make_layout
+from sim.layout import SensorLayout, lidar_meaning_differences, make_layout, per_target_twin
 
 
 @pytest.mark.parametrize(
@@ -93,3 +93,18 @@ def test_lidar_meaning_differences_names_range_and_encoding_with_their_defaults(
     # a dict without the keys (a bare layout) reads as no range and the range encoding
     assert lidar_meaning_differences({}, plain) == {"lidar_range_m": (None, 20.0)}
     assert lidar_meaning_differences({"lidar_encoding": "range"}, {}) == {}
+
+
+def test_pooled_beacons_layout_its_dict_and_its_per_target_twin():
+    pooled = make_layout("rescue", 16, "beacons", lidar_range_m=3, lidar_encoding="proximity", pooled_beacons=True)
+    plain = make_layout("rescue", 16, "beacons", lidar_range_m=3, lidar_encoding="proximity")
+    assert pooled.name == "rescue-s16-3m-prox-beacons-pooled-tilt" and pooled.pooled_beacons
+    assert pooled.num_targets == 1 and pooled.width == plain.width - 6
+    assert [n for n in pooled.names if "beacon" in n or n.startswith("target")] == ["beacon_left", "beacon_right"]
+    data = pooled.to_dict()
+    assert data["pooled_beacons"] is True and SensorLayout.from_dict(json.loads(json.dumps(data))) == pooled
+    assert "pooled_beacons" not in plain.to_dict()  # layouts without the option write what they always wrote
+    assert SensorLayout.from_dict(plain.to_dict()).pooled_beacons is False
+    assert per_target_twin(pooled) == plain and per_target_twin(plain) is plain
+    with pytest.raises(ValueError, match="needs goal_mode 'beacons'"):
+        make_layout("rescue", 4, "vector", pooled_beacons=True)

@@ -129,3 +129,26 @@ def test_eval_table_has_the_scenario_target_column() -> None:
     assert "checkpoints (mean +- sd)" in inspection.table()
     indoor = EvalReport("c.pkl", "indoor", 0, [1, 2], "x", 300.0, {"champion": row})
     assert "+-" not in indoor.table() and indoor.controllers == ["champion"]
+
+
+def test_baselines_beside_a_pooled_champion_read_the_per_target_twin(tmp_path: Path, tiny: dict, capsys) -> None:
+    """The heuristics track each target by its own beacon pair, so beside a `--pooled-beacons` champion they
+    run on the same maps with the per-target pairs (more than the champion reads), and the report says so."""
+    from sim.baselines import make_baseline
+    from sim.envs import RoverIndoorEnv
+    from sim.layout import make_layout
+    from toolkit.evaluators import run_policy_episode
+    from toolkit.evolve import EvolveOptions, run_evolution
+
+    run = run_evolution(EvolveOptions(out=tmp_path / "pb", generations=1, workers=1, pooled_beacons=True, **tiny))
+    js = tmp_path / "eval.json"
+    assert main(["eval", str(run.champion_path), "--trials", "2", "--seed", "4", "--max-time", "20",
+                 "--workers", "1", "--json", str(js)]) == 0
+    assert "baselines read indoor-s16-beacons: a beacon pair per target" in capsys.readouterr().out
+    data = json.loads(js.read_text())
+    assert data["layout"] == "indoor-s16-beacons-pooled" and data["baseline_layout"] == "indoor-s16-beacons"
+    env = RoverIndoorEnv(layout=make_layout("indoor"), max_time_s=20.0)
+    for seed, trial in zip(heldout_seeds(4, 2), data["episodes"], strict=True):
+        for kind in ("heuristic", "planner"):
+            alone = run_policy_episode(env, make_baseline(env, kind), seed)
+            assert (trial[kind]["fitness"], trial[kind]["collisions"]) == (alone.fitness, alone.collisions)

@@ -160,6 +160,23 @@ def test_proximity_encoding_goes_into_the_layout_the_command_and_the_checkpoint(
     assert not (tmp_path / "bad").exists() and not (tmp_path / "px2").exists()
 
 
+def test_pooled_beacons_go_into_the_layout_the_command_and_the_checkpoint(tmp_path: Path, tiny: dict,
+                                                                          capsys) -> None:
+    r = run_evolution(EvolveOptions(out=tmp_path / "pb", generations=1, workers=1, pooled_beacons=True, **tiny))
+    assert r.champion.layout["pooled_beacons"] is True and r.champion.layout["num_targets"] == 1
+    assert r.champion.layout["name"] == "indoor-s16-beacons-pooled"
+    assert " --pooled-beacons " in r.champion.command
+    resume = ["evolve", "--resume", str(tmp_path / "pb" / "checkpoints" / "neat-checkpoint-1"), "--generations", "2",
+              "--out", str(tmp_path / "pb2")]
+    assert main([*resume, "--pooled-beacons"]) == 0  # the run's own option repeated: no conflict
+    capsys.readouterr()
+    # the goal vector has no beacons to pool: a one-line error, nothing written
+    assert main(["evolve", "--goal-mode", "vector", "--pooled-beacons", "--out", str(tmp_path / "bad"),
+                 "--no-progress"]) == 2
+    assert "needs goal_mode 'beacons'" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
+
+
 def test_resume_refuses_another_lidar_range(serial_run: Path, capsys) -> None:
     code = main(["evolve", "--resume", str(serial_run / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
                  "--lidar-range", "5", "--out", str(serial_run.parent / "elsewhere2")])
