@@ -130,6 +130,9 @@ class ObservationDecoder:
         self.i_roll = index.get("tilt_roll")
         self.beacons: np.ndarray | None = None
         self.goal: tuple[int, int] | None = None
+        if layout.pooled_beacons:  # its one pair cannot tell the targets apart, which the tracker needs
+            raise ValueError(f"layout {layout.name!r} pools its beacons; the reactive heuristics track each "
+                             "target by its own pair: run them on sim.layout.per_target_twin(layout)")
         if layout.goal_mode == "beacons":
             self.beacons = np.array([[index[f"target{i}_left"], index[f"target{i}_right"]]
                                      for i in range(layout.num_targets)], dtype=np.intp)

@@ -38,9 +38,13 @@ def input_map(src_layout: dict[str, Any], dst_layout: dict[str, Any], used: set[
     where = {name: i for i, name in enumerate(dst)}
     missing = sorted({src[-k - 1] for k in used if src[-k - 1] not in where}, key=src.index)
     if missing:
+        pooled = bool(src_layout.get("pooled_beacons", False))
+        hint = ("" if pooled == bool(dst_layout.get("pooled_beacons", False)) else
+                "; its beacons are pooled: pass --pooled-beacons" if pooled else
+                "; it has a beacon pair per target: leave out --pooled-beacons")
         raise ToolkitError(
             f"--init-from {source}: sensor layouts differ: the champion ({src_layout.get('name', '?')}) reads "
-            f"{', '.join(missing)}, which this run's layout ({dst_layout.get('name', '?')}) does not have"
+            f"{', '.join(missing)}, which this run's layout ({dst_layout.get('name', '?')}) does not have{hint}"
         )
     _check_same_lidar_meaning(src_layout, dst_layout, {-k - 1 for k in used}, source)
     return {-(i + 1): -(where[name] + 1) for i, name in enumerate(src)}

@@ -227,3 +227,15 @@ def test_rescue_finds_survivors_and_inspection_reaches_checkpoints() -> None:
     env = RoverInspectionEnv(layout=make_layout("inspection", goal_mode="vector"), max_time_s=400.0)
     inspected = run_episode(env, make_baseline(env), seed=0)
     assert inspected.targets_visited >= 1  # measured: 2 checkpoints in 400 s
+
+
+def test_pooled_beacon_layouts_are_refused_with_the_twin_to_use():
+    from sim.envs import RoverRescueEnv
+    from sim.layout import make_layout
+    from sim.reactive_baselines import ObservationDecoder
+
+    pooled = make_layout("rescue", 16, "beacons", pooled_beacons=True)
+    with pytest.raises(ValueError, match="pools its beacons.*per_target_twin"):
+        ObservationDecoder(pooled)
+    with pytest.raises(ValueError, match="pools its beacons"):
+        make_baseline(RoverRescueEnv(layout=pooled), "heuristic")

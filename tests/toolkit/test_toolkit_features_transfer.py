@@ -90,6 +90,11 @@ def test_transfer_across_scenarios_matches_inputs_by_name(champion: Path, tmp_pa
         run_evolution(EvolveOptions(out=tmp_path / "resc", generations=1, seed=2, scenario="rescue",
                                     init_from=champion, pop=6, episodes=1, max_time_s=8.0, progress=False,
                                     workers=1))
+    # a pooled layout has one beacon pair under other names: refused, with the flag that would match
+    with pytest.raises(ToolkitError, match=r"target\d_left.*a beacon pair per target: leave out --pooled-beacons"):
+        run_evolution(EvolveOptions(out=tmp_path / "pool", generations=1, seed=2, init_from=champion, pop=6,
+                                    episodes=1, max_time_s=8.0, progress=False, workers=1, pooled_beacons=True))
+    assert not (tmp_path / "pool").exists()
 
 
 def test_input_map_of_bare_layouts_needs_only_the_names() -> None:
