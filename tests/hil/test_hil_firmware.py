@@ -100,6 +100,41 @@ def test_realtime_wall_clock_watchdog_stops_the_rover(controller, build_root, wl
         bus.shutdown()
 
 
+def _commands_through_firmware(ctrl, wl, build_root, bus: str, observations: list[list[float]]) -> list:
+    """Each observation, one frame each, through the sender and the real firmware: the replies' commands.
+
+    Every reply must be FRESH and equal the in-process model's command for the same frames, and the
+    firmware must exit cleanly having activated once per frame.
+    """
+    from hil.core_model import CoreModel
+    from hil.sitl import SitlOptions, make_link
+
+    fw = build_firmware(ctrl.sources, wl, bus, build_root=build_root)
+    link = make_link(wl, SitlOptions(bus=bus))
+    proc = FirmwareProcess(fw.exe, [*link.firmware_args(), "--deadline-ms", "200", "--wall-deadline-ms", "0"])
+    ref = ctrl.make_reference()
+    parts = wl.parts_can if bus == "can" else wl.parts_mavlink
+    model = CoreModel(wl.width, len(parts), 200, ref.activate, ref.reset)
+    commands = []
+    try:
+        link.attach(proc.start())
+        for frame, obs in enumerate(observations, start=1):
+            t_ms = 100 * frame
+            for payload in [*link.sensor_payloads(obs, frame, t_ms), link.sync_payload(frame, t_ms)]:
+                link.send(payload)
+                link.model_rx(model, payload)
+            reply = link.await_reply(frame, t_ms, 5.0)
+            assert reply is not None and reply.mode == wire.MODE_FRESH
+            assert link.observed(reply) == link.expected(model), obs
+            commands.append(reply.command)
+    finally:
+        rc = proc.stop()
+        link.close()
+    assert rc == 0 and not proc.crashes
+    assert model.activations == len(observations)
+    return commands
+
+
 @pytest.mark.parametrize("bus", ["can", "mavlink"])
 def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path, build_root, bus):
     """Tilt observations the episodes never reach (full scale, beyond it, NaN, infinities) go through
@@ -107,40 +142,17 @@ def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path
     move with the tilt alone. (The sender clamps, so the firmware itself only sees values in [-1, 1].)"""
     import math
 
-    from hil.core_model import CoreModel
-    from hil.sitl import SitlOptions, controller_from_source, make_link
+    from hil.sitl import controller_from_source
 
     ctrl = controller_from_source(tilt_vector_champion_path)
     twl = wire.wire_layout(ctrl.layout)
     assert twl.goal_mode == "vector" and twl.tilt_index == twl.goal_index + 2
-    fw = build_firmware(ctrl.sources, twl, bus, build_root=build_root)
-    link = make_link(twl, SitlOptions(bus=bus))
-    proc = FirmwareProcess(fw.exe, [*link.firmware_args(), "--deadline-ms", "200", "--wall-deadline-ms", "0"])
-    ref = ctrl.make_reference()
-    parts = twl.parts_can if bus == "can" else twl.parts_mavlink
-    model = CoreModel(twl.width, len(parts), 200, ref.activate, ref.reset)
     # (pitch, roll) never cancel under the pinned weights (+2 on v, -2 on omega from each)
     tilts = [(0.0, 0.0), (0.25, 0.125), (1.0, 1.0), (2.0, 3.0), (math.nan, math.inf), (-math.inf, 0.125)]
-    commands = []
-    try:
-        link.attach(proc.start())
-        for frame, (pitch, roll) in enumerate(tilts, start=1):
-            # open ground (nothing within range), heading 0, goal ahead, no hazard: the outputs of
-            # this genome stay off saturation there, so the tilt shows in the command
-            obs = [1.0] * twl.n_lidar + [0.0, 1.0, 1.0, 0.0, pitch, roll, 0.0]
-            t_ms = 100 * frame
-            for payload in [*link.sensor_payloads(obs, frame, t_ms), link.sync_payload(frame, t_ms)]:
-                link.send(payload)
-                link.model_rx(model, payload)
-            reply = link.await_reply(frame, t_ms, 5.0)
-            assert reply is not None and reply.mode == wire.MODE_FRESH
-            assert link.observed(reply) == link.expected(model), (pitch, roll)
-            commands.append(reply.command)
-    finally:
-        rc = proc.stop()
-        link.close()
-    assert rc == 0 and not proc.crashes
-    assert model.activations == len(tilts)
+    # open ground (nothing within range), heading 0, goal ahead, no hazard: the outputs of this
+    # genome stay off saturation there, so the tilt shows in the command
+    commands = _commands_through_firmware(
+        ctrl, twl, build_root, bus, [[1.0] * twl.n_lidar + [0.0, 1.0, 1.0, 0.0, p, r, 0.0] for p, r in tilts])
     assert len(set(commands[:3])) == 3  # the tilt, and only the tilt, changed: the firmware reads it
     assert commands[2] == commands[3]  # beyond full scale saturates
 
@@ -149,37 +161,14 @@ def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path
 def test_firmware_reads_the_pooled_beacon_pair(pooled_beacons_champion_path, build_root, bus):
     """`--pooled-beacons` on the wire: the one pair goes as a one-target BEACONS part. Every lit
     combination through the real firmware gives the model's command, and the command moves with it."""
-    from hil.core_model import CoreModel
-    from hil.sitl import SitlOptions, controller_from_source, make_link
+    from hil.sitl import controller_from_source
 
     ctrl = controller_from_source(pooled_beacons_champion_path)
     pwl = wire.wire_layout(ctrl.layout)
     assert pwl.goal_mode == "beacons" and pwl.num_targets == 1
-    fw = build_firmware(ctrl.sources, pwl, bus, build_root=build_root)
-    link = make_link(pwl, SitlOptions(bus=bus))
-    proc = FirmwareProcess(fw.exe, [*link.firmware_args(), "--deadline-ms", "200", "--wall-deadline-ms", "0"])
-    ref = ctrl.make_reference()
-    parts = pwl.parts_can if bus == "can" else pwl.parts_mavlink
-    model = CoreModel(pwl.width, len(parts), 200, ref.activate, ref.reset)
     lit = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)]
-    commands = []
-    try:
-        link.attach(proc.start())
-        for frame, (left, right) in enumerate(lit, start=1):
-            # open ground (proximity 0: nothing within range), heading 0, level, no hazard
-            obs = [0.0] * pwl.n_lidar + [0.0, 1.0, left, right, 0.0, 0.0, 0.0]
-            t_ms = 100 * frame
-            for payload in [*link.sensor_payloads(obs, frame, t_ms), link.sync_payload(frame, t_ms)]:
-                link.send(payload)
-                link.model_rx(model, payload)
-            reply = link.await_reply(frame, t_ms, 5.0)
-            assert reply is not None and reply.mode == wire.MODE_FRESH
-            assert link.observed(reply) == link.expected(model), (left, right)
-            commands.append(reply.command)
-    finally:
-        rc = proc.stop()
-        link.close()
-    assert rc == 0 and not proc.crashes
-    assert model.activations == len(lit)
+    # open ground (proximity 0: nothing within range), heading 0, level, no hazard
+    commands = _commands_through_firmware(
+        ctrl, pwl, build_root, bus, [[0.0] * pwl.n_lidar + [0.0, 1.0, a, b, 0.0, 0.0, 0.0] for a, b in lit])
     assert len(set(commands[:3])) == 3  # none, one side, both: the firmware reads the pair
     assert commands[0] == commands[4]
