@@ -21,6 +21,7 @@ from pathlib import Path
 
 from hil import wire
 from hil.build import TEMPLATES, BuildError, Firmware
+from sim.layout import SCENARIO_TARGETS, make_layout  # (hil.wire imports sim.layout already)
 
 CORPUS = Path(__file__).resolve().parent / "fuzz" / "corpus"
 SAN = ("-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=undefined")
@@ -152,14 +153,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bus", choices=("can", "mavlink"), default="can")
     ap.add_argument("--seconds", type=int, default=60)
-    ap.add_argument("--scenario", choices=("indoor", "rescue", "inspection"), default="indoor",
+    ap.add_argument("--scenario", choices=tuple(SCENARIO_TARGETS), default="indoor",
                     help="whose default layout to fuzz (rescue and inspection add the tilt decode paths)")
     ap.add_argument(
         "--seed-corpus", action="store_true", help="rewrite hil/fuzz/corpus/<bus>/seed_* from real traffic"
     )
     args = ap.parse_args(argv)
     from hil.build import build_firmware
-    from sim.layout import make_layout
 
     layout = make_layout(args.scenario).to_dict()
     wl = wire.wire_layout(layout)
