@@ -156,10 +156,10 @@ class EvalReport:
 
     @property
     def baseline_layout_name(self) -> str | None:
-        """The layout the baselines ran on when it is not the champion's (beside a pooled-beacon champion)."""
+        """The layout the baselines ran on, when some ran and it is not the champion's (beside a pooled-beacon champion)."""
         from sim.layout import SensorLayout, per_target_twin
 
-        if not self.layout.get("pooled_beacons"):
+        if not self.layout.get("pooled_beacons") or not any(c in self.rows for c in BASELINES):
             return None
         return per_target_twin(SensorLayout.from_dict(self.layout)).name
 

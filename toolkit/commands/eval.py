@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         add_rl_row(report, "sac", args.sac, workers=workers)
     print(f"{report.scenario}: {len(report.seeds)} held-out layouts (seed {report.seed}), "
           f"{report.max_time_s:g} s episodes, layout {report.layout_name}")
-    if report.baseline_layout_name and any(c in report.controllers for c in ("heuristic", "planner")):
+    if report.baseline_layout_name:
         print(f"  baselines read {report.baseline_layout_name}: a beacon pair per target, which the pooled champion "
               "does not get")
     print(report.table())
