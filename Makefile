@@ -15,18 +15,23 @@ EXTRAS  := test,dev$(if $(filter 1,$(RL)),$(comma)rl)
 TORCH_PIN := $(shell sed -n 's/^ *"\(torch==[^"]*\)",*$$/\1/p' pyproject.toml)
 DEMO_DIR ?= runs/demo
 
-# System tools the tests use: C compilers, Graphviz, cppcheck, cross toolchains, can-utils.
-SYSPKGS := gcc clang graphviz cppcheck gcc-arm-none-eabi libnewlib-arm-none-eabi gcc-avr avr-libc can-utils nodejs npm
-SYSBINS := gcc clang dot cppcheck arm-none-eabi-gcc avr-gcc node npm
+# System tools the tests use: C compilers, Graphviz, cppcheck, cross toolchains, can-utils, Node.
+# Each entry is tool:Debian-packages (comma-separated). Only the packages of tools missing from
+# PATH are installed: asking apt for a tool that is already there can fail (a NodeSource nodejs,
+# for one, conflicts with Debian's npm package although it ships npm itself).
+SYSTOOLS := gcc:gcc clang:clang dot:graphviz cppcheck:cppcheck \
+	arm-none-eabi-gcc:gcc-arm-none-eabi,libnewlib-arm-none-eabi avr-gcc:gcc-avr,avr-libc \
+	log2asc:can-utils node:nodejs npm:npm
 
 .PHONY: install sysdeps demo test bench lint fmt clean fuzz soak
 
 $(SYSSTAMP):
-	@missing=""; for b in $(SYSBINS); do command -v $$b >/dev/null 2>&1 || missing="$$missing $$b"; done; \
+	@missing=""; pkgs=""; for t in $(SYSTOOLS); do b=$${t%%:*}; \
+	  command -v $$b >/dev/null 2>&1 || { missing="$$missing $$b"; pkgs="$$pkgs $$(echo $${t#*:} | tr , ' ')"; }; done; \
 	if [ -n "$$missing" ]; then \
 	  echo "installing system tools (missing:$$missing)"; \
 	  if [ "$$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi; \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(SYSPKGS) >/dev/null || exit 1; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$pkgs >/dev/null || exit 1; \
 	fi
 	@touch $@
 
