@@ -470,6 +470,9 @@ class FastLidar:
             uu = (ax * dy - ay * dx) / den
         hit = (uu >= 0.0) & (uu <= 1.0) & (tt >= 0.0)
         best = np.where(hit, tt, np.inf).min(axis=1)
+        # + 0.0 makes a -0.0 range (a pose on a segment) +0.0: which zero a SIMD min reduction keeps
+        # on a tie differs between CPUs, and the kernel must match it bit for bit on every one
+        best += 0.0
         out[idx] = np.minimum(best, self.range_m)
         return out
 

@@ -214,7 +214,8 @@ int rl_scan(const rl_args *a) {
                 double uu = (Fax[j] * dy - Fay[j] * dx) / den;
                 best = np_min(best, (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) ? tt : INFINITY);
             }
-            out[k] = np_min(best, range_m);
+            /* + 0.0: a -0.0 tie becomes +0.0, as on the numpy path (whose SIMD min keeps either) */
+            out[k] = np_min(best + 0.0, range_m);
         }
         free(F);
         return 0;
