@@ -44,6 +44,7 @@ class Terrain:
         self.sigma = np.asarray(self.sigma, dtype=np.float64)
         self._inv2s2 = 0.5 / (self.sigma * self.sigma)
         self._k = -self.amp / (self.sigma * self.sigma)  # d/dx of amp * exp(...) is k (x - cx) exp(...)
+        self._hills = list(zip(self.cx.tolist(), self.cy.tolist(), self._inv2s2.tolist(), self._k.tolist()))
 
     def height(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Height in metres (vectorised over any shape of x, y)."""
@@ -53,11 +54,21 @@ class Terrain:
         return np.sum(self.amp * np.exp(-r2 * self._inv2s2), axis=-1)
 
     def gradient(self, x: float, y: float) -> tuple[float, float]:
-        """(dh/dx, dh/dy) at one point: rise per metre east and north."""
-        dx = x - self.cx
-        dy = y - self.cy
-        w = self._k * np.exp(-(dx * dx + dy * dy) * self._inv2s2)
-        return float(np.dot(w, dx)), float(np.dot(w, dy))
+        """(dh/dx, dh/dy) at one point: rise per metre east and north.
+
+        Plain floats, summed hill by hill in order, on purpose: the env calls this every step, and
+        numpy's ``dot`` (BLAS, a kernel per CPU) and SIMD ``exp`` round differently on different
+        CPUs, which moved episodes by an ulp from one machine to the next. ``math.exp`` and a
+        sequential sum give the same bits wherever the same libm runs.
+        """
+        gx = gy = 0.0
+        for cx, cy, inv2s2, k in self._hills:
+            dx = x - cx
+            dy = y - cy
+            w = k * math.exp(-(dx * dx + dy * dy) * inv2s2)
+            gx += w * dx
+            gy += w * dy
+        return gx, gy
 
     def slopes(self, x: float, y: float, theta: float) -> tuple[float, float]:
         """(along, across) grades in the rover frame: rise per metre ahead and to the left."""

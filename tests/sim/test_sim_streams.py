@@ -6,6 +6,13 @@ physics wrapper) must not change a single bit of what an env returns. The hashes
 recorded with the numpy LIDAR (``ROVER_NATIVE=0``) *before* the native kernel and the env-step
 speed-ups landed; both LIDAR paths must reproduce them.
 
+The bits hold across machines only where the step path avoids CPU-dispatched arithmetic (BLAS
+kernels, numpy's SIMD transcendental loops): the outdoor and plant hashes were re-recorded on
+2026-12-18, when the terrain gradient left ``np.dot``/``np.exp`` for a plain sequential sum
+(an AMD machine without AVX-512 gave other bits than the machine that recorded them; the
+indoor ones, with no terrain, never moved). glibc's libm is part of the platform: it picks FMA
+variants of sin/cos/exp on FMA-capable x86-64, which every machine here is.
+
 The driver is closed loop (it reads the observation), so a changed observation also changes the
 trajectory and every later hash. Info values are hashed through ``float.hex`` (every bit), in
 insertion order.
@@ -44,13 +51,13 @@ EXPECTED = {
     "indoor-r720-beacons": "54e4494ec0c2ce106400f3390f46d3f4872e8110013eb58f08b23aeba955aa0f",
     "indoor-s16-vector": "e26fcb63bf73340a21a1a6fff2eca0733a51b57193d59fca77162e361608754c",
     "indoor-s16-beacons": "02ecdbed4a101d4f961254d8e10aaf8c2a4fd278ca4b1a1d103191e2fe439201",
-    "rescue-r720-beacons": "e1d59ad065d5ea8c9dcb920ea56a1c502b9bb24f3b56a7f882905f47a4e7cbe1",
-    "rescue-s16-vector": "2cdded31894e4edee08a64be22312ab2c33c46504ccf078d0d35f74881ce40c2",
-    "inspection-r720-beacons": "fb99764e151f98604a7d48b729107373b67891cacab1236ed5aa6a3fe58879fe",
-    "inspection-s16-vector": "75957634f86ea9db80170061b4f01323b4c2ae4b4093da4ee2ef7263c3701e5a",
+    "rescue-r720-beacons": "55266804b0001ee874ecd52f3d10949815460ee70c9efa2e22df216fc6c285fb",
+    "rescue-s16-vector": "ac822d1975cae1842a43bc9bef3c683abba7d19af6073eace2a354587064da5d",
+    "inspection-r720-beacons": "df41bc08a1f60177a21e0ac59ede5b71b2f03639a7b826ed8895140372f68606",
+    "inspection-s16-vector": "73cb269046ebe07f38100b4d4121f85af551506a3342585ad33bb94e42afd7e8",
     "indoor-r720-beacons-heuristic": "c7f0d9b55b7292a00f0d7c09a8d3b613917b0d6909850fcc9a6891fbb6c3b66b",
-    "rescue-r720-beacons-heuristic": "4af9f87762fa80d494595d838269d002ba983ee4a870be6cdb5f1eff2a70a7a6",
-    "inspection-r720-beacons-heuristic": "0850ce2d48e64abdd334b5268dc5d675c104c06720d916959e8b75d7ec8dd423",
+    "rescue-r720-beacons-heuristic": "3dd835132d3fe4c217123c02893c282c3f91f25a63ef0a010ad7d2d6fe549646",
+    "inspection-r720-beacons-heuristic": "cf5f17c29d23f1c8bf0f4178be297ba712ace52bd4e3de69fe6d615ddd2b0609",
 }
 
 
