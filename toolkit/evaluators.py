@@ -70,6 +70,7 @@ class EnvSpec:
     charge_early_end: bool = False  # training option of the env (``FitnessAccumulator.charge_time``)
     collision_penalty: float | None = None  # training option: per-collision cost (None = the scenario's)
     goal_progress: float = 0.0  # training option: reward per metre closed on the next goal (0 = off)
+    exploration_cap: int | None = None  # training option: new cells paid (None = the scenario's cap)
 
     def make(self, render_mode: str | None = None) -> Any:
         """A fresh environment for this spec (imports the simulator, which registers the env ids)."""
@@ -90,6 +91,8 @@ class EnvSpec:
             kwargs["collision_penalty"] = float(self.collision_penalty)
         if self.goal_progress:
             kwargs["goal_progress"] = float(self.goal_progress)
+        if self.exploration_cap is not None:
+            kwargs["exploration_cap"] = int(self.exploration_cap)
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
         return gymnasium.make(env_id, **kwargs)

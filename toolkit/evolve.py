@@ -88,11 +88,13 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "charge_early_end": False,
     "collision_penalty": None,
     "goal_progress": 0.0,
+    "exploration_cap": None,
 }
 # The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
 # (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
 FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "novelty", "no_exploration", "reinject_every",
-                    "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress")
+                    "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress",
+                    "exploration_cap")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
                    "reinjected", "conn_add_prob", "node_add_prob", "boost_left"]
@@ -146,6 +148,7 @@ class EvolveOptions:
     charge_early_end: bool = False
     collision_penalty: float | None = None  # None = the scenario's (-500 per collision)
     goal_progress: float = 0.0  # reward per metre closed on the next goal (training only; 0 = off)
+    exploration_cap: int | None = None  # new cells the exploration term pays (training only; None = scenario's)
 
     def features(self) -> dict[str, Any]:
         """The feature options as plain builtins (for run metadata / checkpoints)."""
@@ -177,6 +180,8 @@ class EvolveOptions:
             parts += ["--collision-penalty", f"{self.collision_penalty:g}"]
         if self.goal_progress:
             parts += ["--goal-progress", f"{self.goal_progress:g}"]
+        if self.exploration_cap is not None:
+            parts += ["--exploration-cap", str(self.exploration_cap)]
         if self.reinject_every:
             parts += ["--reinject-every", str(self.reinject_every), "--reinject", str(self.reinject)]
         if self.stagnation_boost:
@@ -532,6 +537,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("0 (off) or positive", "stagnation_boost"),
     *rules("finite and non-negative", "collision_penalty", optional=True),
     *rules("finite and non-negative", "goal_progress"),
+    *rules("non-negative", "exploration_cap", optional=True),
 )
 
 
@@ -641,7 +647,7 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
 
     spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt),
                    charge_early_end=bool(opts.charge_early_end), collision_penalty=opts.collision_penalty,
-                   goal_progress=float(opts.goal_progress))
+                   goal_progress=float(opts.goal_progress), exploration_cap=opts.exploration_cap)
     seeds_for = _SeedsFor(opts.seed, opts.episodes)
     t0 = time.perf_counter()
     factory = make_evaluator or GenomeEvaluator

@@ -36,13 +36,15 @@ class EpisodeStateMixin:
         return self.steps * self.control_dt
 
     def _set_training_options(self, charge_early_end: bool, collision_penalty: float | None,
-                              goal_progress: float = 0.0) -> None:
+                              goal_progress: float = 0.0, exploration_cap: int | None = None) -> None:
         """The env keywords of `toolkit evolve --charge-early-end` / `--collision-penalty` /
-        `--goal-progress` (both envs).
+        `--goal-progress` / `--exploration-cap` (both envs).
 
         ``charge_early_end``: an early end (stuck, severe crash) is charged the unused time.
         ``collision_penalty``: per-collision cost instead of the scenario's (None = the research's).
         ``goal_progress``: reward per metre of progress towards the next goal (0 = off).
+        ``exploration_cap``: new cells paid by the exploration term instead of the scenario's cap
+        (None = the research's).
         """
         if collision_penalty is not None and not (math.isfinite(collision_penalty) and collision_penalty >= 0):
             raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty!r}")
@@ -51,6 +53,10 @@ class EpisodeStateMixin:
         self.charge_early_end = bool(charge_early_end)
         self.collision_penalty = None if collision_penalty is None else float(collision_penalty)
         self.goal_progress = float(goal_progress)
+        if exploration_cap is not None and (isinstance(exploration_cap, bool) or not isinstance(exploration_cap, int)
+                                            or exploration_cap < 0):
+            raise ValueError(f"exploration_cap must be a whole number of cells >= 0, got {exploration_cap!r}")
+        self.exploration_cap = None if exploration_cap is None else int(exploration_cap)
 
     def _goal_distance(self, x: float, y: float, visited: np.ndarray) -> float:
         gx, gy = next_goal(x, y, self.world, visited)
@@ -82,15 +88,23 @@ class EpisodeStateMixin:
         self._progress_d = d
 
     def _episode_constants(self, base: FitnessConstants) -> FitnessConstants:
-        """The scenario's fitness constants, with ``collision_penalty`` (a training option) applied.
+        """The scenario's fitness constants, with ``collision_penalty`` and ``exploration_cap``
+        (training options) applied.
 
         Why an override and not new constants: evolution on the 200 m plant has to cross a valley
         (a controller that heads for a checkpoint hits equipment long before it avoids it well, and
         each contact costs -500), so a run may train with a milder per-collision cost; evaluation
         always builds the env without it and reports the research's reward.
+
+        The exploration cap likewise: on rescue the research's 60 cells (15 % of the map) are
+        paid within minutes, after which every metre driven only costs (the distance term), so
+        the fitness favours slowing down exactly where finding survivors needs more ground
+        covered; a run may pay more cells.
         """
-        penalty = self.collision_penalty
-        return base if penalty is None else replace(base, collision=-penalty)
+        constants = base if self.collision_penalty is None else replace(base, collision=-self.collision_penalty)
+        if self.exploration_cap is not None:
+            constants = replace(constants, exploration_cap_cells=self.exploration_cap)
+        return constants
 
     def _world_seed(self, seed: int | None, options: dict[str, Any]) -> int:
         """The map of this episode: ``options["world_seed"]``, else the reset seed, else a draw."""

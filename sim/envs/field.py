@@ -77,14 +77,14 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
                  allow_reverse: bool = False,
                  world_factory: Callable[[int], World] | None = None,
                  charge_early_end: bool = False, collision_penalty: float | None = None,
-                 goal_progress: float = 0.0) -> None:
+                 goal_progress: float = 0.0, exploration_cap: int | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.layout = coerce_layout(layout, self.scenario)
         self.control_dt = float(control_dt)
         self.max_time_s = float(self.default_max_time_s if max_time_s is None else max_time_s)
         self.render_mode = render_mode
-        self._set_training_options(charge_early_end, collision_penalty, goal_progress)
+        self._set_training_options(charge_early_end, collision_penalty, goal_progress, exploration_cap)
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         self.world_factory = world_factory or self.default_world
         low = np.array([spec.low for spec in self.layout.inputs], dtype=np.float64)

@@ -44,14 +44,14 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
                  allow_reverse: bool = False,
                  world_factory: Callable[[int], World] | None = None,
                  charge_early_end: bool = False, collision_penalty: float | None = None,
-                 goal_progress: float = 0.0) -> None:
+                 goal_progress: float = 0.0, exploration_cap: int | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unsupported render_mode {render_mode!r}")
         self.layout = coerce_layout(layout, "indoor")
         self.control_dt = float(control_dt)
         self.max_time_s = float(max_time_s)
         self.render_mode = render_mode
-        self._set_training_options(charge_early_end, collision_penalty, goal_progress)
+        self._set_training_options(charge_early_end, collision_penalty, goal_progress, exploration_cap)
         self.limits = DriveLimits(allow_reverse=allow_reverse)
         # seed -> world; tests and later scenarios substitute their own floors here
         self.world_factory = world_factory or indoor_world

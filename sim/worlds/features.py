@@ -44,7 +44,7 @@ class Terrain:
         self.sigma = np.asarray(self.sigma, dtype=np.float64)
         self._inv2s2 = 0.5 / (self.sigma * self.sigma)
         self._k = -self.amp / (self.sigma * self.sigma)  # d/dx of amp * exp(...) is k (x - cx) exp(...)
-        self._hills = list(zip(self.cx.tolist(), self.cy.tolist(), self._inv2s2.tolist(), self._k.tolist()))
+        self._hills = list(zip(self.cx.tolist(), self.cy.tolist(), self._inv2s2.tolist(), self._k.tolist(), strict=True))
 
     def height(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Height in metres (vectorised over any shape of x, y)."""

@@ -171,6 +171,25 @@ def test_collision_penalty_replaces_the_per_collision_cost_only():
             scripted_env(world, collision_penalty=bad)
 
 
+def test_exploration_cap_replaces_the_scenarios_cap_only():
+    # along y = 5 from x = 2.05 to 27.05: five new 5 m cells (x = 5, 10, 15, 20, 25)
+    world = box_world(30.0, 10.0, targets=[Rect(1.0, 8.0, 2.0, 9.0)], start=(2.05, 5.0, 0.0))
+    lasts = []
+    for cap in (None, 2, 0, 400):
+        env = scripted_env(world, exploration_cap=cap)
+        env.reset(seed=0)
+        infos, terminated, truncated = run(env, [FORWARD] * 250)
+        assert not (terminated or truncated)
+        lasts.append(infos[-1])
+    assert [last["fitness_terms"]["exploration"] for last in lasts] == [50.0, 20.0, 0.0, 50.0]
+    for last in lasts[1:]:  # every other term is unchanged
+        assert {k: v for k, v in last["fitness_terms"].items() if k != "exploration"} == \
+               {k: v for k, v in lasts[0]["fitness_terms"].items() if k != "exploration"}
+    for bad in (-1, 2.5, True, float("nan")):
+        with pytest.raises(ValueError, match="exploration_cap"):
+            scripted_env(world, exploration_cap=bad)
+
+
 # ---- goal_progress (the training option `toolkit evolve --goal-progress`) -------------------------
 def test_goal_progress_pays_the_metres_closed_on_each_leg_and_changes_nothing_else():
     # the fire-and-back run above: out along y = 5 to the target (centre x = 11.1), reached at

@@ -304,3 +304,20 @@ def test_goal_progress_reaches_the_training_env_and_the_command(tmp_path: Path) 
         with pytest.raises(ToolkitError, match="--goal-progress must be finite and non-negative"):
             run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, goal_progress=bad, **TINY))
         assert not (tmp_path / "x").exists()
+
+
+def test_exploration_cap_reaches_the_training_env_and_the_command(tmp_path: Path) -> None:
+    from toolkit.evaluators import EnvSpec
+
+    plain = EnvSpec("rescue", _rescue_layout(), max_time_s=30.0).make().unwrapped
+    plain.reset(seed=0)
+    assert plain.exploration_cap is None and plain.fitness.constants.exploration_cap_cells == 60
+    capped = EnvSpec("rescue", _rescue_layout(), max_time_s=30.0, exploration_cap=400).make().unwrapped
+    capped.reset(seed=0)
+    assert capped.fitness.constants.exploration_cap_cells == 400
+    r = run_evolution(EvolveOptions(out=tmp_path / "ec", generations=1, workers=1, exploration_cap=400, **TINY))
+    assert "--exploration-cap 400" in r.champion.command
+    assert json.loads((tmp_path / "ec" / "run.json").read_text())["exploration_cap"] == 400
+    with pytest.raises(ToolkitError, match="--exploration-cap must be non-negative"):
+        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, exploration_cap=-1, **TINY))
+    assert not (tmp_path / "x").exists()

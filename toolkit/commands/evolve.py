@@ -108,6 +108,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--goal-progress", type=float, default=None, metavar="W", dest="goal_progress",
                    help="train with W per metre closed on the next goal (the target the goal vector shows): "
                         "potential-based shaping towards the targets (training only; default 0, off)")
+    g.add_argument("--exploration-cap", type=int, default=None, metavar="CELLS", dest="exploration_cap",
+                   help="train paying the exploration term for up to CELLS new 5 m cells instead of the scenario's "
+                        "cap (rescue 60: after it, driving only costs, so evolution learns to slow down; training "
+                        "only: eval reports the standard reward)")
     g.add_argument("--reinject-every", type=int, default=None, metavar="K", dest="reinject_every",
                    help="every K generations replace the --reinject N weakest offspring with fresh minimal genomes")
     g.add_argument("--reinject", type=int, default=None, metavar="N", help="genomes re-injected (with --reinject-every)")
