@@ -73,6 +73,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "recurrent": False,
     "hidden": 0,
     "aggregations": None,
+    "activations": None,
     "novelty": False,
     "novelty_weight": 1.0,
     "novelty_k": 15,
@@ -92,7 +93,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
 }
 # The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
 # (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
-FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "novelty", "no_exploration", "reinject_every",
+FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "novelty", "no_exploration", "reinject_every",
                     "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress",
                     "exploration_cap")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
@@ -133,6 +134,7 @@ class EvolveOptions:
     recurrent: bool = False
     hidden: int = 0  # hidden nodes every first-generation genome starts with (config num_hidden)
     aggregations: str | None = None  # e.g. "sum,min,max": the config's aggregation_options (None = sum only)
+    activations: str | None = None  # e.g. "tanh": the config's activation_options (None = the shipped three)
     novelty: bool = False
     novelty_weight: float = 1.0
     novelty_k: int = 15
@@ -170,6 +172,8 @@ class EvolveOptions:
             parts += ["--hidden", str(self.hidden)]
         if self.aggregations is not None:
             parts += ["--aggregations", self.aggregations]
+        if self.activations is not None:
+            parts += ["--activations", self.activations]
         if self.novelty:
             parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
         if self.no_exploration:
@@ -559,6 +563,10 @@ def _validate(opts: EvolveOptions) -> None:
         from toolkit.features import parse_aggregations
 
         opts.aggregations = ",".join(parse_aggregations(opts.aggregations))
+    if opts.activations is not None:
+        from toolkit.features import parse_activations
+
+        opts.activations = ",".join(parse_activations(opts.activations))
     for name in ("boost_conn_add", "boost_node_add"):
         v = getattr(opts, name)
         if v is not None and not 0.0 <= v <= 1.0:
@@ -608,6 +616,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             from toolkit.features import aggregations_config
 
             config_text = aggregations_config(config_text, opts.aggregations)
+        if opts.activations is not None:
+            from toolkit.features import activations_config
+
+            config_text = activations_config(config_text, opts.activations)
         config = config_from_text(config_text)
         if opts.init_from is not None and not Path(opts.init_from).is_file():
             raise ToolkitError(f"--init-from {opts.init_from}: no such champion file")

@@ -66,6 +66,37 @@ def hidden_config(text: str, hidden: int) -> str:
 EVOLVABLE_AGGREGATIONS = ("sum", "product", "min", "max", "maxabs", "mean")
 
 
+# Activations `--activations` may keep: the shipped configs' own options (the research's), so the
+# flag only narrows the choice. tanh is the config's activation_default.
+EVOLVABLE_ACTIVATIONS = ("tanh", "relu", "sigmoid")
+
+
+def parse_activations(text: str) -> tuple[str, ...]:
+    """`--activations tanh` as names, checked: among the shipped options, tanh (the default) among them."""
+    names = tuple(n.strip() for n in str(text).split(",") if n.strip())
+    bad = [n for n in names if n not in EVOLVABLE_ACTIVATIONS]
+    if bad:
+        raise ToolkitError(f"--activations: {', '.join(bad)} not among {', '.join(EVOLVABLE_ACTIVATIONS)} "
+                           "(the shipped configs' options; the flag narrows them)")
+    if "tanh" not in names:
+        raise ToolkitError("--activations must include tanh: the config's activation_default, which new "
+                           "and first-generation nodes start with")
+    if len(set(names)) != len(names):
+        raise ToolkitError(f"--activations lists a name twice: {text}")
+    return names
+
+
+def activations_config(text: str, names: str) -> str:
+    """The run's config text offering only `names` as node activations (`--activations`).
+
+    Why: the outputs are nodes too, and an output whose activation mutates to relu or sigmoid can
+    no longer go negative. A rescue run's champion (x98) had its turn output turned into relu: it
+    could turn only left, so it could not steer towards the more open side, the rule that beats the
+    heuristic there (champions/rescue.md). `tanh` alone keeps both outputs symmetric.
+    """
+    return _rewritten(text, {"activation_options": " ".join(parse_activations(names))})
+
+
 def parse_aggregations(text: str) -> tuple[str, ...]:
     """`--aggregations sum,min,max` as names, checked: known, compilable, `sum` (the default) among them."""
     names = tuple(n.strip() for n in str(text).split(",") if n.strip())

@@ -31,6 +31,7 @@ _REWRITABLE = {
     "num_hidden": "DefaultGenome",
     "aggregation_options": "DefaultGenome",
     "aggregation_mutate_rate": "DefaultGenome",
+    "activation_options": "DefaultGenome",
 }
 
 

@@ -122,6 +122,44 @@ def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path, capsys) -> N
         assert not (tmp_path / "x").exists()
 
 
+# ---- activations -------------------------------------------------------------------------------
+def test_activations_config_rewrites_only_the_activation_options(indoor_text: str) -> None:
+    from toolkit.features import activations_config
+
+    out = activations_config(indoor_text, " tanh")
+    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
+    assert [b.replace(" ", "") for _a, b in diff] == ["activation_options=tanh"]
+    assert activations_config(indoor_text, "tanh,relu,sigmoid") == indoor_text  # the shipped three
+
+
+def test_activations_run_keeps_every_node_tanh(tmp_path: Path, capsys) -> None:
+    from toolkit.checkpoints import restore_checkpoint
+
+    out = tmp_path / "act"
+    r = run_evolution(EvolveOptions(out=out, generations=3, workers=1, hidden=2, activations="tanh", **TINY))
+    assert "--activations tanh" in r.champion.command
+    assert json.loads((out / "run.json").read_text())["activations"] == "tanh"
+
+    def activations(run: Path) -> set[str]:
+        pops = [restore_checkpoint(run / "checkpoints" / f"neat-checkpoint-{g}")[0] for g in (1, 2, 3)]
+        return {n.activation for pop in pops for g in pop.population.values() for n in g.nodes.values()}
+
+    assert activations(out) == {"tanh"}
+    # the shipped options mutate activations at 0.1: in the same run without the flag some node is not tanh
+    plain = run_evolution(EvolveOptions(out=tmp_path / "plain", generations=3, workers=1, hidden=2, **TINY))
+    assert activations(tmp_path / "plain") > {"tanh"}
+    assert "--activations" not in plain.champion.command
+    resume = ["evolve", "--resume", str(out / "checkpoints" / "neat-checkpoint-2"), "--generations", "3",
+              "--workers", "1", "--no-progress"]
+    assert main([*resume, "--activations", "tanh,relu"]) == 2
+    assert "activations='tanh,relu' (checkpoint: 'tanh')" in capsys.readouterr().err
+    assert main([*resume, "--activations", " tanh "]) == 0
+    for bad, why in (("tanh,elu", "elu not among"), ("relu", "must include tanh"), ("tanh,tanh", "a name twice")):
+        with pytest.raises(ToolkitError, match=why):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, activations=bad, **TINY))
+        assert not (tmp_path / "x").exists()
+
+
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:
     out = tmp_path / "rec"
     assert main(["evolve", "--recurrent", "--generations", "2", "--pop", "6", "--episodes", "1", "--max-time", "8",

@@ -88,6 +88,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="node aggregations evolution may choose, comma-separated, sum among them (e.g. sum,min,max: "
                         "a min node computes the nearest of several sectors); config aggregation_options, "
                         "mutated at activation_mutate_rate; default sum only, the research's")
+    g.add_argument("--activations", default=None, metavar="NAMES",
+                   help="node activations evolution may choose, comma-separated, tanh among them (e.g. tanh: an "
+                        "output that mutates to relu or sigmoid can no longer go negative); config "
+                        "activation_options; default tanh,relu,sigmoid, the research's")
     g.add_argument("--novelty", action="store_true", default=None,
                    help="novelty search: k-nearest novelty of a behaviour descriptor (final position, coverage) "
                         "against the generation and an archive")
@@ -237,6 +241,10 @@ def _canonical(key: str, value: object, scenario: str) -> object:
         from toolkit.features import parse_aggregations
 
         return parse_aggregations(str(value))
+    if key == "activations" and value is not None:
+        from toolkit.features import parse_activations
+
+        return parse_activations(str(value))
     if key == "init_from" and value is not None:
         return str(value)
     return value
