@@ -74,6 +74,8 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "hidden": 0,
     "aggregations": None,
     "activations": None,
+    "bias_mutate_power": None,
+    "bias_replace_rate": None,
     "novelty": False,
     "novelty_weight": 1.0,
     "novelty_k": 15,
@@ -93,7 +95,8 @@ FEATURE_DEFAULTS: dict[str, Any] = {
 }
 # The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
 # (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
-FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "novelty", "no_exploration", "reinject_every",
+FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "bias_mutate_power", "bias_replace_rate",
+                    "novelty", "no_exploration", "reinject_every",
                     "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress",
                     "exploration_cap")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
@@ -135,6 +138,8 @@ class EvolveOptions:
     hidden: int = 0  # hidden nodes every first-generation genome starts with (config num_hidden)
     aggregations: str | None = None  # e.g. "sum,min,max": the config's aggregation_options (None = sum only)
     activations: str | None = None  # e.g. "tanh": the config's activation_options (None = the shipped three)
+    bias_mutate_power: float | None = None  # the config's bias_mutate_power (None = the shipped 0.5)
+    bias_replace_rate: float | None = None  # the config's bias_replace_rate (None = the shipped 0.1)
     novelty: bool = False
     novelty_weight: float = 1.0
     novelty_k: int = 15
@@ -174,6 +179,10 @@ class EvolveOptions:
             parts += ["--aggregations", self.aggregations]
         if self.activations is not None:
             parts += ["--activations", self.activations]
+        if self.bias_mutate_power is not None:
+            parts += ["--bias-mutate-power", f"{self.bias_mutate_power:g}"]
+        if self.bias_replace_rate is not None:
+            parts += ["--bias-replace-rate", f"{self.bias_replace_rate:g}"]
         if self.novelty:
             parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
         if self.no_exploration:
@@ -542,6 +551,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("finite and non-negative", "collision_penalty", optional=True),
     *rules("finite and non-negative", "goal_progress"),
     *rules("non-negative", "exploration_cap", optional=True),
+    *rules("finite and non-negative", "bias_mutate_power", "bias_replace_rate", optional=True),
 )
 
 
@@ -567,7 +577,7 @@ def _validate(opts: EvolveOptions) -> None:
         from toolkit.features import parse_activations
 
         opts.activations = ",".join(parse_activations(opts.activations))
-    for name in ("boost_conn_add", "boost_node_add"):
+    for name in ("boost_conn_add", "boost_node_add", "bias_replace_rate"):
         v = getattr(opts, name)
         if v is not None and not 0.0 <= v <= 1.0:
             raise ToolkitError(f"--{name.replace('_', '-')} must be a probability in [0, 1], got {v}")
@@ -620,6 +630,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             from toolkit.features import activations_config
 
             config_text = activations_config(config_text, opts.activations)
+        if opts.bias_mutate_power is not None or opts.bias_replace_rate is not None:
+            from toolkit.features import bias_mutation_config
+
+            config_text = bias_mutation_config(config_text, opts.bias_mutate_power, opts.bias_replace_rate)
         config = config_from_text(config_text)
         if opts.init_from is not None and not Path(opts.init_from).is_file():
             raise ToolkitError(f"--init-from {opts.init_from}: no such champion file")

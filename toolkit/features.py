@@ -97,6 +97,24 @@ def activations_config(text: str, names: str) -> str:
     return _rewritten(text, {"activation_options": " ".join(parse_activations(names))})
 
 
+def bias_mutation_config(text: str, power: float | None, replace_rate: float | None) -> str:
+    """The run's config text with smaller (or larger) bias steps (`--bias-mutate-power`, `--bias-replace-rate`).
+
+    Why: the rescue network that beats the heuristic needs its turn output's bias within about 0.01
+    of zero (a turn of 2 deg/s in open ground already bends the path into circles), and the shipped
+    rates move 70% of children's biases by N(0, 0.5) and redraw 10% from N(0, 1): measured on sparse
+    copies of that network, four mutants in five collapsed when their biases mutated as shipped and
+    four in five stayed good when only their weights did (champions/rescue.md). Smaller bias steps
+    let selection walk the bias down instead of jumping over the narrow optimum.
+    """
+    items: dict[str, object] = {}
+    if power is not None:
+        items["bias_mutate_power"] = float(power)
+    if replace_rate is not None:
+        items["bias_replace_rate"] = float(replace_rate)
+    return _rewritten(text, items) if items else text
+
+
 def parse_aggregations(text: str) -> tuple[str, ...]:
     """`--aggregations sum,min,max` as names, checked: known, compilable, `sum` (the default) among them."""
     names = tuple(n.strip() for n in str(text).split(",") if n.strip())

@@ -32,6 +32,8 @@ _REWRITABLE = {
     "aggregation_options": "DefaultGenome",
     "aggregation_mutate_rate": "DefaultGenome",
     "activation_options": "DefaultGenome",
+    "bias_mutate_power": "DefaultGenome",
+    "bias_replace_rate": "DefaultGenome",
 }
 
 

@@ -160,6 +160,39 @@ def test_activations_run_keeps_every_node_tanh(tmp_path: Path, capsys) -> None:
         assert not (tmp_path / "x").exists()
 
 
+# ---- bias mutation -----------------------------------------------------------------------------
+def test_bias_mutation_options_rewrite_the_config_and_slow_the_biases(indoor_text: str, tmp_path: Path) -> None:
+    from toolkit.checkpoints import restore_checkpoint
+    from toolkit.features import bias_mutation_config
+
+    out = bias_mutation_config(indoor_text, 0.05, 0.0)
+    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
+    assert sorted(b.replace(" ", "") for _a, b in diff) == ["bias_mutate_power=0.05", "bias_replace_rate=0.0"]
+    assert bias_mutation_config(indoor_text, None, None) == indoor_text
+
+    r = run_evolution(EvolveOptions(out=tmp_path / "bias", generations=3, workers=1, bias_mutate_power=0.0,
+                                    bias_replace_rate=0.0, **TINY))
+    assert "--bias-mutate-power 0 --bias-replace-rate 0" in r.champion.command
+    meta = json.loads((tmp_path / "bias" / "run.json").read_text())
+    assert meta["bias_mutate_power"] == 0.0 and meta["bias_replace_rate"] == 0.0
+    # with neither moves nor redraws, every output bias of every later genome is one of generation 1's
+    first, _ = restore_checkpoint(tmp_path / "bias" / "checkpoints" / "neat-checkpoint-1")
+    known = {round(g.nodes[n].bias, 12) for g in first.population.values() for n in (0, 1)}
+    last, _ = restore_checkpoint(tmp_path / "bias" / "checkpoints" / "neat-checkpoint-3")
+    assert {round(g.nodes[n].bias, 12) for g in last.population.values() for n in (0, 1)} <= known
+    # with the shipped rates they move
+    run_evolution(EvolveOptions(out=tmp_path / "plain", generations=3, workers=1, **TINY))
+    first, _ = restore_checkpoint(tmp_path / "plain" / "checkpoints" / "neat-checkpoint-1")
+    known = {round(g.nodes[n].bias, 12) for g in first.population.values() for n in (0, 1)}
+    last, _ = restore_checkpoint(tmp_path / "plain" / "checkpoints" / "neat-checkpoint-3")
+    assert not {round(g.nodes[n].bias, 12) for g in last.population.values() for n in (0, 1)} <= known
+    for opts, why in (({"bias_mutate_power": -0.1}, "--bias-mutate-power must be finite and non-negative"),
+                      ({"bias_replace_rate": 1.5}, "--bias-replace-rate must be a probability")):
+        with pytest.raises(ToolkitError, match=why):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, **opts, **TINY))
+        assert not (tmp_path / "x").exists()
+
+
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:
     out = tmp_path / "rec"
     assert main(["evolve", "--recurrent", "--generations", "2", "--pop", "6", "--episodes", "1", "--max-time", "8",

@@ -92,6 +92,12 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="node activations evolution may choose, comma-separated, tanh among them (e.g. tanh: an "
                         "output that mutates to relu or sigmoid can no longer go negative); config "
                         "activation_options; default tanh,relu,sigmoid, the research's")
+    g.add_argument("--bias-mutate-power", type=float, default=None, metavar="P", dest="bias_mutate_power",
+                   help="standard deviation of a bias mutation (config bias_mutate_power; shipped 0.5): smaller "
+                        "steps for an output whose bias must sit near 0, like rescue's turn")
+    g.add_argument("--bias-replace-rate", type=float, default=None, metavar="R", dest="bias_replace_rate",
+                   help="probability that a child's bias is redrawn from the initial distribution (config "
+                        "bias_replace_rate; shipped 0.1)")
     g.add_argument("--novelty", action="store_true", default=None,
                    help="novelty search: k-nearest novelty of a behaviour descriptor (final position, coverage) "
                         "against the generation and an archive")
