@@ -71,19 +71,24 @@ EVOLVABLE_AGGREGATIONS = ("sum", "product", "min", "max", "maxabs", "mean")
 EVOLVABLE_ACTIVATIONS = ("tanh", "relu", "sigmoid")
 
 
-def parse_activations(text: str) -> tuple[str, ...]:
-    """`--activations tanh` as names, checked: among the shipped options, tanh (the default) among them."""
+def _parse_names(flag: str, text: str, allowed: tuple[str, ...], why_allowed: str, default: str) -> tuple[str, ...]:
+    """A comma-separated `flag` value as names, checked: each in `allowed`, `default` among them, none twice."""
     names = tuple(n.strip() for n in str(text).split(",") if n.strip())
-    bad = [n for n in names if n not in EVOLVABLE_ACTIVATIONS]
+    bad = [n for n in names if n not in allowed]
     if bad:
-        raise ToolkitError(f"--activations: {', '.join(bad)} not among {', '.join(EVOLVABLE_ACTIVATIONS)} "
-                           "(the shipped configs' options; the flag narrows them)")
-    if "tanh" not in names:
-        raise ToolkitError("--activations must include tanh: the config's activation_default, which new "
+        raise ToolkitError(f"{flag}: {', '.join(bad)} not among {', '.join(allowed)} ({why_allowed})")
+    if default not in names:
+        raise ToolkitError(f"{flag} must include {default}: the config's default, which new "
                            "and first-generation nodes start with")
     if len(set(names)) != len(names):
-        raise ToolkitError(f"--activations lists a name twice: {text}")
+        raise ToolkitError(f"{flag} lists a name twice: {text}")
     return names
+
+
+def parse_activations(text: str) -> tuple[str, ...]:
+    """`--activations tanh` as names, checked: among the shipped options, tanh (the default) among them."""
+    return _parse_names("--activations", text, EVOLVABLE_ACTIVATIONS,
+                        "the shipped configs' options; the flag narrows them", "tanh")
 
 
 def activations_config(text: str, names: str) -> str:
@@ -117,17 +122,8 @@ def bias_mutation_config(text: str, power: float | None, replace_rate: float | N
 
 def parse_aggregations(text: str) -> tuple[str, ...]:
     """`--aggregations sum,min,max` as names, checked: known, compilable, `sum` (the default) among them."""
-    names = tuple(n.strip() for n in str(text).split(",") if n.strip())
-    bad = [n for n in names if n not in EVOLVABLE_AGGREGATIONS]
-    if bad:
-        raise ToolkitError(f"--aggregations: {', '.join(bad)} not among {', '.join(EVOLVABLE_AGGREGATIONS)} "
-                           "(the neat-python built-ins every export target compiles)")
-    if "sum" not in names:
-        raise ToolkitError("--aggregations must include sum: the config's aggregation_default, which new "
-                           "and first-generation nodes start with")
-    if len(set(names)) != len(names):
-        raise ToolkitError(f"--aggregations lists a name twice: {text}")
-    return names
+    return _parse_names("--aggregations", text, EVOLVABLE_AGGREGATIONS,
+                        "the neat-python built-ins every export target compiles", "sum")
 
 
 def aggregations_config(text: str, names: str) -> str:
