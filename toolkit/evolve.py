@@ -76,6 +76,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "activations": None,
     "bias_mutate_power": None,
     "bias_replace_rate": None,
+    "initial_connection": None,
     "novelty": False,
     "novelty_weight": 1.0,
     "novelty_k": 15,
@@ -96,7 +97,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
 # The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
 # (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
 FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "bias_mutate_power", "bias_replace_rate",
-                    "novelty", "no_exploration", "reinject_every",
+                    "initial_connection", "novelty", "no_exploration", "reinject_every",
                     "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress",
                     "exploration_cap")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
@@ -140,6 +141,7 @@ class EvolveOptions:
     activations: str | None = None  # e.g. "tanh": the config's activation_options (None = the shipped three)
     bias_mutate_power: float | None = None  # the config's bias_mutate_power (None = the shipped 0.5)
     bias_replace_rate: float | None = None  # the config's bias_replace_rate (None = the shipped 0.1)
+    initial_connection: str | None = None  # e.g. "partial_direct:0.3" (None = the shipped full_direct)
     novelty: bool = False
     novelty_weight: float = 1.0
     novelty_k: int = 15
@@ -183,6 +185,8 @@ class EvolveOptions:
             parts += ["--bias-mutate-power", f"{self.bias_mutate_power:g}"]
         if self.bias_replace_rate is not None:
             parts += ["--bias-replace-rate", f"{self.bias_replace_rate:g}"]
+        if self.initial_connection is not None:
+            parts += ["--initial-connection", self.initial_connection]
         if self.novelty:
             parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
         if self.no_exploration:
@@ -577,6 +581,10 @@ def _validate(opts: EvolveOptions) -> None:
         from toolkit.features import parse_activations
 
         opts.activations = ",".join(parse_activations(opts.activations))
+    if opts.initial_connection is not None:
+        from toolkit.features import parse_initial_connection
+
+        opts.initial_connection = parse_initial_connection(opts.initial_connection)
     for name in ("boost_conn_add", "boost_node_add", "bias_replace_rate"):
         v = getattr(opts, name)
         if v is not None and not 0.0 <= v <= 1.0:
@@ -634,6 +642,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             from toolkit.features import bias_mutation_config
 
             config_text = bias_mutation_config(config_text, opts.bias_mutate_power, opts.bias_replace_rate)
+        if opts.initial_connection is not None:
+            from toolkit.features import initial_connection_config
+
+            config_text = initial_connection_config(config_text, opts.initial_connection)
         config = config_from_text(config_text)
         if opts.init_from is not None and not Path(opts.init_from).is_file():
             raise ToolkitError(f"--init-from {opts.init_from}: no such champion file")

@@ -15,6 +15,7 @@ travels in the checkpoint's run metadata).
 * `--stagnation-boost P`: `StagnationBoost` (structural mutation rates raised for a while).
 * `--init-from CHAMPION`: see `toolkit.transfer`.
 * `--aggregations sum,min,max`: the config's aggregation options (`aggregations_config`).
+* `--initial-connection MODE`: how first-generation genomes are wired (`initial_connection_config`).
 """
 
 from __future__ import annotations
@@ -118,6 +119,47 @@ def bias_mutation_config(text: str, power: float | None, replace_rate: float | N
     if replace_rate is not None:
         items["bias_replace_rate"] = float(replace_rate)
     return _rewritten(text, items) if items else text
+
+
+# `--initial-connection` modes: neat-python's own `initial_connection` values, with the fraction of
+# a partial mode written MODE:F on the command line (one shell word). fs_neat means fs_neat_nohidden.
+INITIAL_CONNECTIONS = ("full_direct", "full_nodirect", "partial_direct", "partial_nodirect",
+                       "fs_neat_nohidden", "fs_neat_hidden", "unconnected")
+
+
+def parse_initial_connection(text: str) -> str:
+    """`--initial-connection partial_direct:0.3` in one canonical spelling, checked (mode known,
+    a partial mode's fraction in (0, 1], no fraction on the others)."""
+    raw = str(text).strip().replace("=", ":").replace(" ", ":")
+    mode, _, frac = raw.partition(":")
+    mode = "fs_neat_nohidden" if mode == "fs_neat" else mode
+    if mode not in INITIAL_CONNECTIONS:
+        raise ToolkitError(f"--initial-connection: {text!r} is not one of {', '.join(INITIAL_CONNECTIONS)} "
+                           "(fs_neat = fs_neat_nohidden; a partial mode takes :FRACTION)")
+    if not mode.startswith("partial"):
+        if frac:
+            raise ToolkitError(f"--initial-connection {mode} takes no fraction, got {text!r}")
+        return mode
+    try:
+        fraction = float(frac)
+    except ValueError:
+        raise ToolkitError(f"--initial-connection {mode} needs :FRACTION, e.g. {mode}:0.3; got {text!r}") from None
+    if not 0.0 < fraction <= 1.0:
+        raise ToolkitError(f"--initial-connection {mode}: the fraction must be in (0, 1], got {frac}")
+    return f"{mode}:{fraction:g}"
+
+
+def initial_connection_config(text: str, mode: str) -> str:
+    """The run's config text with first-generation genomes wired as `mode` (`--initial-connection`).
+
+    Why: with the shipped `full_direct` every input reaches both outputs from the first
+    generation, and on rescue the compass, tilt and hazard weights that the balance network does not
+    use only bend its path (champions/rescue.md): its mutants collapsed on the full wiring and
+    mostly stayed good on their 13 connections. A sparse start makes the unused inputs absent rather
+    than small, and leaves adding them to `conn_add_prob`.
+    """
+    mode = parse_initial_connection(mode)
+    return _rewritten(text, {"initial_connection": mode.replace(":", " ")})
 
 
 def parse_aggregations(text: str) -> tuple[str, ...]:

@@ -34,6 +34,7 @@ _REWRITABLE = {
     "activation_options": "DefaultGenome",
     "bias_mutate_power": "DefaultGenome",
     "bias_replace_rate": "DefaultGenome",
+    "initial_connection": "DefaultGenome",
 }
 
 

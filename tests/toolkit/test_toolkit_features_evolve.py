@@ -193,6 +193,40 @@ def test_bias_mutation_options_rewrite_the_config_and_slow_the_biases(indoor_tex
         assert not (tmp_path / "x").exists()
 
 
+# ---- initial connection ------------------------------------------------------------------------
+def test_initial_connection_option_wires_the_first_generation_sparsely(indoor_text: str, tmp_path: Path) -> None:
+    from toolkit.commands.evolve import _canonical
+    from toolkit.features import initial_connection_config
+
+    out = initial_connection_config(indoor_text, "partial_direct:0.25")
+    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
+    assert [b.replace(" ", "") for _a, b in diff] == ["initial_connection=partial_direct0.25"]
+    assert _canonical("initial_connection", "partial_direct 0.250", "indoor") == "partial_direct:0.25"
+    assert _canonical("initial_connection", "fs_neat", "indoor") == "fs_neat_nohidden"
+
+    r = run_evolution(EvolveOptions(out=tmp_path / "p", generations=1, workers=1,
+                                    initial_connection="partial_direct 0.25", **TINY))
+    n_in = len(r.champion.layout["inputs"])
+    assert len(r.champion.genome.connections) == round(0.25 * 2 * n_in)  # neat-python's partial_direct count
+    assert "--initial-connection partial_direct:0.25" in r.champion.command
+    assert json.loads((tmp_path / "p" / "run.json").read_text())["initial_connection"] == "partial_direct:0.25"
+    r = run_evolution(EvolveOptions(out=tmp_path / "u", generations=1, workers=1,
+                                    initial_connection="unconnected", **TINY))
+    assert not r.champion.genome.connections
+    # the fast reproduction still breeds stock neat-python's offspring from sparse parents
+    fast = run_evolution(EvolveOptions(out=tmp_path / "f", generations=3, workers=1,
+                                       initial_connection="fs_neat", **TINY))
+    slow = run_evolution(EvolveOptions(out=tmp_path / "s", generations=3, workers=1, fast_neat=False,
+                                       initial_connection="fs_neat", **TINY))
+    assert _sig(fast.champion.genome) == _sig(slow.champion.genome)
+    assert _strip(fast.rows) == _strip(slow.rows)
+    for bad, why in (("dense", "not one of"), ("partial_direct", "needs :FRACTION"),
+                     ("partial_direct:1.5", "must be in"), ("full_direct:0.5", "takes no fraction")):
+        with pytest.raises(ToolkitError, match=why):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, initial_connection=bad, **TINY))
+        assert not (tmp_path / "x").exists()
+
+
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:
     out = tmp_path / "rec"
     assert main(["evolve", "--recurrent", "--generations", "2", "--pop", "6", "--episodes", "1", "--max-time", "8",

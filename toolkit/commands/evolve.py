@@ -98,6 +98,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--bias-replace-rate", type=float, default=None, metavar="R", dest="bias_replace_rate",
                    help="probability that a child's bias is redrawn from the initial distribution (config "
                         "bias_replace_rate; shipped 0.1)")
+    g.add_argument("--initial-connection", default=None, metavar="MODE", dest="initial_connection",
+                   help="how first-generation genomes are wired (config initial_connection; shipped full_direct, "
+                        "the research's): partial_direct:F wires a random fraction F of the input-output pairs, "
+                        "fs_neat one input to each output, unconnected none; evolution adds what it needs")
     g.add_argument("--novelty", action="store_true", default=None,
                    help="novelty search: k-nearest novelty of a behaviour descriptor (final position, coverage) "
                         "against the generation and an archive")
@@ -251,6 +255,10 @@ def _canonical(key: str, value: object, scenario: str) -> object:
         from toolkit.features import parse_activations
 
         return parse_activations(str(value))
+    if key == "initial_connection" and value is not None:
+        from toolkit.features import parse_initial_connection
+
+        return parse_initial_connection(str(value))
     if key == "init_from" and value is not None:
         return str(value)
     return value
