@@ -77,6 +77,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "bias_mutate_power": None,
     "bias_replace_rate": None,
     "initial_connection": None,
+    "ignore_inputs": None,
     "novelty": False,
     "novelty_weight": 1.0,
     "novelty_k": 15,
@@ -97,7 +98,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
 # The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
 # (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
 FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "bias_mutate_power", "bias_replace_rate",
-                    "initial_connection", "novelty", "no_exploration", "reinject_every",
+                    "initial_connection", "ignore_inputs", "novelty", "no_exploration", "reinject_every",
                     "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress",
                     "exploration_cap")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
@@ -142,6 +143,7 @@ class EvolveOptions:
     bias_mutate_power: float | None = None  # the config's bias_mutate_power (None = the shipped 0.5)
     bias_replace_rate: float | None = None  # the config's bias_replace_rate (None = the shipped 0.1)
     initial_connection: str | None = None  # e.g. "partial_direct:0.3" (None = the shipped full_direct)
+    ignore_inputs: str | None = None  # e.g. "heading_sin,heading_cos": inputs evolution may not connect
     novelty: bool = False
     novelty_weight: float = 1.0
     novelty_k: int = 15
@@ -187,6 +189,8 @@ class EvolveOptions:
             parts += ["--bias-replace-rate", f"{self.bias_replace_rate:g}"]
         if self.initial_connection is not None:
             parts += ["--initial-connection", self.initial_connection]
+        if self.ignore_inputs is not None:
+            parts += ["--ignore-inputs", self.ignore_inputs]
         if self.novelty:
             parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
         if self.no_exploration:
@@ -621,6 +625,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode, opts.lidar_range_m,
                                  opts.lidar_encoding, opts.pooled_beacons)
         layout_dict = layout.to_dict()
+        if opts.ignore_inputs is not None:
+            from toolkit.features import parse_ignored_inputs
+
+            opts.ignore_inputs = ",".join(parse_ignored_inputs(opts.ignore_inputs, layout.names))
         config_text = render_config(opts.scenario, num_inputs=layout.width, pop_size=opts.pop)
         if opts.recurrent:
             from toolkit.features import recurrent_config
@@ -664,6 +672,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
                 meta["feature_state"]["transfer"] = seed_population(
                     pop, opts.init_from, layout_dict, min(opts.init_clones, opts.pop),
                     feed_forward=bool(config.genome_config.feed_forward))
+            if opts.ignore_inputs is not None:  # the first generation is evaluated without them too
+                from toolkit.features import InputMask
+
+                InputMask.for_layout(layout_dict, opts.ignore_inputs.split(",")).prune(pop.population)
 
     opts.out.mkdir(parents=True, exist_ok=True)
     (opts.out / "config.ini").write_text(config_text)
@@ -737,6 +749,10 @@ def _install_features(opts: EvolveOptions, run: _Run, pop: Any, meta: dict[str, 
         run.reinjected = state.setdefault("reinjected", {})  # in the checkpoint: a resumed stats.csv matches
         Reinjector(opts.reinject_every, opts.reinject, state.get("initial_innovations", []),
                    run.reinjected).install(pop)
+    if opts.ignore_inputs is not None:  # after Reinjector: its fresh genomes are pruned too
+        from toolkit.features import InputMask
+
+        InputMask.for_layout(run.layout, opts.ignore_inputs.split(",")).install(pop)
     if opts.stagnation_boost:
         run.boost = StagnationBoost(opts.stagnation_boost, opts.boost_generations, opts.boost_conn_add,
                                     opts.boost_node_add, state.setdefault("stagnation", {}))

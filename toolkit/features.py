@@ -16,6 +16,7 @@ travels in the checkpoint's run metadata).
 * `--init-from CHAMPION`: see `toolkit.transfer`.
 * `--aggregations sum,min,max`: the config's aggregation options (`aggregations_config`).
 * `--initial-connection MODE`: how first-generation genomes are wired (`initial_connection_config`).
+* `--ignore-inputs NAMES`: `InputMask` (connections from those inputs are deleted as they appear).
 """
 
 from __future__ import annotations
@@ -237,6 +238,88 @@ def evaluate_detailed(evaluator: Any, config_text: str, genomes: Sequence[Any], 
     """`detailed_task` for each genome, in order, in the evaluator's processes (pool, serial or Dask)."""
     seeds = tuple(int(s) for s in seeds)
     return evaluator.map_env(detailed_task, [(config_text, g, seeds, tuple(exclude)) for g in genomes])
+
+
+# ---- inputs evolution may not connect -----------------------------------------------------------
+def parse_ignored_inputs(text: str, names: Sequence[str]) -> tuple[str, ...]:
+    """`--ignore-inputs heading_sin,heading_cos` as layout input names (in layout order), checked."""
+    given = [n.strip() for n in str(text).split(",") if n.strip()]
+    if not given:
+        raise ToolkitError("--ignore-inputs needs at least one input name")
+    unknown = [n for n in given if n not in names]
+    if unknown:
+        raise ToolkitError(f"--ignore-inputs: {', '.join(unknown)} not in this run's sensor layout "
+                           f"(its inputs: {', '.join(_abbreviated(names))})")
+    if len(set(given)) != len(given):
+        raise ToolkitError(f"--ignore-inputs lists a name twice: {text}")
+    if len(given) == len(names):
+        raise ToolkitError("--ignore-inputs would leave the network no input at all")
+    return tuple(n for n in names if n in given)
+
+
+def _abbreviated(names: Sequence[str]) -> list[str]:
+    """Layout names with runs of LIDAR sectors/rays shown as first..last (730-input layouts)."""
+    out: list[str] = []
+    run: list[str] = []
+    for n in [*names, ""]:
+        if n.startswith(("sector_", "ray_")) and (not run or n.split("_")[0] == run[0].split("_")[0]):
+            run.append(n)
+            continue
+        if run:
+            out.append(run[0] if len(run) == 1 else f"{run[0]}..{run[-1]}")
+            run = []
+        if n.startswith(("sector_", "ray_")):
+            run.append(n)
+        elif n:
+            out.append(n)
+    return out
+
+
+class InputMask:
+    """Keeps every genome of the run free of connections from some layout inputs (`--ignore-inputs`).
+
+    Why: on rescue every evolved champion of the pooled-beacon runs drove straight by cancelling a
+    turn bias against the compass (`heading_cos`/`heading_sin`), a local optimum that stops
+    selection from walking the bias to 0, where the balance network that beats the heuristic sits
+    (champions/rescue.md). The layout, the wire format and the firmware keep the input (the
+    firmware reads it, the network ignores it), so a champion still exports and transfers; only
+    evolution may not use it.
+
+    How: neat-python's `mutate_add_connection` may still draw such a pair; the connection is deleted
+    right after `reproduce` (this wraps it, outermost, like `Reinjector`), before speciation and
+    fitness, and from the first generation before it is evaluated. So no evaluated genome ever has
+    one; node-add splits only existing connections, so no hidden node gets one either. Deleting
+    runs in the parent, in genome order, and draws no random numbers: determinism is kept.
+    """
+
+    def __init__(self, input_keys: Sequence[int]) -> None:
+        self.keys = frozenset(int(k) for k in input_keys)
+
+    @classmethod
+    def for_layout(cls, layout: dict[str, Any], names: Sequence[str]) -> InputMask:
+        index = {s["name"]: i for i, s in enumerate(layout["inputs"])}
+        return cls([-(index[n] + 1) for n in names])  # neat-python's input keys are -1, -2, ...
+
+    def prune(self, genomes: Any) -> int:
+        """Delete the masked inputs' connections from `genomes` (a {key: genome} map); returns how many."""
+        gone = 0
+        for g in genomes.values():
+            doomed = [k for k in g.connections if k[0] in self.keys]
+            for k in doomed:
+                del g.connections[k]
+            gone += len(doomed)
+        return gone
+
+    def install(self, pop: Any) -> None:
+        repro = pop.reproduction
+        inner = repro.reproduce
+
+        def reproduce(config: Any, species: Any, pop_size: int, generation: int) -> dict[int, Any]:
+            new_pop = inner(config, species, pop_size, generation)
+            self.prune(new_pop)
+            return new_pop
+
+        repro.reproduce = reproduce
 
 
 # ---- diversity re-injection --------------------------------------------------------------------

@@ -227,6 +227,35 @@ def test_initial_connection_option_wires_the_first_generation_sparsely(indoor_te
         assert not (tmp_path / "x").exists()
 
 
+# ---- ignored inputs ----------------------------------------------------------------------------
+def test_ignored_inputs_never_reach_an_evaluated_genome(tmp_path: Path) -> None:
+    from toolkit.checkpoints import restore_checkpoint
+    from toolkit.commands.evolve import _canonical
+
+    assert _canonical("ignore_inputs", "heading_cos, heading_sin", "indoor") == _canonical(
+        "ignore_inputs", "heading_sin,heading_cos", "indoor")
+    r = run_evolution(EvolveOptions(out=tmp_path / "m", generations=3, workers=1, reinject_every=1, reinject=2,
+                                    ignore_inputs="heading_cos, heading_sin", **TINY))
+    names = [s["name"] for s in r.champion.layout["inputs"]]
+    masked = {-(names.index("heading_sin") + 1), -(names.index("heading_cos") + 1)}
+    assert "--ignore-inputs heading_sin,heading_cos" in r.champion.command  # layout order
+    assert json.loads((tmp_path / "m" / "run.json").read_text())["ignore_inputs"] == "heading_sin,heading_cos"
+    seen = 0
+    for n in (1, 2, 3):  # every population, re-injected genomes included; full_direct wired them at first
+        pop, _ = restore_checkpoint(tmp_path / "m" / "checkpoints" / f"neat-checkpoint-{n}")
+        for g in pop.population.values():
+            assert not {i for i, _o in g.connections} & masked
+            seen += len(g.connections)
+    assert seen and not {i for i, _o in r.champion.genome.connections} & masked
+    # a plain run with the same seed does use them
+    plain = run_evolution(EvolveOptions(out=tmp_path / "p", generations=1, workers=1, **TINY))
+    assert {i for i, _o in plain.champion.genome.connections} & masked
+    for bad, why in (("compass", "not in this run's sensor layout"), ("hazard,hazard", "twice"), (" ,", "at least one")):
+        with pytest.raises(ToolkitError, match=why):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, ignore_inputs=bad, **TINY))
+        assert not (tmp_path / "x").exists()
+
+
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:
     out = tmp_path / "rec"
     assert main(["evolve", "--recurrent", "--generations", "2", "--pop", "6", "--episodes", "1", "--max-time", "8",

@@ -102,6 +102,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="how first-generation genomes are wired (config initial_connection; shipped full_direct, "
                         "the research's): partial_direct:F wires a random fraction F of the input-output pairs, "
                         "fs_neat one input to each output, unconnected none; evolution adds what it needs")
+    g.add_argument("--ignore-inputs", default=None, metavar="NAMES", dest="ignore_inputs",
+                   help="layout inputs evolution may not connect, comma-separated (e.g. heading_sin,heading_cos: "
+                        "no compass follower); the layout and firmware keep them, the network ignores them")
     g.add_argument("--novelty", action="store_true", default=None,
                    help="novelty search: k-nearest novelty of a behaviour descriptor (final position, coverage) "
                         "against the generation and an archive")
@@ -259,6 +262,8 @@ def _canonical(key: str, value: object, scenario: str) -> object:
         from toolkit.features import parse_initial_connection
 
         return parse_initial_connection(str(value))
+    if key == "ignore_inputs" and value is not None:
+        return frozenset(n.strip() for n in str(value).split(",") if n.strip())
     if key == "init_from" and value is not None:
         return str(value)
     return value
