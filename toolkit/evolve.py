@@ -76,6 +76,8 @@ FEATURE_DEFAULTS: dict[str, Any] = {
     "activations": None,
     "bias_mutate_power": None,
     "bias_replace_rate": None,
+    "weight_mutate_power": None,
+    "weight_replace_rate": None,
     "initial_connection": None,
     "ignore_inputs": None,
     "novelty": False,
@@ -98,7 +100,7 @@ FEATURE_DEFAULTS: dict[str, Any] = {
 # The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
 # (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
 FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "bias_mutate_power", "bias_replace_rate",
-                    "initial_connection", "ignore_inputs", "novelty", "no_exploration", "reinject_every",
+                    "weight_mutate_power", "weight_replace_rate", "initial_connection", "ignore_inputs", "novelty", "no_exploration", "reinject_every",
                     "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress",
                     "exploration_cap")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
@@ -142,6 +144,8 @@ class EvolveOptions:
     activations: str | None = None  # e.g. "tanh": the config's activation_options (None = the shipped three)
     bias_mutate_power: float | None = None  # the config's bias_mutate_power (None = the shipped 0.5)
     bias_replace_rate: float | None = None  # the config's bias_replace_rate (None = the shipped 0.1)
+    weight_mutate_power: float | None = None  # the config's weight_mutate_power (None = the shipped 0.5)
+    weight_replace_rate: float | None = None  # the config's weight_replace_rate (None = the shipped 0.1)
     initial_connection: str | None = None  # e.g. "partial_direct:0.3" (None = the shipped full_direct)
     ignore_inputs: str | None = None  # e.g. "heading_sin,heading_cos": inputs evolution may not connect
     novelty: bool = False
@@ -187,6 +191,10 @@ class EvolveOptions:
             parts += ["--bias-mutate-power", f"{self.bias_mutate_power:g}"]
         if self.bias_replace_rate is not None:
             parts += ["--bias-replace-rate", f"{self.bias_replace_rate:g}"]
+        if self.weight_mutate_power is not None:
+            parts += ["--weight-mutate-power", f"{self.weight_mutate_power:g}"]
+        if self.weight_replace_rate is not None:
+            parts += ["--weight-replace-rate", f"{self.weight_replace_rate:g}"]
         if self.initial_connection is not None:
             parts += ["--initial-connection", self.initial_connection]
         if self.ignore_inputs is not None:
@@ -559,7 +567,8 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("finite and non-negative", "collision_penalty", optional=True),
     *rules("finite and non-negative", "goal_progress"),
     *rules("non-negative", "exploration_cap", optional=True),
-    *rules("finite and non-negative", "bias_mutate_power", "bias_replace_rate", optional=True),
+    *rules("finite and non-negative", "bias_mutate_power", "bias_replace_rate", "weight_mutate_power",
+           "weight_replace_rate", optional=True),
 )
 
 
@@ -589,7 +598,7 @@ def _validate(opts: EvolveOptions) -> None:
         from toolkit.features import parse_initial_connection
 
         opts.initial_connection = parse_initial_connection(opts.initial_connection)
-    for name in ("boost_conn_add", "boost_node_add", "bias_replace_rate"):
+    for name in ("boost_conn_add", "boost_node_add", "bias_replace_rate", "weight_replace_rate"):
         v = getattr(opts, name)
         if v is not None and not 0.0 <= v <= 1.0:
             raise ToolkitError(f"--{name.replace('_', '-')} must be a probability in [0, 1], got {v}")
@@ -650,6 +659,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             from toolkit.features import bias_mutation_config
 
             config_text = bias_mutation_config(config_text, opts.bias_mutate_power, opts.bias_replace_rate)
+        if opts.weight_mutate_power is not None or opts.weight_replace_rate is not None:
+            from toolkit.features import weight_mutation_config
+
+            config_text = weight_mutation_config(config_text, opts.weight_mutate_power, opts.weight_replace_rate)
         if opts.initial_connection is not None:
             from toolkit.features import initial_connection_config
 

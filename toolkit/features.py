@@ -122,6 +122,23 @@ def bias_mutation_config(text: str, power: float | None, replace_rate: float | N
     return _rewritten(text, items) if items else text
 
 
+def weight_mutation_config(text: str, power: float | None, replace_rate: float | None) -> str:
+    """The run's config text with smaller (or larger) weight steps (`--weight-mutate-power`, `--weight-replace-rate`).
+
+    Why: a good network is a needle in its weights too. The shipped rates move 80% of a child's
+    weights by N(0, 0.5) and redraw 10% from N(0, 1); a redrawn side weight gives the rescue balance
+    network a preferred side, and a run seeded from a good champion (`--init-from`) loses most of its
+    children to such steps (champions/rescue.md). Smaller steps turn the search near a champion into
+    a local one, which is what fine-tuning a transferred controller wants.
+    """
+    items: dict[str, object] = {}
+    if power is not None:
+        items["weight_mutate_power"] = float(power)
+    if replace_rate is not None:
+        items["weight_replace_rate"] = float(replace_rate)
+    return _rewritten(text, items) if items else text
+
+
 # `--initial-connection` modes: neat-python's own `initial_connection` values, with the fraction of
 # a partial mode written MODE:F on the command line (one shell word). fs_neat means fs_neat_nohidden.
 INITIAL_CONNECTIONS = ("full_direct", "full_nodirect", "partial_direct", "partial_nodirect",

@@ -34,6 +34,8 @@ _REWRITABLE = {
     "activation_options": "DefaultGenome",
     "bias_mutate_power": "DefaultGenome",
     "bias_replace_rate": "DefaultGenome",
+    "weight_mutate_power": "DefaultGenome",
+    "weight_replace_rate": "DefaultGenome",
     "initial_connection": "DefaultGenome",
 }
 

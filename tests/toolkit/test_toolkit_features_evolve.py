@@ -193,6 +193,39 @@ def test_bias_mutation_options_rewrite_the_config_and_slow_the_biases(indoor_tex
         assert not (tmp_path / "x").exists()
 
 
+def test_weight_mutation_options_rewrite_the_config_and_hold_the_weights(indoor_text: str, tmp_path: Path) -> None:
+    from toolkit.checkpoints import restore_checkpoint
+    from toolkit.features import weight_mutation_config
+
+    out = weight_mutation_config(indoor_text, 0.1, 0.0)
+    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
+    assert sorted(b.replace(" ", "") for _a, b in diff) == ["weight_mutate_power=0.1", "weight_replace_rate=0.0"]
+    assert weight_mutation_config(indoor_text, None, None) == indoor_text
+
+    def inherited(run: Path) -> float:
+        """Share of the last generation's weights that some first-generation genome had on that link."""
+        first, _ = restore_checkpoint(run / "checkpoints" / "neat-checkpoint-1")
+        known = {(k, round(c.weight, 12)) for g in first.population.values() for k, c in g.connections.items()}
+        last, _ = restore_checkpoint(run / "checkpoints" / "neat-checkpoint-3")
+        pairs = [(k, round(c.weight, 12)) for g in last.population.values() for k, c in g.connections.items()]
+        return sum(p in known for p in pairs) / len(pairs)
+
+    r = run_evolution(EvolveOptions(out=tmp_path / "w", generations=3, workers=1, weight_mutate_power=0.0,
+                                    weight_replace_rate=0.0, **TINY))
+    assert "--weight-mutate-power 0 --weight-replace-rate 0" in r.champion.command
+    meta = json.loads((tmp_path / "w" / "run.json").read_text())
+    assert meta["weight_mutate_power"] == 0.0 and meta["weight_replace_rate"] == 0.0
+    # only links added by a mutation bring new weights; with the shipped rates most weights move
+    assert inherited(tmp_path / "w") > 0.9
+    run_evolution(EvolveOptions(out=tmp_path / "plain", generations=3, workers=1, **TINY))
+    assert inherited(tmp_path / "plain") < 0.5
+    for opts, why in (({"weight_mutate_power": float("nan")}, "--weight-mutate-power must be finite and non-negative"),
+                      ({"weight_replace_rate": -0.5}, "--weight-replace-rate must be")):
+        with pytest.raises(ToolkitError, match=why):
+            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, **opts, **TINY))
+        assert not (tmp_path / "x").exists()
+
+
 # ---- initial connection ------------------------------------------------------------------------
 def test_initial_connection_option_wires_the_first_generation_sparsely(indoor_text: str, tmp_path: Path) -> None:
     from toolkit.commands.evolve import _canonical

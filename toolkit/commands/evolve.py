@@ -98,6 +98,12 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--bias-replace-rate", type=float, default=None, metavar="R", dest="bias_replace_rate",
                    help="probability that a child's bias is redrawn from the initial distribution (config "
                         "bias_replace_rate; shipped 0.1)")
+    g.add_argument("--weight-mutate-power", type=float, default=None, metavar="P", dest="weight_mutate_power",
+                   help="standard deviation of a weight mutation (config weight_mutate_power; shipped 0.5): "
+                        "smaller steps for a local search near a good champion, e.g. with --init-from")
+    g.add_argument("--weight-replace-rate", type=float, default=None, metavar="R", dest="weight_replace_rate",
+                   help="probability that a child's weight is redrawn from the initial distribution (config "
+                        "weight_replace_rate; shipped 0.1)")
     g.add_argument("--initial-connection", default=None, metavar="MODE", dest="initial_connection",
                    help="how first-generation genomes are wired (config initial_connection; shipped full_direct, "
                         "the research's): partial_direct:F wires a random fraction F of the input-output pairs, "
