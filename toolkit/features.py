@@ -104,6 +104,13 @@ def activations_config(text: str, names: str) -> str:
     return _rewritten(text, {"activation_options": " ".join(parse_activations(names))})
 
 
+def _mutation_steps_config(text: str, attribute: str, power: float | None, replace_rate: float | None) -> str:
+    """`text` with `{attribute}_mutate_power` and `{attribute}_replace_rate` set where given."""
+    items = {f"{attribute}_{item}": float(v) for item, v in (("mutate_power", power), ("replace_rate", replace_rate))
+             if v is not None}
+    return _rewritten(text, items) if items else text
+
+
 def bias_mutation_config(text: str, power: float | None, replace_rate: float | None) -> str:
     """The run's config text with smaller (or larger) bias steps (`--bias-mutate-power`, `--bias-replace-rate`).
 
@@ -114,12 +121,7 @@ def bias_mutation_config(text: str, power: float | None, replace_rate: float | N
     four in five stayed good when only their weights did (champions/rescue.md). Smaller bias steps
     let selection walk the bias down instead of jumping over the narrow optimum.
     """
-    items: dict[str, object] = {}
-    if power is not None:
-        items["bias_mutate_power"] = float(power)
-    if replace_rate is not None:
-        items["bias_replace_rate"] = float(replace_rate)
-    return _rewritten(text, items) if items else text
+    return _mutation_steps_config(text, "bias", power, replace_rate)
 
 
 def weight_mutation_config(text: str, power: float | None, replace_rate: float | None) -> str:
@@ -131,12 +133,7 @@ def weight_mutation_config(text: str, power: float | None, replace_rate: float |
     children to such steps (champions/rescue.md). Smaller steps turn the search near a champion into
     a local one, which is what fine-tuning a transferred controller wants.
     """
-    items: dict[str, object] = {}
-    if power is not None:
-        items["weight_mutate_power"] = float(power)
-    if replace_rate is not None:
-        items["weight_replace_rate"] = float(replace_rate)
-    return _rewritten(text, items) if items else text
+    return _mutation_steps_config(text, "weight", power, replace_rate)
 
 
 # `--initial-connection` modes: neat-python's own `initial_connection` values, with the fraction of

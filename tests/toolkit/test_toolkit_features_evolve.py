@@ -30,6 +30,13 @@ from toolkit.novelty import NoveltySearch, knn_novelty
 TINY = dict(pop=8, episodes=2, max_time_s=10.0, seed=3, progress=False, validation_episodes=2)
 
 
+def _assert_refused(tmp_path: Path, why: str, **opts: object) -> None:
+    """The option is refused with `why` before the run directory is created."""
+    with pytest.raises(ToolkitError, match=why):
+        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, **opts, **TINY))
+    assert not (tmp_path / "x").exists()
+
+
 def _sig(g) -> tuple:
     return (g.key, g.fitness, sorted((k, n.bias, n.activation) for k, n in g.nodes.items()),
             sorted((k, c.weight, c.enabled, c.innovation) for k, c in g.connections.items()))
@@ -117,9 +124,7 @@ def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path, capsys) -> N
     assert _sig(ChampionBundle.load(out / "champion.pkl").genome) == _sig(r.champion.genome)
     for bad, why in (("sum,median", "median not among"), ("min,max", "must include sum"),
                      ("sum,sum", "a name twice"), ("sum,softmax", "softmax not among")):
-        with pytest.raises(ToolkitError, match=why):
-            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, aggregations=bad, **TINY))
-        assert not (tmp_path / "x").exists()
+        _assert_refused(tmp_path, why, aggregations=bad)
 
 
 # ---- activations -------------------------------------------------------------------------------
@@ -155,9 +160,7 @@ def test_activations_run_keeps_every_node_tanh(tmp_path: Path, capsys) -> None:
     assert "activations='tanh,relu' (checkpoint: 'tanh')" in capsys.readouterr().err
     assert main([*resume, "--activations", " tanh "]) == 0
     for bad, why in (("tanh,elu", "elu not among"), ("relu", "must include tanh"), ("tanh,tanh", "a name twice")):
-        with pytest.raises(ToolkitError, match=why):
-            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, activations=bad, **TINY))
-        assert not (tmp_path / "x").exists()
+        _assert_refused(tmp_path, why, activations=bad)
 
 
 # ---- bias mutation -----------------------------------------------------------------------------
@@ -188,9 +191,7 @@ def test_bias_mutation_options_rewrite_the_config_and_slow_the_biases(indoor_tex
     assert not {round(g.nodes[n].bias, 12) for g in last.population.values() for n in (0, 1)} <= known
     for opts, why in (({"bias_mutate_power": -0.1}, "--bias-mutate-power must be finite and non-negative"),
                       ({"bias_replace_rate": 1.5}, "--bias-replace-rate must be a probability")):
-        with pytest.raises(ToolkitError, match=why):
-            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, **opts, **TINY))
-        assert not (tmp_path / "x").exists()
+        _assert_refused(tmp_path, why, **opts)
 
 
 def test_weight_mutation_options_rewrite_the_config_and_hold_the_weights(indoor_text: str, tmp_path: Path) -> None:
@@ -221,9 +222,7 @@ def test_weight_mutation_options_rewrite_the_config_and_hold_the_weights(indoor_
     assert inherited(tmp_path / "plain") < 0.5
     for opts, why in (({"weight_mutate_power": float("nan")}, "--weight-mutate-power must be finite and non-negative"),
                       ({"weight_replace_rate": -0.5}, "--weight-replace-rate must be")):
-        with pytest.raises(ToolkitError, match=why):
-            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, **opts, **TINY))
-        assert not (tmp_path / "x").exists()
+        _assert_refused(tmp_path, why, **opts)
 
 
 # ---- initial connection ------------------------------------------------------------------------
@@ -255,9 +254,7 @@ def test_initial_connection_option_wires_the_first_generation_sparsely(indoor_te
     assert _strip(fast.rows) == _strip(slow.rows)
     for bad, why in (("dense", "not one of"), ("partial_direct", "needs :FRACTION"),
                      ("partial_direct:1.5", "must be in"), ("full_direct:0.5", "takes no fraction")):
-        with pytest.raises(ToolkitError, match=why):
-            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, initial_connection=bad, **TINY))
-        assert not (tmp_path / "x").exists()
+        _assert_refused(tmp_path, why, initial_connection=bad)
 
 
 # ---- ignored inputs ----------------------------------------------------------------------------
@@ -284,9 +281,7 @@ def test_ignored_inputs_never_reach_an_evaluated_genome(tmp_path: Path) -> None:
     plain = run_evolution(EvolveOptions(out=tmp_path / "p", generations=1, workers=1, **TINY))
     assert {i for i, _o in plain.champion.genome.connections} & masked
     for bad, why in (("compass", "not in this run's sensor layout"), ("hazard,hazard", "twice"), (" ,", "at least one")):
-        with pytest.raises(ToolkitError, match=why):
-            run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, ignore_inputs=bad, **TINY))
-        assert not (tmp_path / "x").exists()
+        _assert_refused(tmp_path, why, ignore_inputs=bad)
 
 
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:

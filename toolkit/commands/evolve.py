@@ -92,18 +92,16 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="node activations evolution may choose, comma-separated, tanh among them (e.g. tanh: an "
                         "output that mutates to relu or sigmoid can no longer go negative); config "
                         "activation_options; default tanh,relu,sigmoid, the research's")
-    g.add_argument("--bias-mutate-power", type=float, default=None, metavar="P", dest="bias_mutate_power",
-                   help="standard deviation of a bias mutation (config bias_mutate_power; shipped 0.5): smaller "
-                        "steps for an output whose bias must sit near 0, like rescue's turn")
-    g.add_argument("--bias-replace-rate", type=float, default=None, metavar="R", dest="bias_replace_rate",
-                   help="probability that a child's bias is redrawn from the initial distribution (config "
-                        "bias_replace_rate; shipped 0.1)")
-    g.add_argument("--weight-mutate-power", type=float, default=None, metavar="P", dest="weight_mutate_power",
-                   help="standard deviation of a weight mutation (config weight_mutate_power; shipped 0.5): "
-                        "smaller steps for a local search near a good champion, e.g. with --init-from")
-    g.add_argument("--weight-replace-rate", type=float, default=None, metavar="R", dest="weight_replace_rate",
-                   help="probability that a child's weight is redrawn from the initial distribution (config "
-                        "weight_replace_rate; shipped 0.1)")
+    for attribute, why in (("bias", "an output whose bias must sit near 0, like rescue's turn"),
+                           ("weight", "a local search near a good champion, e.g. with --init-from")):
+        g.add_argument(f"--{attribute}-mutate-power", type=float, default=None, metavar="P",
+                       dest=f"{attribute}_mutate_power",
+                       help=f"standard deviation of a {attribute} mutation (config {attribute}_mutate_power; shipped 0.5): "
+                            f"smaller steps for {why}")
+        g.add_argument(f"--{attribute}-replace-rate", type=float, default=None, metavar="R",
+                       dest=f"{attribute}_replace_rate",
+                       help=f"probability that a child's {attribute} is redrawn from the initial distribution (config "
+                            f"{attribute}_replace_rate; shipped 0.1)")
     g.add_argument("--initial-connection", default=None, metavar="MODE", dest="initial_connection",
                    help="how first-generation genomes are wired (config initial_connection; shipped full_direct, "
                         "the research's): partial_direct:F wires a random fraction F of the input-output pairs, "
