@@ -100,9 +100,9 @@ FEATURE_DEFAULTS: dict[str, Any] = {
 # The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
 # (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
 FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "bias_mutate_power", "bias_replace_rate",
-                    "weight_mutate_power", "weight_replace_rate", "initial_connection", "ignore_inputs", "novelty", "no_exploration", "reinject_every",
-                    "stagnation_boost", "init_from", "charge_early_end", "collision_penalty", "goal_progress",
-                    "exploration_cap")
+                    "weight_mutate_power", "weight_replace_rate", "initial_connection", "ignore_inputs",
+                    "novelty", "no_exploration", "reinject_every", "stagnation_boost", "init_from",
+                    "charge_early_end", "collision_penalty", "goal_progress", "exploration_cap")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
                    "reinjected", "conn_add_prob", "node_add_prob", "boost_left"]
