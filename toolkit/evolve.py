@@ -103,6 +103,8 @@ FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "bias_
                     "weight_mutate_power", "weight_replace_rate", "initial_connection", "ignore_inputs",
                     "novelty", "no_exploration", "reinject_every", "stagnation_boost", "init_from",
                     "charge_early_end", "collision_penalty", "goal_progress", "exploration_cap")
+# The mutation-step options (config items of the same names), written `--name-with-dashes VALUE`.
+_MUTATION_STEPS = ("bias_mutate_power", "bias_replace_rate", "weight_mutate_power", "weight_replace_rate")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
                    "reinjected", "conn_add_prob", "node_add_prob", "boost_left"]
@@ -187,14 +189,9 @@ class EvolveOptions:
             parts += ["--aggregations", self.aggregations]
         if self.activations is not None:
             parts += ["--activations", self.activations]
-        if self.bias_mutate_power is not None:
-            parts += ["--bias-mutate-power", f"{self.bias_mutate_power:g}"]
-        if self.bias_replace_rate is not None:
-            parts += ["--bias-replace-rate", f"{self.bias_replace_rate:g}"]
-        if self.weight_mutate_power is not None:
-            parts += ["--weight-mutate-power", f"{self.weight_mutate_power:g}"]
-        if self.weight_replace_rate is not None:
-            parts += ["--weight-replace-rate", f"{self.weight_replace_rate:g}"]
+        for name in _MUTATION_STEPS:
+            if (v := getattr(self, name)) is not None:
+                parts += [f"--{name.replace('_', '-')}", f"{v:g}"]
         if self.initial_connection is not None:
             parts += ["--initial-connection", self.initial_connection]
         if self.ignore_inputs is not None:
@@ -567,8 +564,7 @@ _BOUNDS: tuple[Rule, ...] = (
     *rules("finite and non-negative", "collision_penalty", optional=True),
     *rules("finite and non-negative", "goal_progress"),
     *rules("non-negative", "exploration_cap", optional=True),
-    *rules("finite and non-negative", "bias_mutate_power", "bias_replace_rate", "weight_mutate_power",
-           "weight_replace_rate", optional=True),
+    *rules("finite and non-negative", *_MUTATION_STEPS, optional=True),
 )
 
 
@@ -655,13 +651,10 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             from toolkit.features import activations_config
 
             config_text = activations_config(config_text, opts.activations)
-        if opts.bias_mutate_power is not None or opts.bias_replace_rate is not None:
-            from toolkit.features import bias_mutation_config
+        if any(getattr(opts, name) is not None for name in _MUTATION_STEPS):
+            from toolkit.features import bias_mutation_config, weight_mutation_config
 
             config_text = bias_mutation_config(config_text, opts.bias_mutate_power, opts.bias_replace_rate)
-        if opts.weight_mutate_power is not None or opts.weight_replace_rate is not None:
-            from toolkit.features import weight_mutation_config
-
             config_text = weight_mutation_config(config_text, opts.weight_mutate_power, opts.weight_replace_rate)
         if opts.initial_connection is not None:
             from toolkit.features import initial_connection_config
