@@ -12,10 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from codegen.ir import Program
-
-
-def _q(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+from codegen.text import dot_string as _q
 
 
 def to_dot(program: Program, input_names: Sequence[str] | None = None) -> str:
