@@ -18,6 +18,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import pickle
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,12 +29,14 @@ import neat
 from toolkit import __version__
 from toolkit.errors import ToolkitError
 from toolkit.neat_config import config_from_text
+from toolkit.validation import LIMITS, checked_scenario, checked_text, validate_genome, validate_layout
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ChampionBundle", "config_from_text", "make_network"]
 
 FORMAT = "rover-toolkit-champion"
 FORMAT_VERSION = 1
 PICKLE_PROTOCOL = 4
+_VERSION_RE = re.compile(r"[0-9A-Za-z.+_-]{1,40}\Z")
 
 # key -> accepted types, in the contract's order.
 _FIELDS: dict[str, tuple[type, ...]] = {
@@ -144,12 +147,24 @@ class ChampionBundle:
         return bundle
 
     def validate(self, source: str = "bundle") -> neat.Config:
-        """Check that genome, config and layout agree; return the parsed config.
+        """Check every field (`toolkit.validation`) and that genome, config and layout agree; return the config.
 
-        Catches the mistakes that would otherwise surface as wrong actions much later: a layout whose
-        width is not the network's input count, a genome with input pins the config does not have,
-        or a feed_forward flag that disagrees with the config.
+        Every command loads bundles through here, so all of them refuse the same files: strings that
+        are not the toolkit's own (layout) or not short printable text, unknown scenarios, genes
+        `export` could not compile (NaN, custom functions, feed-forward cycles, CTRNN time
+        constants, sizes above the limits), a layout whose width is not the network's input count.
         """
+        checked_scenario(self.scenario, f"{source}: bundle scenario")
+        checked_text(self.command, f"{source}: bundle command", limit=20_000)
+        checked_text(self.created, f"{source}: bundle created", limit=64)
+        checked_text(self.toolkit_version, f"{source}: bundle toolkit_version", limit=40, pattern=_VERSION_RE)
+        if len(self.config_text) > LIMITS.max_config_bytes:
+            raise ToolkitError(f"{source}: the bundle's config text is {len(self.config_text)} characters "
+                               f"(at most {LIMITS.max_config_bytes})")
+        layout = validate_layout(self.layout, f"{source}: bundle layout")
+        if layout.scenario != self.scenario:
+            raise ToolkitError(f"{source}: the bundle is for scenario {self.scenario!r} but its layout is "
+                               f"{layout.scenario!r}'s")
         try:
             config = config_from_text(self.config_text)
         except ToolkitError as exc:
@@ -162,16 +177,7 @@ class ChampionBundle:
             raise ToolkitError(
                 f"{source}: sensor layout has {len(inputs)} inputs but the config has num_inputs={gc.num_inputs}"
             )
-        valid_in = set(gc.input_keys)
-        outputs = set(gc.output_keys)
-        missing_out = outputs - set(self.genome.nodes)
-        if missing_out:
-            raise ToolkitError(f"{source}: genome lacks output nodes {sorted(missing_out)}")
-        for (a, b), _cg in self.genome.connections.items():
-            if a < 0 and a not in valid_in:
-                raise ToolkitError(f"{source}: genome reads input {a}, config has {gc.num_inputs} inputs")
-            if b < 0:
-                raise ToolkitError(f"{source}: genome connection {(a, b)} writes into an input pin")
+        validate_genome(self.genome, config, self.feed_forward, source=source)
         return config
 
     # ---- files --------------------------------------------------------------------------------

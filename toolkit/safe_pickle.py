@@ -164,6 +164,14 @@ class _RestrictedUnpickler(pickle.Unpickler):
 
     def find_class(self, module: str, name: str) -> Any:  # noqa: D401 - pickle API
         getter = ALLOWED_GLOBALS.get((module, name))
+        if getter is None and module.split(".")[:2] == ["neat", "iznn"]:
+            # A real neat-python class, not an attack: say what it is instead of "malicious".
+            raise ToolkitError(f"'{module}.{name}' is a neat-python spiking (Izhikevich) network gene: "
+                               "spiking networks are not supported (only FeedForwardNetwork and "
+                               "RecurrentNetwork genomes compile); nothing in the file was run")
+        if getter is None and module.split(".")[:2] == ["neat", "ctrnn"]:
+            raise ToolkitError(f"'{module}.{name}' is a neat-python CTRNN object: continuous-time networks "
+                               "are not supported (pickle the genome, not the network); nothing in the file was run")
         if getter is None:
             raise ToolkitError(
                 f"refused to unpickle global '{module}.{name}': a genome or champion bundle may only "

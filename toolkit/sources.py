@@ -33,14 +33,17 @@ import neat
 from toolkit.errors import ToolkitError
 from toolkit.neat_config import config_from_text
 from toolkit.safe_pickle import safe_loads
+from toolkit.validation import (
+    BUILTIN_ACTIVATIONS,
+    BUILTIN_AGGREGATIONS,
+    LIMITS,
+    checked_text,
+    validate_genome,
+)
 
 __all__ = ["LoadedGenome", "load_source", "validate_genome", "BUILTIN_ACTIVATIONS", "BUILTIN_AGGREGATIONS"]
 
 BUNDLE_FORMAT = "rover-toolkit-champion"
-
-# The built-in function objects, by name: a config that maps a name to anything else is custom.
-BUILTIN_ACTIVATIONS: dict[str, Any] = dict(neat.activations.ActivationFunctionSet().functions)
-BUILTIN_AGGREGATIONS: dict[str, Any] = dict(neat.aggregations.AggregationFunctionSet().functions)
 
 
 @dataclass
@@ -85,16 +88,14 @@ def load_source(path: str | os.PathLike[str], config_path: str | os.PathLike[str
     config (and must agree with it on inputs, outputs and feed_forward); JSON needs none.
     """
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise ToolkitError(f"cannot read {p}: {exc.strerror or exc}") from None
+    data = _read_limited(p, LIMITS.max_file_bytes, "file")
     config_text = None
     if config_path is not None:
+        raw = _read_limited(Path(config_path), LIMITS.max_config_bytes, "config")
         try:
-            config_text = Path(config_path).read_text()
-        except OSError as exc:
-            raise ToolkitError(f"cannot read config {config_path}: {exc.strerror or exc}") from None
+            config_text = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise ToolkitError(f"config {config_path} is not UTF-8 text") from None
 
     if data.lstrip()[:1] == b"{":
         if config_text is not None:
@@ -117,6 +118,19 @@ def load_source(path: str | os.PathLike[str], config_path: str | os.PathLike[str
             raise ToolkitError(f"{p}: a pickled {type(obj).__name__}, not a neat.DefaultGenome or champion bundle")
     validate_genome(loaded.genome, loaded.config, loaded.feed_forward, source=str(p))
     return loaded
+
+
+def _read_limited(p: Path, limit: int, what: str) -> bytes:
+    """The bytes of `p`, refusing directories, unreadable files and files above `limit` bytes."""
+    try:
+        if p.is_dir():
+            raise ToolkitError(f"{p} is a directory, not a {what}")
+        size = p.stat().st_size
+        if size > limit:
+            raise ToolkitError(f"{p} is {size} bytes, above the {limit}-byte limit for a {what}")
+        return p.read_bytes()
+    except OSError as exc:
+        raise ToolkitError(f"cannot read {p}: {exc.strerror or exc}") from None
 
 
 def _as_float_or_none(x: Any) -> float | None:
@@ -217,6 +231,21 @@ min_species_size   = 1
 """
 
 
+def _json_metadata(metadata: dict[str, Any], p: Path) -> dict[str, Any]:
+    """The export's metadata, kept only as short scalars: it is shown to users and may reach reports."""
+    meta: dict[str, Any] = {}
+    for key, value in metadata.items():
+        checked_text(key, f"{p}: a metadata key", limit=64)
+        if isinstance(value, str):
+            meta[key] = checked_text(value, f"{p}: metadata {key!r}", limit=1000)
+        elif value is None or isinstance(value, bool | int):
+            meta[key] = value
+        elif isinstance(value, float):
+            meta[key] = value if math.isfinite(value) else None
+        # nested objects and lists are not kept: nothing downstream reads them
+    return meta
+
+
 def _json_number(value: Any, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ToolkitError(f"{what} is {value!r}, not a number")
@@ -253,17 +282,41 @@ def _from_json(p: Path, data: bytes) -> LoadedGenome:
         doc = json.loads(data.decode("utf-8"), parse_constant=lambda c: float(c))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ToolkitError(f"{p}: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise ToolkitError(f"{p}: not a network JSON export: nesting too deep") from None
     if not isinstance(doc, dict) or "topology" not in doc or "nodes" not in doc or "connections" not in doc:
         raise ToolkitError(f"{p}: not a neat-python network JSON export (needs topology, nodes, connections)")
     net_type = doc.get("network_type")
+    if net_type == "ctrnn":
+        raise ToolkitError(f"{p}: a neat-python CTRNN export (network_type 'ctrnn'): continuous-time networks are not supported "
+                           "(only feedforward and recurrent)")
+    if net_type == "iznn":
+        raise ToolkitError(f"{p}: a neat-python spiking (IZNN) export: spiking networks are not supported "
+                           "(only feedforward and recurrent)")
     if net_type not in ("feedforward", "recurrent"):
-        raise ToolkitError(f"{p}: network_type {net_type!r} is not supported (only feedforward and recurrent)")
+        raise ToolkitError(f"{p}: network_type {str(net_type)[:40]!r} is not supported (only feedforward and recurrent)")
     topo = doc["topology"]
+    if not isinstance(topo, dict):
+        raise ToolkitError(f"{p}: malformed topology: a {type(topo).__name__}, not an object")
+    for key in ("nodes", "connections"):
+        if not isinstance(doc[key], list):
+            raise ToolkitError(f"{p}: {key} is a {type(doc[key]).__name__}, not a list")
+    if len(doc["nodes"]) > LIMITS.max_nodes or len(doc["connections"]) > LIMITS.max_links:
+        raise ToolkitError(f"{p}: {len(doc['nodes'])} nodes and {len(doc['connections'])} connections, above the "
+                           f"limits of {LIMITS.max_nodes} / {LIMITS.max_links} (raise them with toolkit "
+                           "--max-nodes N --max-links N)")
+    metadata = doc.get("metadata") or {}
+    if not isinstance(metadata, dict):
+        raise ToolkitError(f"{p}: metadata is a {type(metadata).__name__}, not an object")
+    meta = _json_metadata(metadata, p)
     try:
         input_keys = [_json_int(k, "input key") for k in topo["input_keys"]]
         output_keys = [_json_int(k, "output key") for k in topo["output_keys"]]
-        num_inputs, num_outputs = int(topo.get("num_inputs", len(input_keys))), int(topo.get("num_outputs", len(output_keys)))
+        num_inputs = _json_int(topo.get("num_inputs", len(input_keys)), "num_inputs")
+        num_outputs = _json_int(topo.get("num_outputs", len(output_keys)), "num_outputs")
     except (KeyError, TypeError) as exc:
+        raise ToolkitError(f"{p}: malformed topology: {exc}") from None
+    except ToolkitError as exc:
         raise ToolkitError(f"{p}: malformed topology: {exc}") from None
     if num_inputs != len(input_keys) or num_outputs != len(output_keys):
         raise ToolkitError(f"{p}: topology says {num_inputs} inputs/{num_outputs} outputs but lists "
@@ -273,7 +326,8 @@ def _from_json(p: Path, data: bytes) -> LoadedGenome:
                            "(neat-python's convention)")
     feed_forward = net_type == "feedforward"
 
-    genome = neat.DefaultGenome(int(doc.get("metadata", {}).get("genome_id", 0) or 0))
+    genome_id = meta.get("genome_id", 0)
+    genome = neat.DefaultGenome(genome_id if isinstance(genome_id, int) and not isinstance(genome_id, bool) else 0)
     evaluated: list[int] = []
     used_acts: set[str] = set()
     used_aggs: set[str] = set()
@@ -342,8 +396,9 @@ def _from_json(p: Path, data: bytes) -> LoadedGenome:
                                act_default=acts[0], activations=" ".join(acts), agg_default=aggs[0],
                                aggregations=" ".join(aggs))
     config = config_from_text(text)
-    meta = dict(doc.get("metadata") or {})
-    meta["format_version"] = doc.get("format_version")
+    version = doc.get("format_version")
+    meta["format_version"] = version if isinstance(version, int | float | str) and not isinstance(version, bool) \
+        and checked_text(str(version), f"{p}: format_version", limit=40) else None
     loaded = LoadedGenome(genome, config, text, None, feed_forward, meta, "json", str(p))
     validate_genome(genome, config, feed_forward, source=str(p))
 
@@ -358,121 +413,3 @@ def _from_json(p: Path, data: bytes) -> LoadedGenome:
         if rebuilt[node] != links.get(node, []):
             raise ToolkitError(f"{p}: node {node}'s links cannot be reproduced by neat-python in the file's order")
     return loaded
-
-
-# ---------------------------------------------------------------------------------------------
-# validation
-# ---------------------------------------------------------------------------------------------
-
-def _finite(value: Any, what: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        try:
-            import numpy
-
-            ok = isinstance(value, numpy.floating | numpy.integer)
-        except ImportError:  # pragma: no cover - numpy is a dependency
-            ok = False
-        if not ok:
-            raise ToolkitError(f"{what} is {value!r} ({type(value).__name__}), not a number")
-    if not math.isfinite(float(value)):
-        raise ToolkitError(f"{what} is {float(value)!r}: NaN and infinite values cannot be compiled")
-
-
-def validate_genome(genome: Any, config: neat.Config, feed_forward: bool, source: str = "genome") -> None:
-    """Check every gene the compiler will read; raise a `ToolkitError` naming the first bad gene.
-
-    Why here and not in codegen: the checks need the config (activation sets, input count), and a
-    user error must be one line from the CLI, before any code is generated.
-    """
-    gc = config.genome_config
-    input_keys = list(gc.input_keys)
-    inputs = set(input_keys)
-    nodes = getattr(genome, "nodes", None)
-    conns = getattr(genome, "connections", None)
-    if not isinstance(nodes, dict) or not isinstance(conns, dict):
-        raise ToolkitError(f"{source}: genome has no nodes/connections dicts")
-    acts = gc.activation_defs.functions
-    aggs = gc.aggregation_function_defs.functions
-    for key, ng in nodes.items():
-        where = f"{source}: node gene {key!r}"
-        if not isinstance(ng, neat.genes.DefaultNodeGene) or isinstance(key, bool) or not isinstance(key, int):
-            raise ToolkitError(f"{where} is not a neat DefaultNodeGene with an int key")
-        if ng.key != key:
-            raise ToolkitError(f"{where} carries key {ng.key!r}")
-        if key in inputs:
-            raise ToolkitError(f"{where} uses an input pin's key")
-        for attr in ("bias", "response"):
-            if not hasattr(ng, attr):
-                raise ToolkitError(f"{where} has no {attr}")
-            _finite(getattr(ng, attr), f"{where} {attr}")
-        for attr, builtin, defs in (("activation", BUILTIN_ACTIVATIONS, acts), ("aggregation", BUILTIN_AGGREGATIONS, aggs)):
-            name = getattr(ng, attr, None)
-            if not isinstance(name, str):
-                raise ToolkitError(f"{where} {attr} is {name!r}, not a name")
-            if name not in builtin:
-                raise ToolkitError(f"{where} uses {attr} {name!r}, which is not a neat-python built-in; "
-                                   f"the compiler knows only {', '.join(sorted(builtin))}")
-            if defs.get(name) is not builtin[name]:
-                raise ToolkitError(f"{where} uses {attr} {name!r}, which the config maps to a custom function")
-    for key in gc.output_keys:
-        if key not in nodes:
-            raise ToolkitError(f"{source}: output node {key} is missing from the genome")
-    for key, cg in conns.items():
-        where = f"{source}: connection gene {key!r}"
-        if not isinstance(cg, neat.genes.DefaultConnectionGene) or not (
-                isinstance(key, tuple) and len(key) == 2 and all(isinstance(k, int) and not isinstance(k, bool) for k in key)):
-            raise ToolkitError(f"{where} is not a neat DefaultConnectionGene keyed by (int, int)")
-        if cg.key != key:
-            raise ToolkitError(f"{where} carries key {cg.key!r}")
-        if not isinstance(getattr(cg, "enabled", None), bool):
-            raise ToolkitError(f"{where} enabled is {getattr(cg, 'enabled', None)!r}, not a bool")
-        _finite(getattr(cg, "weight", None), f"{where} weight")
-        a, b = key
-        if b in inputs:
-            raise ToolkitError(f"{where} writes into input pin {b}")
-        if b not in nodes:
-            raise ToolkitError(f"{where} leads to missing node {b}")
-        if a < 0 and a not in inputs:
-            raise ToolkitError(f"{where} reads input {a}, but the config has num_inputs={gc.num_inputs} "
-                               f"(inputs -1..-{gc.num_inputs}): wrong input count")
-        if a not in nodes and a not in inputs:
-            raise ToolkitError(f"{where} comes from missing node {a}")
-    if feed_forward:
-        cycle = _find_cycle([k for k, cg in conns.items() if cg.enabled])
-        if cycle:
-            genes = ", ".join(str(c) for c in cycle)
-            raise ToolkitError(f"{source}: the genome is declared feed-forward but its enabled connection genes "
-                               f"form a cycle: {genes}")
-
-
-def _find_cycle(edges: list[tuple[int, int]]) -> list[tuple[int, int]] | None:
-    """Return the connection keys of one directed cycle, or None (iterative DFS, no recursion)."""
-    succ: dict[int, list[int]] = {}
-    for a, b in edges:
-        succ.setdefault(a, []).append(b)
-    color: dict[int, int] = {}
-    for root in list(succ):
-        if color.get(root):
-            continue
-        stack: list[tuple[int, int]] = [(root, 0)]
-        path: list[int] = [root]
-        color[root] = 1
-        while stack:
-            node, i = stack[-1]
-            nxt = succ.get(node, [])
-            if i < len(nxt):
-                stack[-1] = (node, i + 1)
-                child = nxt[i]
-                if color.get(child) == 1:
-                    start = path.index(child)
-                    loop = path[start:] + [child]
-                    return [(loop[j], loop[j + 1]) for j in range(len(loop) - 1)]
-                if not color.get(child):
-                    color[child] = 1
-                    stack.append((child, 0))
-                    path.append(child)
-            else:
-                color[node] = 2
-                stack.pop()
-                path.pop()
-    return None

@@ -152,9 +152,16 @@ def test_bundle_layout_width_must_match(tmp_path: Path) -> None:
 
     g, _cfg = _good()
     text = zoo_config_text(True, 3, 1, 0)
-    layout = {"inputs": [{"name": f"x{i}", "low": 0.0, "high": 1.0} for i in range(5)]}
+    from sim.layout import make_layout
+
+    layout = make_layout("indoor", lidar_sectors=2, num_targets=1).to_dict()  # 2 + 2 + 2 + 1 inputs
     d = ChampionBundle(g, text, layout, "indoor", 1, 1.0).to_dict()
     p = tmp_path / "b.pkl"
     p.write_bytes(pickle.dumps(d, protocol=4))
-    with pytest.raises(ToolkitError, match="5 inputs"):
+    with pytest.raises(ToolkitError, match="layout has 7 inputs but the config has num_inputs=3"):
+        load_source(p)
+    # a layout the toolkit did not write is refused whatever its width
+    d["layout"] = {"inputs": [{"name": f"x{i}", "low": 0.0, "high": 1.0} for i in range(3)]}
+    p.write_bytes(pickle.dumps(d, protocol=4))
+    with pytest.raises(ToolkitError, match="bundle layout"):
         load_source(p)
