@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import NoReturn
 
 from toolkit import __version__
+from toolkit.arguments import positive_int
 from toolkit.errors import ToolkitError
 
 # (subcommand, module, one-line help). Order is the pipeline order shown in --help.
@@ -28,14 +30,29 @@ COMMANDS: list[tuple[str, str, str]] = [
 ]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: `toolkit CMD: error: ...` and exit 2, no usage block.
+
+    Why: every error a user can act on is one line (the usage is one `--help` away), so scripts and
+    people read the same thing whether the file or the argument was wrong.
+    """
+
+    def error(self, message: str) -> NoReturn:  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="toolkit",
         description="NEAT rover controllers: simulate, evolve, compile to firmware, verify bit-for-bit.",
         epilog="Pipeline: toolkit evolve -> toolkit eval -> toolkit export -> toolkit verify -> toolkit sitl. "
         "Run 'toolkit COMMAND --help' for each command's options.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--max-nodes", type=positive_int, default=None, metavar="N",
+                        help="refuse genomes with more than N nodes (default 10000; a loaded file is untrusted)")
+    parser.add_argument("--max-links", type=positive_int, default=None, metavar="N",
+                        help="refuse genomes with more than N connections (default 100000)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module_name, help_text in COMMANDS:
         try:
@@ -56,14 +73,29 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    if args.max_nodes is not None or args.max_links is not None:
+        from toolkit.validation import set_limits
+
+        set_limits(args.max_nodes, args.max_links)
     try:
         return int(args._run(args) or 0)
     except ToolkitError as exc:
-        print(f"toolkit {args.command}: error: {exc}", file=sys.stderr)
+        print(f"toolkit {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        # Output paths are checked before long work (toolkit.paths); this is the net for the rest.
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"toolkit {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(text: str) -> str:
+    """The first line of a message (a compiler's output stays in the report or the build log)."""
+    first = text.strip().splitlines()[0] if text.strip() else "failed"
+    return first if len(text.strip().splitlines()) <= 1 else first + " (...)"
 
 
 if __name__ == "__main__":

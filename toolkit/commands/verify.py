@@ -25,7 +25,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from toolkit.arguments import nonnegative_int, positive_int
 from toolkit.errors import ToolkitError
+from toolkit.paths import writable_dir, writable_file
 
 BOARDS = ("host", "cortex-m4", "cortex-m0")
 VMS = ("cpython", "micropython")
@@ -54,13 +56,13 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--name", default="controller", metavar="NAME", help="symbol prefix to build with (default: controller)")
     p.add_argument("--sources", type=Path, default=None, metavar="DIR",
                    help="verify the files already exported into DIR (default: render them afresh)")
-    p.add_argument("--steps", type=int, default=300, metavar="N", help="closed-loop steps (default 300; 0 = no closed loop)")
-    p.add_argument("--episodes", type=int, default=3, metavar="K",
+    p.add_argument("--steps", type=nonnegative_int, default=300, metavar="N", help="closed-loop steps (default 300; 0 = no closed loop)")
+    p.add_argument("--episodes", type=positive_int, default=3, metavar="K",
                    help="closed-loop episodes (seeds S, S+1, ...; default 3)")
     p.add_argument("--scenario", default=None, metavar="S",
                    help="simulator scenario for traces and closed loop (default: the bundle's, else indoor)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed for random inputs and the episode (default 0)")
-    p.add_argument("--random", type=int, default=500, metavar="N", dest="random_count",
+    p.add_argument("--random", type=nonnegative_int, default=500, metavar="N", dest="random_count",
                    help="random open-loop input vectors (default 500)")
     p.add_argument("--compilers", default=None, metavar="CC[,CC]",
                    help="C compilers to build with (default: all of gcc, clang found)")
@@ -73,6 +75,28 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="also require NaN results to carry identical sign/payload bits")
     p.add_argument("--report", type=Path, default=None, metavar="FILE", help="write the JSON report here")
     p.add_argument("--keep", type=Path, default=None, metavar="DIR", help="keep the build directory here")
+
+
+def _compilers(args: argparse.Namespace, default: list[str]) -> list[str]:
+    """The --compilers list, each one a compiler found on PATH (checked before any work starts)."""
+    import shutil
+
+    if not args.compilers:
+        return default
+    names = [c.strip() for c in args.compilers.split(",") if c.strip()]
+    for c in names:
+        if shutil.which(c) is None:
+            raise ToolkitError(f"--compilers: {c!r} is not a compiler on PATH")
+    return names
+
+
+def _write_report(path: Path | None, report: dict[str, Any]) -> None:
+    """Write the JSON report (after the result was printed, so a failed write loses nothing shown)."""
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {path}")
 
 
 def _layout_for(loaded: Any, scenario: str) -> dict[str, Any] | None:
@@ -220,7 +244,7 @@ def _run_mode(args: argparse.Namespace, loaded: Any, program: Any, spec: Any, bo
     for o in opt_levels:
         if o not in ("-O0", "-O1", "-O2", "-O3", "-Os", "-Og"):
             raise ToolkitError(f"--opt-levels: {o!r} is not one of -O0 -O1 -O2 -O3 -Os -Og")
-    compilers = [c.strip() for c in args.compilers.split(",") if c.strip()] if args.compilers else ["gcc", "clang"]
+    compilers = _compilers(args, ["gcc", "clang"])
 
     def make_reference() -> NeatReference:
         return NeatReference(loaded.network, not loaded.feed_forward)
@@ -292,10 +316,6 @@ def _run_mode(args: argparse.Namespace, loaded: Any, program: Any, spec: Any, bo
     }
     if note:
         report["closed_loop_note"] = note
-    if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(report, indent=2) + "\n")
-        print(f"wrote {args.report}")
     if max_err is not None:
         print(f"deviation from float64 (max abs error per output over {report['deviation_steps']} {dev_kind} "
               f"steps): " + " ".join(f"{e:.3g}" for e in max_err))
@@ -311,6 +331,7 @@ def _run_mode(args: argparse.Namespace, loaded: Any, program: Any, spec: Any, bo
         print(f"bit-identical ({spec.label()}): " + ", ".join(rep["targets"]))
     else:
         print(f"NOT bit-identical ({spec.label()}): " + "; ".join(f"{k}: {v}" for k, v in rep["mismatches"].items()))
+    _write_report(args.report, report)
     return 0 if rep["bit_identical"] and outcome_unchanged is not False else 1
 
 
@@ -323,6 +344,9 @@ def run(args: argparse.Namespace) -> int:
         check_name(args.name)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
+    writable_file(args.report, "--report")
+    writable_dir(args.keep, "--keep")
+    _compilers(args, [])
     loaded, program = load_and_compile(args.path, args.config)
     mode = mode_spec(args, program)
     boards, vm = _where(args, mode)
@@ -361,7 +385,7 @@ def run(args: argparse.Namespace) -> int:
     if closed_loop_note:
         print(closed_loop_note)
 
-    compilers = [c.strip() for c in args.compilers.split(",") if c.strip()] if args.compilers else []
+    compilers = _compilers(args, [])
     opt_levels = [o.strip() for o in args.opt_levels.split(",") if o.strip()]
     for o in opt_levels:
         if o not in ("-O0", "-O1", "-O2", "-O3", "-Os", "-Og"):
@@ -398,10 +422,6 @@ def run(args: argparse.Namespace) -> int:
         report["closed_loop_note"] = closed_loop_note
     for err in report["build_errors"]:
         print(err, file=sys.stderr)
-    if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(report, indent=2) + "\n")
-        print(f"wrote {args.report}")
     n_targets = len(report["targets"])
     compared = sum(t["open_loop"]["compared"] for t in report["targets"])
     if report["bit_identical"]:
@@ -409,6 +429,8 @@ def run(args: argparse.Namespace) -> int:
         cl_text = (f", closed loop {len(cl['episodes'])} episode(s), {cl['reference_steps']} steps identical"
                    if cl else "")
         print(f"bit-identical: {n_targets} build(s), {compared} open-loop comparisons{cl_text}")
+        _write_report(args.report, report)
         return 0
     print("NOT bit-identical (see above" + (f" and {args.report}" if args.report else "") + ")")
+    _write_report(args.report, report)
     return 1
