@@ -15,10 +15,19 @@ and pruning only *removes* whole node evaluations that no output depends on:
 
 Removing a node nobody reads cannot change any other value, so the pruned program gives the same
 bits as the unpruned network (tests/codegen checks it on every zoo genome).
+
+neat-python's own construction scans every connection once per candidate node, which is quadratic:
+a 1,000-node genome spent 81 of 85 s in `feed_forward_layers`. `network_node_evals` therefore
+performs *the same set operations in the same insertion order* (so even set iteration order, and
+with it neat-python's node order, is reproduced) but finds each step's members through indexes
+instead of rescans: O(E log E) overall. tests/codegen/test_prune.py compares it with neat-python's
+`create` node for node and link for link on random genomes; `reference=True` still calls
+neat-python itself.
 """
 
 from __future__ import annotations
 
+from collections import defaultdict
 from dataclasses import asdict, dataclass, field
 from types import SimpleNamespace
 from typing import Any
@@ -89,18 +98,131 @@ class PrunedGraph:
     report: PruneReport
 
 
-def network_node_evals(genome: Any, genome_config: Any, feed_forward: bool) -> tuple[Any, list[NodeEval]]:
-    """neat-python's own network for `genome`, and its node_evals translated to `NodeEval`s."""
-    shim = SimpleNamespace(genome_config=genome_config)
-    if feed_forward:
-        net = neat.nn.FeedForwardNetwork.create(genome, shim)
+def _required_for_output(inputs: list[int], outputs: list[int], connections: list[tuple[int, int]]) -> set[int]:
+    """`neat.graphs.required_for_output`, with each round's frontier found by index (same sets, same order)."""
+    assert not set(inputs).intersection(outputs)
+    input_set = set(inputs)
+    into: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    for idx, (a, b) in enumerate(connections):
+        into[b].append((idx, a))
+    required = set(outputs)
+    s = set(outputs)
+    newest = list(s)
+    while True:
+        # neat: t = {a for (a, b) in connections if b in s and a not in s}. Sources of older members of
+        # s joined s in the round after them, so only connections into the newest members qualify.
+        hits = sorted((idx, a) for b in newest for idx, a in into.get(b, ()) if a not in s)
+        t = set()
+        for _idx, a in hits:
+            t.add(a)
+        if not t:
+            break
+        layer_nodes = {x for x in t if x not in input_set}
+        if not layer_nodes:
+            break
+        required = required.union(layer_nodes)
+        newest = [x for x in t if x not in s]
+        s = s.union(t)
+    return required
+
+
+def _feed_forward_order(inputs: list[int], outputs: list[int],
+                        connections: list[tuple[int, int]]) -> tuple[list[set[int]], set[int]]:
+    """`neat.graphs.feed_forward_layers`, same layers as the same sets built in the same order."""
+    required = _required_for_output(inputs, outputs, connections)
+    nodes_with_inputs = set()
+    for _a, b in connections:
+        nodes_with_inputs.add(b)
+    bias_neurons = required - nodes_with_inputs
+    layers: list[set[int]] = []
+    potential_input = set(inputs) | bias_neurons
+    if bias_neurons:
+        layers.append(bias_neurons.copy())
+    out_of: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    waiting: dict[int, int] = defaultdict(int)  # required sources of a node not yet in potential_input
+    for idx, (a, b) in enumerate(connections):
+        out_of[a].append((idx, b))
+        if a in required and a not in potential_input:
+            waiting[b] += 1
+    # candidate b -> index of the first connection from potential_input into it (neat's insertion point)
+    first: dict[int, int] = {}
+
+    def offer(sources: Any) -> None:
+        for a in sources:
+            for idx, b in out_of.get(a, ()):
+                if b not in potential_input and idx < first.get(b, len(connections)):
+                    first[b] = idx
+
+    offer(potential_input)
+    while True:
+        c = set()
+        for b in sorted(first, key=first.__getitem__):
+            c.add(b)
+        next_layer = set()
+        for n in c:
+            if n in required and waiting.get(n, 0) == 0:
+                next_layer.add(n)
+        if not next_layer:
+            break
+        layers.append(next_layer)
+        potential_input = potential_input.union(next_layer)
+        for n in next_layer:
+            first.pop(n, None)
+            for _idx, b in out_of.get(n, ()):
+                if n in required:
+                    waiting[b] -= 1
+        offer(next_layer)
+    return layers, required
+
+
+def network_node_evals(genome: Any, genome_config: Any, feed_forward: bool,
+                       reference: bool = False) -> tuple[Any, list[NodeEval]]:
+    """neat-python's network's node evaluations for `genome`, as `NodeEval`s, in neat-python's order.
+
+    With `reference=True` neat-python's own `create` builds them (and its network is returned);
+    otherwise the linear-time equivalent above does and the first item is None.
+    """
+    if reference:
+        shim = SimpleNamespace(genome_config=genome_config)
+        net = (neat.nn.FeedForwardNetwork if feed_forward else neat.nn.RecurrentNetwork).create(genome, shim)
+        raw = list(net.node_evals)
     else:
-        net = neat.nn.RecurrentNetwork.create(genome, shim)
+        net, raw = None, _node_evals(genome, genome_config, feed_forward)
     evals = []
-    for node, act, agg, bias, response, links in net.node_evals:
+    for node, act, agg, bias, response, links in raw:
         evals.append(NodeEval(int(node), activation_name(act), aggregation_name(agg), float(bias), float(response),
                               tuple((int(i), float(w)) for i, w in links)))
     return net, evals
+
+
+def _node_evals(genome: Any, gc: Any, feed_forward: bool) -> list[tuple[Any, ...]]:
+    """The `node_evals` list neat-python's `create` would build (FeedForwardNetwork or RecurrentNetwork)."""
+    input_keys, output_keys = list(gc.input_keys), list(gc.output_keys)
+
+    def entry(key: int, links: list[tuple[int, float]]) -> tuple[Any, ...]:
+        ng = genome.nodes[key]
+        return (key, gc.activation_defs.get(ng.activation), gc.aggregation_function_defs.get(ng.aggregation),
+                ng.bias, ng.response, links)
+
+    if feed_forward:
+        connections = [cg.key for cg in genome.connections.values() if cg.enabled]
+        layers, required = _feed_forward_order(input_keys, output_keys, connections)
+        required_with_inputs = required.union(set(input_keys))
+        into: dict[int, list[tuple[int, float]]] = defaultdict(list)
+        for key in connections:
+            if key[0] in required_with_inputs:
+                into[key[1]].append((key[0], genome.connections[key].weight))
+        return [entry(node, into.get(node, [])) for layer in layers for node in layer]
+    required = _required_for_output(input_keys, output_keys, list(genome.connections))
+    node_inputs: dict[int, list[tuple[int, float]]] = {}
+    for cg in genome.connections.values():
+        if not cg.enabled:
+            continue
+        i, o = cg.key
+        if o not in required and i not in required:
+            continue
+        node_inputs.setdefault(o, []).append((i, cg.weight))
+    return [entry(key, links) for key, links in node_inputs.items()]
 
 
 def prune(genome: Any, genome_config: Any, feed_forward: bool | None = None) -> PrunedGraph:

@@ -403,8 +403,10 @@ def _from_json(p: Path, data: bytes) -> LoadedGenome:
     validate_genome(genome, config, feed_forward, source=str(p))
 
     # neat-python must rebuild exactly the network the file lists: same evaluated nodes, same links.
-    net = loaded.network()
-    rebuilt = {node: [(i, w) for i, w in lk] for node, _a, _g, _b, _r, lk in net.node_evals}
+    from codegen.prune import network_node_evals  # neat-python's construction, in linear time
+
+    _net, evals = network_node_evals(genome, config.genome_config, feed_forward)
+    rebuilt = {ne.key: list(ne.links) for ne in evals}
     if set(rebuilt) != set(evaluated):
         extra = sorted(set(rebuilt) ^ set(evaluated))
         raise ToolkitError(f"{p}: the export's node list does not match its connections "

@@ -71,3 +71,45 @@ def test_ir_json_lists_links_in_neat_order() -> None:
     net = neat.nn.FeedForwardNetwork.create(g, cfg)
     assert [lk["weight"] for lk in doc["nodes"][0]["links"]] == [w for _i, w in net.node_evals[0][5]]
     assert doc["nodes"][0]["links"][0]["weight_hex"] == float.hex(links[0][2])
+
+
+def _random_dag(seed: int, n_inputs: int, n_hidden: int, n_outputs: int, n_links: int, ff: bool):
+    """A wide random genome with scattered node keys (set orders then depend on hashing and resizes)."""
+    from codegen_zoo import zoo_config_text
+
+    from toolkit.neat_config import config_from_text
+
+    cfg = config_from_text(zoo_config_text(ff, n_inputs, n_outputs, 0))
+    rng = random.Random(seed)
+    g = neat.DefaultGenome(seed)
+    hidden = rng.sample(range(n_outputs, 50 * (n_hidden + n_outputs)), n_hidden)
+    order = list(range(n_outputs)) + hidden
+    rank = {k: rng.random() for k in order}
+    for k in order:
+        ng = neat.genes.DefaultNodeGene(k)
+        ng.bias, ng.response, ng.activation, ng.aggregation = rng.uniform(-1, 1), 1.0, "tanh", "sum"
+        g.nodes[k] = ng
+    sources = [-i - 1 for i in range(n_inputs)] + hidden
+    while len(g.connections) < n_links:
+        a, b = rng.choice(sources), rng.choice(order)
+        if a == b or (ff and a >= 0 and rank[a] <= rank[b]) or (a, b) in g.connections:
+            continue
+        cg = neat.genes.DefaultConnectionGene((a, b), innovation=len(g.connections))
+        cg.weight, cg.enabled = rng.uniform(-2, 2), rng.random() > 0.1
+        g.connections[(a, b)] = cg
+    return g, cfg
+
+
+def test_fast_network_construction_matches_neat_python() -> None:
+    """The linear-time construction gives neat-python's node evaluations exactly: node order and links."""
+    from codegen_zoo import make_genome
+
+    from codegen.prune import network_node_evals
+
+    cases = [make_genome(seed, ff, mutations=40 + seed % 60) + (ff,) for seed in range(60) for ff in (True, False)]
+    cases += [_random_dag(seed, 9, 40 + 13 * seed, 3, 150 + 60 * seed, ff) + (ff,) for seed in range(12)
+              for ff in (True, False)]
+    for g, cfg, ff in cases:
+        _net, ref = network_node_evals(g, cfg.genome_config, ff, reference=True)
+        _none, fast = network_node_evals(g, cfg.genome_config, ff)
+        assert fast == ref, f"genome {g.key} ({'ff' if ff else 'recurrent'})"
