@@ -34,6 +34,7 @@ from codegen.numerics import portable_math32 as pm32
 from codegen.numerics.constants import f32, trim_hex
 from codegen.numerics.portable_c import render_header
 from codegen.targets.errors import UnsupportedError
+from codegen.templating import TEMPLATE_ROOT
 from codegen.templating import render as render_template
 
 NUMERICS = ("float64", "float32", "fixed")
@@ -287,6 +288,9 @@ def render_c(program: Program, spec: ModeSpec, name: str = "controller") -> dict
     }
     if spec.numeric == "float64":
         files["portable_math.h"] = render_header("float64")
+        # correctly rounded double add/sub for cores where double is in software (Cortex-M0/M3/M4F):
+        # libgcc's misrounds there (docs/numerics.md); compiles to nothing where double is in hardware
+        files["rover_softdouble.c"] = (TEMPLATE_ROOT / "numerics" / "rover_softdouble.c").read_text()
     elif spec.numeric == "float32":
         files["portable_mathf.h"] = render_header("float32")
     return files

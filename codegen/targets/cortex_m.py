@@ -11,10 +11,20 @@ painted-stack high-water mark for the whole program).
 Boards: ``cortex-m4`` (M4F: ``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16``),
 ``cortex-m0`` (``-mcpu=cortex-m0 -mthumb``, soft float; meant for fixed point). AVR ATmega328P is
 build-and-size only (``avr_build``).
+
+Double arithmetic is in software on both boards (the M4F's FPU is single precision). Float64
+sources carry ``rover_softdouble.c`` (correctly rounded add/sub, linked before libgcc, which
+misrounds some subtractions on the M4; docs/numerics.md); ``build(..., softdouble=False)`` or
+``ROVER_LIBGCC_DOUBLE=1`` leaves it out, to show the old behaviour.
+
+RAM: the verification ELF is linked with the RAM size of the board's real part (``BOARD_PARTS``:
+STM32F401RE 96 KiB, STM32F030R8 8 KiB), and the harness arrays are sized to what is left of it, so a
+trace longer than they hold runs in chunks (the controller's state carries over between them).
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import struct
 import subprocess
@@ -40,6 +50,48 @@ FLASH_BASE, FLASH_SIZE = 0x00000000, 1 << 20
 RAM_BASE, RAM_SIZE = 0x20000000, 256 << 10
 SCS_BASE, SCS_SIZE = 0xE000E000, 0x1000
 _PAINT = 0xA5
+# The part each board stands for (the PlatformIO env of its project): name, flash base, flash and
+# RAM bytes. Verification builds use its RAM size (flash stays the emulator's 1 MiB at 0, so the
+# footprint of a too-big controller can still be measured).
+BOARD_PARTS: dict[str, tuple[str, int, int, int]] = {
+    "cortex-m4": ("STM32F401RE", 0x08000000, 512 << 10, 96 << 10),
+    "cortex-m0": ("STM32F030R8", 0x08000000, 64 << 10, 8 << 10),
+}
+# RAM kept free for the stack (and newlib's few static bytes) when sizing the harness arrays
+STACK_RESERVE: dict[str, int] = {"cortex-m4": 8 << 10, "cortex-m0": 1536}
+SOFTDOUBLE_FILE = "rover_softdouble.c"
+SOFTDOUBLE_SOURCE = TEMPLATE_ROOT / "numerics" / SOFTDOUBLE_FILE
+
+
+def softdouble_default() -> bool:
+    """Whether builds link the toolkit's double add/sub (default) or libgcc's (``ROVER_LIBGCC_DOUBLE=1``).
+
+    Why an environment switch: ``toolkit verify --board`` must be shown to fail on the old
+    behaviour, and the command line is not this module's to extend.
+    """
+    return os.environ.get("ROVER_LIBGCC_DOUBLE", "") not in ("1", "yes", "true")
+
+
+def toolchain_id(board: str) -> str:
+    """The compiler's version line and the hash of the libgcc it links for ``board`` (cache keys)."""
+    import hashlib
+
+    if shutil.which("arm-none-eabi-gcc") is None:
+        return "none"
+    ver = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    lib = subprocess.run(["arm-none-eabi-gcc", *BOARD_FLAGS[board], "-print-libgcc-file-name"], capture_output=True,
+                         text=True).stdout.strip()
+    digest = hashlib.sha256(Path(lib).read_bytes()).hexdigest()[:16] if lib and Path(lib).is_file() else "?"
+    return f"{ver} libgcc {digest}"
+
+
+def link_script(board: str) -> str:
+    """``link.ld`` with the RAM length of ``board``'s real part (the emulator's flash map kept)."""
+    text = (_BOARD_DIR / "link.ld").read_text()
+    old = "RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 256K"
+    if old not in text:
+        raise TargetError("boards/cortex_m/link.ld: RAM line not found (template changed?)")
+    return text.replace(old, f"RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = {BOARD_PARTS[board][3] >> 10}K")
 
 
 def toolchain_available(board: str = "cortex-m4") -> bool:
@@ -98,38 +150,78 @@ class Build:
     linked_delta: Footprint  # harness ELF minus the same harness without the controller
     symbols: dict[str, tuple[int, int]] = field(default_factory=dict)  # name -> (address, size)
     ctype: str = "double"
+    softdouble: bool = False  # rover_softdouble.c linked (replacing libgcc's double add/sub)
+
+
+def harness_capacity(board: str, num_inputs: int, num_outputs: int, width: int, static_ram: int) -> int:
+    """Steps the harness arrays can hold in ``board``'s real RAM next to ``static_ram`` bytes and the stack."""
+    per_step = 1 + width * (max(num_inputs, 1) + max(num_outputs, 1))
+    free = BOARD_PARTS[board][3] - STACK_RESERVE[board] - static_ram - 64  # 64: harness_steps, alignment
+    cap = free // per_step
+    if cap < 1:
+        part, _f0, _flash, ram = BOARD_PARTS[board]
+        raise TargetError(f"one step of {num_inputs} inputs and {num_outputs} outputs ({per_step} B) does not fit "
+                          f"{board}'s RAM ({part}: {ram >> 10} KiB, {static_ram} B static, "
+                          f"{STACK_RESERVE[board]} B kept for the stack)")
+    return cap
 
 
 def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name: str = "controller",
-          max_steps: int = 256, opt: str = "-O2") -> Build:
-    """Cross-compile ``files`` (controller sources) with the harness and startup for ``board``."""
+          max_steps: int = 256, opt: str = "-O2", softdouble: bool | None = None) -> Build:
+    """Cross-compile ``files`` (controller sources) with the harness and startup for ``board``.
+
+    The harness holds ``max_steps`` steps or, when fewer fit the board's real RAM, as many as fit
+    (``run`` feeds longer traces in chunks). ``files[rover_softdouble.c]`` (float64 sources) is
+    linked unless ``softdouble`` is False (default: ``softdouble_default()``).
+    """
     if board not in BOARD_FLAGS:
         raise TargetError(f"unknown board {board!r} (choose from {', '.join(BOARD_FLAGS)})")
     if shutil.which("arm-none-eabi-gcc") is None:
         raise TargetError("arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+    use_sd = (softdouble_default() if softdouble is None else softdouble) and SOFTDOUBLE_FILE in files
     out_dir.mkdir(parents=True, exist_ok=True)
     for fname, text in files.items():
         (out_dir / fname).write_text(text)
-    (out_dir / "harness.c").write_text(render("boards/cortex_m/harness_mcu.c.j2", name=name, NAME=name.upper(),
-                                              T=ctype, max_steps=max_steps))
+    (out_dir / "link.ld").write_text(link_script(board))
     cc = "arm-none-eabi-gcc"
     flags = [*BOARD_FLAGS[board], *[f for f in COMMON_FLAGS if f != "-O2"], opt, "-I", str(out_dir)]
     ldflags = ["--specs=nano.specs", "--specs=nosys.specs", "-nostartfiles", "-Wl,--gc-sections",
-               "-T", str(_BOARD_DIR / "link.ld")]
-    objs = {}
-    for src, obj in ((out_dir / f"{name}.c", out_dir / f"{name}.o"), (out_dir / "harness.c", out_dir / "harness.o"),
-                     (_BOARD_DIR / "startup.c", out_dir / "startup.o")):
+               "-T", str(out_dir / "link.ld")]
+    ctrl_o = out_dir / f"{name}.o"
+    _run([cc, *flags, "-c", str(out_dir / f"{name}.c"), "-o", str(ctrl_o)])
+    ctrl = size_of(ctrl_o)
+    width = _FMT[ctype][1]
+    header = (out_dir / f"{name}.h").read_text()
+    ni, no = (_header_count(header, name, k) for k in ("INPUTS", "OUTPUTS"))
+    cap = min(max(max_steps, 1), harness_capacity(board, ni, no, width, ctrl.ram))
+    (out_dir / "harness.c").write_text(render("boards/cortex_m/harness_mcu.c.j2", name=name, NAME=name.upper(),
+                                              T=ctype, max_steps=cap))
+    objs = [ctrl_o]
+    for src, obj in ((out_dir / "harness.c", out_dir / "harness.o"), (_BOARD_DIR / "startup.c", out_dir / "startup.o")):
         _run([cc, *flags, "-c", str(src), "-o", str(obj)])
-        objs[src.name] = obj
+        objs.append(obj)
+    extra = []
+    if use_sd:  # before libgcc on the link line: its definitions win, libgcc's member is never pulled
+        sd_o = out_dir / "rover_softdouble.o"
+        _run([cc, *flags, "-c", str(out_dir / SOFTDOUBLE_FILE), "-o", str(sd_o)])
+        extra.append(str(sd_o))
     _run([cc, *flags, "-DHARNESS_BASELINE", "-c", str(out_dir / "harness.c"), "-o", str(out_dir / "base.o")])
     elf = out_dir / "harness.elf"
     base = out_dir / "baseline.elf"
-    _run([cc, *flags, *ldflags, str(objs[f"{name}.c"]), str(objs["harness.c"]), str(objs["startup.c"]),
-          "-o", str(elf), "-lm"])
-    _run([cc, *flags, *ldflags, str(out_dir / "base.o"), str(objs["startup.c"]), "-o", str(base), "-lm"])
+    _run([cc, *flags, *ldflags, *map(str, objs), *extra, "-o", str(elf), "-lm"])
+    _run([cc, *flags, *ldflags, str(out_dir / "base.o"), str(objs[2]), "-o", str(base), "-lm"])
     full, zero = size_of(elf), size_of(base)
     delta = Footprint(full.text - zero.text, full.data - zero.data, full.bss - zero.bss)
-    return Build(board, elf, size_of(objs[f"{name}.c"]), delta, _symbols(elf), ctype)
+    return Build(board, elf, ctrl, delta, _symbols(elf), ctype, use_sd)
+
+
+def _header_count(header: str, name: str, what: str) -> int:
+    import re
+
+    m = re.search(rf"#define\s+{name.upper()}_NUM_{what}\s+(\d+)", header)
+    if not m:
+        raise TargetError(f"{name}.h: {name.upper()}_NUM_{what} not found")
+    return int(m.group(1))
 
 
 def _symbols(elf: Path) -> dict[str, tuple[int, int]]:
@@ -175,32 +267,24 @@ _FMT = {"double": ("<d", 8), "float": ("<f", 4), "int32_t": ("<i", 4)}
 
 def run(b: Build, traces: Sequence[Sequence[Sequence[Any]]], num_inputs: int, num_outputs: int, *,
         name: str = "controller", count: bool = True, max_instructions: int = 200_000_000) -> list[RunResult]:
-    """Execute ``traces`` (each: reset, then one activate per vector) in Unicorn; one result per trace."""
+    """Execute ``traces`` (each: reset, then one activate per vector) in Unicorn; one result per trace.
+
+    A trace longer than the harness arrays runs in chunks in the same emulation (no reset in
+    between), so any genome whose controller and one step of inputs fit the board's RAM verifies.
+    """
     sym = b.symbols
-    for need in ("harness_steps", "harness_reset", "harness_in", "harness_out", "harness_done", "Reset_Handler",
-                 f"{name}_activate", "_estack", "_ebss"):
+    for need in ("harness_steps", "harness_reset", "harness_in", "harness_out", "harness_chunk_done",
+                 "Reset_Handler", f"{name}_activate", "_estack", "_ebss"):
         if need not in sym:
             raise TargetError(f"symbol {need} missing from {b.elf}")
     return [_run_one(b, trace, num_inputs, num_outputs, name, count, max_instructions) for trace in traces]
 
 
-def _run_one(b: Build, trace: Sequence[Sequence[Any]], num_inputs: int, num_outputs: int, name: str, count: bool,
-             max_instructions: int) -> RunResult:
-    from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
-    from unicorn.arm_const import (
-        UC_ARM_REG_LR,
-        UC_ARM_REG_PC,
-        UC_ARM_REG_SP,
-        UC_CPU_ARM_CORTEX_M0,
-        UC_CPU_ARM_CORTEX_M4,
-    )
+def _new_uc(b: Build) -> Any:
+    """A Unicorn instance for ``b``'s core with the emulator's flash, RAM and SCS mapped and the ELF loaded."""
+    from unicorn import UC_ARCH_ARM, UC_MODE_MCLASS, UC_MODE_THUMB, Uc
+    from unicorn.arm_const import UC_CPU_ARM_CORTEX_M0, UC_CPU_ARM_CORTEX_M4
 
-    fmt, width = _FMT[b.ctype]
-    sym = b.symbols
-    steps = len(trace)
-    cap = sym["harness_reset"][1]
-    if steps > cap:
-        raise TargetError(f"trace of {steps} steps exceeds harness capacity {cap}")
     uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
     uc.ctl_set_cpu_model(UC_CPU_ARM_CORTEX_M4 if b.board == "cortex-m4" else UC_CPU_ARM_CORTEX_M0)
     uc.mem_map(FLASH_BASE, FLASH_SIZE)
@@ -208,14 +292,22 @@ def _run_one(b: Build, trace: Sequence[Sequence[Any]], num_inputs: int, num_outp
     uc.mem_map(SCS_BASE, SCS_SIZE)  # CPACR lives here: the startup enables the FPU through it
     for addr, data in _segments(b.elf):
         uc.mem_write(addr, data)
+    return uc
+
+
+def _run_one(b: Build, trace: Sequence[Sequence[Any]], num_inputs: int, num_outputs: int, name: str, count: bool,
+             max_instructions: int) -> RunResult:
+    from unicorn import UC_HOOK_CODE, UcError
+    from unicorn.arm_const import UC_ARM_REG_LR, UC_ARM_REG_PC, UC_ARM_REG_SP
+
+    fmt, width = _FMT[b.ctype]
+    sym = b.symbols
+    cap = sym["harness_reset"][1]
+    uc = _new_uc(b)
     stack_top = sym["_estack"][0]
     stack_floor = sym["_heap_start"][0] if "_heap_start" in sym else sym["_ebss"][0] + 0x4000
     uc.mem_write(stack_floor, bytes([_PAINT]) * (stack_top - stack_floor))
     ni, no = max(num_inputs, 1), max(num_outputs, 1)
-    uc.mem_write(sym["harness_steps"][0], struct.pack("<I", steps))
-    uc.mem_write(sym["harness_reset"][0], bytes([1] + [0] * (steps - 1)))
-    blob = b"".join(struct.pack(fmt, v) for vec in trace for v in (list(vec) + [0] * (ni - len(vec))))
-    uc.mem_write(sym["harness_in"][0], blob)
     counts: list[int] = []
     state = {"on": False, "ret": 0, "n": 0, "sp0": 0, "spmin": 0, "total": 0}
     act = sym[f"{name}_activate"][0] & ~1
@@ -240,19 +332,32 @@ def _run_one(b: Build, trace: Sequence[Sequence[Any]], num_inputs: int, num_outp
     if count:
         uc.hook_add(UC_HOOK_CODE, hook)
     uc.reg_write(UC_ARM_REG_SP, stack_top)
-    done = sym["harness_done"][0] & ~1
-    try:
-        uc.emu_start(sym["Reset_Handler"][0] | 1, done, count=max_instructions)
-    except UcError as exc:
-        raise TargetError(f"Unicorn fault at pc=0x{uc.reg_read(UC_ARM_REG_PC):08x}: {exc}") from exc
-    pc = uc.reg_read(UC_ARM_REG_PC)
-    if pc != done:
-        raise TargetError(f"emulation stopped at 0x{pc:08x}, not harness_done (instruction limit?)")
-    raw = bytes(uc.mem_read(sym["harness_out"][0], steps * no * width))
-    outs = [[struct.unpack_from(fmt, raw, (i * no + j) * width)[0] for j in range(num_outputs)]
-            for i in range(steps)]
+    done = sym["harness_chunk_done"][0] & ~1
+    outs: list[list[Any]] = []
+    start = sym["Reset_Handler"][0] | 1
+    chunks = [trace[k:k + cap] for k in range(0, len(trace), cap)] or [trace]
+    for ci, chunk in enumerate(chunks):
+        steps = len(chunk)
+        uc.mem_write(sym["harness_steps"][0], struct.pack("<I", steps))
+        if steps:
+            uc.mem_write(sym["harness_reset"][0], bytes([1 if ci == 0 else 0] + [0] * (steps - 1)))
+            uc.mem_write(sym["harness_in"][0], b"".join(struct.pack(fmt, v) for vec in chunk
+                                                         for v in (list(vec) + [0] * (ni - len(vec)))))
+        try:
+            uc.emu_start(start, done, count=max_instructions)
+        except UcError as exc:
+            raise TargetError(f"Unicorn fault at pc=0x{uc.reg_read(UC_ARM_REG_PC):08x}: {exc}") from exc
+        pc = uc.reg_read(UC_ARM_REG_PC)
+        if pc != done:
+            raise TargetError(f"emulation stopped at 0x{pc:08x}, not harness_chunk_done (instruction limit?)")
+        raw = bytes(uc.mem_read(sym["harness_out"][0], steps * no * width))
+        outs += [[struct.unpack_from(fmt, raw, (i * no + j) * width)[0] for j in range(num_outputs)]
+                 for i in range(steps)]
+        start = uc.reg_read(UC_ARM_REG_LR) | 1  # resume in main, after the call
     stack = bytes(uc.mem_read(stack_floor, stack_top - stack_floor))
     used = next((i for i, c in enumerate(stack) if c != _PAINT), len(stack))
+    if used == 0:
+        raise TargetError(f"the stack overflowed the {stack_top - stack_floor} B left in {b.board}'s RAM")
     return RunResult(outs, counts, state["sp0"] - state["spmin"] if counts else 0,
                      (stack_top - stack_floor) - used, state["total"])
 
@@ -285,11 +390,12 @@ def avr_build(files: dict[str, str], out_dir: Path, name: str = "controller") ->
 
 def build_and_run(files: dict[str, str], board: str, traces: Sequence[Sequence[Sequence[Any]]], num_inputs: int,
                   num_outputs: int, *, ctype: str, name: str = "controller", count: bool = True,
-                  opt: str = "-O2") -> tuple[Build, list[RunResult]]:
+                  opt: str = "-O2", softdouble: bool | None = None) -> tuple[Build, list[RunResult]]:
     """Build in a temporary directory and run every trace."""
     steps = max((len(t) for t in traces), default=1)
     with tempfile.TemporaryDirectory(prefix=f"rover-{board}-") as tmp:
-        b = build(files, board, Path(tmp), ctype=ctype, name=name, max_steps=max(steps, 1), opt=opt)
+        b = build(files, board, Path(tmp), ctype=ctype, name=name, max_steps=max(steps, 1), opt=opt,
+                  softdouble=softdouble)
         res = run(b, traces, num_inputs, num_outputs, name=name, count=count)
         return b, res
 
@@ -323,10 +429,11 @@ int main(void)
 
 
 def build_batch(files: dict[str, str], main_text: str, board: str, out_dir: Path, *, ctype: str,
-                max_steps: int = 1024, opt: str = "-O2") -> Build:
+                max_steps: int = 1024, opt: str = "-O2", softdouble: bool | None = None) -> Build:
     """Cross-compile many controllers in one translation unit (``main_text`` includes their ``.c``
     files and defines ``batch_acts``/``batch_resets``, see ``codegen.numerics.verify_batch``) with a
-    dispatching harness and the startup for ``board``. No footprint: the ELF is for bit checks."""
+    dispatching harness and the startup for ``board``. No footprint: the ELF is for bit checks.
+    ``rover_softdouble.c`` is linked as in ``build``."""
     if board not in BOARD_FLAGS:
         raise TargetError(f"unknown board {board!r} (choose from {', '.join(BOARD_FLAGS)})")
     if shutil.which("arm-none-eabi-gcc") is None:
@@ -340,9 +447,12 @@ def build_batch(files: dict[str, str], main_text: str, board: str, out_dir: Path
     ldflags = ["--specs=nano.specs", "--specs=nosys.specs", "-nostartfiles", "-Wl,--gc-sections",
                "-T", str(_BOARD_DIR / "link.ld")]
     elf = out_dir / "batch.elf"
-    _run([cc, *flags, *ldflags, str(out_dir / "batch.c"), str(_BOARD_DIR / "startup.c"), "-o", str(elf), "-lm"])
+    use_sd = (softdouble_default() if softdouble is None else softdouble) and SOFTDOUBLE_FILE in files
+    extra = [str(out_dir / SOFTDOUBLE_FILE)] if use_sd else []
+    _run([cc, *flags, *ldflags, str(out_dir / "batch.c"), str(_BOARD_DIR / "startup.c"), *extra, "-o", str(elf),
+          "-lm"])
     zero = Footprint(0, 0, 0)
-    return Build(board, elf, zero, zero, _symbols(elf), ctype)
+    return Build(board, elf, zero, zero, _symbols(elf), ctype, use_sd)
 
 
 def run_batch(b: Build, jobs: Sequence[tuple[int, Sequence[Sequence[Any]]]], batch_ni: int, batch_no: int,
