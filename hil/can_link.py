@@ -2,7 +2,9 @@
 user-space `udp_vcan` bus (default) or python-can's `socketcan` interface (`--channel vcan0`).
 
 Every frame sent or received can be recorded with `can.Logger` (.log candump / .asc), stamped
-with the simulated time so logs of the same run are identical.
+`log_epoch_s` + simulated time: absolute Unix times, as candump writes, so candump-format tools
+(can-utils log2asc, python-can's LogReader) keep every frame's time. In lockstep the epoch is a
+fixed constant (hil.sitl.LOCKSTEP_LOG_EPOCH_S), so logs of the same run are identical.
 """
 
 from __future__ import annotations
@@ -36,7 +38,13 @@ class CanSimLink:
 
     bus_name = "can"
 
-    def __init__(self, wl: wire.WireLayout, channel: str | None = None, log_path: str | None = None) -> None:
+    def __init__(
+        self,
+        wl: wire.WireLayout,
+        channel: str | None = None,
+        log_path: str | None = None,
+        log_epoch_s: float = 0.0,
+    ) -> None:
         self.wl = wl
         self.wire = CanWire(wl)
         self.channel = channel
@@ -48,6 +56,7 @@ class CanSimLink:
         else:
             self.bus = UdpCanBus("0", fd=True)
         self.logger: Any = can.Logger(log_path) if log_path else None
+        self.log_epoch_s = log_epoch_s
         self.sim_time_s = 0.0
         self.frames_sent = 0
         self.frames_received = 0
@@ -101,7 +110,7 @@ class CanSimLink:
         return False
 
     def send(self, msg: can.Message) -> None:
-        msg.timestamp = self.sim_time_s
+        msg.timestamp = self.log_epoch_s + self.sim_time_s
         msg.is_rx = False
         msg.channel = self.log_channel
         self.bus.send(msg)
@@ -119,7 +128,7 @@ class CanSimLink:
             if msg is None:
                 continue
             self.frames_received += 1
-            msg.timestamp = self.sim_time_s
+            msg.timestamp = self.log_epoch_s + self.sim_time_s
             msg.is_rx = True
             msg.channel = self.log_channel
             if self.logger:

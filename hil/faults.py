@@ -14,10 +14,12 @@ A-B is a half-open step window; without it the fault covers the whole run ("@A" 
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass, field
 
 KINDS = ("drop", "delay", "dup", "corrupt", "stop", "kill")
+MAX_DELAY_MS = 3_600_000  # an hour of simulated time: longer is no delay but a loss
 
 
 class FaultSpecError(ValueError):
@@ -43,6 +45,11 @@ class Fault:
 
 
 def parse_faults(specs: list[str] | None) -> list[Fault]:
+    """Every fault of `specs`, or FaultSpecError naming the item and the rule it broke.
+
+    Checked before any firmware is built, so a typo costs one line, not a run: windows need
+    0 <= A < B (an empty window would be a fault that can never fire), numbers must be finite.
+    """
     out: list[Fault] = []
     for spec in specs or []:
         for item in filter(None, (s.strip() for s in spec.split(","))):
@@ -58,21 +65,33 @@ def parse_faults(specs: list[str] | None) -> list[Fault]:
                 try:
                     start = int(a)
                     end = int(b) if dash and b else None
-                except ValueError as exc:
-                    raise FaultSpecError(f"bad step window {window!r} in {item!r} (want A-B)") from exc
+                except ValueError:
+                    raise FaultSpecError(f"bad step window {window!r} in {item!r} (want A-B)") from None
+                if start < 0:
+                    raise FaultSpecError(f"step window {window!r} in {item!r} starts before step 0")
+                if end is not None and end <= start:
+                    raise FaultSpecError(
+                        f"empty step window {window!r} in {item!r}: A-B covers steps A..B-1 and needs B > A"
+                    )
             if kind in ("stop", "kill"):
-                if not window or end is None or end <= start:
+                if value:
+                    raise FaultSpecError(f"{kind} takes no value, only a window @A-B, got {item!r}")
+                if not window or end is None:
                     raise FaultSpecError(f"{kind} needs a window @A-B with B > A, got {item!r}")
                 out.append(Fault(kind, 0.0, start, end))
                 continue
             try:
                 v = float(value)
-            except ValueError as exc:
-                raise FaultSpecError(f"{kind} needs a number, e.g. {kind}:0.1, got {item!r}") from exc
+            except ValueError:
+                raise FaultSpecError(f"{kind} needs a number, e.g. {kind}:0.1, got {item!r}") from None
+            if not math.isfinite(v):
+                raise FaultSpecError(f"{kind} needs a finite number, got {item!r}")
             if kind in ("drop", "dup", "corrupt") and not 0.0 <= v <= 1.0:
-                raise FaultSpecError(f"{kind} probability must be in [0, 1], got {v}")
-            if kind == "delay" and v <= 0:
-                raise FaultSpecError(f"delay needs a positive number of milliseconds, got {v}")
+                raise FaultSpecError(f"{kind} probability must be in [0, 1], got {v:g} in {item!r}")
+            if kind == "delay" and not 0 < v <= MAX_DELAY_MS:
+                raise FaultSpecError(
+                    f"delay needs milliseconds in (0, {MAX_DELAY_MS}], got {v:g} in {item!r}"
+                )
             out.append(Fault(kind, v, start, end))
     return out
 
@@ -88,7 +107,11 @@ class Outgoing:
 
 @dataclass
 class FaultPlan:
-    """Applies faults step by step. `deliver` returns what goes on the wire now, in order."""
+    """Applies faults step by step. `deliver` returns what goes on the wire now, in order.
+
+    Besides the totals it keeps, per requested fault, how many steps of its window the run
+    reached and how many frames it touched, so a report can say of each fault whether it fired.
+    """
 
     faults: list[Fault]
     seed: int = 0
@@ -99,16 +122,24 @@ class FaultPlan:
     corrupted: int = 0
     delayed: int = 0
     suppressed: int = 0  # sensor frames not sent because the stream was stopped
+    steps_active: list[int] = field(init=False)  # per fault: steps of its window the run reached
+    touched: list[int] = field(init=False)  # per fault: frames it dropped/delayed/... (kill: 0)
 
     def __post_init__(self) -> None:
         self.rng = random.Random(0x5174 ^ self.seed)
+        self.steps_active = [0] * len(self.faults)
+        self.touched = [0] * len(self.faults)
 
-    def _p(self, kind: str, step: int) -> float:
-        p = 0.0
-        for f in self.faults:
-            if f.kind == kind and f.active(step):
-                p = max(p, f.value)
-        return p
+    def _strongest(self, kind: str, step: int) -> int | None:
+        """Index of the active fault of `kind` with the largest value (the one that decides)."""
+        best: int | None = None
+        for i, f in enumerate(self.faults):
+            if f.kind == kind and f.active(step) and (best is None or f.value > self.faults[best].value):
+                best = i
+        return best
+
+    def _value(self, i: int | None) -> float:
+        return self.faults[i].value if i is not None else 0.0
 
     def any_active(self, step: int) -> bool:
         """True when some fault still acts at `step` (a failsafe may legitimately be ongoing)."""
@@ -133,6 +164,9 @@ class FaultPlan:
 
     def deliver(self, step: int, now_ms: int, sensors: list[bytes], sync: bytes, corrupter) -> list[Outgoing]:
         """Frames to send this step. `corrupter(payload, how)` returns a corrupted copy."""
+        for i, f in enumerate(self.faults):
+            if f.active(step):
+                self.steps_active[i] += 1
         out: list[Outgoing] = []
         # frames delayed earlier whose time has come go first (they are stale by now)
         due = [o for t, o in self.held if t <= now_ms]
@@ -141,11 +175,16 @@ class FaultPlan:
         frames: list[Outgoing] = []
         if self.stopped(step):
             self.suppressed += len(sensors)
+            for i, f in enumerate(self.faults):
+                if f.kind == "stop" and f.active(step):
+                    self.touched[i] += len(sensors)
         else:
             frames = [Outgoing(s, "sensor") for s in sensors]
         frames.append(Outgoing(sync, "sync"))
-        delay_ms = max((f.value for f in self.faults if f.kind == "delay" and f.active(step)), default=0.0)
-        p_drop, p_dup, p_cor = self._p("drop", step), self._p("dup", step), self._p("corrupt", step)
+        i_delay = self._strongest("delay", step)
+        i_drop, i_dup, i_cor = (self._strongest(k, step) for k in ("drop", "dup", "corrupt"))
+        delay_ms = self._value(i_delay)
+        p_drop, p_dup, p_cor = self._value(i_drop), self._value(i_dup), self._value(i_cor)
         for o in frames:
             # the same number of draws per frame whatever the outcome keeps plans comparable
             r_drop, r_dup, r_cor, r_how = (
@@ -156,19 +195,23 @@ class FaultPlan:
             )
             if r_drop < p_drop:
                 self.dropped += 1
+                self.touched[i_drop] += 1  # type: ignore[index]  # p_drop > 0: a drop fault is active
                 continue
             if r_cor < p_cor:
                 how = "crc" if r_how < 0.5 else "dlc"
                 o = Outgoing(corrupter(o.payload, how), o.key, how)
                 self.corrupted += 1
+                self.touched[i_cor] += 1  # type: ignore[index]
             if delay_ms and o.key == "sensor":
                 self.held.append((now_ms + int(delay_ms), o))
                 self.delayed += 1
+                self.touched[i_delay] += 1  # type: ignore[index]
                 continue
             out.append(o)
             if r_dup < p_dup:
                 out.append(Outgoing(o.payload, o.key, o.corrupt))
                 self.duplicated += 1
+                self.touched[i_dup] += 1  # type: ignore[index]
         return out
 
     def summary(self) -> dict[str, int]:

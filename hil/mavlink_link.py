@@ -27,6 +27,17 @@ from hil.core_model import CoreModel
 
 SITL_KEY = hashlib.sha256(b"rover-toolkit-sitl").digest()  # same key as link_mavlink.c
 SIM_LINK_ID = 2
+FW_LINK_ID = 1
+SIGN_EPOCH_UNIX = 1420070400  # 2015-01-01 00:00:00 UTC: MAVLink signing timestamps count from here
+
+
+def signing_now() -> int:
+    """The current time as a MAVLink signing timestamp: 10 us units since 2015-01-01 UTC.
+
+    The signing spec's clock, and what pymavlink's `setup_signing` starts from by default, so a
+    stream stamped from it is accepted by a receiver whose own clock says "now".
+    """
+    return max(1, int((time.time() - SIGN_EPOCH_UNIX) * 100_000))
 TYPE_MASK = 0x05C7
 _COUNTER_NAMES = {
     "FW_MALF": "malformed",
@@ -72,7 +83,13 @@ class MavlinkSimLink:
     bus_name = "mavlink"
 
     def __init__(
-        self, wl: wire.WireLayout, scales: wire.MavScales, sign: bool = False, log_path: str | None = None
+        self,
+        wl: wire.WireLayout,
+        scales: wire.MavScales,
+        sign: bool = False,
+        log_path: str | None = None,
+        realtime: bool = False,
+        log_epoch_s: float = 0.0,
     ) -> None:
         wire.require_bus(wl, "mavlink")
         self.wl, self.scales, self.sign = wl, scales, sign
@@ -84,18 +101,29 @@ class MavlinkSimLink:
         self.tx = mav2.MAVLink(None, srcSystem=MAVLINK_SIM_SYSID, srcComponent=0)
         self.rx = mav2.MAVLink(None, srcSystem=MAVLINK_SIM_SYSID, srcComponent=0)
         self.rx.robust_parsing = True
+        # Signing clock (docs/sitl.md, "MAVLink"): both ends start from the wall clock at the
+        # start of the run, as the spec asks; in lockstep it then advances with simulated time
+        # (start + sim time, +1 per message), with --realtime with wall time. Only the signature
+        # bytes depend on the start; nothing in the report does.
+        self.realtime = realtime
+        self.sign_start = signing_now()
+        self._mono0 = time.monotonic()
         if sign:
             self.tx.signing.secret_key = SITL_KEY
             self.tx.signing.link_id = SIM_LINK_ID
-            self.tx.signing.timestamp = 1
+            self.tx.signing.timestamp = self.sign_start
             self.tx.signing.sign_outgoing = True
+            # the receiving end as pymavlink's setup_signing() leaves it by default (now)
             self.rx.signing.secret_key = SITL_KEY
             self.rx.signing.link_id = SIM_LINK_ID
-            self.rx.signing.timestamp = 1
+            self.rx.signing.timestamp = signing_now()
         self.chunks = mavlink_lidar_chunks(wl)
         self.increment = mavlink_increment(wl)
-        # a .tlog (MAVProxy's format: 8-byte big-endian microseconds, then one packet), simulated time
+        # a .tlog (MAVProxy's format: 8-byte big-endian Unix microseconds, then one packet), stamped
+        # log_epoch_s + simulated time (hil.sitl.log_epoch: fixed in lockstep, the real start time
+        # with --realtime)
         self.log = open(log_path, "wb") if log_path else None
+        self.log_epoch_s = log_epoch_s
         self.sim_time_s = 0.0
         self.frames_sent = 0
         self.frames_received = 0
@@ -103,7 +131,25 @@ class MavlinkSimLink:
         self.signed_seen = 0
 
     def firmware_args(self) -> list[str]:
-        return ["--local-port", "0", "--remote-port", str(self.port)]
+        """Arguments for a firmware (re)start. Signing: its clock starts past every timestamp this
+        end has accepted from a firmware, so a restarted one is not refused as a replay (a board
+        keeps its last timestamp across a reset for the same reason, as the spec asks)."""
+        args = ["--local-port", "0", "--remote-port", str(self.port)]
+        if self.sign:
+            seen = [t for (_link, sysid, _comp), t in self.rx.signing.stream_timestamps.items() if sysid == 1]
+            start = max([self.sign_start, *(t + 1 for t in seen)])
+            args += ["--sign-timestamp", str(start), "--sign-clock", "wall" if self.realtime else "sim"]
+        return args
+
+    def _advance_signing(self, t_ms: int) -> None:
+        """The simulator's own signing clock, by the same rule as the firmware's (never backwards)."""
+        if not self.sign:
+            return
+        if self.realtime:
+            want = self.sign_start + int((time.monotonic() - self._mono0) * 100_000)
+        else:
+            want = self.sign_start + t_ms * 100
+        self.tx.signing.timestamp = max(self.tx.signing.timestamp, want)
 
     def attach(self, fw_port: int | None) -> None:
         if fw_port is not None:
@@ -116,6 +162,7 @@ class MavlinkSimLink:
     # --- frames ------------------------------------------------------------------------------------
     def sensor_payloads(self, obs: Any, frame: int, t_ms: int) -> list[bytes]:
         wl, tx = self.wl, self.tx
+        self._advance_signing(t_ms)
         out: list[bytes] = []
         if frame % 10 == 1:  # HEARTBEAT both ways: the simulator's at 1 Hz of simulated time
             hb = tx.heartbeat_encode(
@@ -230,7 +277,7 @@ class MavlinkSimLink:
         """Append every packet of a datagram to the tlog; bytes that are no packet are skipped."""
         if not self.log:
             return
-        stamp = struct.pack(">Q", int(round(self.sim_time_s * 1e6)))
+        stamp = struct.pack(">Q", int(round(self.log_epoch_s * 1e6)) + int(round(self.sim_time_s * 1e6)))
         parser = mav2.MAVLink(None)  # per datagram: a truncated packet must not swallow the next one
         parser.robust_parsing = True
         try:

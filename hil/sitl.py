@@ -8,11 +8,17 @@ the reference network (bit for bit), apply the command to the rover, step physic
 A repeated frame never steps physics twice: the simulator steps exactly once per loop iteration
 whatever arrives. When no reply comes (SYNC dropped, firmware dead), the rover side holds the last
 command until the deadline and then stops, as a motor controller's own watchdog would.
+
+The report (docs/sitl.md) judges each requested fault on its own (`fault_records`): what was
+asked, what of it the run reached, what it did, and a verdict; a field that means nothing for a
+run (a failsafe verdict without faults, a restart after a run that ended inside the kill window)
+is absent rather than `true`.
 """
 
 from __future__ import annotations
 
 import math
+import shlex
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -24,8 +30,17 @@ import numpy as np
 from hil import wire
 from hil.build import DEFAULT_BUILD_ROOT, build_firmware
 from hil.core_model import CoreModel
-from hil.faults import FaultPlan, parse_faults
+from hil.faults import Fault, FaultPlan, parse_faults
 from hil.firmware import FirmwareError, FirmwareProcess
+
+# Lockstep runs stamp their logs (CAN .log/.asc, MAVLink .tlog) with this fixed epoch plus the
+# simulated time: absolute times, as candump writes them, that do not depend on when the run was
+# made, so two runs of one seed write identical logs. 2025-01-01 00:00:00 UTC.
+LOCKSTEP_LOG_EPOCH_S = 1735689600.0
+DEFAULT_CONTROL_DT_S = 0.1
+
+VERDICT_PASS, VERDICT_FAIL = "pass", "fail"
+VERDICT_NOT_EXERCISED, VERDICT_INCOMPLETE = "not exercised", "incomplete"
 
 
 class ReferenceNet:
@@ -48,7 +63,11 @@ class ReferenceNet:
 
 @dataclass
 class Controller:
-    """What SITL runs: the generated C sources, the matching reference network and the layout."""
+    """What SITL runs: the generated C sources, the matching reference network and the layout.
+
+    `max_time_s` and `control_dt` are the episode the controller was trained on (a bundle's
+    command line), else the scenario's defaults; `episode_from` says which, for the report.
+    """
 
     sources: dict[str, str]
     make_reference: Callable[[], Any]  # -> object with activate(list) -> list and reset()
@@ -56,6 +75,9 @@ class Controller:
     scenario: str = "indoor"
     max_time_s: float = 300.0
     name: str = "controller"
+    control_dt: float = DEFAULT_CONTROL_DT_S
+    episode_from: dict[str, str] = field(default_factory=dict)  # {"max_time_s": "bundle", ...}
+    source_kind: str = ""  # "bundle", "pickle" or "json" (controller_from_source)
 
 
 def controller_from_genome(
@@ -65,6 +87,7 @@ def controller_from_genome(
     layout: dict[str, Any],
     scenario: str = "indoor",
     max_time_s: float = 300.0,
+    control_dt: float = DEFAULT_CONTROL_DT_S,
 ) -> Controller:
     """Compile a genome with the real genome compiler (codegen) into controller.h/.c."""
     from codegen.ir import compile_genome
@@ -76,7 +99,63 @@ def controller_from_genome(
     if set(sources) != {"controller.h", "controller.c"}:
         raise RuntimeError(f"codegen rendered {sorted(files)}, expected controller.h and controller.c")
     return Controller(
-        sources, lambda: ReferenceNet(genome, config, feed_forward), layout, scenario, max_time_s
+        sources,
+        lambda: ReferenceNet(genome, config, feed_forward),
+        layout,
+        scenario,
+        max_time_s,
+        control_dt=control_dt,
+    )
+
+
+def _command_option(command: str, flag: str) -> float | None:
+    """`flag`'s value in a stored command line, or None (absent, unparsable, not finite/positive)."""
+    try:
+        parts = shlex.split(command)
+        value = float(parts[parts.index(flag) + 1])
+    except (ValueError, IndexError):
+        return None
+    return value if math.isfinite(value) and value > 0 else None
+
+
+def scenario_max_time(scenario: str) -> float:
+    """The task's time limit (sim.fitness); an unknown scenario is a one-line ToolkitError."""
+    from sim.fitness import SCENARIO_MAX_TIME_S
+    from toolkit.errors import ToolkitError
+
+    try:
+        return float(SCENARIO_MAX_TIME_S[scenario])
+    except KeyError:
+        raise ToolkitError(
+            f"unknown scenario {scenario!r} (known: {', '.join(SCENARIO_MAX_TIME_S)})"
+        ) from None
+
+
+def trained_episode(loaded: Any, scenario: str) -> tuple[float, float, dict[str, str]]:
+    """(max_time_s, control_dt, where each came from) for a loaded source.
+
+    A champion bundle runs the episode it was trained on (ChampionBundle.trained_max_time_s, and
+    the control period of its run: the spec's env.control_dt where the bundle has one, else its
+    command's --control-dt), so a 600 s rescue champion is not cut off at 300 s. Other sources
+    get the scenario's defaults.
+    """
+    if getattr(loaded, "kind", None) == "bundle" and getattr(loaded, "path", ""):
+        from toolkit.bundle import ChampionBundle
+
+        bundle = ChampionBundle.load(loaded.path)
+        spec_env = (getattr(bundle, "spec", None) or {}).get("env") or {}
+        dt = spec_env.get("control_dt")
+        if not isinstance(dt, (int, float)) or isinstance(dt, bool) or not (math.isfinite(dt) and dt > 0):
+            dt = _command_option(bundle.command, "--control-dt")
+        return (
+            float(bundle.trained_max_time_s),
+            float(dt) if dt is not None else DEFAULT_CONTROL_DT_S,
+            {"max_time_s": "bundle", "control_dt": "bundle" if dt is not None else "default"},
+        )
+    return (
+        scenario_max_time(scenario),
+        DEFAULT_CONTROL_DT_S,
+        {"max_time_s": "scenario default", "control_dt": "default"},
     )
 
 
@@ -92,7 +171,13 @@ def controller_from_source(path: str | Path, config_path: str | Path | None = No
         layout = make_layout().to_dict()
     meta = getattr(loaded, "meta", {}) or {}
     scenario = str(meta.get("scenario") or layout.get("scenario") or "indoor")
-    return controller_from_genome(loaded.genome, loaded.config, loaded.feed_forward, layout, scenario)
+    max_time_s, control_dt, source = trained_episode(loaded, scenario)
+    ctrl = controller_from_genome(
+        loaded.genome, loaded.config, loaded.feed_forward, layout, scenario, max_time_s, control_dt
+    )
+    ctrl.episode_from = source
+    ctrl.source_kind = str(getattr(loaded, "kind", ""))
+    return ctrl
 
 
 @dataclass
@@ -111,27 +196,55 @@ class SitlOptions:
     compare_inprocess: bool = True
     gcs_port: int | None = None
     build_root: Path = DEFAULT_BUILD_ROOT
-    control_dt: float = 0.1
+    control_dt: float | None = None  # None: the controller's (trained) control period
+    max_time_s: float | None = None  # None: the controller's (trained) episode length
     episodes: int = 1  # > 1: back-to-back episodes against one firmware process (soak)
     v_max_mps: float = 1.0
     omega_max_rps: float = 1.0
 
 
+def episode_settings(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
+    """The episode this run uses and where each setting came from (an option overrides)."""
+    max_time = opts.max_time_s if opts.max_time_s is not None else ctrl.max_time_s
+    dt = opts.control_dt if opts.control_dt is not None else ctrl.control_dt
+    return {
+        "max_time_s": float(max_time),
+        "max_time_from": "--max-time"
+        if opts.max_time_s is not None
+        else ctrl.episode_from.get("max_time_s", "controller"),
+        "control_dt_s": float(dt),
+        "control_dt_from": "--control-dt"
+        if opts.control_dt is not None
+        else ctrl.episode_from.get("control_dt", "controller"),
+    }
+
+
 def make_env(ctrl: Controller, opts: SitlOptions) -> Any:
     from toolkit.evaluators import EnvSpec
 
-    return EnvSpec(ctrl.scenario, ctrl.layout, ctrl.max_time_s, opts.control_dt).make()
+    ep = episode_settings(ctrl, opts)
+    return EnvSpec(ctrl.scenario, ctrl.layout, ep["max_time_s"], ep["control_dt_s"]).make()
 
 
-def make_link(wl: wire.WireLayout, opts: SitlOptions) -> Any:
+def log_epoch(opts: SitlOptions) -> float:
+    """The absolute time of simulated time 0 in logs: the real start with --realtime, else fixed."""
+    return time.time() if opts.realtime else LOCKSTEP_LOG_EPOCH_S
+
+
+def make_link(wl: wire.WireLayout, opts: SitlOptions, epoch_s: float = LOCKSTEP_LOG_EPOCH_S) -> Any:
     if opts.bus == "can":
         from hil.can_link import CanSimLink
 
-        return CanSimLink(wl, channel=opts.channel, log_path=opts.log)
+        return CanSimLink(wl, channel=opts.channel, log_path=opts.log, log_epoch_s=epoch_s)
     from hil.mavlink_link import MavlinkSimLink
 
     return MavlinkSimLink(
-        wl, wire.MavScales(opts.v_max_mps, opts.omega_max_rps), sign=opts.sign, log_path=opts.log
+        wl,
+        wire.MavScales(opts.v_max_mps, opts.omega_max_rps),
+        sign=opts.sign,
+        log_path=opts.log,
+        realtime=opts.realtime,
+        log_epoch_s=epoch_s,
     )
 
 
@@ -178,88 +291,103 @@ def _t_ms(info: dict[str, Any]) -> int:
     return int(round(float(info.get("sim_time", 0.0)) * 1000.0))
 
 
-def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
-    """One SITL episode; returns the report (see docs/sitl.md). Never hangs, never raises on faults."""
-    wl = wire.wire_layout(ctrl.layout, fd=opts.fd)
-    wire.require_bus(wl, opts.bus)  # before a firmware is built for a wire that cannot carry it
-    scales = wire.MavScales(opts.v_max_mps, opts.omega_max_rps)
-    fw = build_firmware(ctrl.sources, wl, opts.bus, scales, build_root=opts.build_root)
-    plan = FaultPlan(parse_faults(opts.faults), seed=opts.seed)
-    link = make_link(wl, opts)
-    fw_args = [*link.firmware_args(), "--deadline-ms", str(opts.deadline_ms)]
-    fw_args += ["--wall-deadline-ms", str(opts.deadline_ms if opts.realtime else 0)]
-    if opts.gcs_port:
-        fw_args += ["--gcs-port", str(opts.gcs_port)]
-    if opts.sign:
-        fw_args += ["--sign"]
-    proc = FirmwareProcess(fw.exe, fw_args)
-    env = make_env(ctrl, opts)
-    ref = ctrl.make_reference()
+@dataclass
+class Trace:
+    """What happened at each global step of a run (index = step), for the report and fault verdicts."""
 
-    def new_model() -> CoreModel:
-        return CoreModel(
-            wl.width,
-            len(wl.parts_can if opts.bus == "can" else wl.parts_mavlink),
-            opts.deadline_ms,
-            ref.activate,
-            ref.reset,
-        )
-
-    report: dict[str, Any] = {
-        "bus": opts.bus,
-        "transport": ("socketcan:" + opts.channel)
-        if opts.channel
-        else ("udp_vcan" if opts.bus == "can" else "udp"),
-        "fd": opts.fd,
-        "seed": opts.seed,
-        "scenario": ctrl.scenario,
-        "faults": [f.describe() for f in plan.faults],
-        "deadline_ms": opts.deadline_ms,
-        "realtime": opts.realtime,
-        "firmware": str(fw.exe),
-        "layout": wl.to_dict(),
-    }
-    model = new_model()
-    steps_done = 0
-    compared = mismatches = timeouts = 0
+    t_ms: list[int] = field(default_factory=list)  # simulated time at the step's exchange
+    modes: list[int | None] = field(default_factory=list)  # firmware mode of the reply; None: no reply
+    actions: list[list[float]] = field(default_factory=list)  # what the rover was driven with
+    mismatch_steps: list[int] = field(default_factory=list)
+    timeout_steps: list[int] = field(default_factory=list)
+    watchdog_violations: list[int] = field(default_factory=list)
+    failsafe_events: list[list[int | None]] = field(default_factory=list)  # [entered, left or None]
+    failsafe_latency_ms: list[int] = field(default_factory=list)  # per event: data age at entry
+    trajectory: list[list[float]] = field(default_factory=list)
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    compared: int = 0
+    rover_stops: int = 0
     first_mismatch: dict[str, Any] | None = None
-    failsafe_events: list[list[int | None]] = []
-    modes: list[int | None] = []
-    actions: list[list[float]] = []
-    trajectory: list[list[float]] = []
-    last_action = (0.0, 0.0)
-    last_cmd_ms = 0
-    rover_stops = 0
-    down_steps: list[int] = []
-    in_failsafe = False
-    last_fresh_ms: int | None = None
-    failsafe_latency_ms: list[int] = []
-    watchdog_violations: list[int] = []
-    episodes: list[dict[str, Any]] = []
-    ep_start = 0
-    info: dict[str, Any] = {}
-    rss: list[int] = []
-    t_wall0 = time.monotonic()
-    error: str | None = None
-    try:
-        link.attach(proc.start())
-        obs, info = env.reset(seed=opts.seed)
-        ref.reset()
-        model = new_model()
-        trajectory.append(list(map(float, info["pose"])))
+    rss: list[int] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+    def stopped(self, i: int) -> bool:
+        return self.actions[i] == [0.0, 0.0]
+
+
+class _Lockstep:
+    """One SITL run's moving parts: firmware process, link, env, model; `run` fills a Trace."""
+
+    def __init__(self, ctrl: Controller, opts: SitlOptions, wl: wire.WireLayout, exe: Path) -> None:
+        self.ctrl, self.opts, self.wl = ctrl, opts, wl
+        self.plan = FaultPlan(parse_faults(opts.faults), seed=opts.seed)
+        self.link = make_link(wl, opts, log_epoch(opts))
+        self.proc = FirmwareProcess(exe, self.firmware_args())
+        self.env = make_env(ctrl, opts)
+        self.ref = ctrl.make_reference()
+        self.control_dt = episode_settings(ctrl, opts)["control_dt_s"]
+        self.trace = Trace()
+
+    def firmware_args(self) -> list[str]:
+        """Arguments for each (re)start: the link's may change (MAVLink's signing clock)."""
+        opts = self.opts
+        args = [*self.link.firmware_args(), "--deadline-ms", str(opts.deadline_ms)]
+        args += ["--wall-deadline-ms", str(opts.deadline_ms if opts.realtime else 0)]
+        if opts.gcs_port:
+            args += ["--gcs-port", str(opts.gcs_port)]
+        if opts.sign:
+            args += ["--sign"]
+        return args
+
+    def start_firmware(self) -> None:
+        self.proc.args = self.firmware_args()
+        self.link.attach(self.proc.start())
+
+    def new_model(self) -> CoreModel:
+        parts = self.wl.parts_can if self.opts.bus == "can" else self.wl.parts_mavlink
+        return CoreModel(self.wl.width, len(parts), self.opts.deadline_ms, self.ref.activate, self.ref.reset)
+
+    def _episode_record(self, step: int, ep_start: int, complete: bool = True) -> dict[str, Any]:
+        info = self.trace.info
+        rec = {
+            "seed": self.opts.seed + len(self.trace.episodes),
+            "steps": step - ep_start,
+            "fitness": float(info.get("fitness", 0.0)),
+            "success": bool(info.get("success", False)),
+        }
+        if not complete:
+            rec["complete"] = False
+        return rec
+
+    def run(self) -> None:
+        """The lockstep loop. Raises FirmwareError when the firmware cannot be (re)started."""
+        opts, plan, link, proc, env, tr = self.opts, self.plan, self.link, self.proc, self.env, self.trace
+        self.start_firmware()
+        obs, tr.info = env.reset(seed=opts.seed)
+        self.ref.reset()
+        self.model = self.new_model()
+        tr.trajectory.append(list(map(float, tr.info["pose"])))
         max_steps = opts.steps if opts.steps is not None else math.inf
-        step = 0  # global step (fault windows), frame = step within the episode + 1
-        last_fresh_ms = None
+        step = ep_start = 0  # global step (fault windows); frame = step within the episode + 1
+        last_fresh_ms: int | None = None
+        in_failsafe = False
+        last_action, last_cmd_ms = (0.0, 0.0), 0
+        t_wall0 = time.monotonic()
         while step < max_steps:
-            t_ms = _t_ms(info)
+            t_ms = _t_ms(tr.info)
             frame = step - ep_start + 1
             link.sim_time_s = t_ms / 1000.0
             if plan.kill_at(step):
                 proc.kill()
             if plan.restart_at(step):
-                link.attach(proc.start())
-                model = new_model()  # a fresh firmware knows nothing, and neither does its model
+                self.start_firmware()
+                self.model = self.new_model()  # a fresh firmware knows nothing, and neither does its model
                 last_fresh_ms = None
+            model = self.model
             sensors = link.sensor_payloads(obs, frame, t_ms)
             sync = link.sync_payload(frame, t_ms)
             delivered = plan.deliver(step, t_ms, sensors, sync, lambda p, how: link.corrupt(p, how, plan.rng))
@@ -273,15 +401,16 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                     expected = link.expected(model)  # the firmware answers at this very SYNC
             reply = link.await_reply(frame, t_ms, opts.reply_timeout_s) if (alive and expect_reply) else None
             if alive and expect_reply and reply is None:
-                timeouts += 1
+                tr.timeout_steps.append(step)
             proc.check()
+            tr.t_ms.append(t_ms)
             if reply is not None:
-                compared += 1
+                tr.compared += 1
                 exp, got = expected, link.observed(reply)
                 if exp != got:
-                    mismatches += 1
-                    if first_mismatch is None:
-                        first_mismatch = {
+                    tr.mismatch_steps.append(step)
+                    if tr.first_mismatch is None:
+                        tr.first_mismatch = {
                             "step": step,
                             "expected": repr(exp),
                             "firmware": repr(got),
@@ -290,7 +419,7 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                         }
                 action = reply.action
                 last_action, last_cmd_ms = action, t_ms
-                modes.append(reply.mode)
+                tr.modes.append(reply.mode)
                 if last_fresh_ms is None:
                     last_fresh_ms = t_ms  # first SYNC this firmware process saw: its boot time
                 age = t_ms - last_fresh_ms
@@ -299,132 +428,329 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
                 if reply.mode != wire.MODE_FRESH and (reply.mode == wire.MODE_FAILSAFE) != (
                     age >= opts.deadline_ms
                 ):
-                    watchdog_violations.append(step)
+                    tr.watchdog_violations.append(step)
                 if reply.mode == wire.MODE_FRESH:
                     last_fresh_ms = t_ms
                 if reply.mode == wire.MODE_FAILSAFE and not in_failsafe:
                     in_failsafe = True
-                    failsafe_events.append([step, None])
-                    failsafe_latency_ms.append(age)
+                    tr.failsafe_events.append([step, None])
+                    tr.failsafe_latency_ms.append(age)
                 elif reply.mode == wire.MODE_FRESH and in_failsafe:
                     in_failsafe = False
-                    failsafe_events[-1][1] = step
+                    tr.failsafe_events[-1][1] = step
             else:
-                modes.append(None)
-                if step in plan.firmware_down_steps:
-                    down_steps.append(step)
+                tr.modes.append(None)
                 # rover-side watchdog: hold the last command until the deadline, then stop
                 if t_ms - last_cmd_ms >= opts.deadline_ms:
                     if last_action != (0.0, 0.0):
-                        rover_stops += 1
+                        tr.rover_stops += 1
                     last_action = (0.0, 0.0)
                 action = last_action
-            actions.append([float(action[0]), float(action[1])])
-            obs, _r, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float64))
-            trajectory.append(list(map(float, info["pose"])))
-            steps_done += 1
+            tr.actions.append([float(action[0]), float(action[1])])
+            obs, _r, terminated, truncated, tr.info = env.step(np.asarray(action, dtype=np.float64))
+            tr.trajectory.append(list(map(float, tr.info["pose"])))
             step += 1
             if proc.alive() and step % 500 == 0:
                 r = proc.rss_kib()
                 if r is not None:
-                    rss.append(r)
+                    tr.rss.append(r)
             if opts.realtime:
-                ahead = (t_wall0 + step * opts.control_dt) - time.monotonic()
+                ahead = (t_wall0 + step * self.control_dt) - time.monotonic()
                 if ahead > 0:
                     time.sleep(ahead)
             if terminated or truncated:
-                episodes.append(
-                    {
-                        "seed": opts.seed + len(episodes),
-                        "steps": step - ep_start,
-                        "fitness": float(info.get("fitness", 0.0)),
-                        "success": bool(info.get("success", False)),
-                    }
-                )
-                if len(episodes) >= opts.episodes:
+                tr.episodes.append(self._episode_record(step, ep_start))
+                if len(tr.episodes) >= opts.episodes:
                     break
                 # next episode, same firmware: its frame counter goes back to 1, which the
                 # firmware must read as "the simulator restarted" (reset, boot state)
-                obs, info = env.reset(seed=opts.seed + len(episodes))
+                obs, tr.info = env.reset(seed=opts.seed + len(tr.episodes))
                 ep_start = step
                 in_failsafe = False
                 last_fresh_ms = None
-        if steps_done > ep_start and (not episodes or sum(e["steps"] for e in episodes) < steps_done):
-            episodes.append(
-                {
-                    "seed": opts.seed + len(episodes),
-                    "steps": steps_done - ep_start,
-                    "fitness": float(info.get("fitness", 0.0)),
-                    "success": bool(info.get("success", False)),
-                    "complete": False,
-                }
+        if step > ep_start and sum(e["steps"] for e in tr.episodes) < step:
+            tr.episodes.append(self._episode_record(step, ep_start, complete=False))
+
+    def close(self) -> tuple[list[int], int | None]:
+        """Stop everything; returns (crash statuses, last exit status)."""
+        self.proc.check()
+        crashed = list(self.proc.crashes)
+        rc = self.proc.stop()
+        self.link.close()
+        self.env.close()
+        return crashed, rc
+
+
+_DONE = {"drop": "dropped", "dup": "duplicated", "corrupt": "corrupted", "delay": "delayed"}
+
+
+def _grace_steps(deadline_ms: int, dt_ms: float) -> int:
+    """Steps after the last good exchange until the deadline has passed (rover or firmware side)."""
+    return max(1, math.ceil(deadline_ms / dt_ms - 1e-9))
+
+
+def _first(steps: range, pred: Callable[[int], bool]) -> int | None:
+    return next((i for i in steps if pred(i)), None)
+
+
+def fault_record(
+    f: Fault, index: int, plan: FaultPlan, tr: Trace, deadline_ms: int, dt_ms: float
+) -> dict[str, Any]:
+    """One requested fault, judged on its own window: requested, exercised, effect, verdict.
+
+    Verdicts: "pass"; "fail" (with `why`); "not exercised" (it never fired: the run ended before
+    its window, or a probability drew no frame); "incomplete" (it fired, but the run ended
+    before what follows it could be seen: a kill's restart, a stop's failsafe or resumption).
+    Effect fields are present only when the run reached the point that gives them meaning.
+    """
+    n = tr.steps
+    a = f.start
+    b = f.end if f.end is not None else n  # the window as far as this run goes
+    seen = range(a, min(b, n))
+    rec: dict[str, Any] = {"requested": f.describe(), "kind": f.kind, "window": [f.start, f.end]}
+    exercised: dict[str, Any] = {"steps": plan.steps_active[index]}
+    effect: dict[str, Any] = {}
+    why: list[str] = []
+    incomplete: list[str] = []
+    g = _grace_steps(deadline_ms, dt_ms)
+
+    def zero_in(steps: range) -> bool:
+        return all(tr.stopped(i) for i in steps)
+
+    events_in = [(i, e) for i, e in enumerate(tr.failsafe_events) if e[0] is not None and a <= e[0] < b]
+    if events_in:
+        effect["failsafe_events"] = [e for _, e in events_in]
+        effect["failsafe_latency_ms"] = [tr.failsafe_latency_ms[i] for i, _ in events_in]
+
+    if f.kind == "kill":
+        exercised["killed"] = n > a
+        if n <= a:
+            rec.update(
+                exercised=exercised,
+                verdict=VERDICT_NOT_EXERCISED,
+                why=[f"the run ended at step {n}, before the kill at step {a}"],
             )
+            return rec
+        down = range(a + g, min(b, n))  # each window with its own grace after its own kill
+        if len(down):
+            effect["stopped_while_firmware_down"] = zero_in(down)
+            if not effect["stopped_while_firmware_down"]:
+                why.append(f"the rover moved in steps {a + g}..{min(b, n) - 1} with the firmware down")
+        stop_at = _first(range(a, min(b, n)), tr.stopped)
+        if stop_at is not None and a > 0:
+            effect["rover_stopped_after_ms"] = tr.t_ms[stop_at] - tr.t_ms[a - 1]
+        exercised["restarted"] = n > b
+        if n > b:
+            fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
+            effect["control_resumed"] = fresh is not None
+            if fresh is not None:
+                effect["resumed_at_step"] = fresh
+                effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
+            else:
+                why.append(f"the restarted firmware never drove the rover (steps {b}..{n - 1})")
+        else:
+            incomplete.append(
+                f"the run ended at step {n}, inside the window: restart and resumed control not seen"
+            )
+    elif f.kind == "stop":
+        exercised["frames"] = plan.touched[index]
+        if n <= a:
+            rec.update(
+                exercised=exercised,
+                verdict=VERDICT_NOT_EXERCISED,
+                why=[f"the run ended at step {n}, before the stop at step {a}"],
+            )
+            return rec
+        # a failsafe is due `g` steps after the last complete set, when the stream was healthy
+        expect_at = a - 1 + g
+        if a >= 1 and tr.modes[a - 1] == wire.MODE_FRESH and expect_at < b:
+            effect["failsafe_expected_at_step"] = expect_at
+            if n <= expect_at:
+                incomplete.append(
+                    f"the run ended at step {n}, before the failsafe was due at step {expect_at}"
+                )
+            else:
+                fs = next((e for _, e in events_in), None)
+                effect["failsafe_entered"] = fs is not None
+                if fs is None:
+                    why.append(f"no failsafe in the window, due at step {expect_at}")
+                else:
+                    assert fs[0] is not None
+                    effect["stopped_in_failsafe"] = zero_in(range(fs[0], min(b, n)))
+                    if not effect["stopped_in_failsafe"]:
+                        why.append("the rover moved during the failsafe")
+        if n > b:
+            fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
+            effect["control_resumed"] = fresh is not None
+            if fresh is not None:
+                effect["resumed_at_step"] = fresh
+                effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
+            else:
+                why.append(f"control did not resume after the stream came back at step {b}")
+        else:
+            incomplete.append(f"the run ended at step {n}, inside the window: resumed control not seen")
+    else:  # drop, dup, corrupt, delay: frames drawn by probability (delay: every sensor frame)
+        exercised["frames"] = plan.touched[index]
+        if plan.touched[index] == 0:
+            reason = (
+                f"the run ended at step {n}, before step {a}"
+                if n <= a
+                else f"no frame was {_DONE[f.kind]} in {len(seen)} steps at {f.value:g}"
+            )
+            rec.update(exercised=exercised, verdict=VERDICT_NOT_EXERCISED, why=[reason])
+            return rec
+        if events_in:
+            # every failsafe that began in the window was left again, except one still running
+            # when the run ended inside the window (that one has no outcome yet)
+            open_ok = f.end is None or n <= f.end
+            left = [e[1] is not None for _, e in events_in]
+            if left[-1] is False and open_ok:
+                left.pop()
+            if left:
+                effect["control_resumed"] = all(left)
+                if not effect["control_resumed"]:
+                    why.append("a failsafe in the window was never left")
+    # the checks every fault shares, over the steps of its window this run reached
+    in_window = [i for i in tr.mismatch_steps if a <= i < b]
+    if in_window:
+        why.append(
+            f"{len(in_window)} replies in the window differ from the model (first at step {in_window[0]})"
+        )
+    late = [i for i in tr.watchdog_violations if a <= i < b]
+    if late:
+        why.append(f"failsafe not at the deadline at steps {late[:5]}")
+    moving = [i for i in seen if tr.modes[i] == wire.MODE_FAILSAFE and not tr.stopped(i)]
+    if moving:
+        why.append(f"non-zero command in FAILSAFE at steps {moving[:5]}")
+    lost = [i for i in tr.timeout_steps if a <= i < b]
+    if lost:
+        why.append(f"{len(lost)} due replies never came (first at step {lost[0]})")
+    rec["exercised"] = exercised
+    rec["effect"] = effect
+    if why:
+        rec["verdict"], rec["why"] = VERDICT_FAIL, why
+    elif incomplete:
+        rec["verdict"], rec["why"] = VERDICT_INCOMPLETE, incomplete
+    else:
+        rec["verdict"] = VERDICT_PASS
+    return rec
+
+
+def overall_fault_verdict(records: list[dict[str, Any]]) -> str | None:
+    """fail > not exercised > incomplete > pass; None without faults."""
+    if not records:
+        return None
+    verdicts = {r["verdict"] for r in records}
+    for v in (VERDICT_FAIL, VERDICT_NOT_EXERCISED, VERDICT_INCOMPLETE):
+        if v in verdicts:
+            return v
+    return VERDICT_PASS
+
+
+def _fault_summary(records: list[dict[str, Any]], tr: Trace) -> dict[str, Any]:
+    """Run-level failsafe verdicts, each only where some fault gives it a meaning."""
+    out: dict[str, Any] = {}
+    if not records:
+        return out
+    out["fault_verdict"] = overall_fault_verdict(records)
+    out["failsafe_within_deadline"] = not tr.watchdog_violations
+    if any(m == wire.MODE_FAILSAFE for m in tr.modes):
+        out["stopped_in_failsafe"] = all(
+            tr.stopped(i) for i, m in enumerate(tr.modes) if m == wire.MODE_FAILSAFE
+        )
+    for key in ("control_resumed", "stopped_while_firmware_down"):
+        vals = [r["effect"][key] for r in records if key in r.get("effect", {})]
+        if vals:
+            out[key] = all(vals)
+    return out
+
+
+def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
+    """One SITL run; returns the report (see docs/sitl.md). Never hangs, never raises on faults."""
+    wl = wire.wire_layout(ctrl.layout, fd=opts.fd)
+    wire.require_bus(wl, opts.bus)  # before a firmware is built for a wire that cannot carry it
+    parse_faults(opts.faults)  # a bad spec fails here, before the build
+    scales = wire.MavScales(opts.v_max_mps, opts.omega_max_rps)
+    fw = build_firmware(ctrl.sources, wl, opts.bus, scales, build_root=opts.build_root)
+    run = _Lockstep(ctrl, opts, wl, fw.exe)
+    episode = episode_settings(ctrl, opts)
+    t_wall0 = time.monotonic()
+    error: str | None = None
+    try:
+        run.run()
     except FirmwareError as exc:
         error = str(exc)
     finally:
-        proc.check()
-        crashed = list(proc.crashes)
-        rc = proc.stop()
-        link.close()
-        env.close()
+        crashed, rc = run.close()
     wall = time.monotonic() - t_wall0
-    report.update(
-        {
-            "steps": steps_done,
-            "compared_steps": compared,
-            "mismatched_steps": mismatches,
-            "first_mismatch": first_mismatch,
-            "reply_timeouts": timeouts,
-            "frames_sent": link.frames_sent,
-            "frames_received": link.frames_received,
-            "frames_dropped": plan.dropped,
-            "fault_counts": plan.summary(),
-            "failsafe_events": failsafe_events,
-            "failsafe_latency_ms": failsafe_latency_ms,
-            "failsafe_within_deadline": not watchdog_violations,
-            "watchdog_violations": watchdog_violations[:20],
-            "stopped_in_failsafe": all(
-                actions[i] == [0.0, 0.0] for i, m in enumerate(modes) if m == wire.MODE_FAILSAFE
-            ),
-            "rover_side_stops": rover_stops,
-            # every failsafe left again, unless the run ended inside a fault window
-            "control_resumed": all(e[1] is not None for e in failsafe_events[:-1])
-            and (
-                not failsafe_events or failsafe_events[-1][1] is not None or plan.any_active(steps_done - 1)
-            ),
-            "stopped_while_firmware_down": all(
-                actions[i] == [0.0, 0.0]
-                for i in down_steps
-                if i - down_steps[0] >= opts.deadline_ms / (opts.control_dt * 1000)
-            )
-            if down_steps
-            else True,
-            "firmware_counters": model.counters(),
-            "firmware_starts": proc.starts,
-            "firmware_kills": proc.kills,
-            "firmware_crashed": bool(crashed),
-            "firmware_crash_status": crashed,
-            "firmware_exit_status": rc,
-            "firmware_rss_kib": rss,
-            "episodes": episodes,
-            "fitness": float(info.get("fitness", 0.0)),
-            "success": bool(info.get("success", False)),
-            "wall_s": round(wall, 3),
-            "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
-            "error": error,
-            "signed_messages_received": getattr(link, "signed_seen", None),
-            "modes": {wire.MODE_NAMES[m]: modes.count(m) for m in wire.MODE_NAMES},
+    tr, plan, link, proc = run.trace, run.plan, run.link, run.proc
+    dt_ms = episode["control_dt_s"] * 1000.0
+    records = [fault_record(f, i, plan, tr, opts.deadline_ms, dt_ms) for i, f in enumerate(plan.faults)]
+    steps_done = tr.steps
+    info = tr.info
+    model_counters = run.model.counters() if hasattr(run, "model") else {}
+    report: dict[str, Any] = {
+        "bus": opts.bus,
+        "transport": ("socketcan:" + opts.channel)
+        if opts.channel
+        else ("udp_vcan" if opts.bus == "can" else "udp"),
+        "fd": opts.fd,
+        "seed": opts.seed,
+        "scenario": ctrl.scenario,
+        "episode": episode,
+        "faults": records,
+        "deadline_ms": opts.deadline_ms,
+        "realtime": opts.realtime,
+        "firmware": str(fw.exe),
+        "layout": wl.to_dict(),
+        "steps": steps_done,
+        "compared_steps": tr.compared,
+        "mismatched_steps": len(tr.mismatch_steps),
+        "first_mismatch": tr.first_mismatch,
+        "reply_timeouts": len(tr.timeout_steps),
+        "frames_sent": link.frames_sent,
+        "frames_received": link.frames_received,
+        "frames_dropped": plan.dropped,
+        "fault_counts": plan.summary(),
+        "failsafe_events": tr.failsafe_events,
+        "failsafe_latency_ms": tr.failsafe_latency_ms,
+        **_fault_summary(records, tr),
+        "watchdog_violations": tr.watchdog_violations[:20],
+        "rover_side_stops": tr.rover_stops,
+        "firmware_counters": model_counters,
+        "firmware_starts": proc.starts,
+        "firmware_kills": proc.kills,
+        "firmware_crashed": bool(crashed),
+        "firmware_crash_status": crashed,
+        "firmware_exit_status": rc,
+        "firmware_rss_kib": tr.rss,
+        "episodes": tr.episodes,
+        "fitness": float(info.get("fitness", 0.0)),
+        "success": bool(info.get("success", False)),
+        "wall_s": round(wall, 3),
+        "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
+        "error": error,
+        "signed_messages_received": getattr(link, "signed_seen", None),
+        "modes": {wire.MODE_NAMES[m]: tr.modes.count(m) for m in wire.MODE_NAMES},
+    }
+    if opts.bus == "mavlink" and opts.sign:
+        report["signing"] = {
+            "timestamp_units": "10 us since 2015-01-01 00:00:00 UTC",
+            "clock": "wall" if opts.realtime else "start (wall clock) + simulated time",
         }
+    bit_identical = (
+        error is None and not crashed and not tr.mismatch_steps and not tr.timeout_steps and tr.compared > 0
     )
-    bit_identical = error is None and not crashed and mismatches == 0 and timeouts == 0 and compared > 0
     if opts.compare_inprocess and not plan.faults and error is None and opts.episodes == 1:
         ep = run_inprocess(ctrl, opts, steps=steps_done)
-        traj = np.asarray(trajectory, dtype=np.float64)
+        traj = np.asarray(tr.trajectory, dtype=np.float64)
         same_traj = ep.trajectory.shape == traj.shape and bool(
             np.array_equal(ep.trajectory.view(np.uint64), traj.view(np.uint64))
         )
         same_actions = bool(
-            np.array_equal(np.asarray(actions, dtype=np.float64).view(np.uint64), ep.actions.view(np.uint64))
+            np.array_equal(
+                np.asarray(tr.actions, dtype=np.float64).view(np.uint64), ep.actions.view(np.uint64)
+            )
         )
         same_fit = float(ep.fitness).hex() == float(report["fitness"]).hex()
         report["inprocess"] = {
@@ -437,5 +763,5 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         }
         bit_identical = bit_identical and same_traj and same_actions and same_fit
     report["bit_identical"] = bool(bit_identical)
-    report["trajectory_end"] = trajectory[-1] if trajectory else None
+    report["trajectory_end"] = tr.trajectory[-1] if tr.trajectory else None
     return report

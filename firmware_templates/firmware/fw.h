@@ -18,6 +18,10 @@ typedef struct {
     uint32_t wall_deadline_ms; /* 0: off (lockstep); else failsafe when no SYNC for this wall time */
     uint32_t heartbeat_ms;     /* wall-clock heartbeat period when idle */
     int sign;                  /* MAVLink2 signing with the fixed SITL key */
+    /* MAVLink2 signing clock (10 us units since 2015-01-01 00:00:00 UTC, the signing spec's):
+       the value at start, and what advances it. Never goes backwards. */
+    uint64_t sign_timestamp;
+    int sign_wall_clock;       /* 1: start + wall time since boot; 0: start + simulated time */
 } fw_options_t;
 
 typedef struct {

@@ -34,6 +34,7 @@
 
 static mavlink_signing_t s_signing;
 static mavlink_signing_streams_t s_streams;
+static uint32_t s_sign_boot_wall_ms;
 /* The fixed SITL key: sha256("rover-toolkit-sitl"). Reproducible runs, not security. */
 static const uint8_t s_key[32] = {
     0x6f, 0x7b, 0xc1, 0xb5, 0xff, 0x6d, 0xa3, 0x31, 0x26, 0xc2, 0x08, 0xcb, 0xa7, 0x9f, 0xc7, 0xf7,
@@ -71,10 +72,34 @@ void fw_link_init(fw_t *fw)
         memset(&s_streams, 0, sizeof s_streams);
         s_signing.flags = MAVLINK_SIGNING_FLAG_SIGN_OUTGOING;
         s_signing.link_id = 1;
-        s_signing.timestamp = 1; /* fixed start: the signed byte stream is reproducible */
+        /* the signing spec: 10 us units since 2015-01-01, starting from the current time (or the
+           last timestamp used), so a ground station whose own clock says "now" accepts the
+           stream; a timestamp of 1 is over a minute old to every receiver and refused */
+        s_signing.timestamp = fw->opt.sign_timestamp ? fw->opt.sign_timestamp : 1u;
+        s_sign_boot_wall_ms = hal_millis();
         memcpy(s_signing.secret_key, s_key, sizeof s_key);
         st->signing = &s_signing;
         st->signing_streams = &s_streams;
+    }
+}
+
+/* Advance the signing clock before a batch of messages is signed: the start plus the time
+   elapsed (simulated in lockstep, wall on a board or with --realtime), never backwards; the
+   MAVLink library adds 1 per signed message and adopts any larger timestamp it receives. */
+static void sign_clock(const fw_t *fw)
+{
+    uint64_t want;
+    if (!fw->opt.sign) {
+        return;
+    }
+    want = fw->opt.sign_timestamp;
+    if (fw->opt.sign_wall_clock) {
+        want += (uint64_t)(uint32_t)(hal_millis() - s_sign_boot_wall_ms) * 100u;
+    } else {
+        want += (uint64_t)fw->core.now_ms * 100u;
+    }
+    if (want > s_signing.timestamp) {
+        s_signing.timestamp = want;
     }
 }
 
@@ -114,6 +139,7 @@ static void heartbeat_msgs(fw_t *fw)
 
 void fw_link_heartbeat(fw_t *fw)
 {
+    sign_clock(fw);
     heartbeat_msgs(fw);
     flush(fw, 1);
 }
@@ -124,6 +150,7 @@ void fw_link_send_reply(fw_t *fw)
     fw_core_t *c = &fw->core;
     float vx = (float)(c->cmd_v * FW_MAV_V_MAX);
     float yaw_rate = (float)(-(c->cmd_w * FW_MAV_OMEGA_MAX));
+    sign_clock(fw);
     mavlink_msg_set_position_target_local_ned_pack_chan(FW_SYSID, FW_COMPID, FW_CHAN, &m, c->now_ms, FW_SIM_SYSID, 0,
                                                         MAV_FRAME_BODY_NED, FW_TYPE_MASK, 0.0f, 0.0f, 0.0f, vx,
                                                         0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, yaw_rate);

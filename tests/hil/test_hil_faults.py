@@ -32,7 +32,8 @@ def run(controller, build_root, bus: str, *faults: str, steps: int = 100) -> dic
     # every answer the firmware gave, mode, command and counters, is what the model of the
     # firmware driven by the reference network predicted from the frames actually delivered
     assert r["first_mismatch"] is None, r["first_mismatch"]
-    assert r["failsafe_within_deadline"] and r["stopped_in_failsafe"]
+    assert r["failsafe_within_deadline"] and r.get("stopped_in_failsafe", True)
+    assert r["fault_verdict"] == "pass", r["faults"]
     return r
 
 
