@@ -40,6 +40,7 @@ import neat
 from neat.reporting import ReporterSet
 
 from toolkit.errors import ToolkitError
+from toolkit.validation import LIMITS, validate_genome
 
 CHECKPOINT_PREFIX = "neat-checkpoint-"
 
@@ -125,6 +126,29 @@ class RunCheckpointer(neat.Checkpointer):
         self.last_path = path
 
 
+def _inflate(path: Path, limit: int) -> bytes:
+    """The checkpoint's decompressed bytes, refusing more than `limit` (a small gzip can inflate to GBs)."""
+    chunks, total = [], 0
+    try:
+        with gzip.open(path, "rb") as f:
+            while True:
+                chunk = f.read(1 << 20)
+                if not chunk:
+                    break
+                total += len(chunk)
+                if total > limit:
+                    raise ToolkitError(f"{path}: the checkpoint inflates to more than {limit} bytes; refused "
+                                       "(a neat-python checkpoint of a toolkit run is a few MB)")
+                chunks.append(chunk)
+    except FileNotFoundError:
+        raise ToolkitError(f"{path}: no such checkpoint") from None
+    except IsADirectoryError:
+        raise ToolkitError(f"{path}: is a directory, not a checkpoint") from None
+    except (OSError, EOFError) as exc:
+        raise ToolkitError(f"{path}: not a gzip'd neat-python checkpoint ({exc})") from None
+    return b"".join(chunks)
+
+
 def restore_checkpoint(path: str | os.PathLike[str], seed: int | None = None) -> tuple[neat.Population, dict[str, Any]]:
     """(population ready to continue, toolkit run metadata) from a checkpoint written by a run.
 
@@ -133,12 +157,7 @@ def restore_checkpoint(path: str | os.PathLike[str], seed: int | None = None) ->
     carries the node indexer and innovation counter the uninterrupted run would have continued with.
     """
     path = Path(path)
-    try:
-        raw = gzip.decompress(path.read_bytes())
-    except FileNotFoundError:
-        raise ToolkitError(f"{path}: no such checkpoint") from None
-    except (OSError, EOFError) as exc:
-        raise ToolkitError(f"{path}: not a gzip'd neat-python checkpoint ({exc})") from None
+    raw = _inflate(path, LIMITS.max_file_bytes)
     try:
         obj = restricted_load(raw)
     except Exception as exc:
@@ -148,6 +167,9 @@ def restore_checkpoint(path: str | os.PathLike[str], seed: int | None = None) ->
     generation, config, population, species_set, rndstate = obj
     if not isinstance(config, neat.Config) or not isinstance(population, dict):
         raise ToolkitError(f"{path}: not a neat-python checkpoint (no config/population)")
+    # The genomes resume evolution and are scored by the simulator: the same checks as every command's.
+    for key, genome in population.items():
+        validate_genome(genome, config, bool(config.genome_config.feed_forward), source=f"{path}: genome {key}")
     meta = getattr(config, "toolkit_run", None)
     if not isinstance(meta, dict):
         raise ToolkitError(f"{path}: checkpoint was not written by `toolkit evolve` (no run metadata)")

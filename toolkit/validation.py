@@ -49,7 +49,7 @@ class Limits:
 
     max_nodes: int = 10_000
     max_links: int = 100_000
-    max_file_bytes: int = 256 * 1024 * 1024  # a champion bundle or checkpoint, after decompression
+    max_file_bytes: int = 64 * 1024 * 1024  # a champion bundle or checkpoint, after decompression
     max_config_bytes: int = 1024 * 1024
 
 

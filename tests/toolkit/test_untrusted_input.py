@@ -323,3 +323,65 @@ def test_verify_refuses_bad_paths_and_compilers_before_work(tmp_path: Path, caps
         rc = main(["verify", str(CHAMPION), "--target", "c", *extra])
         err = capsys.readouterr().err.strip()
         assert rc == 2 and match in err and len(err.splitlines()) == 1, err
+
+
+def test_checkpoint_decompression_is_bounded(tmp_path: Path) -> None:
+    import gzip
+
+    from toolkit.checkpoints import restore_checkpoint
+    from toolkit.errors import ToolkitError
+    from toolkit.validation import LIMITS
+
+    bomb = tmp_path / "bomb.gz"
+    with gzip.open(bomb, "wb") as f:
+        block = b"\0" * (1 << 20)
+        for _ in range(LIMITS.max_file_bytes // len(block) + 2):
+            f.write(block)
+    assert bomb.stat().st_size < 1_000_000
+    with pytest.raises(ToolkitError, match="inflates to more than"):
+        restore_checkpoint(bomb)
+    with pytest.raises(ToolkitError, match="directory"):
+        restore_checkpoint(tmp_path)
+
+
+def _ctrnn_genome(tmp_path: Path) -> tuple[Path, Path]:
+    """A genome evolved under neat-python's single-pole CTRNN config (time constants 0.01, mutated)."""
+    import random
+
+    from toolkit.neat_config import config_from_text
+
+    text = (REPO / "tests" / "data" / "reference-genomes" / "single-pole-ctrnn" / "config-ctrnn").read_text()
+    cfg = config_from_text(text)
+    random.seed(3)
+    cfg.genome_config.innovation_tracker = neat.innovation.InnovationTracker()
+    g = neat.DefaultGenome(1)
+    g.configure_new(cfg.genome_config)
+    for _ in range(10):
+        g.mutate(cfg.genome_config)
+    pk, ini = tmp_path / "winner-ctrnn", tmp_path / "config-ctrnn"
+    pk.write_bytes(pickle.dumps(g))
+    ini.write_text(text)
+    return pk, ini
+
+
+def test_ctrnn_is_refused_by_name_on_every_path(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pk, ini = _ctrnn_genome(tmp_path)
+    for argv in (["inspect", str(pk), "--config", str(ini)],
+                 ["export", str(pk), "--config", str(ini), "--target", "c", "--out", str(tmp_path / "o")],
+                 ["export", str(pk), "--config", str(ini), "--target", "micropython", "--out", str(tmp_path / "o")],
+                 ["verify", str(pk), "--config", str(ini), "--target", "c", "--steps", "0"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "CTRNN" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_iznn_is_refused_as_spiking_not_malicious(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import neat.iznn
+
+    g = neat.iznn.IZGenome(1)
+    pk = tmp_path / "winner-iznn"
+    pk.write_bytes(pickle.dumps(g))
+    assert main(["inspect", str(pk), "--config", str(REPO / "tests" / "data" / "reference-genomes" / "single-pole-ctrnn" / "config-ctrnn")]) == 2
+    err = capsys.readouterr().err
+    assert "spiking networks are not supported" in err and "malicious" not in err
