@@ -65,8 +65,10 @@ def _add_sac(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from toolkit.paths import writable_dir
     from toolkit.rl import require_rl
 
+    writable_dir(args.out, "--out")
     require_rl()
     if args.baseline == "export":
         return _export(args)

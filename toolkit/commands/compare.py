@@ -30,7 +30,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from toolkit.compare import write_report
     from toolkit.evaluators import default_workers
+    from toolkit.paths import writable_file
 
+    writable_file(args.out, "--out")
     labels = [s.strip() for s in args.labels.split(",")] if args.labels else None
     out = write_report(args.runs, args.out, labels=labels, seed=args.seed, heatmap_trials=args.heatmap_trials,
                        max_time_s=args.max_time_s,

@@ -50,8 +50,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from toolkit.paths import writable_dir
     from toolkit.rl import require_rl
 
+    writable_dir(args.out, "--out")
     require_rl()
     from toolkit.rl.ppo import FinetuneOptions, finetune
 

@@ -28,7 +28,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from codegen.graph import render_picture, to_dot
     from toolkit.commands.export import load_and_compile
+    from toolkit.paths import writable_file
 
+    writable_file(args.json, "--json")
+    writable_file(args.graph, "--graph")
     loaded, program = load_and_compile(args.path, args.config)
     doc = {"pruning": program.report.to_dict(), "ir": program.to_dict()}
     if args.json:
