@@ -16,8 +16,10 @@ import re
 from typing import Any
 
 from codegen.functions import CLAMPING_ACTIVATIONS, LIBM_CALLS, POW_ACTIVATIONS
+from codegen.interface import ExportFacts, build
 from codegen.ir import Program, Ref
 from codegen.templating import environment
+from codegen.text import checked_identifier
 
 TARGETS = ("c", "micropython")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
@@ -39,10 +41,26 @@ CONSTANTS: dict[str, float] = {
 
 
 def check_name(name: str) -> str:
-    """A C identifier prefix: letters, digits, underscores, starting with a letter, not a keyword."""
+    """A C identifier prefix and MicroPython module name: letters, digits, _, starting with a letter.
+
+    Also not a C or Python keyword (``checked_identifier``): the name becomes ``<name>.py``, which
+    ``import class`` could never load, and ``<name>_activate`` in C.
+    """
+    try:
+        checked_identifier(name, "controller name")
+    except ValueError as exc:
+        raise ValueError(f"invalid controller name: {exc}; use e.g. 'controller' or 'rover_nn'") from None
     if not _NAME_RE.match(name) or name.lower() in _C_RESERVED:
         raise ValueError(f"invalid controller name {name!r}: use a C identifier such as 'controller' or 'rover_nn'")
     return name
+
+
+def interface(program: Program, name: str, target: str, numeric: str = "float64", math: str = "libm",
+              frac_bits: int = 16, facts: ExportFacts | None = None) -> dict[str, Any]:
+    """The interface description (codegen.interface.build) of `program` rendered as `name` for `target`."""
+    return build(program.num_inputs, program.num_outputs, list(program.used_inputs), name,
+                 "c" if target == "c" else "micropython", numeric, math, frac_bits,
+                 str(program.reference.get("libm", "")), facts)
 
 
 def c_double(x: float) -> str:
@@ -72,7 +90,8 @@ def _banner(program: Program, target: str) -> list[str]:
     ]
 
 
-def _context(program: Program, name: str, target: str, trace: bool) -> dict[str, Any]:
+def _context(program: Program, name: str, target: str, trace: bool,
+             facts: ExportFacts | None = None) -> dict[str, Any]:
     acts = program.activations()
     aggs = program.aggregations()
     libm = sorted({f for a in acts for f in LIBM_CALLS.get(a, ())})
@@ -144,6 +163,7 @@ def _context(program: Program, name: str, target: str, trace: bool) -> dict[str,
         "num_nodes": len(program.nodes),
         "constants": [nodes[pos] for pos in sorted(constant)],
         "schedule": _schedule(program, nodes, constant),
+        "iface": interface(program, name, target, facts=facts),
     }
 
 
@@ -188,17 +208,20 @@ def _schedule(program: Program, nodes: list[dict[str, Any]], constant: set[int])
     return steps
 
 
-def render(program: Program, target: str, name: str = "controller", trace: bool = False) -> dict[str, str]:
+def render(program: Program, target: str, name: str = "controller", trace: bool = False,
+           facts: ExportFacts | None = None) -> dict[str, str]:
     """Render `program` for `target` ("c" or "micropython"); returns {filename: source text}.
 
     `trace=True` (C only) adds `<name>_trace[]`, every node's last value, for the verifier's
-    first-differing-node diagnosis; exported firmware is always rendered without it.
+    first-differing-node diagnosis; exported firmware is always rendered without it. `facts`
+    (source, layout, output meaning: `toolkit export`) name the inputs and outputs in the header;
+    without them they get generic names. Comments and macros only: the arithmetic is the same.
     """
     if target not in TARGETS:
         raise ValueError(f"unknown target {target!r} (choose from {', '.join(TARGETS)})")
     check_name(name)
     env = environment()
-    ctx = _context(program, name, target, trace)
+    ctx = _context(program, name, target, trace, facts)
     if target == "c":
         return {
             f"{name}.h": env.get_template("controller.h.j2").render(ctx),

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from codegen.interface import ExportFacts
 from codegen.ir import Program, Ref
 from codegen.numerics import fixed as fx
 from codegen.numerics import portable_math as pm
@@ -216,7 +217,10 @@ def _banner(program: Program, spec: ModeSpec, target: str) -> list[str]:
     ]
 
 
-def _context(program: Program, spec: ModeSpec, lang: str, name: str) -> dict[str, Any]:
+def _context(program: Program, spec: ModeSpec, lang: str, name: str,
+             facts: ExportFacts | None = None) -> dict[str, Any]:
+    from codegen.render import interface
+
     check_supported(program, spec)
     L = _Lang(program, spec, lang, name)
     state = program.state_nodes()
@@ -240,6 +244,8 @@ def _context(program: Program, spec: ModeSpec, lang: str, name: str) -> dict[str
         "zero": zero,
         "frac_bits": spec.frac_bits,
         "sat": fx.SAT,
+        "iface": interface(program, name, "c" if lang == "c" else "micropython", spec.numeric, spec.math,
+                           spec.frac_bits, facts),
     }
     if spec.numeric == "fixed":
         ctx["tables"] = _fixed_tables(program, spec, L)
@@ -275,13 +281,17 @@ def _fixed_consts(spec: ModeSpec, L: _Lang) -> dict[str, str]:
             "half": L.ilit(1 << (spec.frac_bits - 1))}
 
 
-def render_c(program: Program, spec: ModeSpec, name: str = "controller") -> dict[str, str]:
-    """C sources for ``spec``: ``<name>.h``, ``<name>.c`` and, for float modes, the portable header."""
+def render_c(program: Program, spec: ModeSpec, name: str = "controller",
+             facts: ExportFacts | None = None) -> dict[str, str]:
+    """C sources for ``spec``: ``<name>.h``, ``<name>.c`` and, for float modes, the portable header.
+
+    ``facts`` (``toolkit export``: source, layout, output meaning) name the inputs in the header.
+    """
     if spec.numeric == "float64" and spec.math == "libm":
         from codegen.render import render  # the genome compiler owns float64/libm
 
-        return render(program, "c", name)
-    ctx = _context(program, spec, "c", name)
+        return render(program, "c", name, facts=facts)
+    ctx = _context(program, spec, "c", name, facts)
     files = {
         f"{name}.h": render_template("numerics/controller_mode.h.j2", **ctx),
         f"{name}.c": render_template("numerics/controller_mode.c.j2", **ctx),
@@ -296,7 +306,8 @@ def render_c(program: Program, spec: ModeSpec, name: str = "controller") -> dict
     return files
 
 
-def render_micropython(program: Program, spec: ModeSpec, name: str = "controller") -> dict[str, str]:
+def render_micropython(program: Program, spec: ModeSpec, name: str = "controller",
+                       facts: ExportFacts | None = None) -> dict[str, str]:
     """MicroPython module for float64 (libm: the compiler's; portable: ours) and fixed modes."""
     if spec.numeric == "float32":
         raise UnsupportedError("float32 is unsupported on MicroPython (its floats are the port's C double "
@@ -304,8 +315,8 @@ def render_micropython(program: Program, spec: ModeSpec, name: str = "controller
     if spec.numeric == "float64" and spec.math == "libm":
         from codegen.render import render
 
-        return render(program, "micropython", name)
-    ctx = _context(program, spec, "py", name)
+        return render(program, "micropython", name, facts=facts)
+    ctx = _context(program, spec, "py", name, facts)
     ctx["portable_source"] = pm.python_source() if spec.numeric == "float64" else ""
     return {f"{name}.py": render_template("numerics/controller_mode.py.j2", **ctx)}
 

@@ -46,20 +46,36 @@ def add_mode_arguments(p: argparse.ArgumentParser) -> None:
                    help="number format of the generated code (default float64)")
     p.add_argument("--math", choices=("libm", "portable"), default=None,
                    help="libm: the platform's exp/tanh/... (exact against neat-python on this machine; the "
-                        "float64 default); portable: the toolkit's own IEEE-basic-operation math, identical on "
-                        "every target (the default for float32 and fixed)")
+                        "float64 default for C); portable: the toolkit's own IEEE-basic-operation math, identical "
+                        "on every target (the default for float32, fixed and `export --target micropython`)")
     p.add_argument("--frac-bits", type=int, default=None, metavar="F",
                    help="fixed point: fraction bits of the Q(31-F).F format, 4..24 (default 16)")
     p.add_argument("--table-bits", type=int, default=None, metavar="B",
                    help="fixed point: activation tables have 2^B + 1 knots (default 8)")
 
 
-def mode_spec(args: argparse.Namespace, program: Any | None = None) -> Any:
-    """The ModeSpec the options select (checked against `program` when given); errors are one line."""
+def default_math(numeric: str, target: str | None = None) -> str:
+    """The --math a mode gets when none is given: the one that is exact on the target.
+
+    float64 C defaults to libm (exact against neat-python on the host, the genome compiler's own
+    code). An exported MicroPython module runs on a board's VM, whose libm is not the host's, so
+    `export --target micropython` defaults to portable (exact there); verify keeps libm for its
+    CPython check (`target=None`).
+    """
+    if numeric != "float64":
+        return "portable"
+    return "portable" if target == "micropython" else "libm"
+
+
+def mode_spec(args: argparse.Namespace, program: Any | None = None, target: str | None = None) -> Any:
+    """The ModeSpec the options select (checked against `program` when given); errors are one line.
+
+    `target` is given by `export` only (see `default_math`).
+    """
     from codegen.numerics.render_modes import ModeSpec, check_supported
 
     numeric = args.numeric
-    math = args.math or ("libm" if numeric == "float64" else "portable")
+    math = args.math or default_math(numeric, target)
     if numeric != "fixed" and (args.frac_bits is not None or args.table_bits is not None):
         raise ToolkitError("--frac-bits/--table-bits only apply to --numeric fixed")
     kw: dict[str, int] = {}
@@ -85,7 +101,12 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--name", default="controller", metavar="NAME",
                    help="file and symbol prefix: NAME.h/NAME.c with NAME_activate, NAME_NUM_INPUTS ... "
                         "(default: controller)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (created if missing)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="output directory (created if missing); one that already holds an export is refused "
+                        "unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="replace an export already in --out (its files that the new export does not write are "
+                        "removed; other files stay)")
     p.add_argument("--board", choices=("host", "cortex-m4", "cortex-m0", "avr"), default=None,
                    help="board for --project (default host) and --report (default cortex-m4; fixed: "
                         "cortex-m4, cortex-m0 and avr)")
@@ -105,7 +126,7 @@ def report_boards(board: str | None, numeric: str) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from codegen.export import export_program, write_files_atomic
+    from codegen.export import ExistingExport, export_interface, export_program, write_files_atomic
     from codegen.render import check_name
     from toolkit.rl.policies import is_rl_policy_file  # reads 4 bytes; never imports torch
 
@@ -117,8 +138,9 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
     loaded, program = load_and_compile(args.path, args.config)
-    spec = mode_spec(args, program)
+    spec = mode_spec(args, program, target=args.target)
     extra: dict[str, Any] = {"source": str(args.path), "source_kind": loaded.kind, "meta": _jsonable(loaded.meta)}
+    facts = export_facts(loaded, args.path)
 
     # Everything that can fail (project rendering, footprint builds) happens before anything is written.
     project_files = None
@@ -135,14 +157,20 @@ def run(args: argparse.Namespace) -> int:
         if args.target == "micropython":
             report_text += "\n" + _micropython_sizes(program, spec, args.name)
         extra["footprint"] = [r.__dict__ for r in rows]
+    target_dir = args.out
     try:
-        written = export_program(program, args.target, args.out, args.name, extra, spec=spec)
+        written = export_program(program, args.target, args.out, args.name, extra, spec=spec, facts=facts,
+                                 force=args.force)
         if project_files is not None:
+            target_dir = args.project
             written_project = write_files_atomic(project_files, args.project)
+    except ExistingExport as exc:
+        raise ToolkitError(str(exc)) from None
     except OSError as exc:
-        raise ToolkitError(f"cannot write {args.out if project_files is None else args.project}: {exc}") from None
+        raise ToolkitError(f"cannot write {target_dir}: {exc.strerror or exc}") from None
     print(program.report.summary())
     print(f"numeric mode: {spec.label()}")
+    print(f"exactness: {export_interface(program, args.target, args.name, spec, facts)['exactness']['statement']}")
     for path in written.values():
         print(f"wrote {path}")
     if project_files is not None:
@@ -168,13 +196,58 @@ def _micropython_sizes(program: Any, spec: Any, name: str) -> str:
 
 
 def _jsonable(meta: dict[str, Any]) -> dict[str, Any]:
-    out = {}
+    """Metadata as strict-JSON values (non-finite numbers become None: the manifest is strict JSON)."""
+    import math
+
+    out: dict[str, Any] = {}
     for k, v in meta.items():
-        if isinstance(v, str | int | float | bool) or v is None:
+        if isinstance(v, str | bool) or v is None:
+            out[k] = v
+        elif isinstance(v, int):
             out[k] = v
         else:
             try:
-                out[k] = float(v)
-            except (TypeError, ValueError):
+                f = float(v)
+                out[k] = f if math.isfinite(f) else None
+            except (TypeError, ValueError, OverflowError):
                 out[k] = str(v)
     return out
+
+
+# The rover's outputs as the simulator reads them (sim.rover.DriveLimits.scale); the evolve command has
+# no reverse option, so every shipped champion was trained with out[0] clipped to [0, 1].
+def rover_outputs() -> tuple[Any, ...]:
+    """out[0], out[1] of a rover champion: names, units and full scales from sim.rover.DriveLimits."""
+    import math
+
+    from codegen.interface import OutputMeaning
+    from sim.rover import DriveLimits
+
+    lim = DriveLimits()
+    omega = math.radians(lim.omega_max_deg)
+    return (
+        OutputMeaning("linear_speed", f"fraction of v_max = {lim.v_max:g} m/s", -1.0, 1.0, float(lim.v_max), "m/s",
+                      f"forward speed set-point v = out[0] * {lim.v_max:g} m/s; the simulator clips out[0] to "
+                      "[0, 1] (trained without reverse) and reads NaN as 0"),
+        OutputMeaning("turn_rate", f"fraction of omega_max = {lim.omega_max_deg:g} deg/s", -1.0, 1.0, omega, "rad/s",
+                      f"yaw-rate set-point omega = out[1] * {lim.omega_max_deg:g} deg/s ({omega:.6g} rad/s), "
+                      "positive turns left (counter-clockwise); clipped to [-1, 1], NaN read as 0"),
+    )
+
+
+def export_facts(loaded: Any, path: Path) -> Any:
+    """What the export knows beyond the genome: the source's hash, its layout, the outputs' meaning."""
+    import hashlib
+
+    from codegen.interface import ExportFacts
+    from toolkit import __version__
+
+    try:
+        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        digest = None
+    layout = loaded.layout if isinstance(loaded.layout, dict) else None
+    rover = layout is not None and loaded.num_outputs == 2
+    return ExportFacts(layout=layout, outputs=rover_outputs() if rover else None, meta=loaded.meta,
+                       source_kind=loaded.kind, source_name=Path(path).name, source_sha256=digest,
+                       toolkit_version=__version__)
