@@ -55,12 +55,16 @@ def test_render_fills_layout_width_and_pop_and_keeps_everything_else() -> None:
     assert len(diff) == 2  # only the two rewritten lines changed; comments and order survive
 
 
-def test_set_items_refuses_unknown_or_non_runtime_keys() -> None:
+def test_set_items_refuses_items_the_text_lacks() -> None:
     text = scenario_config_path("indoor").read_text()
-    with pytest.raises(ValueError, match="not a run-time item"):
-        set_items(text, {"elitism": 5})
+    assert "elitism            = 5" in set_items(text, {"elitism": 5})  # any item the shipped file has
+    with pytest.raises(ValueError, match="found 0 times"):
+        set_items(text, {"elitism_rate": 5})
     with pytest.raises(ValueError, match="found 0 times"):
         set_items("[NEAT]\nfoo = 1\n", {"pop_size": 5})
+    # with its section named, an item of another section is refused too
+    with pytest.raises(ToolkitError, match=r"\[NEAT\] elitism found 0 times"):
+        render_config("indoor", 29, overrides={"NEAT": {"elitism": 5}})
 
 
 def test_bad_config_text_is_a_toolkit_error() -> None:
