@@ -28,13 +28,14 @@ import neat
 
 from toolkit import __version__
 from toolkit.errors import ToolkitError
-from toolkit.neat_config import config_from_text
+from toolkit.neat_config import config_from_text, make_network
 from toolkit.validation import LIMITS, checked_scenario, checked_text, validate_genome, validate_layout
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ChampionBundle", "config_from_text", "make_network"]
 
 FORMAT = "rover-toolkit-champion"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2 adds `spec`, the run's RunSpec record; version 1 still loads (spec derived once)
+_READABLE_VERSIONS = (1, 2)
 PICKLE_PROTOCOL = 4
 _VERSION_RE = re.compile(r"[0-9A-Za-z.+_-]{1,40}\Z")
 
@@ -54,6 +55,7 @@ _FIELDS: dict[str, tuple[type, ...]] = {
     "command": (str,),
     "created": (str,),
 }
+_V2_FIELDS: dict[str, tuple[type, ...]] = {"spec": (dict,)}  # toolkit.spec.RunSpec.to_dict()
 
 
 def _now_iso() -> str:
@@ -75,22 +77,18 @@ class ChampionBundle:
     command: str = ""
     toolkit_version: str = __version__
     created: str = field(default_factory=_now_iso)
+    spec: dict[str, Any] | None = None  # the run's RunSpec record (toolkit.spec); None for a hand-made bundle
 
     @property
     def trained_max_time_s(self) -> float:
-        """The episode length (s) the champion trained with: its command's --max-time, else the task limit.
+        """The episode length (s) the champion trained with: its spec's env.max_time, else the task limit.
 
         Evaluation and fine-tuning default to it, so a champion is judged on the task it learnt.
         """
-        import shlex
+        from toolkit.spec import scenario_max_time  # lazy: toolkit.spec reads sim's tables on use
 
-        from toolkit.evolve import scenario_max_time
-
-        try:
-            parts = shlex.split(self.command)
-            return float(parts[parts.index("--max-time") + 1])
-        except (ValueError, IndexError):
-            return scenario_max_time(self.scenario)
+        max_time = ((self.spec or {}).get("env") or {}).get("max_time")
+        return float(max_time) if max_time is not None else scenario_max_time(self.scenario)
 
     # ---- format -------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -109,6 +107,7 @@ class ChampionBundle:
             "generations": int(self.generations),
             "command": self.command,
             "created": self.created,
+            "spec": self.spec,
         }
 
     @classmethod
@@ -118,15 +117,19 @@ class ChampionBundle:
             raise ToolkitError(f"{source}: not a champion bundle (a pickled {type(data).__name__}, not a dict)")
         if data.get("format") != FORMAT:
             raise ToolkitError(f"{source}: not a champion bundle (format {data.get('format')!r}, expected {FORMAT!r})")
-        if data.get("format_version") != FORMAT_VERSION:
+        version = data.get("format_version")
+        if version not in _READABLE_VERSIONS or isinstance(version, bool):
             raise ToolkitError(
-                f"{source}: bundle format_version {data.get('format_version')!r} is not supported "
-                f"(this toolkit reads version {FORMAT_VERSION})"
+                f"{source}: bundle format_version {version!r} is not supported "
+                f"(this toolkit reads versions {', '.join(map(str, _READABLE_VERSIONS))})"
             )
-        missing = [k for k in _FIELDS if k not in data]
+        fields = {**_FIELDS, **_V2_FIELDS} if version >= 2 else _FIELDS
+        missing = [k for k in fields if k not in data]
         if missing:
             raise ToolkitError(f"{source}: bundle is missing {', '.join(missing)}")
-        for key, types in _FIELDS.items():
+        for key, types in fields.items():
+            if key == "spec" and data[key] is None:
+                continue
             value = data[key]
             if not isinstance(value, types) or (key != "feed_forward" and isinstance(value, bool) and bool not in types):
                 raise ToolkitError(f"{source}: bundle field {key!r} has type {type(value).__name__}")
@@ -142,6 +145,7 @@ class ChampionBundle:
             command=data["command"],
             toolkit_version=data["toolkit_version"],
             created=data["created"],
+            spec=_checked_spec(data["spec"], source) if version >= 2 else _derived_spec(data),
         )
         bundle.validate(source)
         return bundle
@@ -236,8 +240,20 @@ class ChampionBundle:
         return make_network(self.genome, config or self.config())
 
 
-def make_network(genome: neat.DefaultGenome, config: neat.Config) -> Any:
-    """neat-python's own network for `genome`: the arithmetic every compiled target must reproduce."""
-    if config.genome_config.feed_forward:
-        return neat.nn.FeedForwardNetwork.create(genome, config)
-    return neat.nn.RecurrentNetwork.create(genome, config)
+def _checked_spec(spec: dict[str, Any] | None, source: str) -> dict[str, Any] | None:
+    """A version-2 bundle's spec record, checked field by field against the declarations (plain data only)."""
+    if spec is None:
+        return None
+    from toolkit.spec import RunSpec  # lazy, like the other spec readers here
+
+    return RunSpec.from_dict(spec, source=f"{source}: bundle spec").to_dict()
+
+
+def _derived_spec(data: dict[str, Any]) -> dict[str, Any] | None:
+    """A version-1 bundle's spec, derived once from its recorded command and config text."""
+    from toolkit.spec import from_command  # lazy: only version-1 files need it
+
+    try:
+        return from_command(data["command"], data["scenario"], data["config_text"]).to_dict()
+    except ToolkitError:
+        return None  # a hand-made bundle (unknown scenario): no spec, the task limit applies

@@ -39,9 +39,9 @@ def test_round_trip_is_exact(tmp_path: Path, population, indoor_text, default_la
     raw = path.read_bytes()
     assert raw[:2] == b"\x80\x04"
     data = pickle.loads(raw)
-    assert type(data) is dict and data["format"] == FORMAT and data["format_version"] == 1
+    assert type(data) is dict and data["format"] == FORMAT and data["format_version"] == 2
     assert set(data) == {"format", "format_version", "genome", "config_text", "layout", "scenario", "seed",
-                         "fitness", "toolkit_version", "feed_forward", "generations", "command", "created"}
+                         "fitness", "toolkit_version", "feed_forward", "generations", "command", "created", "spec"}
     # same network outputs before and after
     inputs = [0.1 * i for i in range(29)]
     assert b.network().activate(inputs) == loaded.network().activate(inputs)
