@@ -198,18 +198,20 @@ def check_args(args: argparse.Namespace) -> None:
             raise ToolkitError(
                 f"--channel {args.channel}: {why}; leave --channel out to use the user-space udp_vcan bus"
             )
+    for flag, path in (("--report", args.report), ("--log", args.log)):
+        if path is not None:
+            check_output_path(path, flag)
     if args.log is not None and args.bus == "can":
         from can.io.logger import MESSAGE_WRITERS
 
-        suffixes = "".join(args.log.suffixes[-2:]).lower()
-        if not any(suffixes.endswith(k) for k in MESSAGE_WRITERS):
+        suffixes = [x.lower() for x in args.log.suffixes]
+        if suffixes[-1:] == [".gz"]:  # python-can compresses any of its formats
+            suffixes.pop()
+        if suffixes[-1:] == [] or suffixes[-1] not in MESSAGE_WRITERS:
             raise ToolkitError(
                 f"--log {args.log}: python-can writes no such log format (use .log for candump, or "
                 f"{', '.join(sorted(MESSAGE_WRITERS))})"
             )
-    for flag, path in (("--report", args.report), ("--log", args.log)):
-        if path is not None:
-            check_output_path(path, flag)
     if not args.source.exists():
         raise ToolkitError(f"{args.source}: no such file")
 
@@ -219,11 +221,19 @@ def _print_then_write(report: dict[str, Any], summary: dict[str, Any], path: Pat
     print(json.dumps(summary, indent=2, default=str), flush=True)
     if path is None:
         return
+    text = json.dumps(report, indent=2, default=str) + "\n"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(report, indent=2, default=str) + "\n")
-        os.replace(tmp, path)
+        if path.exists() and not path.is_file():  # a device or pipe: write in place, never replace it
+            with open(path, "w") as fh:
+                fh.write(text)
+        else:  # whole or not at all: a failed write leaves no half report
+            tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+            try:
+                tmp.write_text(text)
+                os.replace(tmp, path)
+            finally:
+                tmp.unlink(missing_ok=True)
     except OSError as exc:
         raise ToolkitError(
             f"--report {path}: cannot be written ({exc.strerror or exc}); the result is above"
