@@ -22,6 +22,8 @@ plus, for rescue, survivors found and, for inspection, checkpoints visited (mean
 from __future__ import annotations
 
 import json
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -246,6 +248,42 @@ class EvalReport:
         return "\n".join(lines)
 
 
+def progress_default() -> bool:
+    """Progress bars by default only on a terminal: a log file or a pipe gets no carriage-return noise."""
+    return sys.stderr.isatty()
+
+
+def map_trials(ev: GenomeEvaluator, func: Callable[..., Any], tasks: list[tuple[Any, ...]],
+               progress: bool = False, desc: str = "eval") -> list[Any]:
+    """`ev.map_env(func, tasks)` (same results, same order), with a tqdm bar of finished trials.
+
+    Why: a 50-map eval runs for minutes with nothing on screen. The pool is started before the bar
+    exists (forking while tqdm's monitor thread holds a lock can deadlock a child, as in evolve).
+    With workers, trials go through the pool's `imap` (ordered, one trial per task, like `map_env`);
+    serially each trial is its own `map_env` call, which keeps map_env's random-state guarantees.
+    """
+    if not progress or not tasks:
+        return ev.map_env(func, tasks)
+    from tqdm import tqdm
+
+    from toolkit import evaluators
+
+    ev.start()
+    pool = getattr(ev, "_pool", None)
+    worker_call = getattr(evaluators, "_worker_call", None)
+    out: list[Any] = []
+    with tqdm(total=len(tasks), desc=desc, unit="map", dynamic_ncols=True, leave=False, file=sys.stderr) as bar:
+        if pool is not None and worker_call is not None:
+            for result in pool.imap(worker_call, [(func, tuple(t)) for t in tasks], chunksize=1):
+                out.append(result)
+                bar.update(1)
+        else:
+            for t in tasks:
+                out.extend(ev.map_env(func, [t]))
+                bar.update(1)
+    return out
+
+
 def evaluate_champion(
     champion_path: str | Path,
     scenario: str | None = None,
@@ -255,8 +293,12 @@ def evaluate_champion(
     max_time_s: float | None = None,
     keep_trajectories: int = 1,
     baselines: tuple[str, ...] | list[str] = DEFAULT_BASELINES,
+    progress: bool = False,
 ) -> EvalReport:
-    """Run the champion and `baselines` on `trials` held-out seeds; the first `keep_trajectories` keep paths."""
+    """Run the champion and `baselines` on `trials` held-out seeds; the first `keep_trajectories` keep paths.
+
+    `progress` draws a bar of finished maps on stderr (`toolkit eval` turns it on on a terminal).
+    """
     baselines = tuple(baselines)
     unknown = [b for b in baselines if b not in BASELINES]
     if unknown:
@@ -271,7 +313,7 @@ def evaluate_champion(
     seeds = heldout_seeds(seed, trials)
     tasks = [(bundle.config_text, bundle.genome, s, i < keep_trajectories, baselines) for i, s in enumerate(seeds)]
     with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, trials)) as ev:
-        results = ev.map_env(run_trial, tasks)
+        results = map_trials(ev, run_trial, tasks, progress, desc=f"eval {scenario}")
     rows = {c: summarise([r[c] for r in results]) for c in CONTROLLERS if c == "champion" or c in baselines}
     return EvalReport(
         champion_path=str(champion_path),
@@ -320,7 +362,8 @@ def check_same_observations(bundle: ChampionBundle, path: str | Path, scenario: 
 
 
 def add_champion_row(report: EvalReport, path: str | Path, name: str = "finetuned",
-                     title: str = "NEAT + PPO (fine-tuned)", workers: int = 1) -> dict[str, Any]:
+                     title: str = "NEAT + PPO (fine-tuned)", workers: int = 1,
+                     progress: bool = False) -> dict[str, Any]:
     """Another champion bundle (e.g. `toolkit finetune`'s) as a row of `report`, on its very seeds.
 
     It must be for the report's scenario and read the same sensor layout, since rows compare only
@@ -332,7 +375,7 @@ def add_champion_row(report: EvalReport, path: str | Path, name: str = "finetune
     keep = [i == 0 and "trajectory" in t["champion"] for i, t in enumerate(report.trials)]
     tasks = [(bundle.config_text, bundle.genome, s, k, ()) for s, k in zip(report.seeds, keep, strict=True)]
     with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, len(tasks))) as ev:
-        results = ev.map_env(run_trial, tasks)
+        results = map_trials(ev, run_trial, tasks, progress, desc=f"eval {name}")
     return report.add_row(name, title, [r["champion"] for r in results])
 
 
@@ -373,7 +416,11 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
             _draw_space(ax, space)
         colours = {"champion": "tab:blue", "heuristic": "tab:orange", "planner": "tab:gray"}
         spare = iter(["tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"])
-        for name in report.controllers:
+        names = report.controllers
+        first = np.asarray(t["champion"]["trajectory"], dtype=np.float64)
+        if len(first):
+            ax.plot(first[0, 0], first[0, 1], "ko", ms=5, label="start / exit", zorder=3)
+        for rank, name in enumerate(names):
             if name not in colours:
                 colours[name] = next(spare, "black")
             if "trajectory" not in t[name]:
@@ -382,13 +429,15 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
             xy = np.asarray(rec["trajectory"], dtype=np.float64)
             if len(xy) == 0:
                 continue
+            # Earlier rows (the champion first) are drawn on top and wider: a failing champion's short
+            # path used to vanish under the baselines' lines and the start marker.
+            z = 10 + 2 * (len(names) - rank)
             outcome = "success" if rec["success"] else "fail"
-            ax.plot(xy[:, 0], xy[:, 1], color=colours[name], lw=1.6,
-                    label=f"{report.title(name)}: {outcome}, reward {rec['fitness']:.0f}, {rec['collisions']} coll.")
-            ax.plot(xy[-1, 0], xy[-1, 1], marker="x", color=colours[name], ms=9)
-        first = np.asarray(t["champion"]["trajectory"], dtype=np.float64)
-        if len(first):
-            ax.plot(first[0, 0], first[0, 1], "ko", ms=5, label="start / exit")
+            ax.plot(xy[:, 0], xy[:, 1], color=colours[name], lw=2.4 if rank == 0 else 1.4, alpha=0.95, zorder=z,
+                    label=(f"{report.title(name)}: {outcome} after {rec['time_s']:.0f} s, reward "
+                           f"{rec['fitness']:.0f}, {rec['collisions']} coll."))
+            ax.plot(xy[-1, 0], xy[-1, 1], marker="X", color=colours[name], mec="white", mew=1.0,
+                    ms=11 if rank == 0 else 9, ls="none", zorder=z + 1)
         if world is not None:
             for colour, alpha, text in (("tab:green", 0.3, "target room"), ("tab:red", 0.25, "fire"),
                                         ("saddlebrown", 0.7, "debris")):
@@ -397,7 +446,9 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        ax.set_title(f"{report.scenario}, held-out seed {t['seed']}")
+        # --seed is what the user typed; the map's own seed is derived from it (heldout_seeds).
+        ax.set_title(f"{report.scenario}: held-out map {trial + 1} of {len(report.seeds)} for --seed {report.seed} "
+                     f"(map seed {t['seed']}), {report.max_time_s:g} s episodes")
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=3, fontsize=8, frameon=False)
         fig.tight_layout()
         path = Path(path)

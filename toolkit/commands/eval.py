@@ -35,6 +35,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the table and every episode as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE",
                    help="draw every controller's trajectory on the map of the first held-out layout (PNG)")
+    p.add_argument("--progress", dest="progress", action="store_true", default=None,
+                   help="show a progress bar of finished maps on stderr (default: only when stderr is a terminal)")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="never show the progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,11 +48,13 @@ def run(args: argparse.Namespace) -> int:
         evaluate_champion,
         parse_baselines,
         plot_trajectories,
+        progress_default,
         write_json,
     )
     from toolkit.evaluators import default_workers
 
     workers = args.workers if args.workers is not None else default_workers()
+    progress = progress_default() if args.progress is None else bool(args.progress)
     # extra rows are checked before the long evaluation starts: a wrong file fails in a second
     if args.finetuned is not None or args.sac is not None:
         from toolkit.bundle import ChampionBundle
@@ -71,9 +76,10 @@ def run(args: argparse.Namespace) -> int:
         max_time_s=args.max_time_s,
         keep_trajectories=1 if args.plot else 0,
         baselines=parse_baselines(args.baselines),
+        progress=progress,
     )
     if args.finetuned is not None:
-        add_champion_row(report, args.finetuned, workers=workers)
+        add_champion_row(report, args.finetuned, workers=workers, progress=progress)
     if args.sac is not None:
         from toolkit.rl.policies import add_rl_row
 
