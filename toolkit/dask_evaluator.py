@@ -15,7 +15,7 @@ Identical champion to the serial run, because nothing here changes *what* is com
   draws from the global `random` -- neat-python's stream -- from its own IO thread (see
   `_DaskClient`); live neat configs are shipped as detached copies (see `_detached_config`);
 * each worker process evaluates one genome at a time (a process-wide lock), because episodes seed
-  the *global* `random` / `numpy.random` (see `toolkit.evaluators._seed_globals`) and two threads
+  the *global* `random` / `numpy.random` (see `toolkit.seeds.seed_globals`) and two threads
   of one worker would race on them. Run workers with `--nthreads 1`; the lock makes more threads
   safe, merely useless.
 

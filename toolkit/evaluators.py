@@ -6,9 +6,7 @@ reproduction could see, and results are assigned back in genome order. So a seed
 same champion for any `--workers`: the evolutionary RNG lives only in the parent process and the
 workers only compute numbers that do not depend on which worker computed them.
 
-Seeds: training episodes for generation g use seeds derived from (run seed, g) in
-`[0, HELDOUT_SEED_BASE)`; held-out evaluation (`toolkit eval`) uses `[HELDOUT_SEED_BASE, 2**31)`.
-The ranges are disjoint by construction, so an eval layout is never a layout a champion trained on.
+The episode seeds themselves live in `toolkit.seeds` (re-exported here).
 """
 
 from __future__ import annotations
@@ -23,40 +21,17 @@ from typing import Any
 
 import numpy as np
 
-SEED_SPACE = 2**30
-HELDOUT_SEED_BASE = 2**30  # eval seeds live in [2**30, 2**31)
-_TRAIN_TAG = 0x7E57  # domain separators for the seed derivations
-_EVAL_TAG = 0xE7A1
-_VALIDATION_TAG = 0x5A1D
+from toolkit.neat_config import make_network
+from toolkit.seeds import (  # noqa: F401  (re-exported: the seeds' old home)
+    HELDOUT_SEED_BASE,
+    SEED_SPACE,
+    heldout_seeds,
+    seed_globals,
+    training_seeds,
+    validation_seeds,
+)
 
 ENV_IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
-
-
-def training_seeds(run_seed: int, generation: int, episodes: int) -> list[int]:
-    """Episode seeds of one generation: fixed by (run seed, generation), new maps every generation.
-
-    Every genome of a generation sees the same maps (a fair comparison inside the generation), and
-    the maps change between generations (no champion that has only memorised one floor plan).
-    """
-    state = np.random.SeedSequence([_TRAIN_TAG, int(run_seed), int(generation)]).generate_state(episodes, np.uint64)
-    return [int(s % SEED_SPACE) for s in state]
-
-
-def validation_seeds(run_seed: int, episodes: int) -> list[int]:
-    """Fixed maps on which each generation's best genomes are re-scored to pick the champion.
-
-    Training maps change every generation, so a genome's training fitness partly measures how kind
-    that generation's maps were; scoring the candidates on the same fixed maps compares them fairly.
-    These are training-side seeds (below `HELDOUT_SEED_BASE`): `toolkit eval` never sees them.
-    """
-    state = np.random.SeedSequence([_VALIDATION_TAG, int(run_seed)]).generate_state(episodes, np.uint64)
-    return [int(s % SEED_SPACE) for s in state]
-
-
-def heldout_seeds(seed: int, trials: int) -> list[int]:
-    """Seeds for `toolkit eval`: a range that `training_seeds` never produces."""
-    state = np.random.SeedSequence([_EVAL_TAG, int(seed)]).generate_state(trials, np.uint64)
-    return [HELDOUT_SEED_BASE + int(s % SEED_SPACE) for s in state]
 
 
 @dataclass(frozen=True)
@@ -123,8 +98,6 @@ class NetworkPolicy:
             self.native = fast if fast is not self.net else None
 
     def _build(self) -> Any:
-        from toolkit.bundle import make_network
-
         return make_network(self.genome, self.config)
 
     def reset(self) -> None:
@@ -143,17 +116,11 @@ class NetworkPolicy:
         return np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0)
 
 
-def _seed_globals(seed: int) -> None:
-    """Seed the global RNGs before an episode so even a simulator that used them stays pure."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-
-
 def run_policy_episode(env: Any, policy: Callable[[Any], Any], seed: int) -> Any:
     """One `sim.episode.run_episode`, with the global RNGs pinned to the episode seed."""
     from sim.episode import run_episode
 
-    _seed_globals(seed)
+    seed_globals(seed)
     return run_episode(env, policy, seed)
 
 

@@ -1,10 +1,12 @@
 """`toolkit evolve`: a seeded neat-python run in the simulator, with its complete record on disk.
 
-A run directory holds everything needed to audit or continue it:
+A run is described by a `toolkit.spec.RunSpec` (env, sensor layout, search features, neat-python
+overrides, run control). A run directory holds everything needed to audit or continue it:
 
-    config.ini       the exact neat-python config text used (shipped file + num_inputs/pop_size)
+    spec.toml        the run's spec, every field (`toolkit evolve DIR/spec.toml --out NEW` reruns it)
+    config.ini       the exact neat-python config text used (shipped file + the spec's items)
     layout.json      the sensor layout (what each network input means)
-    run.json         the resolved options, seed scheme and toolkit version
+    run.json         the spec's record, the invocation (workers, out), a command line and versions
     stats.csv        one row per generation: best/mean/stdev fitness, species, sizes, timing, seeds
     fitness.png      best / mean / champion fitness per generation
     champion.pkl     the best genome so far as a champion bundle (rewritten atomically as it improves)
@@ -15,9 +17,9 @@ seeds of every generation; evaluation is a pure function of (genome, config, see
 assigned in genome order (see `toolkit.evaluators`), so the champion does not depend on `--workers`,
 and resuming from a checkpoint continues exactly as the uninterrupted run would have.
 
-`--generations N` is the total for the run: resuming a checkpoint of generation k runs N - k more.
-The champion is the genome with the highest training fitness (mean over that generation's episodes)
-seen in any generation; `toolkit eval` then measures it on held-out seeds.
+`run.generations` is the total for the run: resuming a checkpoint of generation k runs N - k more.
+The champion is the genome with the best validation score (or training fitness with validation
+off) seen in any generation; `toolkit eval` then measures it on held-out seeds.
 """
 
 from __future__ import annotations
@@ -26,11 +28,10 @@ import copy
 import csv
 import json
 import math
-import shlex
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,9 +42,11 @@ from toolkit import __version__, neat_speedups
 from toolkit.bundle import ChampionBundle
 from toolkit.checkpoints import RunCheckpointer, restore_checkpoint
 from toolkit.errors import ToolkitError
-from toolkit.evaluators import EnvSpec, GenomeEvaluator, training_seeds, validation_seeds
+from toolkit.evaluators import EnvSpec, GenomeEvaluator
 from toolkit.neat_config import config_from_text, render_config
-from toolkit.option_checks import Rule, check_rules, rules
+from toolkit.seeds import training_seeds, validation_seeds
+from toolkit.spec import BY_KW, RunSpec, SensorSettings, from_kwargs, from_legacy, kw_value
+from toolkit.spec import scenario_max_time as scenario_max_time  # noqa: F401  (its old home; toolkit.rl imports it)
 
 STATS_COLUMNS = [
     "generation",
@@ -63,189 +66,42 @@ STATS_COLUMNS = [
     "episode_seeds",
 ]
 
-# Options that define the experiment: on --resume they come from the checkpoint and may not differ.
-RUN_KEYS = ("scenario", "seed", "episodes", "lidar_sectors", "goal_mode", "max_time_s", "control_dt", "pop",
-            "validation_episodes", "validation_candidates", "lidar_range_m", "lidar_encoding",
-            "pooled_beacons")
-# The opt-in evolution features (docs/evolution.md), with their "off" values. Stored in the run
-# metadata under "features" only when one is on, and restored from the checkpoint on --resume.
-FEATURE_DEFAULTS: dict[str, Any] = {
-    "recurrent": False,
-    "hidden": 0,
-    "aggregations": None,
-    "activations": None,
-    "bias_mutate_power": None,
-    "bias_replace_rate": None,
-    "weight_mutate_power": None,
-    "weight_replace_rate": None,
-    "initial_connection": None,
-    "ignore_inputs": None,
-    "novelty": False,
-    "novelty_weight": 1.0,
-    "novelty_k": 15,
-    "no_exploration": False,
-    "reinject_every": 0,
-    "reinject": 0,
-    "stagnation_boost": 0,
-    "boost_generations": 20,
-    "boost_conn_add": 0.6,
-    "boost_node_add": None,
-    "init_from": None,
-    "init_clones": 20,
-    "charge_early_end": False,
-    "collision_penalty": None,
-    "goal_progress": 0.0,
-    "exploration_cap": None,
-}
-# The features' on/off options; the other FEATURE_DEFAULTS keys only tune a switched-on feature
-# (--novelty-weight, --boost-generations, ...), so a plain run given one stays a plain run.
-FEATURE_SWITCHES = ("recurrent", "hidden", "aggregations", "activations", "bias_mutate_power", "bias_replace_rate",
-                    "weight_mutate_power", "weight_replace_rate", "initial_connection", "ignore_inputs",
-                    "novelty", "no_exploration", "reinject_every", "stagnation_boost", "init_from",
-                    "charge_early_end", "collision_penalty", "goal_progress", "exploration_cap")
-# The mutation-step options (config items of the same names), written `--name-with-dashes VALUE`.
-_MUTATION_STEPS = ("bias_mutate_power", "bias_replace_rate", "weight_mutate_power", "weight_replace_rate")
 # Extra stats.csv columns, written only when a feature is on (a plain run's stats.csv is unchanged).
 FEATURE_COLUMNS = ["objective_best", "objective_mean", "novelty_best", "novelty_mean", "archive_size",
                    "reinjected", "conn_add_prob", "node_add_prob", "boost_left"]
 
 
-@dataclass
 class EvolveOptions:
-    """Resolved options of one run (the command line, minus argparse)."""
+    """One invocation: a `RunSpec` plus what does not change the result (where, how many workers).
 
-    out: Path
-    scenario: str = "indoor"
-    generations: int = 10
-    pop: int = 100
-    seed: int = 0
-    workers: int = 1
-    episodes: int = 3
-    lidar_sectors: int = 16  # 0 = all 720 rays
-    goal_mode: str = "beacons"
-    lidar_range_m: float | None = None  # None = the scenario's (indoor 10 m, outside 20 m)
-    lidar_encoding: str = "range"  # or "proximity": 1 - d/R (sim.layout.LIDAR_ENCODINGS)
-    pooled_beacons: bool = False  # one beacon pair lit by any unvisited target (beacons only)
-    max_time_s: float | None = None  # None = the scenario's task limit (sim.fitness.SCENARIO_MAX_TIME_S)
-    control_dt: float = 0.1
-    checkpoint_every: int = 1
-    # Champion selection: each generation's top `validation_candidates` genomes are re-scored on
-    # `validation_episodes` fixed maps and the best validation mean is the champion. 0 = keep the best
-    # training fitness (noisy: new maps each generation reward lucky genomes).
-    validation_episodes: int = 5
-    validation_candidates: int = 3
-    resume: Path | None = None
-    progress: bool = True
-    # neat-python's reproduction with toolkit.neat_speedups: the same offspring bit for bit,
-    # ~17x less bookkeeping at 730 inputs. Off only to compare against stock neat-python.
-    fast_neat: bool = True
-    # ---- opt-in features (FEATURE_DEFAULTS; all off by default) ----
-    recurrent: bool = False
-    hidden: int = 0  # hidden nodes every first-generation genome starts with (config num_hidden)
-    aggregations: str | None = None  # e.g. "sum,min,max": the config's aggregation_options (None = sum only)
-    activations: str | None = None  # e.g. "tanh": the config's activation_options (None = the shipped three)
-    bias_mutate_power: float | None = None  # the config's bias_mutate_power (None = the shipped 0.5)
-    bias_replace_rate: float | None = None  # the config's bias_replace_rate (None = the shipped 0.1)
-    weight_mutate_power: float | None = None  # the config's weight_mutate_power (None = the shipped 0.5)
-    weight_replace_rate: float | None = None  # the config's weight_replace_rate (None = the shipped 0.1)
-    initial_connection: str | None = None  # e.g. "partial_direct:0.3" (None = the shipped full_direct)
-    ignore_inputs: str | None = None  # e.g. "heading_sin,heading_cos": inputs evolution may not connect
-    novelty: bool = False
-    novelty_weight: float = 1.0
-    novelty_k: int = 15
-    no_exploration: bool = False
-    reinject_every: int = 0
-    reinject: int = 0
-    stagnation_boost: int = 0
-    boost_generations: int = 20
-    boost_conn_add: float | None = 0.6
-    boost_node_add: float | None = None
-    init_from: Path | None = None
-    init_clones: int = 20
-    charge_early_end: bool = False
-    collision_penalty: float | None = None  # None = the scenario's (-500 per collision)
-    goal_progress: float = 0.0  # reward per metre closed on the next goal (training only; 0 = off)
-    exploration_cap: int | None = None  # new cells the exploration term pays (training only; None = scenario's)
+    `EvolveOptions(out, spec)` is the form the command uses. The old keyword form,
+    `EvolveOptions(out=..., pop=8, max_time_s=10.0, novelty=True)`, still works: each keyword is a
+    spec field's declared `kw` (`toolkit.spec.from_kwargs`), so there is no second list of options,
+    and reading `opts.max_time_s` reads the spec.
+    """
 
-    def features(self) -> dict[str, Any]:
-        """The feature options as plain builtins (for run metadata / checkpoints)."""
-        out = {k: getattr(self, k) for k in FEATURE_DEFAULTS}
-        if out["init_from"] is not None:
-            out["init_from"] = str(out["init_from"])
-        return out
+    def __init__(self, out: str | Path, spec: RunSpec | None = None, *, workers: int = 1, checkpoint_every: int = 1,
+                 resume: str | Path | None = None, progress: bool = True, fast_neat: bool = True,
+                 **fields: Any) -> None:
+        self.out = Path(out)
+        self.spec = from_kwargs(spec, **fields) if fields or spec is None else spec.validate()
+        self.workers = workers
+        self.checkpoint_every = checkpoint_every
+        self.resume = Path(resume) if resume is not None else None
+        self.progress = progress
+        # neat-python's reproduction with toolkit.neat_speedups: the same offspring bit for bit,
+        # ~17x less bookkeeping at 730 inputs. Off only to compare against stock neat-python.
+        self.fast_neat = fast_neat
 
-    def any_feature(self) -> bool:
-        f = self.features()
-        return any(f[k] != FEATURE_DEFAULTS[k] for k in FEATURE_SWITCHES)
-
-    def feature_args(self) -> list[str]:
-        """Command-line flags of the features that are on (empty for a plain run)."""
-        parts: list[str] = []
-        if self.recurrent:
-            parts.append("--recurrent")
-        if self.hidden:
-            parts += ["--hidden", str(self.hidden)]
-        if self.aggregations is not None:
-            parts += ["--aggregations", self.aggregations]
-        if self.activations is not None:
-            parts += ["--activations", self.activations]
-        for name in _MUTATION_STEPS:
-            if (v := getattr(self, name)) is not None:
-                parts += [f"--{name.replace('_', '-')}", f"{v:g}"]
-        if self.initial_connection is not None:
-            parts += ["--initial-connection", self.initial_connection]
-        if self.ignore_inputs is not None:
-            parts += ["--ignore-inputs", self.ignore_inputs]
-        if self.novelty:
-            parts += ["--novelty", "--novelty-weight", f"{self.novelty_weight:g}", "--novelty-k", str(self.novelty_k)]
-        if self.no_exploration:
-            parts.append("--no-exploration")
-        if self.charge_early_end:
-            parts.append("--charge-early-end")
-        if self.collision_penalty is not None:
-            parts += ["--collision-penalty", f"{self.collision_penalty:g}"]
-        if self.goal_progress:
-            parts += ["--goal-progress", f"{self.goal_progress:g}"]
-        if self.exploration_cap is not None:
-            parts += ["--exploration-cap", str(self.exploration_cap)]
-        if self.reinject_every:
-            parts += ["--reinject-every", str(self.reinject_every), "--reinject", str(self.reinject)]
-        if self.stagnation_boost:
-            parts += ["--stagnation-boost", str(self.stagnation_boost), "--boost-generations",
-                      str(self.boost_generations)]
-            if self.boost_conn_add is not None:
-                parts += ["--boost-conn-add", f"{self.boost_conn_add:g}"]
-            if self.boost_node_add is not None:
-                parts += ["--boost-node-add", f"{self.boost_node_add:g}"]
-        if self.init_from is not None:
-            parts += ["--init-from", str(self.init_from), "--init-clones", str(self.init_clones)]
-        return parts
+    def __getattr__(self, name: str) -> Any:
+        if name not in BY_KW or name.startswith("_"):
+            raise AttributeError(name)
+        return kw_value(self.__dict__["spec"], name)
 
     def command(self) -> str:
-        """A canonical command line that reproduces this run (written into run.json and the bundle)."""
-        parts = [
-            "toolkit", "evolve",
-            "--scenario", self.scenario,
-            "--generations", str(self.generations),
-            "--pop", str(self.pop),
-            "--seed", str(self.seed),
-            "--workers", str(self.workers),
-            "--episodes", str(self.episodes),
-            "--lidar-sectors", str(self.lidar_sectors),
-            "--goal-mode", self.goal_mode,
-            *(["--lidar-range", f"{self.lidar_range_m:g}"] if self.lidar_range_m is not None else []),
-            *(["--lidar-encoding", self.lidar_encoding] if self.lidar_encoding != "range" else []),
-            *(["--pooled-beacons"] if self.pooled_beacons else []),
-            "--max-time", f"{self.max_time_s:g}",
-            "--control-dt", f"{self.control_dt:g}",
-            "--validation-episodes", str(self.validation_episodes),
-            "--validation-candidates", str(self.validation_candidates),
-            "--out", str(self.out),
-        ]
-        parts += self.feature_args()
-        if self.resume is not None:
-            parts += ["--resume", str(self.resume)]
-        return shlex.join(parts)
+        """A command line that reproduces this run (written into run.json and the bundle)."""
+        words = self.spec.command(self.out, self.workers)
+        return words + (f" --resume {self.resume}" if self.resume is not None else "")
 
 
 @dataclass
@@ -281,16 +137,14 @@ class EvolveResult:
         return sum(float(r["generation_seconds"]) for r in rows) / max(1, len(rows))
 
 
-def make_layout_for(scenario: str, lidar_sectors: int, goal_mode: str, lidar_range_m: float | None = None,
-                    lidar_encoding: str = "range", pooled_beacons: bool = False) -> Any:
-    """The sim's sensor layout for the CLI's `--lidar-sectors` (0 = full rays), `--goal-mode`, `--lidar-range`,
-    `--lidar-encoding`, `--pooled-beacons`."""
+def make_layout_for(sensors: SensorSettings, scenario: str) -> Any:
+    """The sim's sensor layout for the spec's `sensors` table (`lidar_sectors` 0 = all rays)."""
     from sim.layout import make_layout
 
     try:
-        return make_layout(scenario, lidar_sectors=None if lidar_sectors == 0 else lidar_sectors, goal_mode=goal_mode,
-                           lidar_range_m=lidar_range_m, lidar_encoding=lidar_encoding,
-                           pooled_beacons=pooled_beacons)
+        return make_layout(scenario, lidar_sectors=None if sensors.lidar_sectors == 0 else sensors.lidar_sectors,
+                           goal_mode=sensors.goal_mode, lidar_range_m=sensors.lidar_range,
+                           lidar_encoding=sensors.lidar_encoding, pooled_beacons=sensors.pooled_beacons)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
 
@@ -367,6 +221,7 @@ class _Run:
     def __init__(self, opts: EvolveOptions, config_text: str, layout: dict[str, Any], evaluator: GenomeEvaluator,
                  meta: dict[str, Any]) -> None:
         self.opts = opts
+        self.spec = opts.spec
         self.config_text = config_text
         self.layout = layout
         self.evaluator = evaluator
@@ -383,10 +238,10 @@ class _Run:
             self.champion_generation = int(champ["generation"])
         self.champion_path = opts.out / "champion.pkl"
         self.stats_path = opts.out / "stats.csv"
-        self.columns = STATS_COLUMNS + FEATURE_COLUMNS if opts.any_feature() else STATS_COLUMNS
+        self.columns = STATS_COLUMNS + FEATURE_COLUMNS if self.spec.any_feature() else STATS_COLUMNS
         # Features (None / empty when off): objective fitness per genome key of the current generation
         # (set by _FeatureFitness when neat's fitness is not the objective), novelty per key, boost, log.
-        self.exclude: tuple[str, ...] = ("exploration",) if opts.no_exploration else ()
+        self.exclude: tuple[str, ...] = () if self.spec.env.shaping.exploration else ("exploration",)
         self.objective: dict[int, float] | None = None
         self.novelty: dict[int, float] = {}
         self.archive_size = 0
@@ -438,10 +293,11 @@ class _Run:
         if self.objective is not None:  # novelty: neat's "best" is the most novel, the champion is the best objective
             genome = max(population.values(), key=lambda g: (self.objective_of(g), -g.key))
         score, validation = self.objective_of(genome), None
-        if self.opts.validation_episodes > 0:
+        run = self.spec.run
+        if run.validation_episodes > 0:
             ranked = sorted(population.values(), key=self.objective_of, reverse=True)
-            candidates = ranked[: self.opts.validation_candidates]
-            seeds = validation_seeds(self.opts.seed, self.opts.validation_episodes)
+            candidates = ranked[: run.validation_candidates]
+            seeds = validation_seeds(run.seed, run.validation_episodes)
             scores = self.score(candidates, seeds)
             best = max(range(len(candidates)), key=lambda i: (scores[i], -i))
             genome, score = candidates[best], scores[best]
@@ -462,12 +318,13 @@ class _Run:
             genome=self.champion_genome,
             config_text=self.config_text,
             layout=self.layout,
-            scenario=self.opts.scenario,
-            seed=self.opts.seed,
+            scenario=self.spec.env.scenario,
+            seed=self.spec.run.seed,
             fitness=self.champion_fitness,
             feed_forward=bool(config_from_text(self.config_text).genome_config.feed_forward),
             generations=self.generations_done,
             command=self.opts.command(),
+            spec=self.spec.to_dict(),
         )
 
     def append_row(self, row: dict[str, Any]) -> None:
@@ -538,162 +395,80 @@ def _check_out_dir(out: Path, resuming: bool) -> None:
         raise ToolkitError(f"--out {out} already holds a run; choose a new directory or continue it with --resume")
 
 
-def scenario_max_time(scenario: str) -> float:
-    """The task's time limit for a scenario: 300 s indoors, longer on the big outdoor maps."""
-    from sim.fitness import SCENARIO_MAX_TIME_S
-
-    try:
-        return float(SCENARIO_MAX_TIME_S[scenario])
-    except KeyError:
-        raise ToolkitError(f"unknown scenario {scenario!r}") from None
-
-
-# one line per numeric option, so each error names the flag a user typed and the rule it broke
-_BOUNDS: tuple[Rule, ...] = (
-    *rules("at least 1", "generations"),
-    *rules("at least 2", "pop"),
-    *rules("at least 1", "workers", "episodes"),
-    *rules("0 (all rays) or positive", "lidar_sectors"),
-    *rules("positive", "max_time_s", "control_dt"),
-    *rules("finite and positive", "lidar_range_m", optional=True),
-    *rules("0 (off) or positive", "validation_episodes"),
-    *rules("at least 1", "validation_candidates", "checkpoint_every"),
-    *rules("non-negative", "seed", "init_clones", "hidden"),
-    *rules("at least 1", "novelty_k"),
-    *rules("0 (off) or positive", "stagnation_boost"),
-    *rules("finite and non-negative", "collision_penalty", optional=True),
-    *rules("finite and non-negative", "goal_progress"),
-    *rules("non-negative", "exploration_cap", optional=True),
-    *rules("finite and non-negative", *_MUTATION_STEPS, optional=True),
-)
-
-
-def _validate(opts: EvolveOptions) -> None:
-    if opts.max_time_s is None:
-        opts.max_time_s = scenario_max_time(opts.scenario)
-    check_rules(opts, _BOUNDS)
-    if not 0.0 <= opts.novelty_weight <= 1.0:
-        raise ToolkitError(f"--novelty-weight must be in [0, 1], got {opts.novelty_weight}")
-    if opts.reinject_every < 0 or opts.reinject < 0:
-        raise ToolkitError("--reinject-every and --reinject must be non-negative")
-    if bool(opts.reinject_every) != bool(opts.reinject):
-        raise ToolkitError("--reinject-every K and --reinject N go together (both positive)")
-    if opts.reinject >= opts.pop:
-        raise ToolkitError(f"--reinject {opts.reinject} must be smaller than --pop {opts.pop}")
-    if opts.stagnation_boost and opts.boost_generations < 1:
-        raise ToolkitError(f"--boost-generations must be at least 1, got {opts.boost_generations}")
-    if opts.aggregations is not None:
-        from toolkit.features import parse_aggregations
-
-        opts.aggregations = ",".join(parse_aggregations(opts.aggregations))
-    if opts.activations is not None:
-        from toolkit.features import parse_activations
-
-        opts.activations = ",".join(parse_activations(opts.activations))
-    if opts.initial_connection is not None:
-        from toolkit.features import parse_initial_connection
-
-        opts.initial_connection = parse_initial_connection(opts.initial_connection)
-    for name in ("boost_conn_add", "boost_node_add", "bias_replace_rate", "weight_replace_rate"):
-        v = getattr(opts, name)
-        if v is not None and not 0.0 <= v <= 1.0:
-            raise ToolkitError(f"--{name.replace('_', '-')} must be a probability in [0, 1], got {v}")
-
-
 def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvaluator] | None = None) -> EvolveResult:
-    """Run (or resume) evolution as `opts` says; returns the champion and the per-generation rows.
+    """Run (or resume) evolution as `opts.spec` says; returns the champion and the per-generation rows.
 
+    On resume the checkpoint's spec is the experiment (the command refuses a different one before
+    calling this); only `run.generations`, the run's total, comes from `opts`.
     `make_evaluator(config_text, spec, seeds_for, workers=...)` may supply another evaluator with
     `GenomeEvaluator`'s interface (e.g. `toolkit.dask_evaluator`); the default is the process pool.
     """
-    _validate(opts)
-    opts.out = Path(opts.out)
+    for name in ("workers", "checkpoint_every"):
+        if getattr(opts, name) < 1:
+            raise ToolkitError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(opts, name)}")
     resuming = opts.resume is not None
     _check_out_dir(opts.out, resuming)
 
     if resuming:
         pop, meta = restore_checkpoint(opts.resume)
-        run_cfg = meta["options"]
-        for key in RUN_KEYS:  # checkpoints older than an option carry its default
-            setattr(opts, key, run_cfg.get(key, getattr(EvolveOptions, key)))
-        for key, default in FEATURE_DEFAULTS.items():  # features are part of the experiment too
-            setattr(opts, key, meta.get("features", {}).get(key, default))
-        if opts.init_from is not None:
-            opts.init_from = Path(opts.init_from)
+        spec = checkpoint_spec(meta).replace({"run.generations": opts.spec.run.generations}).validate()
         config_text = meta["config_text"]
         layout_dict = meta["layout"]
+        meta["spec"] = spec.to_dict()
         start = pop.generation
-        if start >= opts.generations:
-            raise ToolkitError(f"checkpoint is at generation {start}; --generations {opts.generations} is already done "
-                               "(it is the run's total, not the number of extra generations)")
+        if start >= spec.run.generations:
+            raise ToolkitError(f"checkpoint is at generation {start}; --generations {spec.run.generations} is already "
+                               "done (it is the run's total, not the number of extra generations)")
     else:
-        layout = make_layout_for(opts.scenario, opts.lidar_sectors, opts.goal_mode, opts.lidar_range_m,
-                                 opts.lidar_encoding, opts.pooled_beacons)
+        spec = opts.spec.resolved().validate()
+        env, search = spec.env, spec.search
+        layout = make_layout_for(spec.sensors, env.scenario)
         layout_dict = layout.to_dict()
-        if opts.ignore_inputs is not None:
-            from toolkit.features import parse_ignored_inputs
+        from toolkit.features import checked_neat_overrides, parse_ignored_inputs
 
-            opts.ignore_inputs = ",".join(parse_ignored_inputs(opts.ignore_inputs, layout.names))
-        config_text = render_config(opts.scenario, num_inputs=layout.width, pop_size=opts.pop)
-        if opts.recurrent:
-            from toolkit.features import recurrent_config
-
-            config_text = recurrent_config(config_text)
-        if opts.hidden:
-            from toolkit.features import hidden_config
-
-            config_text = hidden_config(config_text, opts.hidden)
-        if opts.aggregations is not None:
-            from toolkit.features import aggregations_config
-
-            config_text = aggregations_config(config_text, opts.aggregations)
-        if opts.activations is not None:
-            from toolkit.features import activations_config
-
-            config_text = activations_config(config_text, opts.activations)
-        if any(getattr(opts, name) is not None for name in _MUTATION_STEPS):
-            from toolkit.features import bias_mutation_config, weight_mutation_config
-
-            config_text = bias_mutation_config(config_text, opts.bias_mutate_power, opts.bias_replace_rate)
-            config_text = weight_mutation_config(config_text, opts.weight_mutate_power, opts.weight_replace_rate)
-        if opts.initial_connection is not None:
-            from toolkit.features import initial_connection_config
-
-            config_text = initial_connection_config(config_text, opts.initial_connection)
+        ignored = parse_ignored_inputs(search.ignore_inputs, layout.names) if search.ignore_inputs else ()
+        config_text = render_config(env.scenario, num_inputs=layout.width, pop_size=spec.run.pop,
+                                    overrides=checked_neat_overrides({k: dict(v) for k, v in spec.neat.items()}))
         config = config_from_text(config_text)
-        if opts.init_from is not None and not Path(opts.init_from).is_file():
-            raise ToolkitError(f"--init-from {opts.init_from}: no such champion file")
-        pop = neat.Population(config, seed=opts.seed)
+        init_from = search.transfer.init_from
+        if init_from is not None and not Path(init_from).is_file():
+            raise ToolkitError(f"--init-from {init_from}: no such champion file")
+        pop = neat.Population(config, seed=spec.run.seed)
         start = 0
-        meta = {"options": {k: getattr(opts, k) for k in RUN_KEYS}, "config_text": config_text, "layout": layout_dict,
+        meta = {"spec": spec.to_dict(), "config_text": config_text, "layout": layout_dict,
                 "toolkit_version": __version__}
-        if opts.any_feature():
+        if spec.any_feature():
             from toolkit.features import initial_innovations
 
-            meta["features"] = opts.features()
             meta["feature_state"] = {"initial_innovations": initial_innovations(pop.reproduction.innovation_tracker)}
-            if opts.init_from is not None:
+            if init_from is not None:
                 from toolkit.transfer import seed_population
 
                 meta["feature_state"]["transfer"] = seed_population(
-                    pop, opts.init_from, layout_dict, min(opts.init_clones, opts.pop),
+                    pop, Path(init_from), layout_dict, min(search.transfer.clones, spec.run.pop),
                     feed_forward=bool(config.genome_config.feed_forward))
-            if opts.ignore_inputs is not None:  # the first generation is evaluated without them too
+            if ignored:  # the first generation is evaluated without them too
                 from toolkit.features import InputMask
 
-                InputMask.for_layout(layout_dict, opts.ignore_inputs.split(",")).prune(pop.population)
+                InputMask.for_layout(layout_dict, ignored).prune(pop.population)
+    opts.spec = spec
+    out = opts.out
+    run_cfg = spec.run
 
-    opts.out.mkdir(parents=True, exist_ok=True)
-    (opts.out / "config.ini").write_text(config_text)
-    (opts.out / "layout.json").write_text(json.dumps(layout_dict, indent=1) + "\n")
-    run_info = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()}
-    run_info.update(command=opts.command(), toolkit_version=__version__, neat_python_version=_neat_version(),
-                    seed_scheme="toolkit.evaluators.training_seeds(seed, generation, episodes)")
-    (opts.out / "run.json").write_text(json.dumps(run_info, indent=1) + "\n")
-    stats_path = opts.out / "stats.csv"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.ini").write_text(config_text)
+    (out / "layout.json").write_text(json.dumps(layout_dict, indent=1) + "\n")
+    (out / "spec.toml").write_text(spec.to_toml(header="The run's spec, every field (toolkit.spec.RunSpec); "
+                                                "docs/spec.md says what each one does."))
+    run_info = {"spec": spec.to_dict(), "command": opts.command(), "out": str(out), "workers": opts.workers,
+                "checkpoint_every": opts.checkpoint_every, "resume": str(opts.resume) if resuming else None,
+                "fast_neat": opts.fast_neat, "toolkit_version": __version__, "neat_python_version": _neat_version(),
+                "seed_scheme": "toolkit.seeds.training_seeds(seed, generation, episodes)"}
+    (out / "run.json").write_text(json.dumps(run_info, indent=1) + "\n")
+    stats_path = out / "stats.csv"
     if resuming and stats_path.exists():  # drop rows the checkpoint does not include (they will be redone)
         kept = [r for r in _read_raw_rows(stats_path) if int(r["generation"]) < start]
-        columns = STATS_COLUMNS + FEATURE_COLUMNS if opts.any_feature() else STATS_COLUMNS
+        columns = STATS_COLUMNS + FEATURE_COLUMNS if spec.any_feature() else STATS_COLUMNS
         with stats_path.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
             w.writeheader()
@@ -701,37 +476,35 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
     elif stats_path.exists():
         stats_path.unlink()
 
-    spec = EnvSpec(opts.scenario, layout_dict, max_time_s=float(opts.max_time_s), control_dt=float(opts.control_dt),
-                   charge_early_end=bool(opts.charge_early_end), collision_penalty=opts.collision_penalty,
-                   goal_progress=float(opts.goal_progress), exploration_cap=opts.exploration_cap)
-    seeds_for = _SeedsFor(opts.seed, opts.episodes)
+    env_spec = env_spec_of(spec, layout_dict)
+    seeds_for = _SeedsFor(run_cfg.seed, run_cfg.episodes)
     t0 = time.perf_counter()
     factory = make_evaluator or GenomeEvaluator
-    with factory(config_text, spec, seeds_for, workers=opts.workers) as evaluator:
+    with factory(config_text, env_spec, seeds_for, workers=opts.workers) as evaluator:
         evaluator.start()
         run = _Run(opts, config_text, layout_dict, evaluator, meta)
-        fitness_function = _install_features(opts, run, pop, meta, evaluator)
-        reporter = RunReporter(run, start, opts.generations, opts.progress)
-        checkpointer = RunCheckpointer(opts.out / "checkpoints", opts.checkpoint_every, meta)
+        fitness_function = _install_features(spec, run, pop, meta, evaluator)
+        reporter = RunReporter(run, start, run_cfg.generations, opts.progress)
+        checkpointer = RunCheckpointer(out / "checkpoints", opts.checkpoint_every, meta)
         checkpointer.last_generation_checkpoint = start
         pop.add_reporter(reporter)
         pop.add_reporter(checkpointer)
         try:
             with neat_speedups.installed(opts.fast_neat):
-                pop.run(fitness_function, opts.generations - start)
+                pop.run(fitness_function, run_cfg.generations - start)
         except neat.population.CompleteExtinctionException:
             raise ToolkitError("every species went extinct; use a larger --pop") from None
         finally:
             reporter.close()
             rows = read_stats(stats_path) if stats_path.exists() else []
             if rows:
-                plot_fitness(rows, opts.out / "fitness.png",
-                             title=f"{opts.scenario}: pop {opts.pop}, {opts.episodes} episodes/genome, seed {opts.seed}")
+                plot_fitness(rows, out / "fitness.png", title=f"{spec.env.scenario}: pop {run_cfg.pop}, "
+                             f"{run_cfg.episodes} episodes/genome, seed {run_cfg.seed}")
     seconds = time.perf_counter() - t0
     champion = run.bundle()
     champion.save(run.champion_path)
     return EvolveResult(
-        out=opts.out,
+        out=out,
         champion=champion,
         champion_path=run.champion_path,
         generations=run.generations_done,
@@ -741,46 +514,65 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
     )
 
 
-def _install_features(opts: EvolveOptions, run: _Run, pop: Any, meta: dict[str, Any], evaluator: Any) -> Any:
+def env_spec_of(spec: RunSpec, layout: dict[str, Any]) -> EnvSpec:
+    """The training env of a (resolved) run spec on `layout`: episode time, control period, shaping."""
+    env, shaping = spec.env, spec.env.shaping
+    max_time = env.max_time if env.max_time is not None else scenario_max_time(env.scenario)
+    return EnvSpec(env.scenario, layout, max_time_s=float(max_time), control_dt=float(env.control_dt),
+                   charge_early_end=bool(shaping.charge_early_end), collision_penalty=shaping.collision_penalty,
+                   goal_progress=float(shaping.goal_progress), exploration_cap=shaping.exploration_cap)
+
+
+def checkpoint_spec(meta: dict[str, Any]) -> RunSpec:
+    """The spec a checkpoint's run metadata records (derived once for checkpoints older than the spec)."""
+    if "spec" in meta:
+        return RunSpec.from_dict(meta["spec"], source="checkpoint")
+    return from_legacy(meta.get("options", {}), meta.get("features", {}), meta["config_text"]).resolved()
+
+
+def _install_features(spec: RunSpec, run: _Run, pop: Any, meta: dict[str, Any], evaluator: Any) -> Any:
     """Wire the opt-in features into this run; returns the fitness function for `Population.run`.
 
     With no feature on this returns `evaluator` itself and touches nothing (the plain code path).
     """
-    if not opts.any_feature():
+    if not spec.any_feature():
         return evaluator
     from toolkit.features import Reinjector, StagnationBoost
 
+    search = spec.search
     state = meta.setdefault("feature_state", {})
-    if opts.reinject_every:
+    if search.reinject.every:
         run.reinjected = state.setdefault("reinjected", {})  # in the checkpoint: a resumed stats.csv matches
-        Reinjector(opts.reinject_every, opts.reinject, state.get("initial_innovations", []),
+        Reinjector(search.reinject.every, search.reinject.count, state.get("initial_innovations", []),
                    run.reinjected).install(pop)
-    if opts.ignore_inputs is not None:  # after Reinjector: its fresh genomes are pruned too
+    if search.ignore_inputs:  # after Reinjector: its fresh genomes are pruned too
         from toolkit.features import InputMask
 
-        InputMask.for_layout(run.layout, opts.ignore_inputs.split(",")).install(pop)
-    if opts.stagnation_boost:
-        run.boost = StagnationBoost(opts.stagnation_boost, opts.boost_generations, opts.boost_conn_add,
-                                    opts.boost_node_add, state.setdefault("stagnation", {}))
-    if opts.novelty or opts.no_exploration:
-        return _FeatureFitness(opts, run, state)
+        InputMask.for_layout(run.layout, search.ignore_inputs).install(pop)
+    boost = search.boost
+    if boost.patience:
+        run.boost = StagnationBoost(boost.patience, boost.generations, boost.conn_add, boost.node_add,
+                                    state.setdefault("stagnation", {}))
+    if search.novelty.on or not spec.env.shaping.exploration:
+        return _FeatureFitness(spec, run, state)
     return evaluator
 
 
 class _FeatureFitness:
-    """Fitness function for `--novelty` / `--no-exploration`: objective (minus excluded terms) and novelty.
+    """Fitness function for novelty search / the exploration ablation: objective (minus excluded terms)
+    and novelty.
 
     Episodes run in the evaluator's processes (`toolkit.features.detailed_task`, in genome order);
     novelty is computed here, in the parent, so the run is the same for any `--workers`.
     """
 
-    def __init__(self, opts: EvolveOptions, run: _Run, state: dict[str, Any]) -> None:
+    def __init__(self, spec: RunSpec, run: _Run, state: dict[str, Any]) -> None:
         self.run = run
         self.novelty = None
-        if opts.novelty:
+        if spec.search.novelty.on:
             from toolkit.novelty import NoveltySearch
 
-            self.novelty = NoveltySearch(weight=opts.novelty_weight, k=opts.novelty_k,
+            self.novelty = NoveltySearch(weight=spec.search.novelty.weight, k=spec.search.novelty.k,
                                          state=state.setdefault("novelty", {}))
 
     def __call__(self, genomes: list[tuple[int, Any]], config: Any) -> None:

@@ -1,26 +1,27 @@
 """Opt-in evolution features of `toolkit evolve` (see docs/evolution.md).
 
-Each feature is off unless its flag is given, and with every feature off `toolkit evolve` runs the
+Each feature is off unless the run spec turns it on, and with every feature off `toolkit evolve` runs the
 exact code path it ran before, so a seeded run's result does not change. All of them keep the
 toolkit's determinism rule: whatever decides the course of evolution runs in the parent process,
 from values that are pure functions of (genome, config, episode seeds), in genome order, so the
 result is the same for any `--workers` and a resumed run equals the uninterrupted one (their state
 travels in the checkpoint's run metadata).
 
-* `--recurrent`: the config's `feed_forward` item is rewritten to False (`recurrent_config`).
-* `--no-exploration`: fitness = episode fitness minus its `exploration` term (`Objective`).
-* `--novelty [--novelty-weight W]`: see `toolkit.novelty`.
-* `--reinject-every K --reinject N`: `Reinjector` (fresh minimal genomes through neat's own
-  `create_new`, with the run's initial-connection innovation numbers).
-* `--stagnation-boost P`: `StagnationBoost` (structural mutation rates raised for a while).
-* `--init-from CHAMPION`: see `toolkit.transfer`.
-* `--aggregations sum,min,max`: the config's aggregation options (`aggregations_config`).
-* `--initial-connection MODE`: how first-generation genomes are wired (`initial_connection_config`).
-* `--ignore-inputs NAMES`: `InputMask` (connections from those inputs are deleted as they appear).
+* `env.shaping.exploration = false`: fitness = episode fitness minus its `exploration` term (`Objective`).
+* `search.novelty`: see `toolkit.novelty`.
+* `search.reinject`: `Reinjector` (fresh minimal genomes through neat's own `create_new`, with the
+  run's initial-connection innovation numbers).
+* `search.boost`: `StagnationBoost` (structural mutation rates raised for a while).
+* `search.transfer`: see `toolkit.transfer`.
+* `search.ignore_inputs`: `InputMask` (connections from those inputs are deleted as they appear).
+* neat-python items (`neat.DefaultGenome.*`): rewritten in the config text by the spec
+  (`toolkit.neat_config.render_config`); `checked_neat_overrides` checks the three the toolkit gives
+  a meaning (aggregations, activations, initial connection).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -32,171 +33,115 @@ from toolkit.errors import ToolkitError
 _CONFIG_CACHE: dict[str, Any] = {}
 
 
-# ---- config text -------------------------------------------------------------------------------
-def _rewritten(text: str, items: dict[str, object]) -> str:
-    """`text` with the run-time `items` rewritten, checked by neat-python now, not in a worker."""
-    from toolkit.neat_config import config_from_text, set_items
-
-    try:
-        out = set_items(text, items)
-    except ValueError as exc:
-        raise ToolkitError(str(exc)) from None
-    config_from_text(out)
-    return out
-
-
-def recurrent_config(text: str) -> str:
-    """The run's config text with `feed_forward = False` (recurrent networks, `--recurrent`)."""
-    return _rewritten(text, {"feed_forward": False})
-
-
-def hidden_config(text: str, hidden: int) -> str:
-    """The run's config text with `num_hidden = hidden` (`--hidden`).
-
-    Why: the research starts from `num_hidden = 0`, and on the field maps evolution never grew the
-    hidden nodes that obstacle avoidance needs (the turn is a product of "blocked ahead" and "which
-    side is open"). With `initial_connection = full_direct` neat-python wires every input to each
-    hidden node, each hidden node to the outputs and the inputs straight to the outputs, so the
-    search starts where that gating is a matter of weights, not of rare structural mutations.
-    """
-    return _rewritten(text, {"num_hidden": int(hidden)})
-
-
-# Aggregations `--aggregations` may offer: neat-python's built-ins that every target compiles,
-# fixed-point included (median is left out: codegen.numerics.fixed refuses it; a test checks the
-# set against codegen's).
+# ---- neat-python items with a meaning beyond neat-python -----------------------------------------
+# Aggregations a spec may offer (neat.DefaultGenome.aggregation_options): neat-python's built-ins that
+# every target compiles, fixed-point included (median is left out: codegen.numerics.fixed refuses it;
+# a test checks the set against codegen's).
 EVOLVABLE_AGGREGATIONS = ("sum", "product", "min", "max", "maxabs", "mean")
 
 
-# Activations `--activations` may keep: the shipped configs' own options (the research's), so the
-# flag only narrows the choice. tanh is the config's activation_default.
+# Activations a spec may keep (neat.DefaultGenome.activation_options): the shipped configs' own
+# options (the research's), so an override only narrows the choice. tanh is the activation_default.
 EVOLVABLE_ACTIVATIONS = ("tanh", "relu", "sigmoid")
 
 
-def _parse_names(flag: str, text: str, allowed: tuple[str, ...], why_allowed: str, default: str) -> tuple[str, ...]:
-    """A comma-separated `flag` value as names, checked: each in `allowed`, `default` among them, none twice."""
-    names = tuple(n.strip() for n in str(text).split(",") if n.strip())
+def _parse_names(item: str, text: object, allowed: tuple[str, ...], why_allowed: str,
+                 default: str) -> tuple[str, ...]:
+    """A name list (space- or comma-separated, or a list) checked: each in `allowed`, `default` among them."""
+    words = text if isinstance(text, list | tuple) else str(text).replace(",", " ").split()
+    names = tuple(str(n).strip() for n in words if str(n).strip())
     bad = [n for n in names if n not in allowed]
     if bad:
-        raise ToolkitError(f"{flag}: {', '.join(bad)} not among {', '.join(allowed)} ({why_allowed})")
+        raise ToolkitError(f"{item}: {', '.join(bad)} not among {', '.join(allowed)} ({why_allowed})")
     if default not in names:
-        raise ToolkitError(f"{flag} must include {default}: the config's default, which new "
+        raise ToolkitError(f"{item} must include {default}: the config's default, which new "
                            "and first-generation nodes start with")
     if len(set(names)) != len(names):
-        raise ToolkitError(f"{flag} lists a name twice: {text}")
+        raise ToolkitError(f"{item} lists a name twice: {text}")
     return names
 
 
-def parse_activations(text: str) -> tuple[str, ...]:
-    """`--activations tanh` as names, checked: among the shipped options, tanh (the default) among them."""
-    return _parse_names("--activations", text, EVOLVABLE_ACTIVATIONS,
-                        "the shipped configs' options; the flag narrows them", "tanh")
+def parse_activations(text: object) -> tuple[str, ...]:
+    """activation_options as names, checked: among the shipped options, tanh (the default) among them.
 
-
-def activations_config(text: str, names: str) -> str:
-    """The run's config text offering only `names` as node activations (`--activations`).
-
-    Why: the outputs are nodes too, and an output whose activation mutates to relu or sigmoid can
-    no longer go negative. A rescue run's champion (x98) had its turn output turned into relu: it
-    could turn only left, so it could not steer towards the more open side, the rule that beats the
-    heuristic there (champions/rescue.md). `tanh` alone keeps both outputs symmetric.
+    Why narrow only: the outputs are nodes too, and an output whose activation mutates to relu or
+    sigmoid can no longer go negative (a turn that only turns one way).
     """
-    return _rewritten(text, {"activation_options": " ".join(parse_activations(names))})
+    return _parse_names("neat.DefaultGenome.activation_options", text, EVOLVABLE_ACTIVATIONS,
+                        "the shipped configs' options; an override narrows them", "tanh")
 
 
-def _mutation_steps_config(text: str, attribute: str, power: float | None, replace_rate: float | None) -> str:
-    """`text` with `{attribute}_mutate_power` and `{attribute}_replace_rate` set where given."""
-    items = {f"{attribute}_{item}": float(v) for item, v in (("mutate_power", power), ("replace_rate", replace_rate))
-             if v is not None}
-    return _rewritten(text, items) if items else text
+def parse_aggregations(text: object) -> tuple[str, ...]:
+    """aggregation_options as names, checked: known, compilable by every target, `sum` among them."""
+    return _parse_names("neat.DefaultGenome.aggregation_options", text, EVOLVABLE_AGGREGATIONS,
+                        "the neat-python built-ins every export target compiles", "sum")
 
 
-def bias_mutation_config(text: str, power: float | None, replace_rate: float | None) -> str:
-    """The run's config text with smaller (or larger) bias steps (`--bias-mutate-power`, `--bias-replace-rate`).
-
-    Why: the rescue network that beats the heuristic needs its turn output's bias within about 0.01
-    of zero (a turn of 2 deg/s in open ground already bends the path into circles), and the shipped
-    rates move 70% of children's biases by N(0, 0.5) and redraw 10% from N(0, 1): measured on sparse
-    copies of that network, four mutants in five collapsed when their biases mutated as shipped and
-    four in five stayed good when only their weights did (champions/rescue.md). Smaller bias steps
-    let selection walk the bias down instead of jumping over the narrow optimum.
-    """
-    return _mutation_steps_config(text, "bias", power, replace_rate)
-
-
-def weight_mutation_config(text: str, power: float | None, replace_rate: float | None) -> str:
-    """The run's config text with smaller (or larger) weight steps (`--weight-mutate-power`, `--weight-replace-rate`).
-
-    Why: a good network is a needle in its weights too. The shipped rates move 80% of a child's
-    weights by N(0, 0.5) and redraw 10% from N(0, 1); a redrawn side weight gives the rescue balance
-    network a preferred side, and a run seeded from a good champion (`--init-from`) loses most of its
-    children to such steps (champions/rescue.md). Smaller steps turn the search near a champion into
-    a local one, which is what fine-tuning a transferred controller wants.
-    """
-    return _mutation_steps_config(text, "weight", power, replace_rate)
-
-
-# `--initial-connection` modes: neat-python's own `initial_connection` values, with the fraction of
-# a partial mode written MODE:F on the command line (one shell word). fs_neat means fs_neat_nohidden.
+# neat-python's own `initial_connection` values; a partial mode's fraction may also be written
+# MODE:F (one shell word). fs_neat means fs_neat_nohidden.
 INITIAL_CONNECTIONS = ("full_direct", "full_nodirect", "partial_direct", "partial_nodirect",
                        "fs_neat_nohidden", "fs_neat_hidden", "unconnected")
 
 
 def parse_initial_connection(text: str) -> str:
-    """`--initial-connection partial_direct:0.3` in one canonical spelling, checked (mode known,
+    """`partial_direct 0.3` (or `partial_direct:0.3`) in neat-python's spelling, checked (mode known,
     a partial mode's fraction in (0, 1], no fraction on the others)."""
-    raw = str(text).strip().replace("=", ":").replace(" ", ":")
-    mode, _, frac = raw.partition(":")
+    item = "neat.DefaultGenome.initial_connection"
+    raw = " ".join(str(text).strip().replace("=", ":").replace(":", " ").split())
+    mode, _, frac = raw.partition(" ")
     mode = "fs_neat_nohidden" if mode == "fs_neat" else mode
     if mode not in INITIAL_CONNECTIONS:
-        raise ToolkitError(f"--initial-connection: {text!r} is not one of {', '.join(INITIAL_CONNECTIONS)} "
-                           "(fs_neat = fs_neat_nohidden; a partial mode takes :FRACTION)")
+        raise ToolkitError(f"{item}: {text!r} is not one of {', '.join(INITIAL_CONNECTIONS)} "
+                           "(fs_neat = fs_neat_nohidden; a partial mode takes a FRACTION)")
     if not mode.startswith("partial"):
         if frac:
-            raise ToolkitError(f"--initial-connection {mode} takes no fraction, got {text!r}")
+            raise ToolkitError(f"{item} {mode} takes no fraction, got {text!r}")
         return mode
     try:
         fraction = float(frac)
     except ValueError:
-        raise ToolkitError(f"--initial-connection {mode} needs :FRACTION, e.g. {mode}:0.3; got {text!r}") from None
+        raise ToolkitError(f"{item} {mode} needs a FRACTION, e.g. '{mode} 0.3'; got {text!r}") from None
     if not 0.0 < fraction <= 1.0:
-        raise ToolkitError(f"--initial-connection {mode}: the fraction must be in (0, 1], got {frac}")
-    return f"{mode}:{fraction:g}"
+        raise ToolkitError(f"{item} {mode}: the fraction must be in (0, 1], got {frac}")
+    return f"{mode} {fraction:g}"
 
 
-def initial_connection_config(text: str, mode: str) -> str:
-    """The run's config text with first-generation genomes wired as `mode` (`--initial-connection`).
+def _check_number(path: str, item: str, value: Any) -> None:
+    """Bounds neat-python does not check, read from its naming: `*_rate`/`*_prob` are probabilities,
+    `*_power` a mutation's standard deviation, `num_hidden` a count (neat-python would take -1)."""
+    if isinstance(value, bool):
+        return
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return
+    if item.endswith(("_rate", "_prob")) and not 0.0 <= v <= 1.0:
+        raise ToolkitError(f"{path} must be a probability in [0, 1], got {value}")
+    if item.endswith("_power") and not (math.isfinite(v) and v >= 0.0):
+        raise ToolkitError(f"{path} must be finite and non-negative, got {value}")
+    if item == "num_hidden" and not (v >= 0 and v == int(v)):
+        raise ToolkitError(f"{path} must be a non-negative integer, got {value}")
 
-    Why: with the shipped `full_direct` every input reaches both outputs from the first
-    generation, and on rescue the compass, tilt and hazard weights that the balance network does not
-    use only bend its path (champions/rescue.md): its mutants collapsed on the full wiring and
-    mostly stayed good on their 13 connections. A sparse start makes the unused inputs absent rather
-    than small, and leaves adding them to `conn_add_prob`.
+
+def checked_neat_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The spec's neat-python overrides with the items the toolkit gives a meaning checked and spelled
+    canonically (the rest neat-python checks when the config text is loaded).
+
+    Why these three: node aggregations and activations must stay ones every export target compiles
+    and that keep the outputs signed, and `initial_connection` accepts the toolkit's MODE:F spelling.
     """
-    mode = parse_initial_connection(mode)
-    return _rewritten(text, {"initial_connection": mode.replace(":", " ")})
-
-
-def parse_aggregations(text: str) -> tuple[str, ...]:
-    """`--aggregations sum,min,max` as names, checked: known, compilable, `sum` (the default) among them."""
-    return _parse_names("--aggregations", text, EVOLVABLE_AGGREGATIONS,
-                        "the neat-python built-ins every export target compiles", "sum")
-
-
-def aggregations_config(text: str, names: str) -> str:
-    """The run's config text offering `names` as node aggregations (`--aggregations`).
-
-    Why: a rule that beats the rescue heuristic turns when the *nearest* of the front sectors is
-    close, min(sectors 0, 1, 15); with the mean instead it scores -2228 against +1747
-    (champions/rescue.md). A `sum` node cannot compute a minimum, a `min` node does so with one
-    node. Nodes still start as `sum` (aggregation_default); each node's aggregation mutates at the
-    config's `activation_mutate_rate`, the rate the research gave the other per-node choice.
-    """
-    from toolkit.neat_config import config_from_text
-
-    chosen = parse_aggregations(names)
-    rate = config_from_text(text).genome_config.activation_mutate_rate
-    return _rewritten(text, {"aggregation_options": " ".join(chosen), "aggregation_mutate_rate": rate})
+    out = {s: dict(items) for s, items in overrides.items()}
+    for section, items in out.items():
+        for item, value in items.items():
+            _check_number(f"neat.{section}.{item}", item, value)
+    genome = out.get("DefaultGenome", {})
+    if "aggregation_options" in genome:
+        genome["aggregation_options"] = " ".join(parse_aggregations(genome["aggregation_options"]))
+    if "activation_options" in genome:
+        genome["activation_options"] = " ".join(parse_activations(genome["activation_options"]))
+    if "initial_connection" in genome:
+        genome["initial_connection"] = parse_initial_connection(genome["initial_connection"])
+    return out
 
 
 # ---- objective and detailed evaluation ---------------------------------------------------------
@@ -255,9 +200,10 @@ def evaluate_detailed(evaluator: Any, config_text: str, genomes: Sequence[Any], 
 
 
 # ---- inputs evolution may not connect -----------------------------------------------------------
-def parse_ignored_inputs(text: str, names: Sequence[str]) -> tuple[str, ...]:
-    """`--ignore-inputs heading_sin,heading_cos` as layout input names (in layout order), checked."""
-    given = [n.strip() for n in str(text).split(",") if n.strip()]
+def parse_ignored_inputs(text: str | Sequence[str], names: Sequence[str]) -> tuple[str, ...]:
+    """`search.ignore_inputs` (`--ignore-inputs heading_sin,heading_cos`) as layout input names in layout
+    order, checked."""
+    given = list(text) if isinstance(text, list | tuple) else [n.strip() for n in str(text).split(",") if n.strip()]
     if not given:
         raise ToolkitError("--ignore-inputs needs at least one input name")
     unknown = [n for n in given if n not in names]

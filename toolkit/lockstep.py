@@ -69,7 +69,7 @@ class LockstepNetworks:
 
     @classmethod
     def from_genomes(cls, genomes: Sequence[Any], config: Any) -> LockstepNetworks:
-        from toolkit.bundle import make_network as neat_network
+        from toolkit.neat_config import make_network as neat_network
 
         return cls([neat_network(g, config) for g in genomes])
 
@@ -141,12 +141,12 @@ def run_lockstep_episode(nets: LockstepNetworks, envs: Sequence[Any], seed: int,
     ``run_policy_episode(env, NetworkPolicy(genome, config), seed)`` returns (observations,
     actions, trajectory and info included).
     """
-    from toolkit.evaluators import _seed_globals
+    from toolkit.seeds import seed_globals
 
     n = len(nets.nets)
     if len(envs) < n:
         raise ValueError(f"{n} genomes need {n} envs, got {len(envs)}")
-    _seed_globals(seed)  # as run_policy_episode; the resets and steps of the sim draw only from their own RNGs
+    seed_globals(seed)  # as run_policy_episode; the resets and steps of the sim draw only from their own RNGs
     obs = np.empty((n, nets.num_inputs), dtype=np.float64)
     poses: list[list[Any]] = [[] for _ in range(n)]
     observations: list[list[np.ndarray]] = [[] for _ in range(n)]

@@ -181,7 +181,7 @@ def test_resume_refuses_another_lidar_range(serial_run: Path, capsys) -> None:
     code = main(["evolve", "--resume", str(serial_run / "checkpoints" / "neat-checkpoint-1"), "--generations", "3",
                  "--lidar-range", "5", "--out", str(serial_run.parent / "elsewhere2")])
     assert code == 2
-    assert "lidar_range_m=5.0 (checkpoint: None)" in capsys.readouterr().err
+    assert "sensors.lidar_range=5.0 (checkpoint: None)" in capsys.readouterr().err
 
 
 def test_refuses_to_overwrite_a_run(serial_run: Path, tiny: dict) -> None:
@@ -197,13 +197,16 @@ def test_training_and_heldout_seeds_are_disjoint_and_deterministic() -> None:
     assert heldout_seeds(1, 5) == heldout_seeds(1, 10)[:5]
 
 
-def test_lidar_encoding_choices_are_the_layouts_own():
-    """The CLI spells the encodings out (importing sim at start-up would load gymnasium): keep them in step."""
+def test_lidar_encoding_and_goal_mode_choices_are_the_layouts_own():
+    """The spec spells the choices out (importing sim at start-up would load gymnasium): keep them in step."""
     import argparse
 
-    from sim.layout import LIDAR_ENCODINGS
+    from sim.layout import GOAL_MODES, LIDAR_ENCODINGS
+    from toolkit import spec
     from toolkit.cli import build_parser
 
+    assert spec.LIDAR_ENCODINGS == tuple(LIDAR_ENCODINGS) and spec.GOAL_MODES == tuple(GOAL_MODES)
+    assert spec.BY_PATH["sensors.lidar_encoding"].choices == spec.LIDAR_ENCODINGS
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    action = next(a for a in sub.choices["evolve"]._actions if a.dest == "lidar_encoding")
+    action = next(a for a in sub.choices["evolve"]._actions if "--lidar-encoding" in a.option_strings)
     assert tuple(action.choices) == LIDAR_ENCODINGS

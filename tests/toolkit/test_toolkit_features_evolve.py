@@ -18,22 +18,25 @@ from toolkit.bundle import ChampionBundle
 from toolkit.cli import main
 from toolkit.errors import ToolkitError
 from toolkit.evolve import FEATURE_COLUMNS, STATS_COLUMNS, EvolveOptions, read_stats, run_evolution
-from toolkit.features import (
-    EVOLVABLE_AGGREGATIONS,
-    aggregations_config,
-    evaluate_detailed,
-    hidden_config,
-    recurrent_config,
-)
+from toolkit.features import EVOLVABLE_AGGREGATIONS, evaluate_detailed
+from toolkit.neat_config import render_config
 from toolkit.novelty import NoveltySearch, knn_novelty
+from toolkit.spec import from_kwargs
 
 TINY = dict(pop=8, episodes=2, max_time_s=10.0, seed=3, progress=False, validation_episodes=2)
 
 
-def _assert_refused(tmp_path: Path, why: str, **opts: object) -> None:
-    """The option is refused with `why` before the run directory is created."""
+def _opts(out: Path, neat: dict | None = None, workers: int = 1, fast_neat: bool = True, **kw: object) -> EvolveOptions:
+    """A tiny run's options: spec fields by their old keywords, neat-python items as `neat={item: value}`."""
+    fields = {**{k: v for k, v in TINY.items() if k != "progress"}, **kw}
+    spec = from_kwargs(**fields).replace({f"neat.DefaultGenome.{k}": v for k, v in (neat or {}).items()})
+    return EvolveOptions(out, spec, workers=workers, progress=False, fast_neat=fast_neat)
+
+
+def _assert_refused(tmp_path: Path, why: str, neat: dict | None = None, **opts: object) -> None:
+    """The spec is refused with `why` before the run directory is created."""
     with pytest.raises(ToolkitError, match=why):
-        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, **opts, **TINY))
+        run_evolution(_opts(tmp_path / "x", neat, generations=1, **opts))
     assert not (tmp_path / "x").exists()
 
 
@@ -46,22 +49,38 @@ def _strip(rows: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if "seconds" not in k and "per_s" not in k} for r in rows]
 
 
-# ---- recurrent ---------------------------------------------------------------------------------
-def test_recurrent_config_rewrites_only_feed_forward(indoor_text: str) -> None:
-    out = recurrent_config(indoor_text)
-    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
-    assert [b.replace(" ", "") for _a, b in diff] == ["feed_forward=False"]
+def _spec(run: Path) -> dict:
+    return json.loads((run / "run.json").read_text())["spec"]
 
 
-# ---- hidden nodes from the start ---------------------------------------------------------------
-def test_hidden_config_rewrites_only_num_hidden(indoor_text: str) -> None:
-    out = hidden_config(indoor_text, 4)
-    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
-    assert [b.replace(" ", "") for _a, b in diff] == ["num_hidden=4"]
+def _diff(a: str, b: str) -> list[str]:
+    """The lines of config text `b` that differ from `a`, without spaces."""
+    return sorted(y.replace(" ", "") for x, y in zip(a.splitlines(), b.splitlines(), strict=True) if x != y)
+
+
+def _overridden(items: dict) -> str:
+    return render_config("indoor", num_inputs=29, pop_size=6, overrides={"DefaultGenome": items})
+
+
+# ---- neat-python items: any item of the shipped INI, unknown ones refused ----------------------
+def test_neat_overrides_rewrite_only_their_items(indoor_text: str) -> None:
+    assert _diff(indoor_text, _overridden({"feed_forward": False})) == ["feed_forward=False"]
+    assert _diff(indoor_text, _overridden({"num_hidden": 4})) == ["num_hidden=4"]
+    assert _diff(indoor_text, _overridden({"aggregation_options": ["sum", "min", "max"],
+                                           "aggregation_mutate_rate": 0.1})) == [
+        "aggregation_mutate_rate=0.1", "aggregation_options=summinmax"]
+    assert _diff(indoor_text, _overridden({"bias_mutate_power": 0.05, "bias_replace_rate": 0.0})) == [
+        "bias_mutate_power=0.05", "bias_replace_rate=0.0"]
+    assert _diff(indoor_text, _overridden({"initial_connection": "partial_direct 0.25"})) == [
+        "initial_connection=partial_direct0.25"]
+    with pytest.raises(ToolkitError, match=r"\[DefaultGenome\] bias_mutate_powr found 0 times.*not an item"):
+        _overridden({"bias_mutate_powr": 0.1})
+    with pytest.raises(ToolkitError, match="invalid neat-python config"):
+        _overridden({"num_hidden": "many"})
 
 
 def test_hidden_run_starts_from_fully_connected_hidden_nodes(tmp_path: Path) -> None:
-    r = run_evolution(EvolveOptions(out=tmp_path / "h", generations=1, workers=1, hidden=3, **TINY))
+    r = run_evolution(_opts(tmp_path / "h", {"num_hidden": 3}, generations=1))
     g = r.champion.genome  # a first-generation genome: neat-python's initial wiring, unmutated
     n_in = len(r.champion.layout["inputs"])
     hidden = [k for k in g.nodes if k not in (0, 1)]
@@ -69,20 +88,13 @@ def test_hidden_run_starts_from_fully_connected_hidden_nodes(tmp_path: Path) -> 
     # full_direct with hidden nodes: inputs -> hidden, hidden -> outputs, and inputs -> outputs
     assert len(g.connections) == n_in * 3 + 3 * 2 + n_in * 2
     assert {(a, b) for (a, b) in g.connections if b in hidden} == {(-i, h) for i in range(1, n_in + 1) for h in hidden}
-    assert "--hidden 3" in r.champion.command
+    assert "--set neat.DefaultGenome.num_hidden=3" in r.champion.command
+    assert r.champion.spec["neat"] == {"DefaultGenome": {"num_hidden": 3}}
     assert "num_hidden              = 3" in (tmp_path / "h" / "config.ini").read_text()
-    with pytest.raises(ToolkitError, match="--hidden must be non-negative, got -1"):
-        run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, hidden=-1, **TINY))
-    assert not (tmp_path / "x").exists()
+    _assert_refused(tmp_path, "num_hidden must be a non-negative integer, got -1", {"num_hidden": -1})
 
 
 # ---- aggregations ------------------------------------------------------------------------------
-def test_aggregations_config_rewrites_only_the_aggregation_items(indoor_text: str) -> None:
-    out = aggregations_config(indoor_text, "sum,min,max")
-    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
-    assert [b.replace(" ", "") for _a, b in diff] == ["aggregation_options=summinmax", "aggregation_mutate_rate=0.1"]
-
-
 def test_evolvable_aggregations_are_builtins_every_target_compiles() -> None:
     import neat
 
@@ -92,20 +104,22 @@ def test_evolvable_aggregations_are_builtins_every_target_compiles() -> None:
     assert set(EVOLVABLE_AGGREGATIONS) <= set(neat.aggregations.AggregationFunctionSet().functions)
 
 
+AGG = {"num_hidden": 2, "aggregation_options": "sum min max", "aggregation_mutate_rate": 0.1}
+
+
 def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path, capsys) -> None:
     from toolkit.checkpoints import restore_checkpoint
 
     out = tmp_path / "agg"
-    r = run_evolution(EvolveOptions(out=out, generations=3, workers=1, hidden=2, aggregations=" sum, min,max",
-                                    **TINY))
-    assert "--aggregations sum,min,max" in r.champion.command
-    assert json.loads((out / "run.json").read_text())["aggregations"] == "sum,min,max"
+    r = run_evolution(_opts(out, AGG, generations=3))
+    assert "--set 'neat.DefaultGenome.aggregation_options=sum min max'" in r.champion.command
+    assert _spec(out)["neat"]["DefaultGenome"]["aggregation_options"] == "sum min max"
     pop, _ = restore_checkpoint(out / "checkpoints" / "neat-checkpoint-3")
     used = {n.aggregation for g in pop.population.values() for n in g.nodes.values()}
     assert used <= {"sum", "min", "max"} and used & {"min", "max"}
     # a min/max genome's network is neat-python's own arithmetic in the native evaluator as well
     from toolkit import native_net
-    from toolkit.bundle import make_network
+    from toolkit.neat_config import make_network
 
     config = r.champion.config()
     genome = next(g for g in pop.population.values() if any(n.aggregation != "sum" for n in g.nodes.values()))
@@ -115,93 +129,70 @@ def test_aggregations_run_evolves_min_and_max_nodes(tmp_path: Path, capsys) -> N
         rng = np.random.default_rng(0)
         for x in rng.uniform(-1.0, 1.0, size=(50, config.genome_config.num_inputs)):
             assert list(nat.activate(list(x))) == list(ref.activate(list(x)))
-    # on --resume the run's own list, spelled another way, is no conflict; another list is
+    # on --resume the run's own items, spelled as a list, are no conflict; another list is
     resume = ["evolve", "--resume", str(out / "checkpoints" / "neat-checkpoint-2"), "--generations", "3",
               "--workers", "1", "--no-progress"]
-    assert main([*resume, "--aggregations", "sum,max"]) == 2
-    assert "aggregations='sum,max' (checkpoint: 'sum,min,max')" in capsys.readouterr().err
-    assert main([*resume, "--aggregations", "sum, min, max"]) == 0
+    assert main([*resume, "--set", "neat.DefaultGenome.aggregation_options=sum max"]) == 2
+    assert "neat.DefaultGenome.aggregation_options='sum max' (checkpoint: 'sum min max')" in capsys.readouterr().err
+    assert main([*resume, "--set", 'neat.DefaultGenome.aggregation_options=["sum", "min", "max"]']) == 0
     assert _sig(ChampionBundle.load(out / "champion.pkl").genome) == _sig(r.champion.genome)
-    for bad, why in (("sum,median", "median not among"), ("min,max", "must include sum"),
-                     ("sum,sum", "a name twice"), ("sum,softmax", "softmax not among")):
-        _assert_refused(tmp_path, why, aggregations=bad)
+    for bad, why in (("sum median", "median not among"), ("min max", "must include sum"),
+                     ("sum sum", "a name twice"), ("sum softmax", "softmax not among")):
+        _assert_refused(tmp_path, why, {"aggregation_options": bad})
 
 
 # ---- activations -------------------------------------------------------------------------------
-def test_activations_config_rewrites_only_the_activation_options(indoor_text: str) -> None:
-    from toolkit.features import activations_config
-
-    out = activations_config(indoor_text, " tanh")
-    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
-    assert [b.replace(" ", "") for _a, b in diff] == ["activation_options=tanh"]
-    assert activations_config(indoor_text, "tanh,relu,sigmoid") == indoor_text  # the shipped three
-
-
 def test_activations_run_keeps_every_node_tanh(tmp_path: Path, capsys) -> None:
     from toolkit.checkpoints import restore_checkpoint
 
     out = tmp_path / "act"
-    r = run_evolution(EvolveOptions(out=out, generations=3, workers=1, hidden=2, activations="tanh", **TINY))
-    assert "--activations tanh" in r.champion.command
-    assert json.loads((out / "run.json").read_text())["activations"] == "tanh"
+    r = run_evolution(_opts(out, {"num_hidden": 2, "activation_options": "tanh"}, generations=3))
+    assert "--set neat.DefaultGenome.activation_options=tanh" in r.champion.command
 
     def activations(run: Path) -> set[str]:
         pops = [restore_checkpoint(run / "checkpoints" / f"neat-checkpoint-{g}")[0] for g in (1, 2, 3)]
         return {n.activation for pop in pops for g in pop.population.values() for n in g.nodes.values()}
 
     assert activations(out) == {"tanh"}
-    # the shipped options mutate activations at 0.1: in the same run without the flag some node is not tanh
-    plain = run_evolution(EvolveOptions(out=tmp_path / "plain", generations=3, workers=1, hidden=2, **TINY))
+    # the shipped options mutate activations at 0.1: in the same run without the item some node is not tanh
+    plain = run_evolution(_opts(tmp_path / "plain", {"num_hidden": 2}, generations=3))
     assert activations(tmp_path / "plain") > {"tanh"}
-    assert "--activations" not in plain.champion.command
+    assert "activation_options" not in plain.champion.command
     resume = ["evolve", "--resume", str(out / "checkpoints" / "neat-checkpoint-2"), "--generations", "3",
               "--workers", "1", "--no-progress"]
-    assert main([*resume, "--activations", "tanh,relu"]) == 2
-    assert "activations='tanh,relu' (checkpoint: 'tanh')" in capsys.readouterr().err
-    assert main([*resume, "--activations", " tanh "]) == 0
-    for bad, why in (("tanh,elu", "elu not among"), ("relu", "must include tanh"), ("tanh,tanh", "a name twice")):
-        _assert_refused(tmp_path, why, activations=bad)
+    assert main([*resume, "--set", "neat.DefaultGenome.activation_options=tanh relu"]) == 2
+    assert "activation_options='tanh relu' (checkpoint: 'tanh')" in capsys.readouterr().err
+    assert main([*resume, "--set", "neat.DefaultGenome.activation_options= tanh "]) == 0
+    for bad, why in (("tanh elu", "elu not among"), ("relu", "must include tanh"), ("tanh tanh", "a name twice")):
+        _assert_refused(tmp_path, why, {"activation_options": bad})
 
 
-# ---- bias mutation -----------------------------------------------------------------------------
-def test_bias_mutation_options_rewrite_the_config_and_slow_the_biases(indoor_text: str, tmp_path: Path) -> None:
+# ---- bias and weight mutation ------------------------------------------------------------------
+def test_bias_mutation_items_slow_the_biases(tmp_path: Path) -> None:
     from toolkit.checkpoints import restore_checkpoint
-    from toolkit.features import bias_mutation_config
 
-    out = bias_mutation_config(indoor_text, 0.05, 0.0)
-    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
-    assert sorted(b.replace(" ", "") for _a, b in diff) == ["bias_mutate_power=0.05", "bias_replace_rate=0.0"]
-    assert bias_mutation_config(indoor_text, None, None) == indoor_text
-
-    r = run_evolution(EvolveOptions(out=tmp_path / "bias", generations=3, workers=1, bias_mutate_power=0.0,
-                                    bias_replace_rate=0.0, **TINY))
-    assert "--bias-mutate-power 0 --bias-replace-rate 0" in r.champion.command
-    meta = json.loads((tmp_path / "bias" / "run.json").read_text())
-    assert meta["bias_mutate_power"] == 0.0 and meta["bias_replace_rate"] == 0.0
+    r = run_evolution(_opts(tmp_path / "bias", {"bias_mutate_power": 0.0, "bias_replace_rate": 0.0}, generations=3))
+    assert "neat.DefaultGenome.bias_mutate_power=0.0 --set neat.DefaultGenome.bias_replace_rate=0.0" in r.champion.command
+    assert _spec(tmp_path / "bias")["neat"]["DefaultGenome"] == {"bias_mutate_power": 0.0, "bias_replace_rate": 0.0}
     # with neither moves nor redraws, every output bias of every later genome is one of generation 1's
     first, _ = restore_checkpoint(tmp_path / "bias" / "checkpoints" / "neat-checkpoint-1")
     known = {round(g.nodes[n].bias, 12) for g in first.population.values() for n in (0, 1)}
     last, _ = restore_checkpoint(tmp_path / "bias" / "checkpoints" / "neat-checkpoint-3")
     assert {round(g.nodes[n].bias, 12) for g in last.population.values() for n in (0, 1)} <= known
     # with the shipped rates they move
-    run_evolution(EvolveOptions(out=tmp_path / "plain", generations=3, workers=1, **TINY))
+    run_evolution(_opts(tmp_path / "plain", generations=3))
     first, _ = restore_checkpoint(tmp_path / "plain" / "checkpoints" / "neat-checkpoint-1")
     known = {round(g.nodes[n].bias, 12) for g in first.population.values() for n in (0, 1)}
     last, _ = restore_checkpoint(tmp_path / "plain" / "checkpoints" / "neat-checkpoint-3")
     assert not {round(g.nodes[n].bias, 12) for g in last.population.values() for n in (0, 1)} <= known
-    for opts, why in (({"bias_mutate_power": -0.1}, "--bias-mutate-power must be finite and non-negative"),
-                      ({"bias_replace_rate": 1.5}, "--bias-replace-rate must be a probability")):
-        _assert_refused(tmp_path, why, **opts)
+    for items, why in (({"bias_mutate_power": -0.1}, "bias_mutate_power must be finite and non-negative"),
+                       ({"bias_replace_rate": 1.5}, "bias_replace_rate must be a probability"),
+                       ({"weight_mutate_power": float("nan")}, "weight_mutate_power must be finite")):
+        _assert_refused(tmp_path, why, items)
 
 
-def test_weight_mutation_options_rewrite_the_config_and_hold_the_weights(indoor_text: str, tmp_path: Path) -> None:
+def test_weight_mutation_items_hold_the_weights(tmp_path: Path) -> None:
     from toolkit.checkpoints import restore_checkpoint
-    from toolkit.features import weight_mutation_config
-
-    out = weight_mutation_config(indoor_text, 0.1, 0.0)
-    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
-    assert sorted(b.replace(" ", "") for _a, b in diff) == ["weight_mutate_power=0.1", "weight_replace_rate=0.0"]
-    assert weight_mutation_config(indoor_text, None, None) == indoor_text
 
     def inherited(run: Path) -> float:
         """Share of the last generation's weights that some first-generation genome had on that link."""
@@ -211,65 +202,45 @@ def test_weight_mutation_options_rewrite_the_config_and_hold_the_weights(indoor_
         pairs = [(k, round(c.weight, 12)) for g in last.population.values() for k, c in g.connections.items()]
         return sum(p in known for p in pairs) / len(pairs)
 
-    r = run_evolution(EvolveOptions(out=tmp_path / "w", generations=3, workers=1, weight_mutate_power=0.0,
-                                    weight_replace_rate=0.0, **TINY))
-    assert "--weight-mutate-power 0 --weight-replace-rate 0" in r.champion.command
-    meta = json.loads((tmp_path / "w" / "run.json").read_text())
-    assert meta["weight_mutate_power"] == 0.0 and meta["weight_replace_rate"] == 0.0
+    run_evolution(_opts(tmp_path / "w", {"weight_mutate_power": 0.0, "weight_replace_rate": 0.0}, generations=3))
     # only links added by a mutation bring new weights; with the shipped rates most weights move
     assert inherited(tmp_path / "w") > 0.9
-    run_evolution(EvolveOptions(out=tmp_path / "plain", generations=3, workers=1, **TINY))
+    run_evolution(_opts(tmp_path / "plain", generations=3))
     assert inherited(tmp_path / "plain") < 0.5
-    for opts, why in (({"weight_mutate_power": float("nan")}, "--weight-mutate-power must be finite and non-negative"),
-                      ({"weight_replace_rate": -0.5}, "--weight-replace-rate must be")):
-        _assert_refused(tmp_path, why, **opts)
 
 
 # ---- initial connection ------------------------------------------------------------------------
-def test_initial_connection_option_wires_the_first_generation_sparsely(indoor_text: str, tmp_path: Path) -> None:
-    from toolkit.commands.evolve import _canonical
-    from toolkit.features import initial_connection_config
+def test_initial_connection_item_wires_the_first_generation_sparsely(tmp_path: Path) -> None:
+    from toolkit.features import parse_initial_connection
 
-    out = initial_connection_config(indoor_text, "partial_direct:0.25")
-    diff = [(a, b) for a, b in zip(indoor_text.splitlines(), out.splitlines(), strict=True) if a != b]
-    assert [b.replace(" ", "") for _a, b in diff] == ["initial_connection=partial_direct0.25"]
-    assert _canonical("initial_connection", "partial_direct 0.250", "indoor") == "partial_direct:0.25"
-    assert _canonical("initial_connection", "fs_neat", "indoor") == "fs_neat_nohidden"
-
-    r = run_evolution(EvolveOptions(out=tmp_path / "p", generations=1, workers=1,
-                                    initial_connection="partial_direct 0.25", **TINY))
+    assert parse_initial_connection("partial_direct:0.250") == "partial_direct 0.25"
+    assert parse_initial_connection("fs_neat") == "fs_neat_nohidden"
+    r = run_evolution(_opts(tmp_path / "p", {"initial_connection": "partial_direct:0.25"}, generations=1))
     n_in = len(r.champion.layout["inputs"])
     assert len(r.champion.genome.connections) == round(0.25 * 2 * n_in)  # neat-python's partial_direct count
-    assert "--initial-connection partial_direct:0.25" in r.champion.command
-    assert json.loads((tmp_path / "p" / "run.json").read_text())["initial_connection"] == "partial_direct:0.25"
-    r = run_evolution(EvolveOptions(out=tmp_path / "u", generations=1, workers=1,
-                                    initial_connection="unconnected", **TINY))
+    assert "partial_direct 0.25" in (tmp_path / "p" / "config.ini").read_text()
+    r = run_evolution(_opts(tmp_path / "u", {"initial_connection": "unconnected"}, generations=1))
     assert not r.champion.genome.connections
     # the fast reproduction still breeds stock neat-python's offspring from sparse parents
-    fast = run_evolution(EvolveOptions(out=tmp_path / "f", generations=3, workers=1,
-                                       initial_connection="fs_neat", **TINY))
-    slow = run_evolution(EvolveOptions(out=tmp_path / "s", generations=3, workers=1, fast_neat=False,
-                                       initial_connection="fs_neat", **TINY))
+    fast = run_evolution(_opts(tmp_path / "f", {"initial_connection": "fs_neat"}, generations=3))
+    slow = run_evolution(_opts(tmp_path / "s", {"initial_connection": "fs_neat"}, generations=3, fast_neat=False))
     assert _sig(fast.champion.genome) == _sig(slow.champion.genome)
     assert _strip(fast.rows) == _strip(slow.rows)
-    for bad, why in (("dense", "not one of"), ("partial_direct", "needs :FRACTION"),
+    for bad, why in (("dense", "not one of"), ("partial_direct", "needs a FRACTION"),
                      ("partial_direct:1.5", "must be in"), ("full_direct:0.5", "takes no fraction")):
-        _assert_refused(tmp_path, why, initial_connection=bad)
+        _assert_refused(tmp_path, why, {"initial_connection": bad})
 
 
 # ---- ignored inputs ----------------------------------------------------------------------------
 def test_ignored_inputs_never_reach_an_evaluated_genome(tmp_path: Path) -> None:
     from toolkit.checkpoints import restore_checkpoint
-    from toolkit.commands.evolve import _canonical
 
-    assert _canonical("ignore_inputs", "heading_cos, heading_sin", "indoor") == _canonical(
-        "ignore_inputs", "heading_sin,heading_cos", "indoor")
-    r = run_evolution(EvolveOptions(out=tmp_path / "m", generations=3, workers=1, reinject_every=1, reinject=2,
-                                    ignore_inputs="heading_cos, heading_sin", **TINY))
+    r = run_evolution(_opts(tmp_path / "m", generations=3, reinject_every=1, reinject=2,
+                            ignore_inputs="heading_cos, heading_sin"))
     names = [s["name"] for s in r.champion.layout["inputs"]]
     masked = {-(names.index("heading_sin") + 1), -(names.index("heading_cos") + 1)}
-    assert "--ignore-inputs heading_sin,heading_cos" in r.champion.command  # layout order
-    assert json.loads((tmp_path / "m" / "run.json").read_text())["ignore_inputs"] == "heading_sin,heading_cos"
+    assert "--ignore-inputs heading_cos,heading_sin" in r.champion.command
+    assert _spec(tmp_path / "m")["search"]["ignore_inputs"] == ["heading_cos", "heading_sin"]
     seen = 0
     for n in (1, 2, 3):  # every population, re-injected genomes included; full_direct wired them at first
         pop, _ = restore_checkpoint(tmp_path / "m" / "checkpoints" / f"neat-checkpoint-{n}")
@@ -278,19 +249,19 @@ def test_ignored_inputs_never_reach_an_evaluated_genome(tmp_path: Path) -> None:
             seen += len(g.connections)
     assert seen and not {i for i, _o in r.champion.genome.connections} & masked
     # a plain run with the same seed does use them
-    plain = run_evolution(EvolveOptions(out=tmp_path / "p", generations=1, workers=1, **TINY))
+    plain = run_evolution(_opts(tmp_path / "p", generations=1))
     assert {i for i, _o in plain.champion.genome.connections} & masked
-    for bad, why in (("compass", "not in this run's sensor layout"), ("hazard,hazard", "twice"), (" ,", "at least one")):
+    for bad, why in (("compass", "not in this run's sensor layout"), ("hazard,hazard", "twice")):
         _assert_refused(tmp_path, why, ignore_inputs=bad)
 
 
 def test_recurrent_champion_exports_and_verifies(tmp_path: Path, capsys) -> None:
     out = tmp_path / "rec"
-    assert main(["evolve", "--recurrent", "--generations", "2", "--pop", "6", "--episodes", "1", "--max-time", "8",
+    assert main(["evolve", "--set", "neat.DefaultGenome.feed_forward=false", "--generations", "2", "--pop", "6", "--episodes", "1", "--max-time", "8",
                  "--seed", "2", "--workers", "1", "--validation-episodes", "1", "--no-progress", "--out", str(out)]) == 0
     champ = ChampionBundle.load(out / "champion.pkl")
     assert champ.feed_forward is False and champ.config().genome_config.feed_forward is False
-    assert "--recurrent" in champ.command
+    assert "neat.DefaultGenome.feed_forward=False" in champ.command
     from codegen.ir import compile_genome
 
     assert compile_genome(champ.genome, champ.config().genome_config).recurrent  # state + reset() in the code
@@ -308,8 +279,9 @@ def test_a_plain_run_has_no_feature_columns_or_flags(serial_run: Path) -> None:
     rows = read_stats(serial_run / "stats.csv")
     assert list(rows[0]) == STATS_COLUMNS
     run = json.loads((serial_run / "run.json").read_text())
-    for flag in ("--recurrent", "--novelty", "--reinject", "--stagnation-boost", "--init-from", "--no-exploration"):
+    for flag in ("--set", "--novelty", "--reinject", "--stagnation-boost", "--init-from", "--no-exploration"):
         assert flag not in run["command"]
+    assert (serial_run / "spec.toml").is_file()
 
 
 # ---- re-injection ------------------------------------------------------------------------------
@@ -427,7 +399,7 @@ def test_charge_early_end_reaches_the_training_env_and_the_command(tmp_path: Pat
     assert env.unwrapped.charge_early_end is True
     r = run_evolution(EvolveOptions(out=tmp_path / "ce", generations=1, workers=1, charge_early_end=True, **TINY))
     assert "--charge-early-end" in r.champion.command
-    assert json.loads((tmp_path / "ce" / "run.json").read_text())["charge_early_end"] is True
+    assert _spec(tmp_path / "ce")["env"]["shaping"]["charge_early_end"] is True
     # the charge changes training fitness only: a genome that stops dead scores -100 - 10 s (the whole
     # 10 s episode at -1/s) rather than -105, so every mean is at most the plain run's
     plain = run_evolution(EvolveOptions(out=tmp_path / "pl", generations=1, workers=1, **TINY))
@@ -461,7 +433,7 @@ def test_goal_progress_reaches_the_training_env_and_the_command(tmp_path: Path) 
     assert EnvSpec("rescue", _rescue_layout(), max_time_s=30.0, goal_progress=5.0).make().unwrapped.goal_progress == 5.0
     r = run_evolution(EvolveOptions(out=tmp_path / "gp", generations=1, workers=1, goal_progress=5.0, **TINY))
     assert "--goal-progress 5" in r.champion.command
-    assert json.loads((tmp_path / "gp" / "run.json").read_text())["goal_progress"] == 5.0
+    assert _spec(tmp_path / "gp")["env"]["shaping"]["goal_progress"] == 5.0
     for bad in (-1.0, float("inf"), float("nan")):
         with pytest.raises(ToolkitError, match="--goal-progress must be finite and non-negative"):
             run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, goal_progress=bad, **TINY))
@@ -479,7 +451,7 @@ def test_exploration_cap_reaches_the_training_env_and_the_command(tmp_path: Path
     assert capped.fitness.constants.exploration_cap_cells == 400
     r = run_evolution(EvolveOptions(out=tmp_path / "ec", generations=1, workers=1, exploration_cap=400, **TINY))
     assert "--exploration-cap 400" in r.champion.command
-    assert json.loads((tmp_path / "ec" / "run.json").read_text())["exploration_cap"] == 400
+    assert _spec(tmp_path / "ec")["env"]["shaping"]["exploration_cap"] == 400
     with pytest.raises(ToolkitError, match="--exploration-cap must be non-negative"):
         run_evolution(EvolveOptions(out=tmp_path / "x", generations=1, exploration_cap=-1, **TINY))
     assert not (tmp_path / "x").exists()

@@ -6,8 +6,8 @@ import pytest
 
 from sim.fitness import SCENARIO_MAX_TIME_S
 from sim.layout import make_layout
-from toolkit.evolve import scenario_max_time
 from toolkit.neat_config import available_scenarios, config_from_text, render_config, scenario_config_path
+from toolkit.spec import scenario_max_time
 
 
 @pytest.mark.parametrize("scenario", ["indoor", "rescue", "inspection"])
