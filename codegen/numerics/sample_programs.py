@@ -67,3 +67,14 @@ def dense_mlp(num_inputs: int, hidden: Sequence[int] = (256, 256, 256), num_outp
     return Program(recurrent=False, input_keys=[-1 - i for i in range(num_inputs)],
                    output_keys=list(range(num_outputs)), nodes=nodes, outputs=prev, used_inputs=list(range(num_inputs)),
                    reference={"neat_python": "mlp", "implementation": "CPython", "python": "3.11"})
+
+
+def single_node_program(activation: str, bias: float = 0.0, response: float = 1.0, weight: float = 1.0) -> Program:
+    """One input, one output node ``activation(bias + response * weight * x)``: x is the activation's z.
+
+    Why: the property tests drive an activation's argument through chosen bands; with weight 1,
+    bias 0 and response 1 the input is exactly z.
+    """
+    node = Node(0, activation, "sum", bias, response, (Link(Ref("input", -1, 0), weight),))
+    return Program(recurrent=False, input_keys=[-1], output_keys=[0], nodes=[node], outputs=[Ref("node", 0, 0)],
+                   used_inputs=[0], reference={"neat_python": "sample", "implementation": "CPython", "python": "3.11"})

@@ -37,7 +37,7 @@ SOURCE = TEMPLATE_ROOT / "numerics" / "softfloat_selftest.c"
 OPS: tuple[str, ...] = ("dadd", "dsub", "dmul", "ddiv", "drsub", "dcmpeq", "dcmplt", "dcmple", "dcmpgt", "dcmpge",
                         "dcmpun", "d2iz", "d2uiz", "d2lz", "d2ulz", "i2d", "ui2d", "l2d", "ul2d", "f2d", "d2f")
 _DOUBLE_RESULT = {"dadd", "dsub", "dmul", "ddiv", "drsub", "i2d", "ui2d", "l2d", "ul2d", "f2d"}
-DEFAULT_COUNT = 300_000
+DEFAULT_COUNT = 300_000  # what verify runs (``ROVER_SELFTEST_COUNT`` overrides it, e.g. for quick CLI tests)
 DEFAULT_SEED = 25
 IN_BASE, OUT_BASE = 0x60000000, 0x70000000
 M64 = (1 << 64) - 1
@@ -347,6 +347,8 @@ def cached_selftest(board: str, count: int = DEFAULT_COUNT, seed: int = DEFAULT_
     from codegen.targets import cortex_m
 
     sd = cortex_m.softdouble_default() if softdouble is None else softdouble
+    if count == DEFAULT_COUNT and os.environ.get("ROVER_SELFTEST_COUNT", "").isdigit():
+        count = max(int(os.environ["ROVER_SELFTEST_COUNT"]), 100)
     key = cache_key(board, count, seed, sd, opt)
     path = cache_dir() / f"{board}-{key}.json"
     if path.is_file():

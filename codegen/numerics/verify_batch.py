@@ -133,11 +133,13 @@ def _split(rows: list[list[Any]], jobs: Sequence[Job]) -> list[list[list[Any]]]:
 
 
 def cortex_m_outputs_batch(programs: Sequence[Program], spec: ModeSpec, jobs: Sequence[Job], board: str, *,
-                           opt: str = "-O2", harness_bytes: int = 96 << 10) -> list[list[list[Any]]]:
+                           opt: str = "-O2", harness_bytes: int = 96 << 10,
+                           softdouble: bool | None = None) -> list[list[list[Any]]]:
     """Every job on ``board`` in Unicorn: one ELF for all ``programs``, run in chunks of whole jobs.
 
     The harness arrays take about ``harness_bytes`` of the emulated RAM (the rest is stack); a
-    chunk holds as many whole jobs as fit.
+    chunk holds as many whole jobs as fit. ``softdouble`` False links libgcc's double add/sub
+    instead of ``rover_softdouble.c`` (to show the old behaviour).
     """
     from codegen.targets import cortex_m
 
@@ -148,7 +150,8 @@ def cortex_m_outputs_batch(programs: Sequence[Program], spec: ModeSpec, jobs: Se
     longest = max((len(t) for _i, t in jobs), default=1)
     cap = max(harness_bytes // (3 + width * (ni + no)), longest)
     with tempfile.TemporaryDirectory(prefix=f"rover-batch-{board}-") as tmp:
-        b = cortex_m.build_batch(files, text, board, Path(tmp), ctype=spec.ctype, max_steps=cap, opt=opt)
+        b = cortex_m.build_batch(files, text, board, Path(tmp), ctype=spec.ctype, max_steps=cap, opt=opt,
+                                 softdouble=softdouble)
         rows: list[list[Any]] = []
         chunk: list[Job] = []
         for job in [*jobs, None]:

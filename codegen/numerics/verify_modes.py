@@ -194,12 +194,14 @@ class ModeReport:
     measurements: dict[str, dict[str, int]] | None = None
     first_mismatches: dict[str, dict[str, Any]] = field(default_factory=dict)
     comparisons: dict[str, int] = field(default_factory=dict)
+    selftests: dict[str, dict[str, Any]] = field(default_factory=dict)  # board -> arithmetic self-test
+    band_vectors: int = 0  # vectors added to drive the activations through their cancellation bands
 
     def to_dict(self) -> dict[str, Any]:
         return {"mode": self.mode, "targets": self.targets, "steps": self.steps, "bit_identical": self.bit_identical,
                 "mismatches": self.mismatches, "deviation_from_float64": self.deviation_from_float64,
                 "measurements": self.measurements, "first_mismatches": self.first_mismatches,
-                "comparisons": self.comparisons}
+                "comparisons": self.comparisons, "selftests": self.selftests, "band_vectors": self.band_vectors}
 
 
 def _detail(mm: Mismatch, conv: Sequence[Sequence[Sequence[Any]]], spec: ModeSpec) -> dict[str, Any]:
@@ -215,10 +217,20 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
                 micropython_vm: bool = True, mpy: bool = True,
                 float64_outputs: Sequence[Sequence[Sequence[float]]] | None = None,
                 opt_levels: Sequence[str] = ("-O2",), cpython: bool = False,
-                extra_flags: Sequence[str] = (), log: Any = None, name: str = "controller") -> ModeReport:
+                extra_flags: Sequence[str] = (), log: Any = None, name: str = "controller",
+                selftest: bool = True, selftest_count: int | None = None,
+                softdouble: bool | None = None) -> ModeReport:
     """Open-loop verification of one numeric mode on every requested real target.
 
     ``name`` is the file and symbol prefix the code is rendered and built under, as exported.
+
+    float64 on a Cortex-M board (double arithmetic in software there): the traces gain the band
+    vectors of ``codegen.numerics.bands`` (the genome's input-only nodes driven through their
+    activation's cancellation bands), and, with ``selftest``, the board's double routines must
+    pass the arithmetic self-test against the host (``softfloat_selftest.cached_selftest``: run
+    once per toolchain, cached under ``build/``); a wrong result there fails the verification
+    even when the genome's own vectors happen to miss it. ``softdouble`` False links libgcc's
+    double add/sub instead of ``rover_softdouble.c`` (default: ``ROVER_LIBGCC_DOUBLE``).
 
     ``traces`` are float64 input vectors (reset before each trace); they are converted once for the
     mode. Targets: host C per compiler and optimisation level, each Cortex-M board in Unicorn
@@ -230,7 +242,18 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
     from codegen.targets import cortex_m
 
     say = log or (lambda _m: None)
-    conv = convert_traces(traces, spec)
+    soft_boards = [b for b in boards if b != "host"] if spec.numeric == "float64" else []
+    n_band = 0
+    checked = list(traces)  # the caller's traces, then the band vectors (deviation uses the caller's only)
+    if soft_boards:
+        from codegen.numerics.bands import band_inputs
+
+        extra = band_inputs(program)
+        n_band = len(extra)
+        checked += [extra[k:k + 100] for k in range(0, len(extra), 100)]
+        if extra:
+            say(f"band vectors: {n_band} (input-only nodes driven through their activation's cancellation bands)")
+    conv = convert_traces(checked, spec)
     ref = reference_outputs(program, spec, conv)
     n_values = sum(len(t) for t in conv) * program.num_outputs
     ran: list[str] = []
@@ -254,12 +277,27 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
         for opt in opt_levels:
             label = f"host-{cc}" if opt == "-O2" else f"host-{cc} {opt}"  # plain host-gcc: -O2
             compare(label, host_outputs(program, spec, conv, cc=cc, opt=opt, extra_flags=extra_flags, name=name))
+    selftests: dict[str, dict[str, Any]] = {}
+    for board in soft_boards:
+        if not selftest:
+            break
+        from codegen.numerics import softfloat_selftest as st
+
+        kw = {"count": selftest_count} if selftest_count else {}
+        res_st = st.cached_selftest(board, softdouble=softdouble, log=say, **kw)
+        selftests[board] = {k: res_st.get(k) for k in ("ops", "wrong", "nan_payload_differs", "softdouble",
+                                                        "toolchain", "cached", "key")}
+        selftests[board]["wrong_per_op"] = {k: v["wrong"] for k, v in res_st["per_op"].items() if v["wrong"]}
+        line = st.summary(res_st)
+        if res_st["wrong"]:
+            bad[f"{board}-arithmetic-selftest"] = line
+        say(f"{board} arithmetic self-test: {line}" + (" (cached)" if res_st.get("cached") else ""))
     for board in boards:
         if board == "host":
             continue
         b, res = cortex_m.build_and_run(render_c(program, spec, name), board, conv, program.num_inputs,
                                         program.num_outputs, ctype=spec.ctype, name=name,
-                                        count=spec.numeric != "float64")
+                                        count=spec.numeric != "float64", softdouble=softdouble)
         compare(board, [r.outputs for r in res])
         calls = [n for r in res for n in r.instructions_per_call]
         meas[board] = {"flash": b.linked_delta.flash, "ram": b.linked_delta.ram,
@@ -276,7 +314,8 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
             if heap:
                 bad[label + "-heap"] = f"activate_into allocated {heap} bytes"
     dev = max_abs_deviation(program, spec, traces, float64_outputs) if float64_outputs is not None else None
-    return ModeReport(spec.label(), ran, sum(len(t) for t in traces), not bad, bad, dev, meas, detail, counts)
+    return ModeReport(spec.label(), ran, sum(len(t) for t in checked), not bad, bad, dev, meas, detail, counts,
+                      selftests, n_band)
 
 
 class ModePolicy:

@@ -19,6 +19,7 @@ from codegen.templating import TEMPLATE_ROOT, render
 BOARDS = ("host", "cortex-m4", "cortex-m0", "avr")
 # Flash (at the STM32 flash base) and RAM of the board each PlatformIO env names: the project links
 # for the real part, not for the emulator's roomy map (1 MiB flash, 256 KiB RAM from address 0).
+# (codegen.targets.cortex_m.BOARD_PARTS holds the same parts; the emulated verification links with their RAM size.)
 _MEMORY = {"cortex-m4": ("0x08000000", "512K", "96K"),  # STM32F401RE
            "cortex-m0": ("0x08000000", "64K", "8K")}  # STM32F030R8
 _EMULATOR_MEMORY = """    FLASH (rx)  : ORIGIN = 0x00000000, LENGTH = 1024K
@@ -38,6 +39,7 @@ def project_files(program: Program, spec: ModeSpec, board: str, name: str = "con
     from codegen.targets.cortex_m import BOARD_FLAGS
 
     ctx = {"name": name, "NAME": name.upper(), "board": board, "mode": spec.label(), "numeric": spec.numeric,
+           "softdouble": "rover_softdouble.c" in controller and board in BOARD_FLAGS,
            "cpu_flags": " ".join(BOARD_FLAGS.get(board, ())),
            "T": spec.ctype, "value_doc": {"fixed": f"Q{31 - spec.frac_bits}.{spec.frac_bits} integers",
                                           "float32": "floats", "float64": "doubles"}[spec.numeric]}
