@@ -517,6 +517,16 @@ def fault_record(
     def zero_in(steps: range) -> bool:
         return all(tr.stopped(i) for i in steps)
 
+    def others_active(steps: range) -> bool:
+        """Another fault acting in `steps`: it, not this one, may be what holds control back."""
+        return any(g.active(i) for j, g in enumerate(plan.faults) if j != index for i in steps)
+
+    def no_resume(what: str) -> None:
+        if others_active(range(b, n)):
+            incomplete.append(f"{what}, with other faults acting after the window")
+        else:
+            why.append(what)
+
     events_in = [(i, e) for i, e in enumerate(tr.failsafe_events) if e[0] is not None and a <= e[0] < b]
     if events_in:
         effect["failsafe_events"] = [e for _, e in events_in]
@@ -542,12 +552,14 @@ def fault_record(
         exercised["restarted"] = n > b
         if n > b:
             fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
-            effect["control_resumed"] = fresh is not None
             if fresh is not None:
+                effect["control_resumed"] = True
                 effect["resumed_at_step"] = fresh
                 effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
             else:
-                why.append(f"the restarted firmware never drove the rover (steps {b}..{n - 1})")
+                if not others_active(range(b, n)):
+                    effect["control_resumed"] = False
+                no_resume(f"the restarted firmware never drove the rover (steps {b}..{n - 1})")
         else:
             incomplete.append(
                 f"the run ended at step {n}, inside the window: restart and resumed control not seen"
@@ -569,6 +581,9 @@ def fault_record(
                 incomplete.append(
                     f"the run ended at step {n}, before the failsafe was due at step {expect_at}"
                 )
+            elif not any(tr.modes[i] is not None for i in range(expect_at, min(b, n))):
+                # the firmware answered no SYNC from then on (other faults): nothing to see
+                incomplete.append(f"no reply from step {expect_at} on in the window to show the failsafe")
             else:
                 fs = next((e for _, e in events_in), None)
                 effect["failsafe_entered"] = fs is not None
@@ -581,12 +596,14 @@ def fault_record(
                         why.append("the rover moved during the failsafe")
         if n > b:
             fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
-            effect["control_resumed"] = fresh is not None
             if fresh is not None:
+                effect["control_resumed"] = True
                 effect["resumed_at_step"] = fresh
                 effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
             else:
-                why.append(f"control did not resume after the stream came back at step {b}")
+                if not others_active(range(b, n)):
+                    effect["control_resumed"] = False
+                no_resume(f"control did not resume after the stream came back at step {b}")
         else:
             incomplete.append(f"the run ended at step {n}, inside the window: resumed control not seen")
     else:  # drop, dup, corrupt, delay: frames drawn by probability (delay: every sensor frame)

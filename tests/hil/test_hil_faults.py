@@ -120,6 +120,8 @@ def test_all_faults_together_end_with_a_report(controller, build_root):
 
 def test_fault_spec_errors_are_clear():
     assert [f.describe() for f in parse_faults(["drop:0.1@5-9", "stop@3-4"])] == ["drop:0.1@5-9", "stop@3-4"]
-    for bad in ("drop:2", "stop@5", "nope:1", "delay:-3", "kill@9-3"):
+    bad_specs = ("drop:2", "stop@5", "nope:1", "delay:-3", "kill@9-3", "drop:0.5@10-5", "dup:0.1@4-4",
+                 "delay:nan", "delay:inf", "drop:nan", "stop:1@2-9", "corrupt:0.1@-3-5")
+    for bad in bad_specs:
         with pytest.raises(FaultSpecError):
             parse_faults([bad])

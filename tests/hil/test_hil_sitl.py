@@ -232,6 +232,7 @@ def test_cli_runs_the_shipped_field_champions(name, bus, tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     r = json.loads(report.read_text())
     assert r["bit_identical"] and r["steps"] == 30 and r["scenario"] == name
+    assert r["episode"]["max_time_s"] == 600.0 and r["episode"]["max_time_from"] == "bundle"  # as trained
     assert r["layout"]["tilt"] is True and r["layout"]["name"].endswith("-tilt")
 
 
