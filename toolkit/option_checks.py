@@ -1,8 +1,9 @@
 """Rule tables for commands' numeric options, so every bad value is refused the same way.
 
 Why a table rather than hand-written ifs: each error then names the flag the user typed, the rule
-it broke and the value given, and a new option costs one line. `toolkit evolve`, `toolkit finetune`
-and `toolkit baseline sac` validate through `check_rules`.
+it broke and the value given, and a new option costs one line. `toolkit finetune` and `toolkit
+baseline sac` validate through `check_rules`; `toolkit evolve`'s run spec (toolkit.spec) declares
+its bounds with the same `KINDS`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from toolkit.errors import ToolkitError
 # (option attribute, flag, check, what the check demands)
 Rule = tuple[str, str, Callable[[Any], bool], str]
 
-_KINDS: dict[str, Callable[[Any], bool]] = {
+KINDS: dict[str, Callable[[Any], bool]] = {
     "at least 1": lambda v: v >= 1,
     "at least 2": lambda v: v >= 2,
     "positive": lambda v: v > 0,
@@ -25,6 +26,8 @@ _KINDS: dict[str, Callable[[Any], bool]] = {
     "finite and non-negative": lambda v: math.isfinite(v) and v >= 0,
     "0 (off) or positive": lambda v: v >= 0,
     "0 (all rays) or positive": lambda v: v >= 0,
+    "a probability in [0, 1]": lambda v: 0.0 <= v <= 1.0,
+    "in [0, 1]": lambda v: 0.0 <= v <= 1.0,
 }
 
 
@@ -38,7 +41,7 @@ _FLAGS = {"max_time_s": "--max-time", "lidar_range_m": "--lidar-range"}  # attri
 
 def rules(kind: str, *attrs: str, optional: bool = False) -> tuple[Rule, ...]:
     """One rule per attribute, all of one `kind` (a key of the table above); `optional` lets None pass."""
-    ok = _KINDS[kind]
+    ok = KINDS[kind]
     check = (lambda v: v is None or ok(v)) if optional else ok
     return tuple((a, flag_of(a), check, kind) for a in attrs)
 

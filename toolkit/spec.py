@@ -34,12 +34,13 @@ import math
 import shlex
 import tomllib
 import typing
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from toolkit.errors import ToolkitError
+from toolkit.option_checks import KINDS
 
 SPEC_VERSION = 1
 
@@ -68,18 +69,7 @@ def scenario_lidar_range(scenario: str) -> float:
 
 
 # ---- declarations ------------------------------------------------------------------------------
-_CHECKS: dict[str, Callable[[Any], bool]] = {
-    "at least 1": lambda v: v >= 1,
-    "at least 2": lambda v: v >= 2,
-    "positive": lambda v: v > 0,
-    "finite and positive": lambda v: math.isfinite(v) and v > 0,
-    "non-negative": lambda v: v >= 0,
-    "finite and non-negative": lambda v: math.isfinite(v) and v >= 0,
-    "0 (off) or positive": lambda v: v >= 0,
-    "0 (all rays) or positive": lambda v: v >= 0,
-    "a probability in [0, 1]": lambda v: 0.0 <= v <= 1.0,
-    "in [0, 1]": lambda v: 0.0 <= v <= 1.0,
-}
+_CHECKS = KINDS  # the bounds every toolkit option table shares (toolkit.option_checks)
 
 # The LIDAR encodings and goal modes of sim.layout, spelled here so that building the CLI parser does
 # not import the simulator (a test keeps them equal to sim.layout's).
@@ -344,7 +334,7 @@ class RunSpec:
                if f.experiment and a.get(f.path) != b.get(f.path)]
         na, nb = a.neat_items(), b.neat_items()
         out += [(f"neat.{s}.{i}", na.get((s, i)), nb.get((s, i))) for s, i in sorted(set(na) | set(nb))
-                if na.get((s, i)) != nb.get((s, i))]
+                if not _same_ini_value(na.get((s, i)), nb.get((s, i)))]
         return out
 
     def canonical(self) -> RunSpec:
@@ -352,7 +342,14 @@ class RunSpec:
         spec = self.resolved()
         if spec.sensors.lidar_range is None:
             spec = spec.replace({"sensors.lidar_range": scenario_lidar_range(spec.env.scenario)})
-        return spec.replace({"search.ignore_inputs": tuple(sorted(spec.search.ignore_inputs))})
+        spec = spec.replace({"search.ignore_inputs": tuple(sorted(spec.search.ignore_inputs))})
+        if spec.neat:  # an override that repeats the shipped value changes nothing
+            from toolkit.neat_config import ini_items, scenario_config_path
+
+            shipped = ini_items(scenario_config_path(spec.env.scenario).read_text())
+            spec = spec.replace({f"neat.{s}.{i}": None for (s, i), v in spec.neat_items().items()
+                                 if _same_ini_value(v, shipped.get((s, i)))})
+        return spec
 
     def neat_items(self) -> dict[tuple[str, str], str]:
         """{(section, item): value as the INI text writes it} of the overrides."""
@@ -614,6 +611,18 @@ def parse_neat_value(text: str) -> Any:
         return raw
 
 
+def _same_ini_value(a: str | None, b: str | None) -> bool:
+    """Two INI value texts that neat-python reads alike (`0.10` and `0.1`, `false` and `False`)."""
+    if a is None or b is None:
+        return a is b
+    if a == b or a.lower() == b.lower() and a.lower() in ("true", "false"):
+        return True
+    try:
+        return float(a) == float(b)
+    except ValueError:
+        return " ".join(a.split()) == " ".join(b.split())
+
+
 def format_neat_value(value: Any) -> str:
     """How the INI text writes a value (neat-python's own spelling: True/False, space-separated lists)."""
     if isinstance(value, bool):
@@ -826,7 +835,7 @@ def _to_toml(data: Mapping[str, Any], header: str = "") -> str:
 # ---- docs ---------------------------------------------------------------------------------------
 def spec_table() -> str:
     """docs/spec.md: every declared field with its type, default, bounds, old flag and help."""
-    rows = ["| field | type | default | allowed | old flag | what it does |", "|---|---|---|---|---|---|"]
+    rows = ["| field | type | default | allowed | flag | what it does |", "|---|---|---|---|---|---|"]
     for f in FIELDS:
         allowed = f.check or (", ".join(f.choices) if f.choices else "")
         default = f.format(f.default) if f.default != () else "(none)"
@@ -837,8 +846,9 @@ def spec_table() -> str:
         "Generated from the declarations in `toolkit/spec.py` by `toolkit evolve --spec-doc`; a test keeps "
         "this file up to date.\n\n"
         "A spec is a TOML file of these tables (every key optional; a missing key is its default). "
-        "`--set PATH=VALUE` overrides one field on the command line, and the old flags in the table "
-        "still set the same field. `none` is written by leaving the key out (or `--set PATH=none`).\n\n"
+        "`--set PATH=VALUE` overrides one field on the command line; the flags in the table set the same "
+        "field (`--scenario`, `--generations`, `--pop`, `--seed` are shown by `--help`, the others are the "
+        "earlier versions' flags, kept as aliases). `none` is written by leaving the key out (or `--set PATH=none`).\n\n"
         + "\n".join(rows) + "\n\n"
         "## neat-python items: `[neat.SECTION]`\n\n"
         "Any item of the scenario's shipped INI (`toolkit/configs/<scenario>.ini`) may be overridden, e.g.\n\n"
