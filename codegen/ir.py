@@ -10,6 +10,11 @@ fixed point) should not each re-derive what a link reads. Here every link source
   written by the previous call, inputs are written into both buffers so they read current inputs);
 * `zero` — a node neat-python never evaluates (recurrent orphans): its value is always 0.0.
 
+A program may also be a `neat.ctrnn.CTRNN` (`ctrnn` set): one activation is then one
+`net.advance(inputs, advance_time, time_step)` call with both times fixed at compile time, each
+sub-step reading the buffer the previous sub-step wrote, and each node integrating
+``v += dt / time_constant * (-v + act(bias + response * agg))`` (see `CtrnnTiming`).
+
 The IR also records which interpreter it was built to match: CPython 3.11 `sum()` adds floats left
 to right starting from the int 0 (so the first add is `0.0 + x0`); CPython 3.12+ uses Neumaier
 compensated summation, which this compiler does not reproduce, so building the IR refuses there.
@@ -80,6 +85,27 @@ class Node:
     bias: float
     response: float
     links: tuple[Link, ...]
+    time_constant: float = 1.0  # CTRNN programs only
+
+
+@dataclass(frozen=True)
+class CtrnnTiming:
+    """What one activation of a CTRNN program is: `advance(inputs, advance_time, time_step)`.
+
+    neat-python's CTRNN takes both per call; firmware fixes them (the control period and the
+    integration step the genome was evolved with), so they are compile-time constants.
+    """
+
+    advance_time: float
+    time_step: float
+
+    def __post_init__(self) -> None:
+        import math
+
+        for name in ("advance_time", "time_step"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"CTRNN {name} must be a positive number of seconds, got {v!r}")
 
 
 @dataclass
@@ -94,6 +120,7 @@ class Program:
     used_inputs: list[int]
     reference: dict[str, Any] = field(default_factory=dict)
     report: PruneReport | None = None
+    ctrnn: CtrnnTiming | None = None
 
     @property
     def num_inputs(self) -> int:
@@ -119,7 +146,7 @@ class Program:
         Orphan nodes (no links) and what only they feed compute the same value every activation.
         Recurrent programs have none: there a node's links read the previous activation.
         """
-        if self.recurrent:
+        if self.recurrent or self.ctrnn is not None:
             return []
         const: list[int] = []
         is_const: set[int] = set()
@@ -136,7 +163,20 @@ class Program:
         return sorted({lk.source.index for n in self.nodes for lk in n.links if lk.source.kind == "node"})
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able form; floats also as C99 hex so the bits are visible and exact."""
+        """Plain JSON-able form; floats also as C99 hex so the bits are visible and exact.
+
+        CTRNN programs add `ctrnn` (the timing) and each node's `time_constant`; other programs'
+        dicts are unchanged, so their fingerprints are too.
+        """
+        d = self._dict()
+        if self.ctrnn is not None:
+            d["ctrnn"] = {"advance_time": self.ctrnn.advance_time, "advance_time_hex": self.ctrnn.advance_time.hex(),
+                          "time_step": self.ctrnn.time_step, "time_step_hex": self.ctrnn.time_step.hex()}
+            for nd, n in zip(d["nodes"], self.nodes, strict=True):
+                nd["time_constant"], nd["time_constant_hex"] = n.time_constant, n.time_constant.hex()
+        return d
+
+    def _dict(self) -> dict[str, Any]:
         return {
             "format": IR_FORMAT,
             "version": IR_VERSION,
@@ -168,8 +208,13 @@ class Program:
         return json.dumps(self.to_dict(), indent=indent)
 
 
-def build_program(pruned: PrunedGraph) -> Program:
-    """Resolve every link of `pruned` into a `Ref` (see module doc) and pin down the outputs."""
+def build_program(pruned: PrunedGraph, ctrnn: CtrnnTiming | None = None) -> Program:
+    """Resolve every link of `pruned` into a `Ref` (see module doc) and pin down the outputs.
+
+    `ctrnn` (required exactly when `pruned` was pruned as a CTRNN) fixes what one activation is.
+    """
+    if (ctrnn is not None) != pruned.ctrnn:
+        raise ValueError("a CTRNN program needs its timing (advance_time, time_step), and only a CTRNN has one")
     reference = reference_interpreter()
     input_index = {k: i for i, k in enumerate(pruned.input_keys)}
     position = {ne.key: i for i, ne in enumerate(pruned.nodes)}
@@ -188,7 +233,8 @@ def build_program(pruned: PrunedGraph) -> Program:
             else:
                 raise ValueError(f"node {ne.key} reads node {src}, which neat-python never evaluates")
             links.append(Link(ref, w))
-        nodes.append(Node(ne.key, ne.activation, ne.aggregation, ne.bias, ne.response, tuple(links)))
+        nodes.append(Node(ne.key, ne.activation, ne.aggregation, ne.bias, ne.response, tuple(links),
+                          ne.time_constant))
     outputs = []
     for k in pruned.output_keys:
         if k in position:
@@ -198,11 +244,12 @@ def build_program(pruned: PrunedGraph) -> Program:
         else:
             raise ValueError(f"output {k} is not evaluated by neat-python's FeedForwardNetwork")
     return Program(pruned.recurrent, list(pruned.input_keys), list(pruned.output_keys), nodes, outputs,
-                   list(pruned.report.used_inputs), reference, pruned.report)
+                   list(pruned.report.used_inputs), reference, pruned.report, ctrnn)
 
 
-def compile_genome(genome: Any, genome_config: Any, feed_forward: bool | None = None) -> Program:
-    """prune + build_program in one call."""
+def compile_genome(genome: Any, genome_config: Any, feed_forward: bool | None = None,
+                   ctrnn: CtrnnTiming | None = None) -> Program:
+    """prune + build_program in one call (`ctrnn`: compile as neat.ctrnn.CTRNN with this timing)."""
     from codegen.prune import prune
 
-    return build_program(prune(genome, genome_config, feed_forward))
+    return build_program(prune(genome, genome_config, feed_forward, ctrnn=ctrnn is not None), ctrnn)

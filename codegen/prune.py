@@ -47,6 +47,7 @@ class NodeEval:
     bias: float
     response: float
     links: tuple[tuple[int, float], ...]  # (source key, weight) in neat-python's order
+    time_constant: float = 1.0  # neat.ctrnn.CTRNN only: the node's integration time constant
 
 
 @dataclass
@@ -66,6 +67,7 @@ class PruneReport:
     unevaluated_nodes: list[int] = field(default_factory=list)  # genome nodes neat-python never evaluates
     orphan_nodes: list[int] = field(default_factory=list)  # evaluated with no incoming link
     recurrent: bool = False
+    ctrnn: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -76,7 +78,7 @@ class PruneReport:
             f"genome:  {self.genome_nodes} nodes, {self.genome_connections} connections "
             f"({self.enabled_connections} enabled)",
             f"network: {self.network_nodes} node evaluations, {self.network_links} links (neat-python "
-            f"{'RecurrentNetwork' if self.recurrent else 'FeedForwardNetwork'})",
+            f"{'CTRNN' if self.ctrnn else 'RecurrentNetwork' if self.recurrent else 'FeedForwardNetwork'})",
             f"program: {self.program_nodes} node evaluations, {self.program_links} links",
             f"inputs:  {len(self.used_inputs)} of {self.num_inputs} used: {self.used_inputs}",
         ]
@@ -96,6 +98,7 @@ class PrunedGraph:
     output_keys: list[int]
     recurrent: bool
     report: PruneReport
+    ctrnn: bool = False  # evaluated as neat.ctrnn.CTRNN (recurrent, per-node time constants)
 
 
 def _required_for_output(inputs: list[int], outputs: list[int], connections: list[tuple[int, int]]) -> set[int]:
@@ -175,23 +178,30 @@ def _feed_forward_order(inputs: list[int], outputs: list[int],
     return layers, required
 
 
-def network_node_evals(genome: Any, genome_config: Any, feed_forward: bool,
-                       reference: bool = False) -> tuple[Any, list[NodeEval]]:
+def network_node_evals(genome: Any, genome_config: Any, feed_forward: bool, reference: bool = False,
+                       ctrnn: bool = False) -> tuple[Any, list[NodeEval]]:
     """neat-python's network's node evaluations for `genome`, as `NodeEval`s, in neat-python's order.
 
     With `reference=True` neat-python's own `create` builds them (and its network is returned);
-    otherwise the linear-time equivalent above does and the first item is None.
+    otherwise the linear-time equivalent above does and the first item is None. `ctrnn` means
+    `neat.ctrnn.CTRNN.create`, which gathers nodes and links exactly as `RecurrentNetwork.create`
+    does and adds each node's time constant.
     """
-    if reference:
-        shim = SimpleNamespace(genome_config=genome_config)
+    shim = SimpleNamespace(genome_config=genome_config)
+    if ctrnn:
+        net = neat.ctrnn.CTRNN.create(genome, shim) if reference else None
+        raw = ([(k, ne.activation, ne.aggregation, ne.bias, ne.response, ne.links, ne.time_constant)
+                for k, ne in net.node_evals.items()] if reference else
+               [(*e, genome.nodes[e[0]].time_constant) for e in _node_evals(genome, genome_config, False)])
+    elif reference:
         net = (neat.nn.FeedForwardNetwork if feed_forward else neat.nn.RecurrentNetwork).create(genome, shim)
-        raw = list(net.node_evals)
+        raw = [(*e, 1.0) for e in net.node_evals]
     else:
-        net, raw = None, _node_evals(genome, genome_config, feed_forward)
+        net, raw = None, [(*e, 1.0) for e in _node_evals(genome, genome_config, feed_forward)]
     evals = []
-    for node, act, agg, bias, response, links in raw:
+    for node, act, agg, bias, response, links, tc in raw:
         evals.append(NodeEval(int(node), activation_name(act), aggregation_name(agg), float(bias), float(response),
-                              tuple((int(i), float(w)) for i, w in links)))
+                              tuple((int(i), float(w)) for i, w in links), float(tc)))
     return net, evals
 
 
@@ -225,10 +235,14 @@ def _node_evals(genome: Any, gc: Any, feed_forward: bool) -> list[tuple[Any, ...
     return [entry(key, links) for key, links in node_inputs.items()]
 
 
-def prune(genome: Any, genome_config: Any, feed_forward: bool | None = None) -> PrunedGraph:
-    """Prune `genome` (see module doc); `feed_forward` defaults to the config's `feed_forward`."""
-    ff = bool(genome_config.feed_forward) if feed_forward is None else bool(feed_forward)
-    _net, evals = network_node_evals(genome, genome_config, ff)
+def prune(genome: Any, genome_config: Any, feed_forward: bool | None = None, ctrnn: bool = False) -> PrunedGraph:
+    """Prune `genome` (see module doc); `feed_forward` defaults to the config's `feed_forward`.
+
+    `ctrnn` prunes for `neat.ctrnn.CTRNN` (always recurrent): a node no output reads changes no
+    other node there either, since each node integrates only its own value.
+    """
+    ff = False if ctrnn else (bool(genome_config.feed_forward) if feed_forward is None else bool(feed_forward))
+    _net, evals = network_node_evals(genome, genome_config, ff, ctrnn=ctrnn)
     input_keys = list(genome_config.input_keys)
     output_keys = list(genome_config.output_keys)
     by_key = {ne.key: ne for ne in evals}
@@ -264,5 +278,6 @@ def prune(genome: Any, genome_config: Any, feed_forward: bool | None = None) -> 
         unevaluated_nodes=sorted(set(genome.nodes) - set(by_key)),
         orphan_nodes=[ne.key for ne in kept if not ne.links],
         recurrent=not ff,
+        ctrnn=ctrnn,
     )
-    return PrunedGraph(kept, input_keys, output_keys, not ff, report)
+    return PrunedGraph(kept, input_keys, output_keys, not ff, report, ctrnn)

@@ -58,6 +58,7 @@ class LoadedGenome:
     meta: dict[str, Any] = field(default_factory=dict)
     kind: str = "pickle"  # "bundle" | "pickle" | "json"
     path: str = ""
+    ctrnn: Any = None  # codegen.ir.CtrnnTiming when the genome is compiled as a neat.ctrnn.CTRNN
 
     @property
     def num_inputs(self) -> int:
@@ -69,6 +70,9 @@ class LoadedGenome:
 
     def network(self) -> Any:
         """neat-python's own network for this genome: the reference every target must match."""
+        if self.ctrnn is not None:
+            return CtrnnActivation(neat.ctrnn.CTRNN.create(self.genome, self.config), self.ctrnn.advance_time,
+                                   self.ctrnn.time_step)
         if self.feed_forward:
             return neat.nn.FeedForwardNetwork.create(self.genome, self.config)
         return neat.nn.RecurrentNetwork.create(self.genome, self.config)
@@ -81,11 +85,52 @@ class LoadedGenome:
         return [str(spec.get("name", f"in{i}")) if isinstance(spec, dict) else str(spec) for i, spec in enumerate(inputs)]
 
 
-def load_source(path: str | os.PathLike[str], config_path: str | os.PathLike[str] | None = None) -> LoadedGenome:
+class CtrnnActivation:
+    """A `neat.ctrnn.CTRNN` seen as a network with `activate`: one call is `advance(inputs, T, dt)`.
+
+    Why: verification drives every reference through `activate`/`reset`; firmware calls the
+    controller once per control period with a fixed integration step, which is this.
+    """
+
+    def __init__(self, net: Any, advance_time: float, time_step: float) -> None:
+        self.net, self.advance_time, self.time_step = net, advance_time, time_step
+
+    def activate(self, inputs: list[float]) -> list[float]:
+        return self.net.advance(inputs, self.advance_time, self.time_step)
+
+    def reset(self) -> None:
+        self.net.reset()
+
+    @property
+    def values(self) -> Any:
+        return self.net.values
+
+    @property
+    def active(self) -> int:
+        return self.net.active
+
+
+def parse_ctrnn(text: str | None) -> Any:
+    """`--ctrnn ADVANCE,STEP` -> `codegen.ir.CtrnnTiming` (None when not given)."""
+    if text is None:
+        return None
+    from codegen.ir import CtrnnTiming
+
+    try:
+        advance, step = (float(x) for x in str(text).split(","))
+        return CtrnnTiming(advance, step)
+    except ValueError as exc:
+        raise ToolkitError(f"--ctrnn {text!r}: expected ADVANCE,STEP, two positive numbers of seconds ({exc})") from None
+
+
+def load_source(path: str | os.PathLike[str], config_path: str | os.PathLike[str] | None = None,
+                ctrnn: Any = None) -> LoadedGenome:
     """Load `path` (bundle, pickled genome or network JSON) and validate it for compilation.
 
     `config_path` is required for a plain pickled genome; for a bundle it overrides the bundle's own
-    config (and must agree with it on inputs, outputs and feed_forward); JSON needs none.
+    config (and must agree with it on inputs, outputs and feed_forward); JSON needs none. `ctrnn`
+    (a `codegen.ir.CtrnnTiming`) loads a plain pickled genome as a `neat.ctrnn.CTRNN` whose every
+    activation is one `advance(inputs, advance_time, time_step)`.
     """
     p = Path(path)
     data = _read_limited(p, LIMITS.max_file_bytes, "file")
@@ -116,7 +161,12 @@ def load_source(path: str | os.PathLike[str], config_path: str | os.PathLike[str
                                   "pickle", str(p))
         else:
             raise ToolkitError(f"{p}: a pickled {type(obj).__name__}, not a neat.DefaultGenome or champion bundle")
-    validate_genome(loaded.genome, loaded.config, loaded.feed_forward, source=str(p))
+    if ctrnn is not None:
+        if loaded.kind != "pickle":
+            raise ToolkitError(f"{p}: --ctrnn applies to a plain pickled neat.DefaultGenome with its --config "
+                               f"(this is a {'champion bundle' if loaded.kind == 'bundle' else 'network JSON export'})")
+        loaded.ctrnn, loaded.feed_forward = ctrnn, False
+    validate_genome(loaded.genome, loaded.config, loaded.feed_forward, source=str(p), ctrnn=ctrnn is not None)
     return loaded
 
 

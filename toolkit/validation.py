@@ -194,6 +194,10 @@ def _finite(value: Any, what: str) -> None:
         raise ToolkitError(f"{what} is {float(value)!r}: NaN and infinite values cannot be compiled")
 
 
+_CTRNN_HINT = ("pass --ctrnn ADVANCE,STEP (the advance_time and time_step of its net.advance calls, in "
+               "seconds) to compile it as a neat.ctrnn.CTRNN")
+
+
 def refuse_ctrnn(genome: Any, config: neat.Config, source: str) -> None:
     """Refuse a genome evolved as a neat-python CTRNN (`neat.ctrnn.CTRNN`).
 
@@ -207,23 +211,24 @@ def refuse_ctrnn(genome: Any, config: neat.Config, source: str) -> None:
         tc = getattr(ng, "time_constant", 1.0)
         if isinstance(tc, int | float) and not isinstance(tc, bool) and tc != 1.0:
             raise ToolkitError(f"{source}: node {key} has time constant {tc!r}: this genome was evolved as a "
-                               "neat-python CTRNN (neat.ctrnn), which the compiler does not support "
-                               "(only FeedForwardNetwork and RecurrentNetwork)")
+                               f"neat-python CTRNN (neat.ctrnn); {_CTRNN_HINT}")
     gc = config.genome_config
     for item, neutral in (("time_constant_init_stdev", 0.0), ("time_constant_mutate_rate", 0.0),
                           ("time_constant_replace_rate", 0.0), ("time_constant_init_mean", 1.0)):
         value = getattr(gc, item, neutral)
         if isinstance(value, int | float) and value != neutral:
             raise ToolkitError(f"{source}: the config sets {item} = {value}: it evolves CTRNN time constants "
-                               "(neat.ctrnn), which the compiler does not support (only FeedForwardNetwork "
-                               "and RecurrentNetwork)")
+                               f"(neat.ctrnn); {_CTRNN_HINT}")
 
 
-def validate_genome(genome: Any, config: neat.Config, feed_forward: bool, source: str = "genome") -> None:
+def validate_genome(genome: Any, config: neat.Config, feed_forward: bool, source: str = "genome",
+                    ctrnn: bool = False) -> None:
     """Check every gene the compiler will read; raise a `ToolkitError` naming the first bad gene.
 
     Why here and not in codegen: the checks need the config (activation sets, input count), and a
-    user error must be one line from the CLI, before any code is generated.
+    user error must be one line from the CLI, before any code is generated. `ctrnn`: the genome is
+    to be compiled as a `neat.ctrnn.CTRNN`, so time constants must be finite and positive instead
+    of absent.
     """
     gc = config.genome_config
     if not isinstance(genome, neat.DefaultGenome) or type(genome) is not neat.DefaultGenome:
@@ -248,6 +253,11 @@ def validate_genome(genome: Any, config: neat.Config, feed_forward: bool, source
             raise ToolkitError(f"{where} carries key {str(ng.key)[:40]!r}")
         if key in inputs:
             raise ToolkitError(f"{where} uses an input pin's key")
+        if ctrnn:
+            tc = getattr(ng, "time_constant", None)
+            _finite(tc, f"{where} time_constant")
+            if not tc > 0:
+                raise ToolkitError(f"{where} time_constant is {tc!r}: a CTRNN time constant must be positive")
         for attr in ("bias", "response"):
             if not hasattr(ng, attr):
                 raise ToolkitError(f"{where} has no {attr}")
@@ -284,8 +294,9 @@ def validate_genome(genome: Any, config: neat.Config, feed_forward: bool, source
                                f"(inputs -1..-{gc.num_inputs}): wrong input count")
         if a not in nodes and a not in inputs:
             raise ToolkitError(f"{where} comes from missing node {a}")
-    refuse_ctrnn(genome, config, source)
-    if feed_forward:
+    if not ctrnn:
+        refuse_ctrnn(genome, config, source)
+    if feed_forward and not ctrnn:
         cycle = find_cycle([k for k, cg in conns.items() if cg.enabled])
         if cycle:
             genes = ", ".join(str(c) for c in cycle[:8]) + (", ..." if len(cycle) > 8 else "")

@@ -364,7 +364,8 @@ def _ctrnn_genome(tmp_path: Path) -> tuple[Path, Path]:
     return pk, ini
 
 
-def test_ctrnn_is_refused_by_name_on_every_path(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_ctrnn_is_refused_by_name_without_its_timing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --ctrnn a CTRNN genome is refused by name (compiled as a RecurrentNetwork it is another function)."""
     pk, ini = _ctrnn_genome(tmp_path)
     for argv in (["inspect", str(pk), "--config", str(ini)],
                  ["export", str(pk), "--config", str(ini), "--target", "c", "--out", str(tmp_path / "o")],
@@ -372,8 +373,13 @@ def test_ctrnn_is_refused_by_name_on_every_path(tmp_path: Path, capsys: pytest.C
                  ["verify", str(pk), "--config", str(ini), "--target", "c", "--steps", "0"]):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
-        assert "CTRNN" in err and len(err.splitlines()) == 1, err
+        assert "CTRNN" in err and "--ctrnn" in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "o").exists()
+    assert main(["inspect", str(CHAMPION), "--ctrnn", "0.1,0.1"]) == 2  # a bundle is never a CTRNN
+    assert "--ctrnn applies to a plain pickled" in capsys.readouterr().err
+    for bad in ("0.1", "0,0.1", "x,y", "nan,0.1"):
+        assert main(["inspect", str(pk), "--config", str(ini), "--ctrnn", bad]) == 2
+        assert "--ctrnn" in capsys.readouterr().err
 
 
 def test_iznn_is_refused_as_spiking_not_malicious(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

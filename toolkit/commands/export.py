@@ -23,16 +23,19 @@ def add_source_arguments(p: argparse.ArgumentParser) -> None:
                         "neat-python network JSON export")
     p.add_argument("--config", type=Path, default=None, metavar="FILE",
                    help="neat-python INI the genome was evolved under (required for a plain pickled genome)")
+    p.add_argument("--ctrnn", default=None, metavar="ADVANCE,STEP",
+                   help="compile a plain pickled genome as a neat.ctrnn.CTRNN: each activation is "
+                        "net.advance(inputs, ADVANCE, STEP) (seconds), e.g. --ctrnn 0.01,0.01")
 
 
-def load_and_compile(path: Path, config: Path | None) -> tuple[Any, Any]:
+def load_and_compile(path: Path, config: Path | None, ctrnn: str | None = None) -> tuple[Any, Any]:
     """(LoadedGenome, codegen Program); every failure is a one-line ToolkitError."""
     from codegen.ir import UnsupportedInterpreter, compile_genome
-    from toolkit.sources import load_source
+    from toolkit.sources import load_source, parse_ctrnn
 
-    loaded = load_source(path, config)
+    loaded = load_source(path, config, parse_ctrnn(ctrnn))
     try:
-        program = compile_genome(loaded.genome, loaded.config.genome_config, loaded.feed_forward)
+        program = compile_genome(loaded.genome, loaded.config.genome_config, loaded.feed_forward, ctrnn=loaded.ctrnn)
     except UnsupportedInterpreter as exc:
         raise ToolkitError(str(exc)) from None
     except (ValueError, KeyError) as exc:
@@ -89,6 +92,9 @@ def mode_spec(args: argparse.Namespace, program: Any | None = None, target: str 
             spec.fixed.table("sigmoid")  # validates frac/table bits now, not halfway through a build
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
+    if program is not None and getattr(program, "ctrnn", None) is not None and (numeric, math) != ("float64", "libm"):
+        raise ToolkitError(f"a CTRNN compiles with --numeric float64 --math libm only (the numeric modes implement "
+                           f"FeedForwardNetwork and RecurrentNetwork), not --numeric {numeric} --math {math}")
     if program is not None and not (numeric == "float64" and math == "libm"):
         check_supported(program, spec)  # UnsupportedError: a ToolkitError saying "unsupported" + the name
     return spec
@@ -137,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         check_name(args.name)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
-    loaded, program = load_and_compile(args.path, args.config)
+    loaded, program = load_and_compile(args.path, args.config, args.ctrnn)
     spec = mode_spec(args, program, target=args.target)
     extra: dict[str, Any] = {"source": str(args.path), "source_kind": loaded.kind, "meta": _jsonable(loaded.meta)}
     facts = export_facts(loaded, args.path)

@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
 
     writable_file(args.json, "--json")
     writable_file(args.graph, "--graph")
-    loaded, program = load_and_compile(args.path, args.config)
+    loaded, program = load_and_compile(args.path, args.config, args.ctrnn)
     doc = {"pruning": program.report.to_dict(), "ir": program.to_dict()}
     if args.json:
         args.json.write_text(json.dumps(doc, indent=2) + "\n")

@@ -347,7 +347,7 @@ def run(args: argparse.Namespace) -> int:
     writable_file(args.report, "--report")
     writable_dir(args.keep, "--keep")
     _compilers(args, [])
-    loaded, program = load_and_compile(args.path, args.config)
+    loaded, program = load_and_compile(args.path, args.config, args.ctrnn)
     mode = mode_spec(args, program)
     boards, vm = _where(args, mode)
     scenario = args.scenario or (loaded.meta.get("scenario") if loaded.kind == "bundle" else None) or "indoor"
