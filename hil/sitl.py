@@ -365,7 +365,7 @@ class _Lockstep:
 
     def run(self) -> None:
         """The lockstep loop. Raises FirmwareError when the firmware cannot be (re)started."""
-        opts, plan, link, proc, env, tr = self.opts, self.plan, self.link, self.proc, self.env, self.trace
+        opts, plan, proc, env, tr = self.opts, self.plan, self.proc, self.env, self.trace
         self.start_firmware()
         obs, tr.info = env.reset(seed=opts.seed)
         self.ref.reset()
@@ -373,79 +373,24 @@ class _Lockstep:
         tr.trajectory.append(list(map(float, tr.info["pose"])))
         max_steps = opts.steps if opts.steps is not None else math.inf
         step = ep_start = 0  # global step (fault windows); frame = step within the episode + 1
-        last_fresh_ms: int | None = None
-        in_failsafe = False
-        last_action, last_cmd_ms = (0.0, 0.0), 0
+        self.last_fresh_ms: int | None = None  # sim time of the last FRESH reply of this firmware
+        self.in_failsafe = False
+        self.last_action, self.last_cmd_ms = (0.0, 0.0), 0  # the rover side's held command
         t_wall0 = time.monotonic()
         while step < max_steps:
             t_ms = _t_ms(tr.info)
-            frame = step - ep_start + 1
-            link.sim_time_s = t_ms / 1000.0
             if plan.kill_at(step):
                 proc.kill()
             if plan.restart_at(step):
                 self.start_firmware()
                 self.model = self.new_model()  # a fresh firmware knows nothing, and neither does its model
-                last_fresh_ms = None
-            model = self.model
-            sensors = link.sensor_payloads(obs, frame, t_ms)
-            sync = link.sync_payload(frame, t_ms)
-            delivered = plan.deliver(step, t_ms, sensors, sync, lambda p, how: link.corrupt(p, how, plan.rng))
-            alive = proc.alive()
-            expect_reply = False
-            expected = None
-            for o in delivered:
-                link.send(o.payload)
-                if alive and link.model_rx(model, o.payload):
-                    expect_reply = True
-                    expected = link.expected(model)  # the firmware answers at this very SYNC
-            reply = link.await_reply(frame, t_ms, opts.reply_timeout_s) if (alive and expect_reply) else None
-            if alive and expect_reply and reply is None:
-                tr.timeout_steps.append(step)
-            proc.check()
+                self.last_fresh_ms = None
+            reply, expected = self._exchange(step, step - ep_start + 1, t_ms, obs)
             tr.t_ms.append(t_ms)
             if reply is not None:
-                tr.compared += 1
-                exp, got = expected, link.observed(reply)
-                if exp != got:
-                    tr.mismatch_steps.append(step)
-                    if tr.first_mismatch is None:
-                        tr.first_mismatch = {
-                            "step": step,
-                            "expected": repr(exp),
-                            "firmware": repr(got),
-                            "inputs": model.last_inputs,
-                            "outputs": model.last_outputs,
-                        }
-                action = reply.action
-                last_action, last_cmd_ms = action, t_ms
-                tr.modes.append(reply.mode)
-                if last_fresh_ms is None:
-                    last_fresh_ms = t_ms  # first SYNC this firmware process saw: its boot time
-                age = t_ms - last_fresh_ms
-                # the watchdog, judged in simulated time at every SYNC the firmware received:
-                # FAILSAFE exactly when no complete set for >= deadline
-                if reply.mode != wire.MODE_FRESH and (reply.mode == wire.MODE_FAILSAFE) != (
-                    age >= opts.deadline_ms
-                ):
-                    tr.watchdog_violations.append(step)
-                if reply.mode == wire.MODE_FRESH:
-                    last_fresh_ms = t_ms
-                if reply.mode == wire.MODE_FAILSAFE and not in_failsafe:
-                    in_failsafe = True
-                    tr.failsafe_events.append([step, None])
-                    tr.failsafe_latency_ms.append(age)
-                elif reply.mode == wire.MODE_FRESH and in_failsafe:
-                    in_failsafe = False
-                    tr.failsafe_events[-1][1] = step
+                action = self._judge(step, t_ms, reply, expected)
             else:
-                tr.modes.append(None)
-                # rover-side watchdog: hold the last command until the deadline, then stop
-                if t_ms - last_cmd_ms >= opts.deadline_ms:
-                    if last_action != (0.0, 0.0):
-                        tr.rover_stops += 1
-                    last_action = (0.0, 0.0)
-                action = last_action
+                action = self._rover_side(t_ms)
             tr.actions.append([float(action[0]), float(action[1])])
             obs, _r, terminated, truncated, tr.info = env.step(np.asarray(action, dtype=np.float64))
             tr.trajectory.append(list(map(float, tr.info["pose"])))
@@ -466,10 +411,80 @@ class _Lockstep:
                 # firmware must read as "the simulator restarted" (reset, boot state)
                 obs, tr.info = env.reset(seed=opts.seed + len(tr.episodes))
                 ep_start = step
-                in_failsafe = False
-                last_fresh_ms = None
+                self.in_failsafe = False
+                self.last_fresh_ms = None
         if step > ep_start and sum(e["steps"] for e in tr.episodes) < step:
             tr.episodes.append(self._episode_record(step, ep_start, complete=False))
+
+    def _exchange(self, step: int, frame: int, t_ms: int, obs: Any) -> tuple[Any, Any]:
+        """Send what the fault plan delivers of this step's frames; (reply or None, expected reply).
+
+        The model sees exactly the delivered frames; a reply is awaited only when it says one is
+        due (a dropped SYNC or a dead firmware owes none), so the wait never stalls the loop.
+        """
+        link, plan, proc = self.link, self.plan, self.proc
+        link.sim_time_s = t_ms / 1000.0
+        sensors = link.sensor_payloads(obs, frame, t_ms)
+        sync = link.sync_payload(frame, t_ms)
+        delivered = plan.deliver(step, t_ms, sensors, sync, lambda p, how: link.corrupt(p, how, plan.rng))
+        alive = proc.alive()
+        expected = None
+        for o in delivered:
+            link.send(o.payload)
+            if alive and link.model_rx(self.model, o.payload):
+                expected = link.expected(self.model)  # the firmware answers at this very SYNC
+        reply = None
+        if alive and expected is not None:
+            reply = link.await_reply(frame, t_ms, self.opts.reply_timeout_s)
+            if reply is None:
+                self.trace.timeout_steps.append(step)
+        proc.check()
+        return reply, expected
+
+    def _judge(self, step: int, t_ms: int, reply: Any, expected: Any) -> tuple[float, float]:
+        """Check a reply bit for bit and the watchdog in simulated time; the command it gives."""
+        tr, model = self.trace, self.model
+        tr.compared += 1
+        got = self.link.observed(reply)
+        if expected != got:
+            tr.mismatch_steps.append(step)
+            if tr.first_mismatch is None:
+                tr.first_mismatch = {
+                    "step": step,
+                    "expected": repr(expected),
+                    "firmware": repr(got),
+                    "inputs": model.last_inputs,
+                    "outputs": model.last_outputs,
+                }
+        self.last_action, self.last_cmd_ms = reply.action, t_ms
+        tr.modes.append(reply.mode)
+        if self.last_fresh_ms is None:
+            self.last_fresh_ms = t_ms  # first SYNC this firmware process saw: its boot time
+        age = t_ms - self.last_fresh_ms
+        # FAILSAFE exactly when no complete set for >= deadline, at every SYNC the firmware received
+        if reply.mode != wire.MODE_FRESH and (reply.mode == wire.MODE_FAILSAFE) != (
+            age >= self.opts.deadline_ms
+        ):
+            tr.watchdog_violations.append(step)
+        if reply.mode == wire.MODE_FRESH:
+            self.last_fresh_ms = t_ms
+        if reply.mode == wire.MODE_FAILSAFE and not self.in_failsafe:
+            self.in_failsafe = True
+            tr.failsafe_events.append([step, None])
+            tr.failsafe_latency_ms.append(age)
+        elif reply.mode == wire.MODE_FRESH and self.in_failsafe:
+            self.in_failsafe = False
+            tr.failsafe_events[-1][1] = step
+        return reply.action
+
+    def _rover_side(self, t_ms: int) -> tuple[float, float]:
+        """No reply: the rover side holds the last command until the deadline, then stops."""
+        self.trace.modes.append(None)
+        if t_ms - self.last_cmd_ms >= self.opts.deadline_ms:
+            if self.last_action != (0.0, 0.0):
+                self.trace.rover_stops += 1
+            self.last_action = (0.0, 0.0)
+        return self.last_action
 
     def close(self) -> tuple[list[int], int | None]:
         """Stop everything; returns (crash statuses, last exit status)."""

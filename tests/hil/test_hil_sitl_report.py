@@ -268,3 +268,23 @@ def test_tlog_times_are_absolute(controller, build_root, tmp_path):
     sitl(controller, build_root, bus="mavlink", steps=10, log=str(tlog))
     m = mavutil.mavlink_connection(str(tlog)).recv_match()
     assert m is not None and m._timestamp == LOCKSTEP_LOG_EPOCH_S
+
+
+def test_realtime_signing_runs_on_the_wall_clock(controller, build_root, default_gcs):
+    """--realtime: the firmware's signing clock is start + wall time since boot (as on a board)."""
+    port, gcs = default_gcs
+    r = sitl(
+        controller,
+        build_root,
+        bus="mavlink",
+        sign=True,
+        gcs_port=port,
+        steps=8,
+        realtime=True,
+        compare_inprocess=False,
+    )
+    assert r["signing"]["clock"] == "wall" and r["signed_messages_received"] >= 8 * 8
+    msgs = []
+    while (m := gcs.recv_match(blocking=False)) is not None:
+        msgs.append(m)
+    assert msgs and all(m.get_signed() for m in msgs) and gcs.mav.signing.badsig_count == 0
