@@ -10,6 +10,8 @@ Spec (one `--fault` per fault, or several joined with ','):
     stop@A-B          no sensor frames in steps [A, B) (the clock, SYNC, keeps running)
     kill@A-B          SIGKILL the firmware at step A, start it again at step B
 A-B is a half-open step window; without it the fault covers the whole run ("@A" = from A on).
+Windows need 0 <= A < B (an empty window is a fault that could never fire), probabilities lie in
+[0, 1], a delay in (0, 1 h] of simulated time, and every number is finite (no nan, no inf).
 """
 
 from __future__ import annotations
