@@ -102,9 +102,9 @@ class MavlinkSimLink:
         self.rx = mav2.MAVLink(None, srcSystem=MAVLINK_SIM_SYSID, srcComponent=0)
         self.rx.robust_parsing = True
         # Signing clock (docs/sitl.md, "MAVLink"): both ends start from the wall clock at the
-        # start of the run, as the spec asks; in lockstep it then advances with simulated time
-        # (start + sim time, +1 per message), with --realtime with wall time. Only the signature
-        # bytes depend on the start; nothing in the report does.
+        # start of the run, as the spec asks, and advance with the wall clock, in lockstep with
+        # the simulated time where that runs ahead (+1 per message, never backwards). Only the
+        # signature bytes depend on it; nothing in the report does.
         self.realtime = realtime
         self.sign_start = signing_now()
         self._mono0 = time.monotonic()
@@ -145,10 +145,9 @@ class MavlinkSimLink:
         """The simulator's own signing clock, by the same rule as the firmware's (never backwards)."""
         if not self.sign:
             return
-        if self.realtime:
-            want = self.sign_start + int((time.monotonic() - self._mono0) * 100_000)
-        else:
-            want = self.sign_start + t_ms * 100
+        want = self.sign_start + int((time.monotonic() - self._mono0) * 100_000)  # never behind now
+        if not self.realtime:
+            want = max(want, self.sign_start + t_ms * 100)
         self.tx.signing.timestamp = max(self.tx.signing.timestamp, want)
 
     def attach(self, fw_port: int | None) -> None:

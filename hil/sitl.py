@@ -768,7 +768,7 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
     if opts.bus == "mavlink" and opts.sign:
         report["signing"] = {
             "timestamp_units": "10 us since 2015-01-01 00:00:00 UTC",
-            "clock": "wall" if opts.realtime else "start (wall clock) + simulated time",
+            "clock": "wall" if opts.realtime else "wall, or start + simulated time where later",
         }
     bit_identical = (
         error is None and not crashed and not tr.mismatch_steps and not tr.timeout_steps and tr.compared > 0

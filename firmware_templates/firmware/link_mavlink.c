@@ -83,20 +83,21 @@ void fw_link_init(fw_t *fw)
     }
 }
 
-/* Advance the signing clock before a batch of messages is signed: the start plus the time
-   elapsed (simulated in lockstep, wall on a board or with --realtime), never backwards; the
-   MAVLink library adds 1 per signed message and adopts any larger timestamp it receives. */
+/* Advance the signing clock before a batch of messages is signed: the start plus the wall time
+   since boot (a board, --realtime), and in lockstep (sign_wall_clock 0) the start plus the
+   simulated time where that is later (lockstep usually runs ahead of the wall clock). Never
+   behind the wall clock, so a ground station that joins late still accepts the stream; never
+   backwards; the MAVLink library adds 1 per signed message and adopts larger received stamps. */
 static void sign_clock(const fw_t *fw)
 {
-    uint64_t want;
+    uint64_t want, sim;
     if (!fw->opt.sign) {
         return;
     }
-    want = fw->opt.sign_timestamp;
-    if (fw->opt.sign_wall_clock) {
-        want += (uint64_t)(uint32_t)(hal_millis() - s_sign_boot_wall_ms) * 100u;
-    } else {
-        want += (uint64_t)fw->core.now_ms * 100u;
+    want = fw->opt.sign_timestamp + (uint64_t)(uint32_t)(hal_millis() - s_sign_boot_wall_ms) * 100u;
+    if (!fw->opt.sign_wall_clock) {
+        sim = fw->opt.sign_timestamp + (uint64_t)fw->core.now_ms * 100u;
+        want = sim > want ? sim : want;
     }
     if (want > s_signing.timestamp) {
         s_signing.timestamp = want;
