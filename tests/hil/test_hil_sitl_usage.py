@@ -95,6 +95,8 @@ def test_output_paths_are_checked_before_the_run(capsys, tmp_path):
         (["--log", str(a_file / "x" / "bus.log")], "is not a directory"),
         (["--log", str(tmp_path / "bus.unknownformat")], "python-can writes no such log format"),
     ]
+    if Path("/proc/self").is_dir():  # a folder even root cannot create files in
+        cases.append((["--report", "/proc/sitl-report.json"], "cannot be written"))
     for argv, words in cases:
         line = one_line_error(capsys, [MISSING, *argv])
         assert words in line and argv[0] in line, line

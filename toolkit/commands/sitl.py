@@ -139,16 +139,16 @@ def _socketcan_missing(channel: str) -> str | None:
 
 
 def check_output_path(path: Path, flag: str) -> None:
-    """Refuse, before the run, an output path that cannot be written: a directory, a path under a
-    file, a directory nobody may write to. Probed by creating (and removing) a scratch file next
-    to it, which also holds for root, for whom permission bits say little."""
-    if path.is_dir():
-        raise ToolkitError(f"{flag} {path}: is a directory, not a file")
+    """Refuse, before the run, an output path that cannot be written: toolkit.paths' checks (a
+    directory, a path under a file, permission bits), then a probe that creates (and removes) a
+    scratch file beside it, which also catches what permission bits do not say (root, a
+    read-only file system)."""
+    from toolkit.paths import writable_file
+
+    writable_file(path, flag)
     parent = path.parent
     while not parent.exists():  # the run creates missing directories: the first existing one decides
         parent = parent.parent
-    if not parent.is_dir():
-        raise ToolkitError(f"{flag} {path}: {parent} is not a directory")
     try:
         if path.exists():
             with open(path, "ab"):
@@ -278,6 +278,8 @@ def run(args: argparse.Namespace) -> int:
         max_time_s=args.max_time_s,
         control_dt=args.control_dt,
     )
+    if args.log is not None:
+        args.log.parent.mkdir(parents=True, exist_ok=True)  # checked above; the link opens the file
     try:
         report = run_sitl(ctrl, opts)
     except (BuildError, FirmwareError) as exc:
