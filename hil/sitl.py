@@ -534,7 +534,7 @@ def fault_record(
 
     def others_active(steps: range) -> bool:
         """Another fault acting in `steps`: it, not this one, may be what holds control back."""
-        return any(g.active(i) for j, g in enumerate(plan.faults) if j != index for i in steps)
+        return any(other.active(i) for j, other in enumerate(plan.faults) if j != index for i in steps)
 
     def no_resume(what: str) -> None:
         if others_active(range(b, n)):
@@ -632,16 +632,16 @@ def fault_record(
             rec.update(exercised=exercised, verdict=VERDICT_NOT_EXERCISED, why=[reason])
             return rec
         if events_in:
-            # every failsafe that began in the window was left again, except one still running
-            # when the run ended inside the window (that one has no outcome yet)
-            open_ok = f.end is None or n <= f.end
-            left = [e[1] is not None for _, e in events_in]
-            if left[-1] is False and open_ok:
-                left.pop()
-            if left:
-                effect["control_resumed"] = all(left)
-                if not effect["control_resumed"]:
-                    why.append("a failsafe in the window was never left")
+            # every failsafe that began in the window was left again; only the last can still be
+            # running, and when the run ended inside the window that one has no outcome yet
+            ongoing = events_in[-1][1][1] is None
+            if ongoing and (f.end is None or n <= f.end):
+                events_in = events_in[:-1]
+                ongoing = False
+            if events_in and not (ongoing and others_active(range(b, n))):
+                effect["control_resumed"] = not ongoing
+            if ongoing:
+                no_resume(f"the failsafe entered at step {events_in[-1][1][0]} was never left")
     # the checks every fault shares, over the steps of its window this run reached
     in_window = [i for i in tr.mismatch_steps if a <= i < b]
     if in_window:

@@ -288,3 +288,17 @@ def test_realtime_signing_runs_on_the_wall_clock(controller, build_root, default
     while (m := gcs.recv_match(blocking=False)) is not None:
         msgs.append(m)
     assert msgs and all(m.get_signed() for m in msgs) and gcs.mav.signing.badsig_count == 0
+
+
+def test_a_failsafe_still_running_when_the_run_ends_inside_its_window_has_no_outcome(controller, build_root):
+    """`delay:300@20`: every sensor set stale from step 20 to the end: failsafe at 21, never left,
+    and rightly so; `delay:300@20-30`: the same failsafe, left again when data is fresh."""
+    r = sitl(controller, build_root, "delay:300@20", steps=40, episodes=10**6)
+    (rec,) = r["faults"]
+    assert rec["verdict"] == "pass", rec
+    assert rec["effect"]["failsafe_events"] == [[21, None]] and "control_resumed" not in rec["effect"]
+    assert "control_resumed" not in r and r["stopped_in_failsafe"] is True
+    r = sitl(controller, build_root, "delay:300@20-30", steps=40, episodes=10**6)
+    (rec,) = r["faults"]
+    assert rec["verdict"] == "pass" and rec["effect"]["control_resumed"] is True, rec
+    assert rec["exercised"]["frames"] > 0 and r["control_resumed"] is True
