@@ -38,6 +38,9 @@ from hil.firmware import FirmwareError, FirmwareProcess
 # made, so two runs of one seed write identical logs. 2025-01-01 00:00:00 UTC.
 LOCKSTEP_LOG_EPOCH_S = 1735689600.0
 DEFAULT_CONTROL_DT_S = 0.1
+# The firmware's watchdog deadline: below 10 ms is noise, above 10 s is no watchdog (main_posix.c
+# refuses anything else too, so a -1 can never wrap to 4294967295 ms and switch it off).
+DEADLINE_MS_RANGE = (10, 10_000)
 
 VERDICT_PASS, VERDICT_FAIL = "pass", "fail"
 VERDICT_NOT_EXERCISED, VERDICT_INCOMPLETE = "not exercised", "incomplete"
@@ -699,6 +702,9 @@ def _fault_summary(records: list[dict[str, Any]], tr: Trace) -> dict[str, Any]:
 
 def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
     """One SITL run; returns the report (see docs/sitl.md). Never hangs, never raises on faults."""
+    lo, hi = DEADLINE_MS_RANGE
+    if not lo <= opts.deadline_ms <= hi:
+        raise ValueError(f"deadline_ms must be in [{lo}, {hi}], got {opts.deadline_ms}")
     wl = wire.wire_layout(ctrl.layout, fd=opts.fd)
     wire.require_bus(wl, opts.bus)  # before a firmware is built for a wire that cannot carry it
     parse_faults(opts.faults)  # a bad spec fails here, before the build

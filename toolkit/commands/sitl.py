@@ -26,8 +26,6 @@ from typing import Any
 
 from toolkit.errors import ToolkitError
 
-DEADLINE_MS_RANGE = (10, 10_000)  # the firmware's watchdog: below 10 ms is noise, above 10 s is off
-
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument(
@@ -163,6 +161,7 @@ def check_output_path(path: Path, flag: str) -> None:
 def check_args(args: argparse.Namespace) -> None:
     """Every bound on the options, as one-line usage errors, before any work starts."""
     from hil.faults import FaultSpecError, parse_faults
+    from hil.sitl import DEADLINE_MS_RANGE
 
     lo, hi = DEADLINE_MS_RANGE
     if not lo <= args.deadline_ms <= hi:
