@@ -47,6 +47,9 @@ uint64_t rover_f2d_bits(uint32_t f);
 
 static int rsd_clz64(uint64_t x) /* x != 0 */
 {
+#if defined(__GNUC__) /* gcc and clang: the core's count-leading-zeros instruction where it has one */
+    return __builtin_clzll(x);
+#else
     int n = 0;
     if ((x >> 32) == 0u) { n += 32; x <<= 32; }
     if ((x >> 48) == 0u) { n += 16; x <<= 16; }
@@ -55,6 +58,7 @@ static int rsd_clz64(uint64_t x) /* x != 0 */
     if ((x >> 62) == 0u) { n += 2; x <<= 2; }
     if ((x >> 63) == 0u) { n += 1; }
     return n;
+#endif
 }
 
 /* Round sign * m * 2^(e - 1075 - RSD_G) to binary64, m < 2^63, e >= 1; m's implicit bit (if
