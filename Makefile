@@ -6,6 +6,7 @@ STAMP   := $(VENV)/.installed
 SYSSTAMP := .sysdeps.stamp
 WORKERS ?= 2
 # RL=0 skips the optional [rl] extra (CPU-only torch + stable-baselines3, ~200 MB); tests/rl then skip.
+# `make demo` installs without it unless RL=1 is on its command line.
 # The +cpu torch pinned in pyproject.toml is installed first, alone, from TORCH_INDEX (the CPU wheel
 # index; TORCH_INDEX= to use only pip's configured indexes), then everything else without that index.
 RL      ?= 1
@@ -43,17 +44,35 @@ $(NODESTAMP): package.json package-lock.json | $(SYSSTAMP)
 	npm ci --no-audit --no-fund --silent
 	@touch $@
 
-$(STAMP): pyproject.toml | $(SYSSTAMP)
-	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) on PATH"; exit 1; }
-	$(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(if $(filter 1,$(RL)),$(BIN)/python -m pip install -q --no-deps "$(TORCH_PIN)" $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)))
-	$(BIN)/python -m pip install -q -e ".[$(EXTRAS)]"
-	@touch $@
+# Two stamps: the base install (test,dev extras) and the base plus the [rl] extra (torch). `make test`
+# and `make install` take RL (default 1); `make demo` needs only the base unless RL=1 is given on the
+# command line, so a newcomer's demo never downloads torch.
+BASESTAMP := $(VENV)/.installed-base
+RLSTAMP   := $(VENV)/.installed-rl
+STAMP     := $(if $(filter 1,$(RL)),$(RLSTAMP),$(BASESTAMP))
+
+# A venv installed under the old single stamp (.venv/.installed, newer than pyproject.toml) counts.
+LEGACY := $(VENV)/.installed
+
+$(BASESTAMP): pyproject.toml | $(SYSSTAMP)
+	@if [ "$(LEGACY)" -nt pyproject.toml ]; then touch $@; exit 0; fi; \
+	command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) on PATH"; exit 1; }; set -x; \
+	$(PY) -m venv $(VENV) && \
+	$(BIN)/python -m pip install -q --upgrade pip && \
+	$(BIN)/python -m pip install -q -e ".[test,dev]" && touch $@
+
+$(RLSTAMP): pyproject.toml $(BASESTAMP)
+	@if [ "$(LEGACY)" -nt pyproject.toml ] && $(BIN)/python -c "import torch, stable_baselines3" 2>/dev/null; then \
+	  touch $@; exit 0; fi; set -x; \
+	$(BIN)/python -m pip install -q --no-deps "$(TORCH_PIN)" $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)) && \
+	$(BIN)/python -m pip install -q -e ".[$(EXTRAS)]" && touch $@
 
 install: $(STAMP) $(NODESTAMP)
 
-demo: install
+DEMO_STAMP := $(if $(filter command line,$(origin RL)),$(STAMP),$(BASESTAMP))
+
+# The demo: about two minutes after the install; the RL step runs only when the [rl] extra is present.
+demo: $(DEMO_STAMP) $(NODESTAMP)
 	bash toolkit/demo.sh $(DEMO_DIR)
 
 test: install

@@ -419,7 +419,7 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
         names = report.controllers
         first = np.asarray(t["champion"]["trajectory"], dtype=np.float64)
         if len(first):
-            ax.plot(first[0, 0], first[0, 1], "ko", ms=5, label="start / exit", zorder=3)
+            ax.plot(first[0, 0], first[0, 1], "ko", ms=6, mec="white", label="start / exit", zorder=40)
         for rank, name in enumerate(names):
             if name not in colours:
                 colours[name] = next(spare, "black")
