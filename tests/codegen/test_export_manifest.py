@@ -283,3 +283,17 @@ def test_export_name_and_out_errors_are_one_line(tmp_path: Path, capsys: pytest.
     blocker.write_text("x")
     capsys.readouterr()
     assert _export(blocker) == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+
+def test_ctrnn_micropython_export_keeps_libm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A CTRNN compiles in float64/libm only, so the MicroPython portable default must not refuse it."""
+    import pickle
+
+    import test_ctrnn  # the CTRNN tests' evolved genomes (tests/codegen)
+
+    pk = tmp_path / "ctrnn.pkl"
+    pk.write_bytes(pickle.dumps(test_ctrnn._evolved(20, 30)))
+    assert main(["export", str(pk), "--config", str(test_ctrnn.CONFIG), "--ctrnn", "0.01,0.01",
+                 "--target", "micropython", "--out", str(tmp_path / "py")]) == 0
+    assert "NOT on: MicroPython VM" in capsys.readouterr().out

@@ -78,7 +78,9 @@ def mode_spec(args: argparse.Namespace, program: Any | None = None, target: str 
     from codegen.numerics.render_modes import ModeSpec, check_supported
 
     numeric = args.numeric
-    math = args.math or default_math(numeric, target)
+    # A CTRNN exists only in float64/libm (below), so that stays its default on every target.
+    ctrnn = program is not None and getattr(program, "ctrnn", None) is not None
+    math = args.math or ("libm" if ctrnn and numeric == "float64" else default_math(numeric, target))
     if numeric != "fixed" and (args.frac_bits is not None or args.table_bits is not None):
         raise ToolkitError("--frac-bits/--table-bits only apply to --numeric fixed")
     kw: dict[str, int] = {}
