@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.neat_config import make_network
+from toolkit.errors import ToolkitError
+from toolkit.neat_config import config_from_text, make_network
 from toolkit.seeds import (  # noqa: F401  (re-exported: the seeds' old home)
     HELDOUT_SEED_BASE,
     SEED_SPACE,
@@ -49,15 +50,13 @@ class EnvSpec:
 
     def make(self, render_mode: str | None = None) -> Any:
         """A fresh environment for this spec (imports the simulator, which registers the env ids)."""
-        import gymnasium
+        import gymnasium  # lazy, as sim below: only a process that builds an env pays for them
 
         import sim  # noqa: F401  (registers the RoverXxx-v0 ids)
 
         try:
             env_id = ENV_IDS[self.scenario]
         except KeyError:
-            from toolkit.errors import ToolkitError
-
             raise ToolkitError(f"unknown scenario {self.scenario!r} (known: {', '.join(ENV_IDS)})") from None
         kwargs: dict[str, Any] = {"layout": self.layout, "max_time_s": self.max_time_s, "control_dt": self.control_dt}
         if self.charge_early_end:
@@ -92,6 +91,8 @@ class NetworkPolicy:
         self.net = self._build()
         self.native: Any = None
         if native:
+            # lazy, as lockstep below: native_net loads sim.native, and importing sim registers the
+            # Gymnasium envs (~0.5 s), which `import toolkit.evaluators` should not cost
             from toolkit.native_net import native_network
 
             fast = native_network(self.net)
@@ -118,7 +119,7 @@ class NetworkPolicy:
 
 def run_policy_episode(env: Any, policy: Callable[[Any], Any], seed: int) -> Any:
     """One `sim.episode.run_episode`, with the global RNGs pinned to the episode seed."""
-    from sim.episode import run_episode
+    from sim.episode import run_episode  # lazy: importing sim registers the Gymnasium envs
 
     seed_globals(seed)
     return run_episode(env, policy, seed)
@@ -143,8 +144,6 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(config_text: str, spec: EnvSpec) -> None:
-    from toolkit.neat_config import config_from_text
-
     _WORKER["config"] = config_from_text(config_text)
     _WORKER["spec"] = spec
     _WORKER["env"] = spec.make()
@@ -167,7 +166,7 @@ def _env_cache(envs: list[Any], spec: EnvSpec) -> Callable[[int], list[Any]]:
 
 
 def _worker_evaluate_chunk(task: tuple[list[Any], tuple[int, ...]]) -> list[tuple[float, int]]:
-    from toolkit.lockstep import evaluate_lockstep
+    from toolkit.lockstep import evaluate_lockstep  # lazy: see NetworkPolicy
 
     genomes, seeds = task
     envs = _WORKER.setdefault("envs", [_WORKER["env"]])
@@ -261,8 +260,6 @@ class GenomeEvaluator:
         if self.workers > 1 and self._pool is None:
             self._pool = _context().Pool(self.workers, initializer=_init_worker, initargs=(self.config_text, self.spec))
         elif self.workers == 1 and self._env is None:
-            from toolkit.neat_config import config_from_text
-
             self._config = config_from_text(self.config_text)
             self._env = self.spec.make()
 
@@ -284,7 +281,7 @@ class GenomeEvaluator:
             np.random.set_state(np_state)
 
     def _evaluate_lockstep(self, genomes: Sequence[Any], seeds: tuple[int, ...]) -> list[tuple[float, int]]:
-        from toolkit.lockstep import evaluate_lockstep
+        from toolkit.lockstep import evaluate_lockstep  # lazy: see NetworkPolicy
 
         if not genomes:
             return []

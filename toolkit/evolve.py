@@ -43,10 +43,21 @@ from toolkit.bundle import ChampionBundle
 from toolkit.checkpoints import RunCheckpointer, restore_checkpoint
 from toolkit.errors import ToolkitError
 from toolkit.evaluators import EnvSpec, GenomeEvaluator
+from toolkit.features import (
+    InputMask,
+    Reinjector,
+    StagnationBoost,
+    checked_neat_overrides,
+    evaluate_detailed,
+    initial_innovations,
+    parse_ignored_inputs,
+)
 from toolkit.neat_config import config_from_text, render_config
+from toolkit.novelty import NoveltySearch
 from toolkit.seeds import training_seeds, validation_seeds
 from toolkit.spec import BY_KW, RunSpec, SensorSettings, from_kwargs, from_legacy, kw_value
 from toolkit.spec import scenario_max_time as scenario_max_time  # noqa: F401  (its old home; toolkit.rl imports it)
+from toolkit.transfer import seed_population
 
 STATS_COLUMNS = [
     "generation",
@@ -139,7 +150,7 @@ class EvolveResult:
 
 def make_layout_for(sensors: SensorSettings, scenario: str) -> Any:
     """The sim's sensor layout for the spec's `sensors` table (`lidar_sectors` 0 = all rays)."""
-    from sim.layout import make_layout
+    from sim.layout import make_layout  # lazy: importing sim registers the Gymnasium envs (~130 ms)
 
     try:
         return make_layout(scenario, lidar_sectors=None if sensors.lidar_sectors == 0 else sensors.lidar_sectors,
@@ -161,7 +172,7 @@ class RunReporter(BaseReporter):
         self.t_start = time.perf_counter()
         self.bar = None
         if progress:
-            from tqdm import tqdm
+            from tqdm import tqdm  # lazy: only runs with a progress bar pay for it
 
             self.bar = tqdm(total=total, initial=start_generation, desc="evolve", unit="gen", dynamic_ncols=True,
                             file=sys.stderr)
@@ -257,8 +268,6 @@ class _Run:
     def score(self, genomes: list[Any], seeds: list[int]) -> list[float]:
         """Objective fitness of `genomes` on `seeds` (validation maps)."""
         if self.exclude:
-            from toolkit.features import evaluate_detailed
-
             return [float(f) for f, _s, _d in evaluate_detailed(self.evaluator, self.config_text, genomes, seeds,
                                                                  self.exclude)]
         return [float(f) for f, _steps in self.evaluator.evaluate(genomes, seeds)]
@@ -357,7 +366,7 @@ def read_stats(path: str | Path) -> list[dict[str, Any]]:
 
 def plot_fitness(rows: list[dict[str, Any]], path: str | Path, title: str = "") -> Path:
     """Fitness curve PNG (matplotlib Agg: works without a display)."""
-    import matplotlib
+    import matplotlib  # lazy: ~0.3 s, paid only when a plot is written
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -424,8 +433,6 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         env, search = spec.env, spec.search
         layout = make_layout_for(spec.sensors, env.scenario)
         layout_dict = layout.to_dict()
-        from toolkit.features import checked_neat_overrides, parse_ignored_inputs
-
         ignored = parse_ignored_inputs(search.ignore_inputs, layout.names) if search.ignore_inputs else ()
         config_text = render_config(env.scenario, num_inputs=layout.width, pop_size=spec.run.pop,
                                     overrides=checked_neat_overrides({k: dict(v) for k, v in spec.neat.items()}))
@@ -438,18 +445,12 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
         meta = {"spec": spec.to_dict(), "config_text": config_text, "layout": layout_dict,
                 "toolkit_version": __version__}
         if spec.any_feature():
-            from toolkit.features import initial_innovations
-
             meta["feature_state"] = {"initial_innovations": initial_innovations(pop.reproduction.innovation_tracker)}
             if init_from is not None:
-                from toolkit.transfer import seed_population
-
                 meta["feature_state"]["transfer"] = seed_population(
                     pop, Path(init_from), layout_dict, min(search.transfer.clones, spec.run.pop),
                     feed_forward=bool(config.genome_config.feed_forward))
             if ignored:  # the first generation is evaluated without them too
-                from toolkit.features import InputMask
-
                 InputMask.for_layout(layout_dict, ignored).prune(pop.population)
     opts.spec = spec
     out = opts.out
@@ -537,8 +538,6 @@ def _install_features(spec: RunSpec, run: _Run, pop: Any, meta: dict[str, Any], 
     """
     if not spec.any_feature():
         return evaluator
-    from toolkit.features import Reinjector, StagnationBoost
-
     search = spec.search
     state = meta.setdefault("feature_state", {})
     if search.reinject.every:
@@ -546,8 +545,6 @@ def _install_features(spec: RunSpec, run: _Run, pop: Any, meta: dict[str, Any], 
         Reinjector(search.reinject.every, search.reinject.count, state.get("initial_innovations", []),
                    run.reinjected).install(pop)
     if search.ignore_inputs:  # after Reinjector: its fresh genomes are pruned too
-        from toolkit.features import InputMask
-
         InputMask.for_layout(run.layout, search.ignore_inputs).install(pop)
     boost = search.boost
     if boost.patience:
@@ -570,14 +567,10 @@ class _FeatureFitness:
         self.run = run
         self.novelty = None
         if spec.search.novelty.on:
-            from toolkit.novelty import NoveltySearch
-
             self.novelty = NoveltySearch(weight=spec.search.novelty.weight, k=spec.search.novelty.k,
                                          state=state.setdefault("novelty", {}))
 
     def __call__(self, genomes: list[tuple[int, Any]], config: Any) -> None:
-        from toolkit.features import evaluate_detailed
-
         ev = self.run.evaluator
         seeds = ev.seeds_for(ev.generation)
         results = evaluate_detailed(ev, self.run.config_text, [g for _, g in genomes], seeds, self.run.exclude)

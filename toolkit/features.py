@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ToolkitError
+from toolkit.evaluators import NetworkPolicy, run_policy_episode
+from toolkit.neat_config import config_from_text
 
 _CONFIG_CACHE: dict[str, Any] = {}
 
@@ -175,9 +177,6 @@ def detailed_task(env: Any, config_text: str, genome: Any, seeds: tuple[int, ...
     The descriptor concatenates `episode_descriptor` over the episodes (same seeds for every genome
     of a generation, so descriptors of one generation are compared on the same maps).
     """
-    from toolkit.evaluators import NetworkPolicy, run_policy_episode
-    from toolkit.neat_config import config_from_text
-
     config = _CONFIG_CACHE.get(config_text)
     if config is None:
         config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))

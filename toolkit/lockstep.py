@@ -35,6 +35,8 @@ from typing import Any
 import numpy as np
 
 from toolkit import native_net
+from toolkit.neat_config import make_network as neat_network
+from toolkit.seeds import seed_globals
 
 __all__ = ["LockstepNetworks", "evaluate_lockstep", "run_lockstep_episode"]
 
@@ -69,8 +71,6 @@ class LockstepNetworks:
 
     @classmethod
     def from_genomes(cls, genomes: Sequence[Any], config: Any) -> LockstepNetworks:
-        from toolkit.neat_config import make_network as neat_network
-
         return cls([neat_network(g, config) for g in genomes])
 
     def _sync(self) -> None:
@@ -120,7 +120,7 @@ class LockstepNetworks:
 def _episode_result(env: Any, info: dict[str, Any], steps: int, poses: list[Any], observations: list[np.ndarray],
                     actions: list[np.ndarray], seed: int) -> Any:
     """The `sim.episode.EpisodeResult` that `run_episode` builds from the same data."""
-    from sim.episode import EpisodeResult
+    from sim.episode import EpisodeResult  # lazy: sim registers the Gymnasium envs on import
 
     width = env.observation_space.shape[0]
     return EpisodeResult(
@@ -141,8 +141,6 @@ def run_lockstep_episode(nets: LockstepNetworks, envs: Sequence[Any], seed: int,
     ``run_policy_episode(env, NetworkPolicy(genome, config), seed)`` returns (observations,
     actions, trajectory and info included).
     """
-    from toolkit.seeds import seed_globals
-
     n = len(nets.nets)
     if len(envs) < n:
         raise ValueError(f"{n} genomes need {n} envs, got {len(envs)}")

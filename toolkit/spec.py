@@ -344,7 +344,10 @@ class RunSpec:
             spec = spec.replace({"sensors.lidar_range": scenario_lidar_range(spec.env.scenario)})
         spec = spec.replace({"search.ignore_inputs": tuple(sorted(spec.search.ignore_inputs))})
         if spec.neat:  # an override that repeats the shipped value changes nothing
-            from toolkit.neat_config import ini_items, scenario_config_path
+            from toolkit.neat_config import (  # lazy: neat-python, see module doc
+                ini_items,
+                scenario_config_path,
+            )
 
             shipped = ini_items(scenario_config_path(spec.env.scenario).read_text())
             spec = spec.replace({f"neat.{s}.{i}": None for (s, i), v in spec.neat_items().items()
@@ -682,7 +685,7 @@ def neat_overrides_from_text(scenario: str, config_text: str) -> dict[str, dict[
     How a record written before the spec existed (a version-1 bundle, an old checkpoint) gets its
     neat-python overrides back: the config text is the experiment's record, so no flag table is needed.
     """
-    from toolkit.neat_config import ini_items, scenario_config_path
+    from toolkit.neat_config import ini_items, scenario_config_path  # lazy: neat-python, see module doc
 
     shipped = ini_items(scenario_config_path(scenario).read_text())
     given = ini_items(config_text)

@@ -25,6 +25,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from toolkit.bundle import ChampionBundle
 from toolkit.errors import ToolkitError
 
 
@@ -61,7 +62,7 @@ def _check_same_lidar_meaning(src_layout: dict[str, Any], dst_layout: dict[str, 
     Another `lidar_encoding` (range d/R against proximity 1 - d/R) is refused instead: there every
     LIDAR weight would turn the rover towards what it learnt to avoid.
     """
-    from sim.layout import SensorLayout, lidar_meaning_differences
+    from sim.layout import SensorLayout, lidar_meaning_differences  # lazy: sim registers the Gymnasium envs
 
     try:
         lidar_width = SensorLayout.from_dict(src_layout).lidar_width
@@ -118,8 +119,6 @@ def transferred_genome(bundle: Any, dst_layout: dict[str, Any], genome_config: A
 def seed_population(pop: Any, champion_path: str | Path, dst_layout: dict[str, Any], clones: int,
                     feed_forward: bool) -> dict[str, Any]:
     """Replace `pop`'s fresh first generation with clones and mutated copies of the champion; re-speciate."""
-    from toolkit.bundle import ChampionBundle
-
     source = str(champion_path)
     bundle = ChampionBundle.load(champion_path)
     if not bundle.feed_forward and feed_forward:
