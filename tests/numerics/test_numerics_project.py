@@ -67,3 +67,24 @@ def test_avr_project_builds_fixed_only(walker, tmp_path: Path) -> None:  # noqa:
     proc = subprocess.run(["make", "-s", "-C", str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "controller.elf" in proc.stdout or (tmp_path / "controller.elf").is_file()
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing")
+@pytest.mark.parametrize("board", ["cortex-m4", "cortex-m0"])
+def test_float64_cortex_m_project_links_the_correctly_rounded_add_sub(walker, board: str,  # noqa: ANN001
+                                                                      tmp_path: Path) -> None:
+    """The float64 project ships rover_softdouble.c (also in the sketch folder) and its add/sub win over libgcc's."""
+    files = project.write_project(walker, ModeSpec("float64", "portable"), board, tmp_path)
+    assert tmp_path / "rover_softdouble.c" in files and tmp_path / "arduino/controller/rover_softdouble.c" in files
+    assert "rover_softdouble.c" in (tmp_path / "Makefile").read_text()
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    nm = subprocess.run(["arm-none-eabi-nm", str(tmp_path / "controller.elf")], capture_output=True, text=True,
+                        check=True).stdout
+    symbols = {line.split()[-1] for line in nm.splitlines() if len(line.split()) == 3}
+    assert {"rover_dadd_bits", "rover_dsub_bits", "__aeabi_dadd", "__aeabi_dsub"} <= symbols
+    # the __aeabi_dadd/__aeabi_dsub that got linked are ours: they branch to rover_dadd_bits/rover_dsub_bits
+    for entry, core in (("__aeabi_dadd", "rover_dadd_bits"), ("__aeabi_dsub", "rover_dsub_bits")):
+        dis = subprocess.run(["arm-none-eabi-objdump", "-d", f"--disassemble={entry}", str(tmp_path / "controller.elf")],
+                             capture_output=True, text=True, check=True).stdout
+        assert f"<{core}>" in dis, dis

@@ -284,3 +284,28 @@ def test_toolkit_verify_board_m4_fails_on_libgcc_double(tmp_path: Path, monkeypa
     assert main([*args, "--report", str(tmp_path / "old.json")]) == 1
     monkeypatch.delenv("ROVER_LIBGCC_DOUBLE")
     assert main([*args, "--report", str(tmp_path / "new.json")]) == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# random genomes with every activation: host vs M4 in Unicorn
+
+def test_random_genomes_every_activation_host_equals_m4() -> None:
+    from codegen.verify import SPECIAL_VALUES
+
+    aggs = ["sum", "product", "max", "min", "maxabs", "mean", "median"]
+    progs = [random_program(2000 + s, ACTS[s:] + ACTS[:s], aggs if s % 2 else ["sum"], num_inputs=5,
+                            num_hidden=len(ACTS), num_outputs=3, recurrent=s == 1, weight_scale=(0.7, 2.0)[s % 2])
+             for s in range(4)]
+    rng = random.Random(4)
+    jobs = []
+    for i, p in enumerate(progs):
+        trace = [[rng.gauss(0.0, rng.choice((0.1, 1.0, 5.0, 30.0))) for _ in range(5)] for _ in range(25)]
+        trace += [[rng.choice(SPECIAL_VALUES) if rng.random() < 0.3 else rng.gauss(0.0, 3.0) for _ in range(5)]
+                  for _ in range(10)]
+        trace += bands.band_inputs(p, limit=120)
+        jobs.append((i, trace))
+    want = vb.host_outputs_batch(progs, SPEC, jobs, cc="gcc")
+    got = vb.cortex_m_outputs_batch(progs, SPEC, jobs, "cortex-m4")
+    assert vm_.first_mismatch(want, got, SPEC) is None
+    ref = [vm_.reference_outputs(progs[i], SPEC, [t])[0] for i, t in jobs]
+    assert vm_.first_mismatch(ref, got, SPEC) is None
