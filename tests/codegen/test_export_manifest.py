@@ -60,7 +60,8 @@ int main(void)
            outputs[ROVER_OUT_LINEAR_SPEED], outputs[ROVER_OUT_TURN_RATE], ROVER_NUMERIC,
            ROVER_LIDAR_INPUTS, ROVER_LIDAR_PROXIMITY);
     printf("%s\n", ROVER_EXACTNESS);
-    return (strlen(ROVER_SOURCE_SHA256) == 64 && out[ROVER_OUT_LINEAR_SPEED] == out[0]) ? 0 : 1;
+    printf("%g %g\n", (double)out[ROVER_OUT_LINEAR_SPEED], (double)out[ROVER_OUT_TURN_RATE]);
+    return (strlen(ROVER_SOURCE_SHA256) == 64 && ROVER_OUT_TURN_RATE == 1) ? 0 : 1;
 }
 """
 
@@ -72,16 +73,24 @@ def _cc() -> str:
     return cc
 
 
+def _compilers() -> list[str]:
+    """gcc and clang where present (a user may build with either): at least one, else skip."""
+    found = [c for c in ("gcc", "clang") if shutil.which(c)]
+    if not found:
+        pytest.skip("no C compiler")
+    return found
+
+
 @pytest.mark.parametrize("mode", sorted(MODES))
 @pytest.mark.parametrize("champion", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_user_main_reads_inputs_by_name(tmp_path: Path, champion: Path, mode: str) -> None:
-    cc = _cc()
     out = tmp_path / "fw"
     assert main(["export", str(champion), "--target", "c", *MODES[mode], "--name", "rover", "--out", str(out)]) == 0
     (out / "main.c").write_text(USER_MAIN)
-    exe = tmp_path / "rover"
-    subprocess.run([cc, *CFLAGS, "-o", str(exe), str(out / "main.c"), str(out / "rover.c"), "-lm"], check=True)
-    run = subprocess.run([str(exe)], capture_output=True, text=True, check=True)
+    for cc in _compilers():
+        exe = tmp_path / f"rover-{cc}"
+        subprocess.run([cc, *CFLAGS, "-o", str(exe), str(out / "main.c"), str(out / "rover.c"), "-lm"], check=True)
+        run = subprocess.run([str(exe)], capture_output=True, text=True, check=True)
     first, exactness = run.stdout.splitlines()[:2]
     hazard, unit, speed, turn, numeric, lidar, prox = first.split("|")
     man = json.loads((out / "rover.manifest.json").read_text())
