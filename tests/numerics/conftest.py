@@ -27,3 +27,16 @@ def random_doubles(n: int, seed: int) -> list[float]:
 @pytest.fixture(scope="session")
 def inputs64() -> list[float]:
     return SPECIALS64 + random_doubles(4000, seed=11)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _quick_arithmetic_selftest() -> object:
+    """verify_mode on a Cortex-M board runs the arithmetic self-test (300,000 operations, cached per
+    toolchain under build/); these tests keep it to 5,000 so that a fresh checkout stays fast."""
+    import os
+
+    mp = pytest.MonkeyPatch()
+    if "ROVER_SELFTEST_COUNT" not in os.environ:
+        mp.setenv("ROVER_SELFTEST_COUNT", "5000")
+    yield
+    mp.undo()
