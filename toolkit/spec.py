@@ -79,19 +79,20 @@ GOAL_MODES = ("beacons", "vector")
 
 def knob(default: Any, help: str, *, check: str | None = None, choices: tuple[str, ...] | None = None,
          flag: str | None = None, kw: str | None = None, const: Any = None, switch: bool = False,
-         experiment: bool = True, visible: bool = False) -> Any:
+         experiment: bool = True, visible: bool = False, in_command: bool = False) -> Any:
     """Declare one spec field: its default, help, bounds (`check`, a key of `_CHECKS`) and choices.
 
     `flag` is the old command-line flag that still sets it (`const` for a flag without a value);
     `kw` the old `EvolveOptions` keyword (default: the flag's name with underscores). `switch` marks
     a research feature's on/off field (a run with one on records the feature columns in stats.csv);
     `experiment=False` leaves a field out of the resume check (`run.generations` may grow);
-    `visible` shows the flag in `toolkit evolve --help` (the few run-control ones).
+    `visible` shows the flag in `toolkit evolve --help` (the few run-control ones); `in_command`
+    writes it into the recorded command even at its default (visible ones always are).
     """
     if check is not None and check not in _CHECKS:
         raise KeyError(check)
     meta = {"help": help, "check": check, "choices": choices, "flag": flag, "kw": kw, "const": const,
-            "switch": switch, "experiment": experiment, "visible": visible}
+            "switch": switch, "experiment": experiment, "visible": visible, "in_command": in_command or visible}
     return field(default=default, metadata=meta)
 
 
@@ -126,7 +127,9 @@ class EnvSettings:
     max_time: float | None = knob(None, "simulated seconds per episode (none = the task's limit: indoor 300, "
                                   "rescue 1200, inspection 1500)", check="positive", flag="--max-time",
                                   kw="max_time_s")
-    control_dt: float = knob(0.1, "control period in seconds", check="positive", flag="--control-dt")
+    # in_command: codegen.interface still reads --control-dt from a bundle's command (its spec has it too)
+    control_dt: float = knob(0.1, "control period in seconds", check="positive", flag="--control-dt",
+                             in_command=True)
     shaping: Shaping = field(default_factory=Shaping)
 
 
@@ -364,7 +367,7 @@ class RunSpec:
         words: list[str] = []
         for f in FIELDS:
             value = self.get(f.path)
-            if value == default.get(f.path) and not f.visible:
+            if value == default.get(f.path) and not f.in_command:
                 continue
             if f.flag is not None and f.const is not None and value == f.const:
                 words.append(f.flag)
@@ -401,6 +404,7 @@ class FieldInfo:
     switch: bool
     experiment: bool
     visible: bool
+    in_command: bool
 
     @property
     def label(self) -> str:
@@ -505,7 +509,7 @@ def _walk(cls: type, prefix: str = "") -> Iterator[FieldInfo]:
         yield FieldInfo(path=path, type=tp, default=f.default, help=m.get("help", ""), check=m.get("check"),
                         choices=m.get("choices"), flag=flag, kw=kw, const=m.get("const"),
                         switch=bool(m.get("switch")), experiment=m.get("experiment", True),
-                        visible=bool(m.get("visible")))
+                        visible=bool(m.get("visible")), in_command=bool(m.get("in_command")))
 
 
 # Every declared field, in declaration order: the one list all the derived tables come from.
