@@ -288,6 +288,11 @@ def test_export_name_and_out_errors_are_one_line(tmp_path: Path, capsys: pytest.
             assert len(err.splitlines()) == 1 and "cannot write" in err
         finally:
             ro.chmod(0o755)
+    if Path("/proc/self").is_dir():  # unwritable even for root
+        capsys.readouterr()
+        assert _export(Path("/proc/no-such-dir/fw")) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "cannot write" in err
     blocker = tmp_path / "file"
     blocker.write_text("x")
     capsys.readouterr()
