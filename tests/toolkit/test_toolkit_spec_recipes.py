@@ -81,6 +81,13 @@ def test_recipe_runs_and_each_stage_starts_from_what_the_file_says(scenario: str
             assert parent.is_file()
         else:
             assert recorded.search.transfer.init_from is None
+    if not expected[0].name:  # one run: a second start refuses to overwrite it, as any run does
+        assert main(argv) == 2
+        return
+    # the same command again skips the finished stages (how an interrupted recipe goes on)
+    before = [(out / s.name / "champion.pkl").read_bytes() for s in expected]
+    assert main(argv) == 0
+    assert [(out / s.name / "champion.pkl").read_bytes() for s in expected] == before
 
 
 def test_recipe_overrides_reach_every_stage(tmp_path: Path) -> None:

@@ -110,9 +110,30 @@ def run(args: argparse.Namespace) -> int:
     for n, stage in enumerate(stages):
         out = args.out / stage.name if stage.name else args.out
         if stage.name:
+            if _finished(out, stage.spec):
+                print(f"stage {n + 1}/{len(stages)}: {stage.name}: {out} already holds this stage's finished run")
+                continue
             print(f"stage {n + 1}/{len(stages)}: {stage.name} -> {out}")
         _run_one(stage.spec, out, args, workers, factory)
     return 0
+
+
+def _finished(out: Path, spec: RunSpec) -> bool:
+    """True when `out` holds a complete run of exactly `spec` (its record, every generation, a champion).
+
+    Why: a recipe runs for hours; after an interruption the same command (with the unfinished stage
+    continued by --resume first, or started afresh) goes on from the first stage not yet done.
+    """
+    import json
+
+    try:
+        recorded = RunSpec.from_dict(json.loads((out / "run.json").read_text())["spec"])
+        with (out / "stats.csv").open() as f:
+            rows = sum(1 for _ in f) - 1
+    except (OSError, KeyError, ValueError, ToolkitError):
+        return False
+    done = spec.resolved()
+    return recorded == done and rows >= done.run.generations and (out / "champion.pkl").is_file()
 
 
 def _resume_stage(args: argparse.Namespace, cli: list[tuple[str, Any]]) -> Stage:
