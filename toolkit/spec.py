@@ -319,7 +319,6 @@ class RunSpec:
         version = data.pop("spec_version", SPEC_VERSION)
         if version != SPEC_VERSION:
             raise ToolkitError(f"{source}: spec_version {version!r} is not supported (this toolkit reads {SPEC_VERSION})")
-        data.pop("stage", None)
         return _merge(cls(), data, "", source).validate()
 
     def to_toml(self, header: str = "") -> str:
