@@ -27,6 +27,13 @@ from toolkit.safe_pickle import safe_load
 REPO = Path(__file__).resolve().parents[2]
 CHAMPION = REPO / "champions" / "indoor.pkl"
 MARK = "PWNED_BY_BUNDLE"
+try:
+    import stable_baselines3  # noqa: F401
+    import torch  # noqa: F401
+
+    _HAVE_RL = True
+except ImportError:  # the [rl] extra is optional
+    _HAVE_RL = False
 
 
 def _payload(tmp: Path) -> str:
@@ -136,6 +143,9 @@ def _commands(path: Path, tmp: Path) -> dict[str, list[str]]:
         "verify": ["verify", str(path), "--target", "c", "--steps", "0", "--random", "2"],
         "eval": ["eval", str(path), "--trials", "1", "--baselines", "none"],
         "sitl": ["sitl", str(path), "--bus", "can", "--steps", "5"],
+        "evolve --init-from": ["evolve", "--scenario", "indoor", "--set", f"search.transfer.init_from={path}",
+                               "--out", str(tmp / "out"), "--generations", "1", "--pop", "4"],
+        **({"finetune": ["finetune", str(path), "--out", str(tmp / "out"), "--steps", "64"]} if _HAVE_RL else {}),
     }
 
 
