@@ -65,27 +65,42 @@ static int rsd_clz64(uint64_t x) /* x != 0 */
  * normal) at bit 52 + RSD_G. When m < RSD_TOP, e must be 1 (subnormal range). */
 static uint64_t rsd_round_pack(uint64_t sign, int e, uint64_t m)
 {
-    const uint64_t half = 1ull << (RSD_G - 1);
-    uint64_t rest = m & ((1ull << RSD_G) - 1u);
-    uint64_t q = m >> RSD_G;
-    uint64_t r;
-    if (rest > half || (rest == half && (q & 1u))) {
-        q += 1u;
-    }
+    /* to nearest, ties to even: adding half - 1 plus the last kept bit carries into the kept bits
+     * exactly when the discarded part is above half, or is half and the kept part is odd */
+    uint64_t q = (m + ((1ull << (RSD_G - 1)) - 1u) + ((m >> RSD_G) & 1u)) >> RSD_G;
     /* (e - 1) << 52 plus q (implicit bit at 52) is the encoding; a carry out of the rounding or a
      * subnormal that rounds up to 2^-1022 lands in the exponent field by itself. */
-    r = ((uint64_t)(e - 1) << 52) + q;
+    uint64_t r = ((uint64_t)(e - 1) << 52) + q;
     if (r >= RSD_EXP) {
         return sign | RSD_EXP; /* overflow: round to nearest gives infinity */
     }
     return sign | r;
 }
 
-uint64_t rover_dadd_bits(uint64_t a, uint64_t b)
+/* m >> d with the bits shifted out ORed into bit 0 (sticky), 0 < d < 64, on 32-bit halves: a
+ * generic 64-bit variable shift costs a 32-bit core twice as much */
+static uint64_t rsd_shr_sticky(uint64_t m, int d)
 {
-    uint64_t aa = a & ~RSD_SIGN, ab = b & ~RSD_SIGN;
-    uint64_t sa, sb, ma, mb, m;
-    int ea, eb, d;
+    uint32_t hi = (uint32_t)(m >> 32), lo = (uint32_t)m, lost;
+    if (d < 32) {
+        lost = lo << (32 - d);
+        lo = (lo >> d) | (hi << (32 - d));
+        hi >>= d;
+    } else if (d == 32) {
+        lost = lo;
+        lo = hi;
+        hi = 0u;
+    } else {
+        lost = lo | (hi << (64 - d));
+        lo = hi >> (d - 32);
+        hi = 0u;
+    }
+    return ((uint64_t)hi << 32) | lo | (lost != 0u ? 1u : 0u);
+}
+
+/* a + b when a or b is a zero, an infinity or a NaN (aa, ab: the magnitudes) */
+static uint64_t rsd_add_special(uint64_t a, uint64_t b, uint64_t aa, uint64_t ab)
+{
     if (aa > RSD_EXP || ab > RSD_EXP) { /* NaN in: the first NaN operand, quieted */
         return (aa > RSD_EXP ? a : b) | RSD_QUIET;
     }
@@ -101,37 +116,46 @@ uint64_t rover_dadd_bits(uint64_t a, uint64_t b)
     if (aa == 0u) {
         return ab == 0u ? (a & b) : b; /* +0 + -0 = +0, -0 + -0 = -0; 0 + b = b exactly */
     }
-    if (ab == 0u) {
-        return a;
+    return a; /* b is a zero */
+}
+
+static uint64_t rsd_add(uint64_t a, uint64_t b)
+{
+    uint64_t aa = a & ~RSD_SIGN, ab = b & ~RSD_SIGN;
+    uint64_t ma, mb, m;
+    int ea, eb, d;
+    if (aa - 1u >= RSD_EXP - 1u || ab - 1u >= RSD_EXP - 1u) { /* a zero, infinity or NaN (0 - 1 wraps) */
+        return rsd_add_special(a, b, aa, ab);
     }
     if (ab > aa) { /* |a| >= |b| from here on */
         uint64_t t = a; a = b; b = t;
         t = aa; aa = ab; ab = t;
     }
-    sa = a & RSD_SIGN;
-    sb = b & RSD_SIGN;
     ea = (int)(aa >> 52);
     eb = (int)(ab >> 52);
-    ma = aa & RSD_FRAC;
-    mb = ab & RSD_FRAC;
-    if (ea != 0) { ma |= 1ull << 52; } else { ea = 1; }
-    if (eb != 0) { mb |= 1ull << 52; } else { eb = 1; }
-    ma <<= RSD_G;
-    mb <<= RSD_G;
+    ma = ((aa & RSD_FRAC) | (1ull << 52)) << RSD_G;
+    mb = ((ab & RSD_FRAC) | (1ull << 52)) << RSD_G;
+    if (eb == 0) { /* subnormal b (and a, if it is subnormal too): no implicit bit, exponent 1 */
+        mb = ab << RSD_G;
+        eb = 1;
+        if (ea == 0) {
+            ma = aa << RSD_G;
+            ea = 1;
+        }
+    }
     d = ea - eb;
     if (d >= 64) {
         mb = 1u; /* b != 0: only its sticky bit is left */
     } else if (d > 0) {
-        uint64_t lost = mb << (64 - d);
-        mb = (mb >> d) | (lost != 0u ? 1u : 0u);
+        mb = rsd_shr_sticky(mb, d);
     }
-    if (sa == sb) {
+    if ((int64_t)(a ^ b) >= 0) { /* same signs */
         m = ma + mb;
         if (m >= (RSD_TOP << 1)) { /* carry: one more bit to the right, keeping the sticky */
             m = (m >> 1) | (m & 1u);
             ea += 1;
         }
-        return rsd_round_pack(sa, ea, m);
+        return rsd_round_pack(a & RSD_SIGN, ea, m);
     }
     m = ma - mb;
     if (m == 0u) {
@@ -143,11 +167,19 @@ uint64_t rover_dadd_bits(uint64_t a, uint64_t b)
     if (d > ea - 1) {
         d = ea - 1;
     }
-    if (d > 0) {
+    if (d == 1) { /* the usual case (a gap of 2 or more): one bit */
+        m <<= 1;
+        ea -= 1;
+    } else if (d > 0) {
         m <<= d;
         ea -= d;
     }
-    return rsd_round_pack(sa, ea, m);
+    return rsd_round_pack(a & RSD_SIGN, ea, m);
+}
+
+uint64_t rover_dadd_bits(uint64_t a, uint64_t b)
+{
+    return rsd_add(a, b);
 }
 
 uint64_t rover_dsub_bits(uint64_t a, uint64_t b)
@@ -155,7 +187,7 @@ uint64_t rover_dsub_bits(uint64_t a, uint64_t b)
     if ((b & ~RSD_SIGN) > RSD_EXP) { /* a NaN b keeps its sign: subtraction does not negate it */
         return (a & ~RSD_SIGN) > RSD_EXP ? (a | RSD_QUIET) : (b | RSD_QUIET);
     }
-    return rover_dadd_bits(a, b ^ RSD_SIGN);
+    return rsd_add(a, b ^ RSD_SIGN);
 }
 
 /* |v| (any 64-bit magnitude) to binary64 with the given sign, rounded to nearest even */

@@ -77,14 +77,16 @@ def test_float64_cortex_m_project_links_the_correctly_rounded_add_sub(walker, bo
     files = project.write_project(walker, ModeSpec("float64", "portable"), board, tmp_path)
     assert tmp_path / "rover_softdouble.c" in files and tmp_path / "arduino/controller/rover_softdouble.c" in files
     assert "rover_softdouble.c" in (tmp_path / "Makefile").read_text()
-    proc = subprocess.run(["make", "-s", "-C", str(tmp_path)], capture_output=True, text=True)
+    ldflags = ("--specs=nano.specs --specs=nosys.specs -nostartfiles -Wl,--gc-sections -T link.ld "
+               "-Wl,-Map=link.map")  # the Makefile's own, plus a link map
+    proc = subprocess.run(["make", "-s", "-C", str(tmp_path), f"LDFLAGS={ldflags}"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     nm = subprocess.run(["arm-none-eabi-nm", str(tmp_path / "controller.elf")], capture_output=True, text=True,
                         check=True).stdout
     symbols = {line.split()[-1] for line in nm.splitlines() if len(line.split()) == 3}
-    assert {"rover_dadd_bits", "rover_dsub_bits", "__aeabi_dadd", "__aeabi_dsub"} <= symbols
-    # the __aeabi_dadd/__aeabi_dsub that got linked are ours: they branch to rover_dadd_bits/rover_dsub_bits
-    for entry, core in (("__aeabi_dadd", "rover_dadd_bits"), ("__aeabi_dsub", "rover_dsub_bits")):
-        dis = subprocess.run(["arm-none-eabi-objdump", "-d", f"--disassemble={entry}", str(tmp_path / "controller.elf")],
-                             capture_output=True, text=True, check=True).stdout
-        assert f"<{core}>" in dis, dis
+    assert {"__aeabi_dadd", "__aeabi_dsub"} <= symbols
+    # no libgcc archive member that defines the double add/sub was pulled in: ours are the ones linked
+    pulled = (tmp_path / "link.map").read_text().split("Discarded input sections")[0]
+    members = {m for m in ("_arm_addsubdf3.o", "adddf3.o", "subdf3.o") if f"libgcc.a({m})" in pulled}
+    assert not members, members
+    assert "libgcc.a(" in pulled  # the map does list the members that were pulled (multiply, divide, ...)
