@@ -47,7 +47,7 @@ uint64_t rover_f2d_bits(uint32_t f);
 
 static int rsd_clz64(uint64_t x) /* x != 0 */
 {
-#if defined(__GNUC__) /* gcc and clang: the core's count-leading-zeros instruction where it has one */
+#if defined(__GNUC__) && !defined(ROVER_SOFTDOUBLE_PORTABLE_CLZ) /* gcc, clang: the core's clz instruction */
     return __builtin_clzll(x);
 #else
     int n = 0;

@@ -125,10 +125,12 @@ int main(int argc, char **argv) {
 
 
 @pytest.mark.parametrize("cc", host.available_compilers())
-@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+@pytest.mark.parametrize("opt", ["-O0", "-O2", "-O2 portable-clz"])
 def test_softdouble_matches_host_hardware(cc: str, opt: str, tmp_path: Path) -> None:
     files = {"rover_softdouble.c": cortex_m.SOFTDOUBLE_SOURCE.read_text(), "driver.c": _DRIVER}
-    exe = host.build(files, ["rover_softdouble.c", "driver.c"], tmp_path, cc=cc, opt=opt)
+    extra = ["-DROVER_SOFTDOUBLE_PORTABLE_CLZ"] if "portable-clz" in opt else []  # the plain C99 leading-zero count
+    exe = host.build(files, ["rover_softdouble.c", "driver.c"], tmp_path, cc=cc, opt=opt.split()[0],
+                     extra_flags=extra)
     bad, pair = subprocess.run([str(exe), "200000"], capture_output=True, text=True, check=True).stdout.split()
     assert int(bad) == 0
     assert int(pair, 16) == st.ISSUE25_RESULT
