@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
         rows = footprint.report_rows(program, spec, report_boards(args.board, spec.numeric))
         report_text = footprint.text_table(rows)
         if args.target == "micropython":
-            report_text += "\n" + _micropython_sizes(program, spec, args.name)
+            report_text += "\n" + _micropython_sizes(program, spec, args.name, facts)
         extra["footprint"] = [r.__dict__ for r in rows]
     target_dir = args.out
     try:
@@ -188,11 +188,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _micropython_sizes(program: Any, spec: Any, name: str) -> str:
+def _micropython_sizes(program: Any, spec: Any, name: str, facts: Any = None) -> str:
     """Bytes of the MicroPython module as source and as mpy-cross bytecode (what a board stores)."""
     from codegen.export import render_files
 
-    src = render_files(program, "micropython", name, spec)[f"{name}.py"]
+    src = render_files(program, "micropython", name, spec, facts)[f"{name}.py"]
     line = f"MicroPython module: {len(src.encode())} B source"
     try:
         from codegen.targets.micropython_vm import compile_mpy
