@@ -13,9 +13,10 @@ Boards: ``cortex-m4`` (M4F: ``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv
 build-and-size only (``avr_build``).
 
 Double arithmetic is in software on both boards (the M4F's FPU is single precision). Float64
-sources carry ``rover_softdouble.c`` (correctly rounded add/sub, linked before libgcc, which
-misrounds some subtractions on the M4; docs/numerics.md); ``build(..., softdouble=False)`` or
-``ROVER_LIBGCC_DOUBLE=1`` leaves it out, to show the old behaviour.
+sources carry ``rover_softdouble.c`` (correctly rounded add/sub whose definitions replace
+libgcc's, which misrounds some subtractions on the M4; docs/numerics.md), and ``<name>.c``
+includes it on these cores; ``build(..., softdouble=False)`` or ``ROVER_LIBGCC_DOUBLE=1`` leaves
+it out, to show the old behaviour.
 
 RAM: the verification ELF is linked with the RAM size of the board's real part (``BOARD_PARTS``:
 STM32F401RE 96 KiB, STM32F030R8 8 KiB), and the harness arrays are sized to what is left of it, so a
@@ -171,8 +172,9 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     """Cross-compile ``files`` (controller sources) with the harness and startup for ``board``.
 
     The harness holds ``max_steps`` steps or, when fewer fit the board's real RAM, as many as fit
-    (``run`` feeds longer traces in chunks). ``files[rover_softdouble.c]`` (float64 sources) is
-    linked unless ``softdouble`` is False (default: ``softdouble_default()``).
+    (``run`` feeds longer traces in chunks). A float64 ``<name>.c`` includes ``rover_softdouble.c``
+    on these cores; ``softdouble`` False (default: ``softdouble_default()``) compiles it with
+    ``-DROVER_LIBGCC_DOUBLE``, so libgcc's add/sub are linked instead.
     """
     if board not in BOARD_FLAGS:
         raise TargetError(f"unknown board {board!r} (choose from {', '.join(BOARD_FLAGS)})")
@@ -188,7 +190,9 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     ldflags = ["--specs=nano.specs", "--specs=nosys.specs", "-nostartfiles", "-Wl,--gc-sections",
                "-T", str(out_dir / "link.ld")]
     ctrl_o = out_dir / f"{name}.o"
-    _run([cc, *flags, "-c", str(out_dir / f"{name}.c"), "-o", str(ctrl_o)])
+    # a float64 <name>.c includes rover_softdouble.c on these cores; -DROVER_LIBGCC_DOUBLE leaves it out
+    old_double = [] if use_sd or SOFTDOUBLE_FILE not in files else ["-DROVER_LIBGCC_DOUBLE"]
+    _run([cc, *flags, *old_double, "-c", str(out_dir / f"{name}.c"), "-o", str(ctrl_o)])
     ctrl = size_of(ctrl_o)
     width = _FMT[ctype][1]
     header = (out_dir / f"{name}.h").read_text()
@@ -200,15 +204,10 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     for src, obj in ((out_dir / "harness.c", out_dir / "harness.o"), (_BOARD_DIR / "startup.c", out_dir / "startup.o")):
         _run([cc, *flags, "-c", str(src), "-o", str(obj)])
         objs.append(obj)
-    extra = []
-    if use_sd:  # before libgcc on the link line: its definitions win, libgcc's member is never pulled
-        sd_o = out_dir / "rover_softdouble.o"
-        _run([cc, *flags, "-c", str(out_dir / SOFTDOUBLE_FILE), "-o", str(sd_o)])
-        extra.append(str(sd_o))
     _run([cc, *flags, "-DHARNESS_BASELINE", "-c", str(out_dir / "harness.c"), "-o", str(out_dir / "base.o")])
     elf = out_dir / "harness.elf"
     base = out_dir / "baseline.elf"
-    _run([cc, *flags, *ldflags, *map(str, objs), *extra, "-o", str(elf), "-lm"])
+    _run([cc, *flags, *ldflags, *map(str, objs), "-o", str(elf), "-lm"])
     _run([cc, *flags, *ldflags, str(out_dir / "base.o"), str(objs[2]), "-o", str(base), "-lm"])
     full, zero = size_of(elf), size_of(base)
     delta = Footprint(full.text - zero.text, full.data - zero.data, full.bss - zero.bss)
@@ -448,9 +447,9 @@ def build_batch(files: dict[str, str], main_text: str, board: str, out_dir: Path
                "-T", str(_BOARD_DIR / "link.ld")]
     elf = out_dir / "batch.elf"
     use_sd = (softdouble_default() if softdouble is None else softdouble) and SOFTDOUBLE_FILE in files
-    extra = [str(out_dir / SOFTDOUBLE_FILE)] if use_sd else []
-    _run([cc, *flags, *ldflags, str(out_dir / "batch.c"), str(_BOARD_DIR / "startup.c"), *extra, "-o", str(elf),
-          "-lm"])
+    old_double = [] if use_sd or SOFTDOUBLE_FILE not in files else ["-DROVER_LIBGCC_DOUBLE"]
+    _run([cc, *flags, *old_double, *ldflags, str(out_dir / "batch.c"), str(_BOARD_DIR / "startup.c"), "-o",
+          str(elf), "-lm"])
     zero = Footprint(0, 0, 0)
     return Build(board, elf, zero, zero, _symbols(elf), ctype, use_sd)
 

@@ -24,8 +24,23 @@
  * The exported names exist only where double arithmetic is in software (ARM without a
  * double-precision FPU); elsewhere, e.g. on the host, the file only defines the rover_* functions
  * the toolkit's tests call. No double arithmetic appears in this file.
+ *
+ * How it gets linked: the generated float64 <name>.c #includes this file on such cores, so
+ * building the controller is enough; compiling this file on its own as well (an Arduino sketch
+ * folder does) is harmless, because every definition is weak under gcc/clang and the include is
+ * guarded. Weak definitions still keep libgcc's members out: the linker extracts an archive
+ * member only for a symbol that is undefined. Define ROVER_LIBGCC_DOUBLE when compiling the
+ * controller to keep the toolchain's routines instead.
  */
+#ifndef ROVER_SOFTDOUBLE_C
+#define ROVER_SOFTDOUBLE_C
 #include <stdint.h>
+
+#if defined(__GNUC__)
+#define RSD_API __attribute__((weak))
+#else
+#define RSD_API
+#endif
 
 uint64_t rover_dadd_bits(uint64_t a, uint64_t b);
 uint64_t rover_dsub_bits(uint64_t a, uint64_t b);
@@ -177,12 +192,7 @@ static uint64_t rsd_add(uint64_t a, uint64_t b)
     return rsd_round_pack(a & RSD_SIGN, ea, m);
 }
 
-uint64_t rover_dadd_bits(uint64_t a, uint64_t b)
-{
-    return rsd_add(a, b);
-}
-
-uint64_t rover_dsub_bits(uint64_t a, uint64_t b)
+static uint64_t rsd_dsub(uint64_t a, uint64_t b)
 {
     if ((b & ~RSD_SIGN) > RSD_EXP) { /* a NaN b keeps its sign: subtraction does not negate it */
         return (a & ~RSD_SIGN) > RSD_EXP ? (a | RSD_QUIET) : (b | RSD_QUIET);
@@ -210,27 +220,27 @@ static uint64_t rsd_from_u64(uint64_t sign, uint64_t v)
     return rsd_round_pack(sign, 1075 + 63 - lz - 52, m);
 }
 
-uint64_t rover_i2d_bits(int32_t v)
+static uint64_t rsd_i2d(int32_t v)
 {
     return v < 0 ? rsd_from_u64(RSD_SIGN, (uint64_t)(-(int64_t)v)) : rsd_from_u64(0u, (uint64_t)v);
 }
 
-uint64_t rover_ui2d_bits(uint32_t v)
+static uint64_t rsd_ui2d(uint32_t v)
 {
     return rsd_from_u64(0u, v);
 }
 
-uint64_t rover_l2d_bits(int64_t v)
+static uint64_t rsd_l2d(int64_t v)
 {
     return v < 0 ? rsd_from_u64(RSD_SIGN, 0u - (uint64_t)v) : rsd_from_u64(0u, (uint64_t)v);
 }
 
-uint64_t rover_ul2d_bits(uint64_t v)
+static uint64_t rsd_ul2d(uint64_t v)
 {
     return rsd_from_u64(0u, v);
 }
 
-uint64_t rover_f2d_bits(uint32_t f)
+static uint64_t rsd_f2d(uint32_t f)
 {
     uint64_t sign = (uint64_t)(f >> 31) << 63;
     uint32_t e = (f >> 23) & 0xffu;
@@ -248,6 +258,15 @@ uint64_t rover_f2d_bits(uint32_t f)
     }
     return sign | ((uint64_t)(e + 1023 - 127) << 52) | (frac << 29);
 }
+
+/* the toolkit's names (its host tests call these) */
+RSD_API uint64_t rover_dadd_bits(uint64_t a, uint64_t b) { return rsd_add(a, b); }
+RSD_API uint64_t rover_dsub_bits(uint64_t a, uint64_t b) { return rsd_dsub(a, b); }
+RSD_API uint64_t rover_i2d_bits(int32_t v) { return rsd_i2d(v); }
+RSD_API uint64_t rover_ui2d_bits(uint32_t v) { return rsd_ui2d(v); }
+RSD_API uint64_t rover_l2d_bits(int64_t v) { return rsd_l2d(v); }
+RSD_API uint64_t rover_ul2d_bits(uint64_t v) { return rsd_ul2d(v); }
+RSD_API uint64_t rover_f2d_bits(uint32_t f) { return rsd_f2d(f); }
 
 #if defined(__arm__) && (!defined(__ARM_FP) || !(__ARM_FP & 8)) && !defined(ROVER_SOFTDOUBLE_NO_EXPORT)
 /* The run-time ABI names (and GCC's libcall names, its aliases in libgcc) for this core. */
@@ -267,19 +286,20 @@ uint64_t __floatundidf(uint64_t v);
 uint64_t __aeabi_f2d(uint32_t f);
 uint64_t __extendsfdf2(uint32_t f);
 
-uint64_t __aeabi_dadd(uint64_t a, uint64_t b) { return rover_dadd_bits(a, b); }
-uint64_t __aeabi_dsub(uint64_t a, uint64_t b) { return rover_dsub_bits(a, b); }
-uint64_t __aeabi_drsub(uint64_t a, uint64_t b) { return rover_dsub_bits(b, a); }
-uint64_t __adddf3(uint64_t a, uint64_t b) { return rover_dadd_bits(a, b); }
-uint64_t __subdf3(uint64_t a, uint64_t b) { return rover_dsub_bits(a, b); }
-uint64_t __aeabi_i2d(int32_t v) { return rover_i2d_bits(v); }
-uint64_t __floatsidf(int32_t v) { return rover_i2d_bits(v); }
-uint64_t __aeabi_ui2d(uint32_t v) { return rover_ui2d_bits(v); }
-uint64_t __floatunsidf(uint32_t v) { return rover_ui2d_bits(v); }
-uint64_t __aeabi_l2d(int64_t v) { return rover_l2d_bits(v); }
-uint64_t __floatdidf(int64_t v) { return rover_l2d_bits(v); }
-uint64_t __aeabi_ul2d(uint64_t v) { return rover_ul2d_bits(v); }
-uint64_t __floatundidf(uint64_t v) { return rover_ul2d_bits(v); }
-uint64_t __aeabi_f2d(uint32_t f) { return rover_f2d_bits(f); }
-uint64_t __extendsfdf2(uint32_t f) { return rover_f2d_bits(f); }
+RSD_API uint64_t __aeabi_dadd(uint64_t a, uint64_t b) { return rsd_add(a, b); }
+RSD_API uint64_t __aeabi_dsub(uint64_t a, uint64_t b) { return rsd_dsub(a, b); }
+RSD_API uint64_t __aeabi_drsub(uint64_t a, uint64_t b) { return rsd_dsub(b, a); }
+RSD_API uint64_t __adddf3(uint64_t a, uint64_t b) { return rsd_add(a, b); }
+RSD_API uint64_t __subdf3(uint64_t a, uint64_t b) { return rsd_dsub(a, b); }
+RSD_API uint64_t __aeabi_i2d(int32_t v) { return rsd_i2d(v); }
+RSD_API uint64_t __floatsidf(int32_t v) { return rsd_i2d(v); }
+RSD_API uint64_t __aeabi_ui2d(uint32_t v) { return rsd_ui2d(v); }
+RSD_API uint64_t __floatunsidf(uint32_t v) { return rsd_ui2d(v); }
+RSD_API uint64_t __aeabi_l2d(int64_t v) { return rsd_l2d(v); }
+RSD_API uint64_t __floatdidf(int64_t v) { return rsd_l2d(v); }
+RSD_API uint64_t __aeabi_ul2d(uint64_t v) { return rsd_ul2d(v); }
+RSD_API uint64_t __floatundidf(uint64_t v) { return rsd_ul2d(v); }
+RSD_API uint64_t __aeabi_f2d(uint32_t f) { return rsd_f2d(f); }
+RSD_API uint64_t __extendsfdf2(uint32_t f) { return rsd_f2d(f); }
 #endif
+#endif /* ROVER_SOFTDOUBLE_C */

@@ -90,3 +90,12 @@ def test_float64_cortex_m_project_links_the_correctly_rounded_add_sub(walker, bo
     members = {m for m in ("_arm_addsubdf3.o", "adddf3.o", "subdf3.o") if f"libgcc.a({m})" in pulled}
     assert not members, members
     assert "libgcc.a(" in pulled  # the map does list the members that were pulled (multiply, divide, ...)
+    # an Arduino sketch folder compiles rover_softdouble.c on its own as well: weak definitions, no clash
+    from codegen.targets.cortex_m import BOARD_FLAGS
+
+    srcs = [str(tmp_path / f) for f in ("main.c", "hal_mcu.c", "startup.c", "controller.c", "rover_softdouble.c")]
+    proc = subprocess.run(["arm-none-eabi-gcc", "-std=c99", "-Os", "-ffp-contract=off", *BOARD_FLAGS[board],
+                           "-I", str(tmp_path), *srcs, *ldflags.replace("link.ld", str(tmp_path / "link.ld"))
+                           .replace("link.map", str(tmp_path / "both.map")).split(), "-o", str(tmp_path / "b.elf"),
+                           "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
