@@ -137,6 +137,8 @@ def describe(num_inputs: int, num_outputs: int, used_inputs: list[int], prefix: 
     if has_layout:
         sectors = layout.get("lidar_sectors")
         lidar_width = _float_or_none(sectors if sectors is not None else layout.get("lidar_rays"))
+        if lidar_width is None or not (0 < lidar_width <= num_inputs) or lidar_width != int(lidar_width):
+            lidar_width = None  # a layout from a file may say anything; claim no LIDAR block then
     inputs: list[dict[str, Any]] = []
     for i in range(num_inputs):
         spec = specs[i] if has_layout and isinstance(specs[i], dict) else {}

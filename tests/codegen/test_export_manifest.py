@@ -224,6 +224,10 @@ def test_describe_refuses_macros_for_colliding_or_reserved_names() -> None:
     d = describe(5, 2, [0], "c", layout, None)
     assert [i["macro"] for i in d["inputs"]] == [None, None, None, "C_IN_OK_1", None]
     assert describe(3, 2, [], "c", layout, None)["inputs"][0]["name"] == "in0"  # wrong width: not used
+    assert d["layout"]["lidar_inputs"] is None and d["inputs"][0]["encoding"] is None  # 0 sectors: no LIDAR block
+    huge = dict(layout, lidar_sectors=10**9, lidar_range_m=float("inf"))
+    d = describe(5, 2, [0], "c", huge, None)
+    assert d["layout"]["lidar_inputs"] is None and d["layout"]["lidar_range_m"] is None
 
 
 # ---------------------------------------------------------------------------------------------
