@@ -21,6 +21,12 @@ SUBSTEP_S = 0.025  # physics step; 2.5 cm of travel at full speed, a tenth of th
 OBSTACLE_STANDOFF_M = 0.05  # a patrolling box stops this far short of the rover
 
 
+def substep_plan(duration: float) -> tuple[int, float]:
+    """(substeps, h) of a control period: as many equal substeps of at most ``SUBSTEP_S``."""
+    substeps = max(1, math.ceil(duration / SUBSTEP_S - 1e-9))
+    return substeps, duration / substeps
+
+
 def _would_touch(bb: pymunk.BB, x: float, y: float, half_w: float, half_h: float) -> bool:
     """Does the box centred at (x, y) overlap the rover's bounding box?"""
     return bb.left < x + half_w and bb.right > x - half_w and bb.bottom < y + half_h and bb.top > y - half_h
@@ -75,50 +81,57 @@ class WorldPhysics:
         The distance is the displacement over the control period: equal to the path length in
         straight runs, and within 0.1 % of it on the tightest turns the drive allows.
         """
-        substeps = max(1, math.ceil(duration / SUBSTEP_S - 1e-9))
-        h = duration / substeps
+        substeps, h = substep_plan(duration)
         self.rover.command(action, h)
-        cbodies = self._cbodies
-        if cbodies is None:
+        if self._cbodies is None:
             return self._step_properties(h, substeps)
         cp = _cp
         rover_cbody = self.rover._cbody
-        rover_cshape = self._rover_cshape
         start = cp.cpBodyGetPosition(rover_cbody)
         x0, y0 = start.x, start.y
         pairs = self._obstacle_pairs
-        clocks = self.obstacle_clocks
-        last = self._last_state
         space_step = self.space.step
-        standoff = OBSTACLE_STANDOFF_M
         for _ in range(substeps):
             if pairs:
-                bb = cp.cpShapeGetBB(rover_cshape)
-                left, bottom, right, top = bb.l, bb.b, bb.r, bb.t
-            for k, (obstacle, _body) in enumerate(pairs):
-                t0 = clocks[k]
-                t1 = t0 + h
-                memo = last[k]
-                x, y, vx, vy = state1 = memo[1] if memo[0] == t1 else obstacle.state(t1)
-                half_w = obstacle.half_w + standoff
-                half_h = obstacle.half_h + standoff
-                cbody = cbodies[k]
-                # _would_touch, inlined: does the box at its next position overlap the rover's bb?
-                if left < x + half_w and right > x - half_w and bottom < y + half_h and top > y - half_h:
-                    # a patrol robot with a bumper: it waits while the rover is in its way
-                    cp.cpBodySetVelocity(cbody, (0.0, 0.0))
-                    memo[0], memo[1] = t1, state1
-                    continue
-                px, py, _, _ = memo[1] if memo[0] == t0 else obstacle.state(t0)
-                memo[0], memo[1] = t1, state1
-                cp.cpBodySetPosition(cbody, (px, py))
-                cp.cpBodySetVelocity(cbody, (vx, vy))
-                clocks[k] = t1
+                self.move_obstacles(h)
             space_step(h)
             self.time += h
         end = cp.cpBodyGetPosition(rover_cbody)
         self._boxes = None
         return math.hypot(end.x - x0, end.y - y0)
+
+    def move_obstacles(self, h: float) -> None:
+        """One substep of obstacle motion (chipmunk handles), before ``space.step(h)``.
+
+        A method of its own so that the batched engine (``sim.batch``) moves obstacles with
+        exactly this code while it steps the spaces natively.
+        """
+        cp = _cp
+        cbodies = self._cbodies
+        clocks = self.obstacle_clocks
+        last = self._last_state
+        standoff = OBSTACLE_STANDOFF_M
+        bb = cp.cpShapeGetBB(self._rover_cshape)
+        left, bottom, right, top = bb.l, bb.b, bb.r, bb.t
+        for k, (obstacle, _body) in enumerate(self._obstacle_pairs):
+            t0 = clocks[k]
+            t1 = t0 + h
+            memo = last[k]
+            x, y, vx, vy = state1 = memo[1] if memo[0] == t1 else obstacle.state(t1)
+            half_w = obstacle.half_w + standoff
+            half_h = obstacle.half_h + standoff
+            cbody = cbodies[k]
+            # _would_touch, inlined: does the box at its next position overlap the rover's bb?
+            if left < x + half_w and right > x - half_w and bottom < y + half_h and top > y - half_h:
+                # a patrol robot with a bumper: it waits while the rover is in its way
+                cp.cpBodySetVelocity(cbody, (0.0, 0.0))
+                memo[0], memo[1] = t1, state1
+                continue
+            px, py, _, _ = memo[1] if memo[0] == t0 else obstacle.state(t0)
+            memo[0], memo[1] = t1, state1
+            cp.cpBodySetPosition(cbody, (px, py))
+            cp.cpBodySetVelocity(cbody, (vx, vy))
+            clocks[k] = t1
 
     def _step_properties(self, h: float, substeps: int) -> float:
         """``step`` through pymunk's public properties (a pymunk without its cffi ``lib``)."""

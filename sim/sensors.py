@@ -114,6 +114,10 @@ class SensorSuite:
     "nothing in range" (1.0 as a range, 0.0 as a proximity). None (the default) computes everything.
     """
 
+    # (x, y, theta, rays_needed, ranges) of a scan cast ahead by the batched engine, or None
+    # (a class default too, so a suite unpickled from before the attribute existed has it)
+    prescan: tuple | None = None
+
     def __init__(self, layout: SensorLayout, world: World, used_inputs: Sequence[int] | None = None) -> None:
         self.layout = layout
         self.world = world
@@ -121,6 +125,8 @@ class SensorSuite:
         if layout.lidar_sectors is not None:
             self._order, self._bounds = sector_index(layout.lidar_rays, layout.lidar_sectors)
         self.last_ranges: np.ndarray | None = None
+        # (x, y, theta, rays_needed, ranges) of a scan cast ahead by the batched engine, or None
+        self.prescan: tuple | None = None
         self.rays_needed = None if used_inputs is None else rays_for_inputs(layout, used_inputs)
         self._lidar_width = layout.lidar_rays if layout.lidar_sectors is None else layout.lidar_sectors
 
@@ -131,6 +137,13 @@ class SensorSuite:
 
     def _scan(self, physics: WorldPhysics, x: float, y: float, theta: float,
               rays_needed: np.ndarray | None) -> np.ndarray:
+        pre = self.prescan
+        if pre is not None:
+            # the batched engine (``sim.batch``) casts every rover's scan in one native call and
+            # leaves each here; it is used only for the very pose and rays it was cast for
+            self.prescan = None
+            if pre[0] == x and pre[1] == y and pre[2] == theta and pre[3] is rays_needed:
+                return pre[4]
         # the boxes go to the caster as boxes: same ranges as box_segments(...), fewer numpy calls
         boxes = physics.obstacle_boxes() if physics.obstacle_bodies else None
         return self.lidar.scan(x, y, theta, rays_needed=rays_needed, dynamic_boxes=boxes)

@@ -148,12 +148,22 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.physics is None:
             raise RuntimeError("call reset() first")
-        world = self.world
+        return self._after_physics(self.physics.step(self._drive_action(action), self.control_dt))
+
+    def _drive_action(self, action: np.ndarray) -> np.ndarray:
+        """The action as the physics takes it: the forward set-point scaled by the traction at
+        the pose where the step starts. A hook of the batched engine (``sim.batch``), which
+        steps the physics of many envs itself and then calls ``_after_physics``: ``step`` is
+        exactly these two halves."""
         a = np.asarray(action, dtype=np.float64).reshape(2)
         v = float(a[0])
         v = v if math.isfinite(v) else 0.0
         v = min(max(v, -1.0 if self.limits.allow_reverse else 0.0), 1.0) * self.traction
-        travelled = self.physics.step(np.array([v, a[1]]), self.control_dt)
+        return np.array([v, a[1]])
+
+    def _after_physics(self, travelled: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Everything of a step after the physics advanced (``travelled`` metres)."""
+        world = self.world
         self.steps += 1
         x, y, theta = self.physics.rover.pose
         self.trail.append((x, y))

@@ -97,8 +97,17 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.physics is None:
             raise RuntimeError("call reset() first")
+        return self._after_physics(self.physics.step(self._drive_action(action), self.control_dt))
+
+    def _drive_action(self, action: np.ndarray) -> np.ndarray:
+        """The action as the physics takes it (indoors: as given). A hook of the batched engine
+        (``sim.batch``), which steps the physics of many envs itself and then calls
+        ``_after_physics``: ``step`` is exactly these two halves."""
+        return action
+
+    def _after_physics(self, travelled: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Everything of a step after the physics advanced (``travelled`` metres)."""
         world = self.world
-        travelled = self.physics.step(action, self.control_dt)
         self.steps += 1
         x, y, _ = self.physics.rover.pose
         self.trail.append((x, y))

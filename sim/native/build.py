@@ -198,3 +198,33 @@ def load(name: str) -> ctypes.CDLL | None:
             lib = None
         _LOADED[name] = lib
         return lib
+
+
+def load_with_includes(name: str, includes: Sequence[str] = (), python_api: bool = False) -> ctypes.CDLL | None:
+    """Like `load`, for a kernel that ``#include``-s other sources of this folder (``includes``).
+
+    Why: the batched engine's kernel (``batch_kernel.c``) includes ``lidar_kernel.c`` so that its
+    batched scans run the very ``rl_scan`` of ``FastLidar``; the included files are part of the
+    cache key, so a change to either rebuilds. ``python_api``: load with ``ctypes.PyDLL`` (the
+    GIL stays held during calls), for kernels that call back into Python (pymunk's collision
+    callbacks run inside ``cpSpaceStep``).
+    """
+    if not enabled():
+        return None
+    key = f"{name}+{'+'.join(includes)}{'/py' if python_api else ''}"
+    with _LOCK:
+        if key in _LOADED:
+            return _LOADED[key]
+        try:
+            compiler = compiler_command()
+            if compiler is None:
+                raise RuntimeError("no C compiler found (gcc, cc, clang or $CC)")
+            files = {f"{n}.c": (_HERE / f"{n}.c").read_bytes() for n in (name, *includes)}
+            opener = ctypes.PyDLL if python_api else ctypes.CDLL
+            lib: ctypes.CDLL | None = build_shared(name, files, f"{name}.c", FLAGS, compiler,
+                                                   lambda p: opener(str(p)))
+        except Exception as exc:  # any failure means: the caller's Python path
+            _warn(name, str(exc))
+            lib = None
+        _LOADED[key] = lib
+        return lib

@@ -1,0 +1,343 @@
+"""The batched simulation engine: B rovers advanced per call, each exactly the reference env.
+
+Why this design (issue 22): evolution, screening and RL pay for env steps, and a step of the
+reference env (``gymnasium.make("Rover*-v0")``) is many small Python calls per rover. The engine
+keeps every rover in *its own* reference env object -- its own world instance, its own pymunk
+``Space`` -- so physics and bookkeeping are the reference's by construction, and batches only
+the work that can be done for all rovers at once without changing a bit:
+
+* **physics**: each control step the rovers' set-points are taken by the env's own code
+  (``_drive_action``, ``Rover.command``), then every substep of every space runs in one native
+  call (``sim/native/batch_kernel.c``: ``cpSpaceStep`` through pymunk's exported chipmunk, the
+  rover's Python velocity callback replaced by the same double arithmetic in C). Moving
+  obstacles still move by ``WorldPhysics.move_obstacles`` (Python schedules) between substeps;
+  batches without moving obstacles step all substeps in one call. Collision callbacks stay
+  pymunk's (Python, rare: one per contact begin/separate).
+* **LIDAR**: all rovers' scans in one native call of the very ``rl_scan`` that ``FastLidar``
+  uses, one argument block per rover (same arguments, same function, same bits); each scan is
+  handed to the env through ``SensorSuite.prescan``, which it uses only for that pose and mask.
+* the rest of a step (targets, cells, hazards, plumes, stagnation, fitness, observation
+  assembly, ``info``) is the env's own ``_after_physics``, per rover.
+
+Separate spaces and not one shared space: chipmunk solves a body's contacts in arbiter order,
+and that order depends on what else is in the space, so rovers sharing a space would not give
+the reference's bits (a rover in a corner touches two walls).
+
+Episodes that ended (terminated or truncated) are masked: not stepped again until ``reset``.
+Where the native kernel is not available (no C compiler, ``ROVER_NATIVE=0``, a pymunk without
+its cffi ``lib``), the engine steps each env through its reference path: same bits, no gain.
+
+Contract (tests/sim/test_sim_batch.py): for every rover, observation, reward, every ``info``
+entry, terminated and truncated equal the reference env's stepped alone with the same seed and
+actions, bit for bit, at any batch size and composition (scenarios and layouts may be mixed).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import sim  # noqa: F401  (registers the env ids)
+from sim.envs.indoor import RoverIndoorEnv
+from sim.lidar import _ARGS_CONST, _ARGS_SCAN, _DENSE_MAX_RAYS, _MODE_DENSE, _MODE_MASKED, _check
+from sim.native import build as _build
+from sim.physics import substep_plan
+from sim.rover import _cp
+
+try:
+    from pymunk._chipmunk import ffi as _ffi
+except ImportError:  # pragma: no cover - a pymunk without cffi bindings: the reference path
+    _ffi = None
+
+_ARGS_SIZE = _ARGS_SCAN.size + _ARGS_CONST.size
+_LOCK = threading.RLock()  # the kernel's set-point statics are per process: one batch step at a time
+
+
+class _Kernel:
+    """The loaded batch kernel and the chipmunk addresses it calls."""
+
+    def __init__(self, lib: ctypes.CDLL) -> None:
+        if int(lib.rb_args_size()) != _ARGS_SIZE:
+            raise RuntimeError("batch kernel argument block does not match sim/lidar.py")
+        addr = self._address
+        u64, i64, ptr = ctypes.c_uint64, ctypes.c_int64, ctypes.c_void_p
+        lib.rb_init.argtypes = [u64, u64, u64, u64]
+        lib.rb_init.restype = None
+        lib.rb_init(addr("cpSpaceStep"), addr("cpBodySetVelocity"), addr("cpBodySetAngularVelocity"),
+                    addr("cpBodyGetAngle"))
+        lib.rb_velocity_address.restype = u64
+        self.velocity_fn = int(lib.rb_velocity_address())
+        # pymunk's trampoline to a Python velocity_func (what ``body.velocity_func = f`` installs)
+        self.python_velocity_fn = int(_ffi.cast("uintptr_t", _cp.ext_cpBodyVelocityFunc))
+        self.set_func = addr("cpBodySetVelocityUpdateFunc")
+        lib.rb_step_spaces.argtypes = [i64, ptr, ptr, ptr, i64]
+        lib.rb_step_spaces.restype = None
+        lib.rb_set_velocity_funcs.argtypes = [u64, i64, ptr, u64]
+        lib.rb_set_velocity_funcs.restype = None
+        lib.rb_scan_batch.argtypes = [ptr, i64, i64, ptr]
+        lib.rb_scan_batch.restype = None
+        self.step_spaces = lib.rb_step_spaces
+        self.set_velocity_funcs = lib.rb_set_velocity_funcs
+        self.scan_batch = lib.rb_scan_batch
+
+    @staticmethod
+    def _address(name: str) -> int:
+        return int(_ffi.cast("uintptr_t", _ffi.addressof(_cp, name)))
+
+
+_KERNEL: _Kernel | None | bool = False  # False: not tried yet
+
+
+def kernel() -> _Kernel | None:
+    """The batch kernel, or None (no compiler, ``ROVER_NATIVE=0``, no cffi pymunk)."""
+    global _KERNEL
+    if _KERNEL is False:
+        lib = None
+        if _cp is not None and _ffi is not None:
+            lib = _build.load_with_includes("batch_kernel", ("lidar_kernel",), python_api=True)
+        _KERNEL = _Kernel(lib) if lib is not None else None
+    return _KERNEL  # type: ignore[return-value]
+
+
+@dataclass
+class BatchStep:
+    """One engine step for the whole batch. Rows of rovers not stepped (``stepped`` False:
+    finished or never reset) hold their last observation, reward 0, False, False, info None."""
+
+    obs: list[np.ndarray]
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    infos: list[dict[str, Any] | None]
+    stepped: np.ndarray
+
+
+def make_envs(env_id: str, num: int, **kwargs: Any) -> list[gym.Env]:
+    """``num`` unwrapped reference envs of ``env_id`` (the engine's rovers)."""
+    return [gym.make(env_id, **kwargs).unwrapped for _ in range(num)]
+
+
+class BatchEngine:
+    """B reference envs (``RoverIndoorEnv`` / ``RoverRescueEnv`` / ``RoverInspectionEnv``
+    instances, any mix) stepped together; see the module docstring for what is batched."""
+
+    def __init__(self, envs: Sequence[gym.Env], native: bool | None = None) -> None:
+        """``native``: None uses the batch kernel when it loads; False forces the per-env
+        reference path (same bits); True raises if the kernel is not available."""
+        self.envs = [env.unwrapped for env in envs]
+        self.num = len(self.envs)
+        self._kernel = kernel() if native is None or native else None
+        if native and self._kernel is None:
+            raise RuntimeError("batch kernel requested but it could not be built or loaded")
+        self.active = np.zeros(self.num, dtype=bool)
+        self.last_obs: list[np.ndarray | None] = [None] * self.num
+        self._args = np.zeros(max(1, self.num) * _ARGS_SIZE, dtype=np.uint8)
+        self._args_addr = self._args.ctypes.data
+        self._status = np.zeros(max(1, self.num), dtype=np.int32)
+        self._status_addr = self._status.ctypes.data
+        self._consts: dict[int, tuple] = {}  # id(FastLidar) -> (lidar, constants for its blocks)
+
+    @classmethod
+    def make(cls, env_id: str, num: int, native: bool | None = None, **kwargs: Any) -> BatchEngine:
+        """``num`` rovers of ``env_id`` built with ``kwargs`` (as ``gymnasium.make`` takes them)."""
+        return cls(make_envs(env_id, num, **kwargs), native=native)
+
+    @property
+    def native(self) -> bool:
+        """Whether physics and LIDAR run in the batch kernel (same bits either way)."""
+        return self._kernel is not None
+
+    # ---- episodes -------------------------------------------------------------------------
+    def reset(self, index: int, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset rover ``index`` (``env.reset(seed=..., options=...)``) and mark it active."""
+        obs, info = self.envs[index].reset(seed=seed, options=options)
+        self.active[index] = True
+        self.last_obs[index] = obs
+        return obs, info
+
+    def reset_all(self, seeds: Sequence[int | None], options: Sequence[dict | None] | None = None
+                  ) -> tuple[list[np.ndarray], list[dict[str, Any]]]:
+        """Reset every rover, rover b with ``seeds[b]`` (and ``options[b]``)."""
+        if len(seeds) != self.num:
+            raise ValueError(f"{len(seeds)} seeds for {self.num} rovers")
+        out = [self.reset(b, seeds[b], None if options is None else options[b]) for b in range(self.num)]
+        return [o for o, _ in out], [i for _, i in out]
+
+    # ---- stepping -------------------------------------------------------------------------
+    def step(self, actions: np.ndarray | Sequence[np.ndarray]) -> BatchStep:
+        """Advance every active rover one control step under ``actions[b]``; finished rovers are
+        masked (not stepped) until reset."""
+        if len(actions) != self.num:
+            raise ValueError(f"{len(actions)} actions for {self.num} rovers")
+        index = np.flatnonzero(self.active).tolist()
+        rewards = np.zeros(self.num)
+        terminated = np.zeros(self.num, dtype=bool)
+        truncated = np.zeros(self.num, dtype=bool)
+        infos: list[dict[str, Any] | None] = [None] * self.num
+        stepped = np.zeros(self.num, dtype=bool)
+        envs = self.envs
+        if index:
+            with _LOCK:
+                if self._kernel is not None and all(envs[b].physics._cbodies is not None for b in index):
+                    travelled = self._physics(index, actions)
+                    self._lidar(index)
+                else:  # the reference path, rover by rover
+                    travelled = [envs[b].physics.step(envs[b]._drive_action(actions[b]), envs[b].control_dt)
+                                 for b in index]
+            for b, dist in zip(index, travelled, strict=True):
+                obs, reward, term, trunc, info = envs[b]._after_physics(dist)
+                self.last_obs[b] = obs
+                rewards[b], terminated[b], truncated[b], infos[b] = reward, term, trunc, info
+                stepped[b] = True
+                if term or trunc:
+                    self.active[b] = False
+        obs_out = [o if o is not None else np.zeros(0) for o in self.last_obs]
+        return BatchStep(obs_out, rewards, terminated, truncated, infos, stepped)
+
+    def _physics(self, index: list[int], actions: Any) -> list[float]:
+        """``WorldPhysics.step`` for every rover of ``index``: the set-points and obstacle moves
+        in Python (the reference's own methods), every ``cpSpaceStep`` in the kernel."""
+        kern = self._kernel
+        envs = self.envs
+        cp = _cp
+        n = len(index)
+        spaces = np.empty(n, dtype=np.uint64)
+        bodies = np.empty(n, dtype=np.uint64)
+        vw = np.empty(2 * n)
+        hs = np.empty(n)
+        plans = []
+        starts = []
+        any_obstacles = False
+        for i, b in enumerate(index):
+            env = envs[b]
+            physics = env.physics
+            substeps, h = substep_plan(env.control_dt)
+            rover = physics.rover
+            rover.command(env._drive_action(actions[b]), h)
+            addrs = physics.__dict__.get("_batch_addrs")
+            if addrs is None:  # (the space and rover body of this episode: fixed until reset)
+                addrs = physics._batch_addrs = (int(_ffi.cast("uintptr_t", physics.space._space)),
+                                                int(_ffi.cast("uintptr_t", rover._cbody)))
+            spaces[i], bodies[i] = addrs
+            vw[2 * i] = rover.v
+            vw[2 * i + 1] = rover.omega
+            hs[i] = h
+            plans.append((substeps, h, physics))
+            any_obstacles = any_obstacles or bool(physics._obstacle_pairs)
+            p = cp.cpBodyGetPosition(rover._cbody)
+            starts.append((p.x, p.y))
+        counts = {substeps for substeps, _, _ in plans}
+        kern.set_velocity_funcs(kern.set_func, n, bodies.ctypes.data, kern.velocity_fn)
+        try:
+            if not any_obstacles and len(counts) == 1:
+                # no Python between substeps: every substep of every space in one call
+                substeps = counts.pop()
+                kern.step_spaces(n, spaces.ctypes.data, vw.ctypes.data, hs.ctypes.data, substeps)
+                for substeps, h, physics in plans:
+                    for _ in range(substeps):
+                        physics.time += h
+            else:
+                for k in range(max(counts)):
+                    sel = [i for i, (substeps, _, _) in enumerate(plans) if substeps > k]
+                    for i in sel:
+                        _, h, physics = plans[i]
+                        if physics._obstacle_pairs:
+                            physics.move_obstacles(h)
+                    if len(sel) == n:
+                        kern.step_spaces(n, spaces.ctypes.data, vw.ctypes.data, hs.ctypes.data, 1)
+                    else:
+                        sub = np.array(sel, dtype=np.intp)
+                        s_sp = np.ascontiguousarray(spaces[sub])
+                        s_vw = np.ascontiguousarray(vw.reshape(n, 2)[sub])
+                        s_h = np.ascontiguousarray(hs[sub])
+                        kern.step_spaces(len(sel), s_sp.ctypes.data, s_vw.ctypes.data, s_h.ctypes.data, 1)
+                    for i in sel:
+                        _, h, physics = plans[i]
+                        physics.time += h
+        finally:  # the rovers' own Python velocity update again: env.step works as before
+            kern.set_velocity_funcs(kern.set_func, n, bodies.ctypes.data, kern.python_velocity_fn)
+        travelled = []
+        for (x0, y0), (_, _, physics) in zip(starts, plans, strict=True):
+            end = cp.cpBodyGetPosition(physics.rover._cbody)
+            physics._boxes = None
+            travelled.append(math.hypot(end.x - x0, end.y - y0))
+        return travelled
+
+    def _constants(self, lidar: Any) -> tuple:
+        entry = self._consts.get(id(lidar))
+        if entry is None or entry[0] is not lidar:
+            kern = lidar._kernel
+            entry = (lidar, kern._cos.ctypes.data, kern._sin.ctypes.data, lidar.rays, lidar.range_m,
+                     lidar.range_m2, lidar.inv_step, kern)
+            if len(self._consts) > 4 * max(1, self.num):
+                self._consts.clear()
+            self._consts[id(lidar)] = entry
+        return entry
+
+    def _lidar(self, index: list[int]) -> None:
+        """Every rover's scan at its new pose in one kernel call, left in ``sensors.prescan``."""
+        envs = self.envs
+        jobs = []
+        total_rays = total_box = 0
+        for b in index:
+            env = envs[b]
+            sensors = env.sensors
+            lidar = sensors.lidar
+            if lidar._kernel is None:
+                continue  # a numpy caster: the env scans itself (same bits)
+            physics = env.physics
+            boxes = physics.obstacle_boxes() if physics.obstacle_bodies else None
+            # the rays the env's observation will ask for: the suite's mask indoors, all rays in the
+            # field envs (a wrong guess only means the env casts its own scan: same bits)
+            rays_needed = sensors.rays_needed if isinstance(env, RoverIndoorEnv) else None
+            jobs.append((b, env, lidar, boxes, rays_needed))
+            total_rays += lidar.rays
+            if boxes is not None:
+                total_box += boxes.size
+        if not jobs:
+            return
+        out = np.empty(total_rays)
+        out_addr = out.ctypes.data
+        extra = np.empty(max(1, total_box))
+        extra_addr = extra.ctypes.data
+        args = self._args
+        scan_pack, const_pack, scan_size = _ARGS_SCAN.pack_into, _ARGS_CONST.pack_into, _ARGS_SCAN.size
+        ro = bo = 0
+        slots = []
+        for j, (_b, env, lidar, boxes, rays_needed) in enumerate(jobs):
+            x, y, theta = env.physics.rover.pose
+            addr, ncols, off_grid = lidar._grid.native_block(x, y)
+            _, cos_a, sin_a, rays, range_m, range_m2, inv_step, kern = self._constants(lidar)
+            mode = mask_addr = idx_addr = nidx = 0
+            if rays_needed is not None:
+                needed = lidar._rays(rays_needed)
+                mode = _MODE_DENSE if needed[0].size <= _DENSE_MAX_RAYS else _MODE_MASKED
+                idx64, mask = lidar._needed_native
+                mask_addr, idx_addr, nidx = mask.ctypes.data, idx64.ctypes.data, idx64.size
+            flags = (1 if off_grid or theta != theta else 0) | (mode << 1)
+            nb = 0
+            box_addr = extra_addr + 8 * bo
+            if boxes is not None and boxes.size:
+                extra[bo:bo + boxes.size] = boxes.ravel()
+                nb = boxes.size // 4
+                bo += boxes.size
+            off = j * _ARGS_SIZE
+            scan_pack(args, off, x, y, math.cos(theta), math.sin(theta), addr, ncols, 0, 0, box_addr, nb, flags)
+            const_pack(args, off + scan_size, mask_addr, idx_addr, nidx, cos_a, sin_a, rays,
+                       out_addr + 8 * ro, range_m, range_m2, inv_step)
+            slots.append((env, x, y, theta, rays_needed, ro, rays))
+            ro += rays
+        self._kernel.scan_batch(self._args_addr, len(jobs), _ARGS_SIZE, self._status_addr)
+        status = self._status[:len(jobs)]
+        if status.any():
+            _check(int(status[np.flatnonzero(status)[0]]))
+        for env, x, y, theta, rays_needed, ro, rays in slots:
+            env.sensors.prescan = (x, y, theta, rays_needed, out[ro:ro + rays])

@@ -1,0 +1,106 @@
+/* Native kernel of the batched engine (sim/batch.py): many pymunk spaces stepped in one call, and
+ * many LIDAR scans cast in one call.
+ *
+ * Physics. Each rover of a batch has its own pymunk Space (so chipmunk's arbiter order, and with
+ * it every bit, is the reference env's). pymunk is a cffi binding of chipmunk, and the chipmunk
+ * functions are exported by pymunk's extension module; sim/batch.py hands their addresses to
+ * rb_init. rb_step_spaces then calls cpSpaceStep for every space of the batch, where the reference
+ * calls pymunk's Space.step once per space from Python (a wrapper that only adds bookkeeping for
+ * bodies added while locked; the engine adds none). The rover's velocity update, a Python
+ * callback in the reference (sim/rover.py, Rover._velocity_update / _chord_velocity), is
+ * rb_velocity here: the same double operations in the same order,
+ *     half = 0.5 * omega * dt;  speed = v * (half != 0 ? sin(half) / half : 1);
+ *     mid = angle + half;  velocity = (speed * cos(mid), speed * sin(mid));  angular = omega,
+ * with libm's sin and cos, which are what Python's math.sin / math.cos call. They are called
+ * through volatile pointers so that the compiler can neither fuse sin/cos into sincos nor
+ * evaluate them any other way. The build has -ffp-contract=off and no fast-math (no FMA).
+ * Collision callbacks (the rover's collision monitor) stay pymunk's Python callbacks: chipmunk
+ * calls them from inside cpSpaceStep as it does for Space.step; the library is loaded with
+ * ctypes.PyDLL, so the GIL is held throughout.
+ *
+ * The set-point (v, omega) of the space being stepped is passed to rb_velocity through two
+ * statics: each space has exactly one body with this velocity function (its rover), and
+ * rb_step_spaces sets them before each cpSpaceStep. Not re-entrant; sim/batch.py holds a lock.
+ *
+ * LIDAR. rb_scan_batch runs rl_scan (sim/native/lidar_kernel.c, included below, the kernel
+ * FastLidar uses) on an array of argument blocks: the same function on the same arguments as
+ * one FastLidar.scan per rover, so the same bits, for one ctypes call per batch.
+ */
+#include "lidar_kernel.c"
+
+typedef struct {
+    double x, y;
+} rb_vect;
+
+typedef void (*rb_space_step_fn)(void *space, double dt);
+typedef void (*rb_set_vel_fn)(void *body, rb_vect v);
+typedef void (*rb_set_ang_fn)(void *body, double w);
+typedef double (*rb_get_angle_fn)(void *body);
+
+static rb_space_step_fn p_space_step;
+static rb_set_vel_fn p_set_velocity;
+static rb_set_ang_fn p_set_angular_velocity;
+static rb_get_angle_fn p_get_angle;
+static double (*volatile p_sin)(double) = sin;
+static double (*volatile p_cos)(double) = cos;
+static double g_v, g_omega;
+
+/* Addresses of cpSpaceStep, cpBodySetVelocity, cpBodySetAngularVelocity, cpBodyGetAngle. */
+void rb_init(uint64_t space_step, uint64_t set_velocity, uint64_t set_angular_velocity, uint64_t get_angle) {
+    p_space_step = (rb_space_step_fn)(uintptr_t)space_step;
+    p_set_velocity = (rb_set_vel_fn)(uintptr_t)set_velocity;
+    p_set_angular_velocity = (rb_set_ang_fn)(uintptr_t)set_angular_velocity;
+    p_get_angle = (rb_get_angle_fn)(uintptr_t)get_angle;
+}
+
+/* cpBodyVelocityFunc of a rover: Rover._velocity_update in C (see the header). */
+void rb_velocity(void *body, rb_vect gravity, double damping, double dt) {
+    (void)gravity;
+    (void)damping;
+    double half = 0.5 * g_omega * dt;
+    double speed = g_v * (half != 0.0 ? p_sin(half) / half : 1.0);
+    double mid = p_get_angle(body) + half;
+    rb_vect vel;
+    vel.x = speed * p_cos(mid);
+    vel.y = speed * p_sin(mid);
+    p_set_velocity(body, vel);
+    p_set_angular_velocity(body, g_omega);
+}
+
+/* The address of rb_velocity, for cpBodySetVelocityUpdateFunc. */
+uint64_t rb_velocity_address(void) { return (uint64_t)(uintptr_t)&rb_velocity; }
+
+/* `substeps` substeps of `count` spaces: set-point (vw[2i], vw[2i+1]) for space i, each step by
+ * h[i]. The spaces are independent (one rover each), so their order does not matter; a space's
+ * substeps run in order. sim/batch.py passes substeps = 1 when obstacles move between substeps
+ * (their schedules are Python, WorldPhysics.move_obstacles). */
+void rb_step_spaces(int64_t count, const uint64_t *spaces, const double *vw, const double *h, int64_t substeps) {
+    for (int64_t i = 0; i < count; i++) {
+        g_v = vw[2 * i];
+        g_omega = vw[2 * i + 1];
+        for (int64_t k = 0; k < substeps; k++) {
+            p_space_step((void *)(uintptr_t)spaces[i], h[i]);
+        }
+    }
+}
+
+typedef void (*rb_set_func_fn)(void *body, void *func);
+
+/* cpBodySetVelocityUpdateFunc(bodies[i], func) for every body (set_func: its address): the
+ * rovers get rb_velocity for the engine's step and pymunk's Python trampoline back after it. */
+void rb_set_velocity_funcs(uint64_t set_func, int64_t count, const uint64_t *bodies, uint64_t func) {
+    rb_set_func_fn set = (rb_set_func_fn)(uintptr_t)set_func;
+    for (int64_t i = 0; i < count; i++) {
+        set((void *)(uintptr_t)bodies[i], (void *)(uintptr_t)func);
+    }
+}
+
+/* rl_scan on `count` argument blocks `stride` bytes apart; status[i] is scan i's return code. */
+void rb_scan_batch(const char *args, int64_t count, int64_t stride, int32_t *status) {
+    for (int64_t i = 0; i < count; i++) {
+        status[i] = rl_scan((const rl_args *)(const void *)(args + i * stride));
+    }
+}
+
+/* For the build check: the struct layout the Python side packs (that of lidar_kernel.c). */
+int64_t rb_args_size(void) { return (int64_t)sizeof(rl_args); }
