@@ -47,7 +47,31 @@ def render_header(numeric: str = "float64", guard: str | None = None) -> str:
     ctx["c"] = {k: _lit(fmt, v) for k, v in fmt.consts.items()}
     for key in ("exp_coef", "log_coef", "sin_coef", "cos_coef"):
         ctx[key] = [_lit(fmt, v) for v in getattr(fmt, key)]
-    return render("numerics/portable_math.h.j2", **ctx)
+    text = render("numerics/portable_math.h.j2", **ctx)
+    if fmt is F64:  # inside the header's include guard, before its closing #endif
+        head, sep, tail = text.rpartition("#endif")
+        if not sep or tail.strip() not in ("", f"/* {ctx['guard']} */"):
+            raise ValueError("portable_math.h.j2 no longer ends with its include guard's #endif")
+        text = head + _softdouble_block() + sep + tail
+    return text
+
+
+def _softdouble_block() -> str:
+    """``rover_softdouble.c``, for ``portable_math.h`` on ARM cores whose double arithmetic is in software.
+
+    Why in the header: every float64 controller includes it, so however the exported sources are
+    built, the correctly rounded add/sub replace libgcc's (which misrounds on the M4,
+    docs/numerics.md). The definitions are weak and include-guarded: compiling the shipped
+    ``rover_softdouble.c`` as well, or two controllers in one firmware, does not clash.
+    """
+    from codegen.templating import TEMPLATE_ROOT
+
+    src = (TEMPLATE_ROOT / "numerics" / "rover_softdouble.c").read_text()
+    return ("\n/* ---- correctly rounded double add/sub where double is in software: rover_softdouble.c ----\n"
+            " * (ARM without a double-precision FPU: Cortex-M0/M3/M4F; -DROVER_LIBGCC_DOUBLE keeps the\n"
+            " * toolchain's routines) */\n"
+            "#if defined(__arm__) && (!defined(__ARM_FP) || !(__ARM_FP & 8)) && !defined(ROVER_LIBGCC_DOUBLE)\n"
+            + src + "#endif\n")
 
 
 def _lit(fmt: FloatFormat, v: float) -> str:

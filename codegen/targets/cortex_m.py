@@ -14,8 +14,8 @@ build-and-size only (``avr_build``).
 
 Double arithmetic is in software on both boards (the M4F's FPU is single precision). Float64
 sources carry ``rover_softdouble.c`` (correctly rounded add/sub whose definitions replace
-libgcc's, which misrounds some subtractions on the M4; docs/numerics.md), and ``<name>.c``
-includes it on these cores; ``build(..., softdouble=False)`` or ``ROVER_LIBGCC_DOUBLE=1`` leaves
+libgcc's, which misrounds some subtractions on the M4; docs/numerics.md), and their
+``portable_math.h`` holds a copy for these cores; ``build(..., softdouble=False)`` or ``ROVER_LIBGCC_DOUBLE=1`` leaves
 it out, to show the old behaviour.
 
 RAM: the verification ELF is linked with the RAM size of the board's real part (``BOARD_PARTS``:
@@ -172,8 +172,8 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     """Cross-compile ``files`` (controller sources) with the harness and startup for ``board``.
 
     The harness holds ``max_steps`` steps or, when fewer fit the board's real RAM, as many as fit
-    (``run`` feeds longer traces in chunks). A float64 ``<name>.c`` includes ``rover_softdouble.c``
-    on these cores; ``softdouble`` False (default: ``softdouble_default()``) compiles it with
+    (``run`` feeds longer traces in chunks). Float64 sources carry ``rover_softdouble.c`` (in
+    ``portable_math.h``) on these cores; ``softdouble`` False (default: ``softdouble_default()``) compiles it with
     ``-DROVER_LIBGCC_DOUBLE``, so libgcc's add/sub are linked instead.
     """
     if board not in BOARD_FLAGS:
@@ -190,7 +190,7 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     ldflags = ["--specs=nano.specs", "--specs=nosys.specs", "-nostartfiles", "-Wl,--gc-sections",
                "-T", str(out_dir / "link.ld")]
     ctrl_o = out_dir / f"{name}.o"
-    # a float64 <name>.c includes rover_softdouble.c on these cores; -DROVER_LIBGCC_DOUBLE leaves it out
+    # float64 sources carry rover_softdouble.c in portable_math.h on these cores; -DROVER_LIBGCC_DOUBLE leaves it out
     old_double = [] if use_sd or SOFTDOUBLE_FILE not in files else ["-DROVER_LIBGCC_DOUBLE"]
     _run([cc, *flags, *old_double, "-c", str(out_dir / f"{name}.c"), "-o", str(ctrl_o)])
     ctrl = size_of(ctrl_o)

@@ -25,10 +25,10 @@
  * double-precision FPU); elsewhere, e.g. on the host, the file only defines the rover_* functions
  * the toolkit's tests call. No double arithmetic appears in this file.
  *
- * How it gets linked: the generated float64 <name>.c #includes this file on such cores, so
- * building the controller is enough; compiling this file on its own as well (an Arduino sketch
- * folder does) is harmless, because every definition is weak under gcc/clang and the include is
- * guarded. Weak definitions still keep libgcc's members out: the linker extracts an archive
+ * How it gets linked: the generated portable_math.h carries a copy of this file (for ARM without
+ * a double-precision FPU), so building the float64 controller is enough; compiling this file on
+ * its own as well (an Arduino sketch folder does) is harmless, because every definition is weak
+ * under gcc/clang and the text is include-guarded. Weak definitions still keep libgcc's members out: the linker extracts an archive
  * member only for a symbol that is undefined. Define ROVER_LIBGCC_DOUBLE when compiling the
  * controller to keep the toolchain's routines instead.
  */
