@@ -1,0 +1,206 @@
+"""The batched engine (sim/batch.py) is the reference env, bit for bit, for every rover.
+
+Why: evolution, evaluation and RL are to train and score on the engine while SITL, the shipped
+champions and every recorded number come from ``gymnasium.make("Rover*-v0")``; a single
+different bit anywhere (an observation, a reward term, the step an episode ends) would make a
+controller trained fast behave differently when evaluated. So every test below runs the engine
+and one reference env per rover in lockstep, with the same seeds and actions, and compares
+every output exactly: observation bytes and dtype, the reward's bits, terminated, truncated,
+and every ``info`` entry (floats through ``float.hex``, types included). Action streams are
+random (out-of-range and NaN values included), scripted (ramming walls: collisions and severe
+crashes; spinning on the spot: stagnation) and closed-loop (weaving on the LIDAR), with short
+``max_time_s`` that differ per rover, so episodes end at different steps and by every cause;
+ended rovers are masked, some are reset with new seeds, others stay finished.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sim  # noqa: F401  (registers the env ids)
+from sim.batch import BatchEngine, kernel
+from sim.layout import make_layout
+
+IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal in every bit and type (floats by ``float.hex``, arrays by bytes, dicts in order)."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, dict):
+        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float):
+        return a.hex() == b.hex() or (math.isnan(a) and math.isnan(b))
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    return a == b
+
+
+def _driver(kind: str, rng: np.random.Generator, k: int, obs: np.ndarray, width: int) -> np.ndarray:
+    if kind == "random":
+        a = rng.uniform(-1.2, 1.2, 2)
+        if rng.random() < 0.03:
+            a[rng.integers(2)] = np.nan
+        return a
+    if kind == "ram":  # at full speed for the nearest thing the LIDAR sees: collisions, severe crashes
+        ranges = obs[:width]
+        i = int(np.argmin(ranges))
+        if ranges[i] >= 1.0 or min(i, width - i) <= max(1, width // 32):
+            return np.array([1.0, 0.0])
+        return np.array([0.3, 1.0 if i < width // 2 else -1.0])
+    if kind == "spin":  # turning on the spot: stagnation ends the episode after 5 s
+        return np.array([0.0, 1.0])
+    ahead = float(np.min(obs[:max(1, width // 16)]))  # "weave": closed loop on the ranges
+    if ahead < 0.1:
+        return np.array([0.2, 0.9])
+    return np.array([0.9, 0.4 * math.sin(0.07 * k)])
+
+
+DRIVERS = ("random", "ram", "weave", "spin")
+
+
+def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native: bool | None = None,
+             reset_every_other: bool = True) -> dict[str, int]:
+    """Engine vs one ``gymnasium.make`` env per rover; asserts bit-identity; returns counts."""
+    engine = BatchEngine([gym.make(IDS[s], **kw) for s, kw in specs], native=native)
+    refs = [gym.make(IDS[s], **kw) for s, kw in specs]
+    rngs = [np.random.default_rng(1000 + b) for b in range(len(specs))]
+    widths = [env.layout.lidar_width for env in engine.envs]
+    obs = []
+    for b, seed in enumerate(seeds):
+        o, info = engine.reset(b, seed=seed)
+        ro, rinfo = refs[b].reset(seed=seed)
+        assert _same(o, ro) and _same(info, rinfo)
+        obs.append(o)
+    counts = {"steps": 0, "ends": 0, "resets": 0, "collisions": 0, "severe": 0, "stuck": 0, "truncated": 0}
+    ended_once = [False] * len(specs)
+    for k in range(steps):
+        actions = [_driver(DRIVERS[b % len(DRIVERS)], rngs[b], k, obs[b], widths[b]) for b in range(len(specs))]
+        was_active = engine.active.copy()
+        out = engine.step(actions)
+        for b in range(len(specs)):
+            if not was_active[b]:
+                assert not out.stepped[b] and out.infos[b] is None and out.rewards[b] == 0.0
+                continue
+            assert out.stepped[b]
+            ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
+            where = f"rover {b} ({specs[b][0]}) step {k}"
+            assert _same(out.obs[b], ro), where
+            assert _same(float(out.rewards[b]), float(rr)), where
+            assert bool(out.terminated[b]) == rterm and bool(out.truncated[b]) == rtrunc, where
+            assert _same(out.infos[b], rinfo), where
+            obs[b] = ro
+            counts["steps"] += 1
+            counts["collisions"] += rinfo["reward_terms"]["collision"] < 0
+            if rterm or rtrunc:
+                counts["ends"] += 1
+                counts["severe"] += rinfo["severe_collision"]
+                counts["stuck"] += rinfo["stuck"]
+                counts["truncated"] += rtrunc
+                assert not engine.active[b]
+                # every other rover is reset (with a new map), the others stay finished (masked)
+                if reset_every_other and (b % 2 == 0 or not ended_once[b]):
+                    seed = seeds[b] + 100 + k
+                    o, info = engine.reset(b, seed=seed % 3 if specs[b][0] == "inspection" else seed)
+                    ro, rinfo = refs[b].reset(seed=seed % 3 if specs[b][0] == "inspection" else seed)
+                    assert _same(o, ro) and _same(info, rinfo), f"reset of rover {b}"
+                    obs[b] = ro
+                    counts["resets"] += 1
+                ended_once[b] = True
+    return counts
+
+
+def _specs(scenario: str, n: int, base_time: float, layouts: tuple = (None,),
+           long_scripts: bool = False, spread: float = 0.7) -> list[tuple[str, dict]]:
+    """``n`` rovers, episode lengths differing by rover; ``long_scripts``: the rammers get 15 s
+    (time to reach a wall) and the spinners 6 s (stagnation is declared after 5 s)."""
+    out = []
+    for b in range(n):
+        kw: dict = {"max_time_s": base_time + spread * (b % 5)}
+        if long_scripts and DRIVERS[b % len(DRIVERS)] in ("ram", "spin"):
+            kw["max_time_s"] = 15.0 if DRIVERS[b % len(DRIVERS)] == "ram" else 6.0
+        layout = layouts[b % len(layouts)]
+        if layout is not None:
+            kw["layout"] = layout
+        out.append((scenario, kw))
+    return out
+
+
+def test_the_kernel_loads_here():
+    # everything below also holds on the reference path, but the point is the native one
+    if kernel() is None:
+        pytest.skip("batch kernel not available (no C compiler or ROVER_NATIVE=0)")
+    assert BatchEngine([gym.make("RoverIndoor-v0")]).native
+
+
+def test_batch_of_one_indoor_720_rays():
+    counts = lockstep(_specs("indoor", 1, 6.0), [3], 90)
+    assert counts["ends"] >= 1
+
+
+@pytest.mark.parametrize("scenario", ["indoor", "rescue", "inspection"])
+def test_batch_of_seven_every_end_cause(scenario):
+    layouts = (None, make_layout(scenario, lidar_sectors=16, goal_mode="vector"))
+    # (maps where the rammers, rovers 1 and 5, reach something within their 15 s)
+    seeds = {"indoor": [0, 1, 2, 3, 4, 5, 6], "rescue": [1, 0, 2, 3, 5, 4, 6],
+             "inspection": [0, 1, 1, 0, 0, 1, 1]}[scenario]
+    counts = lockstep(_specs(scenario, 7, 2.0, layouts, long_scripts=True), seeds, 150)
+    assert counts["ends"] >= 7 and counts["resets"] >= 4
+    assert counts["collisions"] >= 1 and counts["truncated"] >= 1
+    assert counts["stuck"] >= 1  # (the spinning rovers, after 5 s)
+
+
+def test_mixed_batch_of_scenarios_and_layouts():
+    specs = [("indoor", {"max_time_s": 3.0}),
+             ("rescue", {"max_time_s": 2.5, "layout": make_layout("rescue", lidar_sectors=16, goal_mode="vector")}),
+             ("inspection", {"max_time_s": 3.5}),
+             ("indoor", {"max_time_s": 2.0, "layout": make_layout("indoor", lidar_sectors=8, goal_mode="vector")}),
+             ("rescue", {"max_time_s": 4.0, "layout": make_layout("rescue", lidar_sectors=None, tilt=False)}),
+             ("inspection", {"max_time_s": 2.0, "layout": make_layout("inspection", lidar_sectors=16)}),
+             ("indoor", {"max_time_s": 2.5, "control_dt": 0.05})]  # other substeps in the same batch
+    counts = lockstep(specs, [0, 1, 1, 2, 0, 0, 5], 60)
+    assert counts["ends"] >= 7
+
+
+def test_batch_of_hundred_short_run():
+    specs = (_specs("indoor", 60, 0.3, spread=0.2) + _specs("rescue", 25, 0.3, spread=0.2)
+             + _specs("inspection", 15, 0.3, spread=0.2))
+    seeds = [b % 4 for b in range(60)] + [b % 2 for b in range(25)] + [b % 2 for b in range(15)]
+    counts = lockstep(specs, seeds, 14)
+    assert counts["ends"] >= 100
+
+
+def test_reference_path_gives_the_same_bits():
+    # native=False: every env steps itself (what a machine without a compiler runs)
+    lockstep(_specs("indoor", 3, 1.5), [0, 1, 2], 25, native=False)
+
+
+def test_env_steps_on_its_own_after_the_engine():
+    # the engine swaps the rover's velocity update for the C one only during its own step:
+    # afterwards env.step (pymunk's Space.step, the Python callback) continues bit for bit
+    engine = BatchEngine([gym.make("RoverIndoor-v0"), gym.make("RoverRescue-v0")])
+    refs = [gym.make("RoverIndoor-v0"), gym.make("RoverRescue-v0")]
+    for b in range(2):
+        engine.reset(b, seed=1)
+        refs[b].reset(seed=1)
+    actions = [np.array([0.8, 0.3]), np.array([0.6, -0.2])]
+    for _ in range(10):
+        engine.step(actions)
+        for b in range(2):
+            refs[b].step(actions[b])
+    for _ in range(10):
+        for b in range(2):
+            assert _same(engine.envs[b].step(actions[b]), refs[b].step(actions[b]))
+
+
+def test_step_rejects_a_wrong_number_of_actions():
+    engine = BatchEngine([gym.make("RoverIndoor-v0")])
+    with pytest.raises(ValueError):
+        engine.step([np.zeros(2), np.zeros(2)])
