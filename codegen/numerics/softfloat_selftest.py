@@ -332,6 +332,7 @@ def cache_key(board: str, count: int, seed: int, softdouble: bool, opt: str) -> 
 
 
 def host_compiler_id() -> str:
+    """The host gcc's version line: the expected results come from it, so it is part of the key."""
     from codegen.verify import compiler_version
 
     return compiler_version("gcc")
