@@ -107,9 +107,10 @@ def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native
                 assert not engine.active[b]
                 # every other rover is reset (with a new map), the others stay finished (masked)
                 if reset_every_other and (b % 2 == 0 or not ended_once[b]):
-                    seed = seeds[b] + 100 + k
-                    o, info = engine.reset(b, seed=seed % 3 if specs[b][0] == "inspection" else seed)
-                    ro, rinfo = refs[b].reset(seed=seed % 3 if specs[b][0] == "inspection" else seed)
+                    # (a few maps only: building one costs more than the steps of a test)
+                    seed = (seeds[b] + 1 + k % 3) % (2 if specs[b][0] == "inspection" else 8)
+                    o, info = engine.reset(b, seed=seed)
+                    ro, rinfo = refs[b].reset(seed=seed)
                     assert _same(o, ro) and _same(info, rinfo), f"reset of rover {b}"
                     obs[b] = ro
                     counts["resets"] += 1
@@ -170,9 +171,10 @@ def test_mixed_batch_of_scenarios_and_layouts():
 
 
 def test_batch_of_hundred_short_run():
-    specs = (_specs("indoor", 60, 0.3, spread=0.2) + _specs("rescue", 25, 0.3, spread=0.2)
-             + _specs("inspection", 15, 0.3, spread=0.2))
-    seeds = [b % 4 for b in range(60)] + [b % 2 for b in range(25)] + [b % 2 for b in range(15)]
+    # (mostly indoor: a field reset builds a pymunk space of thousands of segments, ~30 ms)
+    specs = (_specs("indoor", 80, 0.3, spread=0.2) + _specs("rescue", 12, 0.3, spread=0.2)
+             + _specs("inspection", 8, 0.3, spread=0.2))
+    seeds = [b % 4 for b in range(80)] + [b % 2 for b in range(12)] + [b % 2 for b in range(8)]
     counts = lockstep(specs, seeds, 14)
     assert counts["ends"] >= 100
 
@@ -204,3 +206,80 @@ def test_step_rejects_a_wrong_number_of_actions():
     engine = BatchEngine([gym.make("RoverIndoor-v0")])
     with pytest.raises(ValueError):
         engine.step([np.zeros(2), np.zeros(2)])
+
+
+# ---- the vector envs ------------------------------------------------------------------------
+
+
+def _same_vec(a: object, b: object) -> bool:
+    """``_same`` for vector infos: numpy arrays of objects compared element by element."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return list(a) == list(b) and all(_same_vec(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)) and type(a) is type(b):
+        return len(a) == len(b) and all(_same_vec(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == object:
+        return b.dtype == object and a.shape == b.shape and all(_same_vec(x, y) for x, y in zip(a, b, strict=True))
+    return _same(a, b)
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_vector_env_is_sync_vector_env_bit_for_bit(mode):
+    from gymnasium.vector import SyncVectorEnv
+
+    from sim.vector_env import RoverVectorEnv
+
+    n, kw = 5, {"max_time_s": 1.2}
+    ours = RoverVectorEnv("RoverIndoor-v0", n, autoreset_mode=mode, **kw)
+    ref = SyncVectorEnv([lambda: gym.make("RoverIndoor-v0", **kw) for _ in range(n)], autoreset_mode=mode)
+    assert ours.observation_space == ref.observation_space and ours.action_space == ref.action_space
+    assert ours.metadata["autoreset_mode"] == ref.metadata["autoreset_mode"]
+    a, b = ours.reset(seed=7), ref.reset(seed=7)
+    assert _same_vec(a[0], b[0]) and _same_vec(a[1], b[1])
+    ours.action_space.seed(3)
+    for _ in range(30):  # episodes of 12 steps: two autoresets per env
+        actions = ours.action_space.sample()
+        got, want = ours.step(actions), ref.step(actions)
+        for x, y in zip(got, want, strict=True):
+            assert _same_vec(x, y)
+    ours.close()
+    ref.close()
+
+
+def test_vector_env_reset_mask_and_disabled_autoreset():
+    from gymnasium.vector import SyncVectorEnv
+
+    from sim.vector_env import RoverVectorEnv
+
+    n, kw = 3, {"max_time_s": 0.5}
+    ours = RoverVectorEnv("RoverRescue-v0", n, autoreset_mode="Disabled", **kw)
+    ref = SyncVectorEnv([lambda: gym.make("RoverRescue-v0", **kw) for _ in range(n)], autoreset_mode="Disabled")
+    assert _same_vec(ours.reset(seed=[0, 1, 0]), ref.reset(seed=[0, 1, 0]))
+    actions = np.tile([0.8, 0.2], (n, 1))
+    for _ in range(5):
+        got, want = ours.step(actions), ref.step(actions)
+        assert all(_same_vec(x, y) for x, y in zip(got, want, strict=True))
+    assert got[3].all()  # truncated after 0.5 s
+    mask = np.array([True, False, True])
+    assert _same_vec(ours.reset(seed=[5, None, 6], options={"reset_mask": mask}),
+                     ref.reset(seed=[5, None, 6], options={"reset_mask": mask}))
+
+
+def test_sb3_adapter_is_dummy_vec_env_bit_for_bit():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sim.sb3_vec_env import RoverSB3VecEnv
+
+    n, kw = 4, {"max_time_s": 0.8}
+    ours = RoverSB3VecEnv("RoverIndoor-v0", n, **kw)
+    ref = DummyVecEnv([lambda: gym.make("RoverIndoor-v0", **kw) for _ in range(n)])
+    ours.seed(11)
+    ref.seed(11)
+    assert _same(ours.reset(), ref.reset())
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        actions = rng.uniform(-1, 1, (n, 2))
+        got, want = ours.step(actions), ref.step(actions)
+        for x, y in zip(got, want, strict=True):
+            assert _same_vec(x, y)
+    assert ours.get_attr("scenario") == ["indoor"] * n

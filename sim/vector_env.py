@@ -1,0 +1,128 @@
+"""``RoverVectorEnv``: a Gymnasium 1.x vector env of the toolkit's scenarios on the batched engine.
+
+Why: RL baselines (docs/rl.md) step many envs per update; with ``SyncVectorEnv`` each sub-env
+pays its whole Python step alone. This vector env steps all sub-envs through ``sim.batch``
+(native physics substeps and one LIDAR call for all of them) and returns exactly what
+``gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make(env_id, **kwargs)] * n)`` returns, bit
+for bit -- observations, rewards, terminations, truncations, the info dict with its ``_key``
+masks in the same key order, and the same autoreset (``NEXT_STEP`` by default, as Gymnasium
+1.x; ``SAME_STEP`` with ``final_obs``/``final_info``; ``DISABLED`` with ``reset_mask``).
+tests/sim/test_sim_batch.py compares the two.
+"""
+
+from __future__ import annotations
+
+from copy import deepcopy
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
+
+from sim.batch import BatchEngine
+
+
+class RoverVectorEnv(VectorEnv):
+    """``num_envs`` copies of ``env_id`` (built with ``kwargs``) on one ``BatchEngine``."""
+
+    def __init__(self, env_id: str, num_envs: int, autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+                 native: bool | None = None, **kwargs: Any) -> None:
+        super().__init__()
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.env_id = env_id
+        self.engine = BatchEngine.make(env_id, num_envs, native=native, **kwargs)
+        self.envs = self.engine.envs
+        self.num_envs = num_envs
+        self.autoreset_mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else AutoresetMode(autoreset_mode)
+        first = self.envs[0]
+        self.metadata = dict(first.metadata)
+        self.metadata["autoreset_mode"] = self.autoreset_mode
+        self.render_mode = first.render_mode
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._env_obs: list[Any] = [None] * num_envs
+        self._observations = create_empty_array(self.single_observation_space, n=num_envs, fn=np.zeros)
+        self._rewards = np.zeros((num_envs,), dtype=np.float64)
+        self._terminations = np.zeros((num_envs,), dtype=np.bool_)
+        self._truncations = np.zeros((num_envs,), dtype=np.bool_)
+        self._autoreset_envs = np.zeros((num_envs,), dtype=np.bool_)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the sub-envs (``SyncVectorEnv``'s seeding: an int seeds env i with seed + i)."""
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(n)]
+        else:
+            seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"If seeds are passed as a list the length must match num_envs={n} but got "
+                             f"length={len(seeds)}.")
+        mask = np.ones(n, dtype=np.bool_)
+        if options is not None and "reset_mask" in options:
+            options = dict(options)
+            mask = options.pop("reset_mask")
+            if not isinstance(mask, np.ndarray) or mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with a True value")
+        self._terminations[mask] = False
+        self._truncations[mask] = False
+        self._autoreset_envs[mask] = False
+        infos: dict[str, Any] = {}
+        for i in np.flatnonzero(mask).tolist():
+            self._env_obs[i], info = self.engine.reset(i, seed=seeds[i], options=options)
+            infos = self._add_info(infos, info, i)
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        return deepcopy(self._observations), infos
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One control step of every sub-env (or its autoreset), in one engine call."""
+        n = self.num_envs
+        actions = np.asarray(actions)
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.DISABLED and self._autoreset_envs.any():
+            raise AssertionError(f"{self._autoreset_envs=}: reset the finished envs (reset_mask) first")
+        resetting = self._autoreset_envs.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=np.bool_)
+        if (~resetting & ~self.engine.active).any():
+            raise RuntimeError("call reset() first")
+        out = self.engine.step([actions[i] for i in range(n)])
+        infos: dict[str, Any] = {}
+        for i in range(n):
+            if resetting[i]:
+                self._env_obs[i], info = self.engine.reset(i)
+                self._rewards[i] = 0.0
+                self._terminations[i] = False
+                self._truncations[i] = False
+            else:
+                self._env_obs[i] = out.obs[i]
+                self._rewards[i] = out.rewards[i]
+                self._terminations[i] = out.terminated[i]
+                self._truncations[i] = out.truncated[i]
+                info = out.infos[i]
+                if mode == AutoresetMode.SAME_STEP and (out.terminated[i] or out.truncated[i]):
+                    infos = self._add_info(infos, {"final_obs": out.obs[i], "final_info": info}, i)
+                    self._env_obs[i], info = self.engine.reset(i)
+            infos = self._add_info(infos, info, i)
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
+        return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
+                np.copy(self._truncations), infos)
+
+    def render(self) -> tuple[Any, ...]:
+        return tuple(env.render() for env in self.envs)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def make_vector_env(env_id: str, num_envs: int, **kwargs: Any) -> RoverVectorEnv:
+    """``gymnasium.make_vec``'s shape for the rover ids (``vectorization_mode`` is the engine)."""
+    if env_id not in gym.registry:
+        raise gym.error.NameNotFound(env_id)
+    return RoverVectorEnv(env_id, num_envs, **kwargs)
