@@ -23,8 +23,11 @@ def bounded_int(low: int | None = None, high: int | None = None) -> Callable[[st
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
         if (low is not None and value < low) or (high is not None and value > high):
-            raise argparse.ArgumentTypeError(f"{value} is outside [{'-inf' if low is None else low}, "
-                                             f"{'inf' if high is None else high}]")
+            if high is None:
+                raise argparse.ArgumentTypeError(f"must be at least {low}, got {value}")
+            if low is None:
+                raise argparse.ArgumentTypeError(f"must be at most {high}, got {value}")
+            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}], got {value}")
         return value
 
     parse.__name__ = "integer"

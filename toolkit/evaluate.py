@@ -33,6 +33,7 @@ import numpy as np
 from toolkit.bundle import ChampionBundle
 from toolkit.errors import ToolkitError
 from toolkit.evaluators import EnvSpec, GenomeEvaluator, NetworkPolicy, heldout_seeds, run_policy_episode
+from toolkit.stats import mcnemar_exact, wilson_interval
 
 COLUMNS = [
     ("success_rate", "success rate"),
@@ -137,6 +138,7 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "num_targets": max((int(e.get("num_targets", 0)) for e in episodes), default=0),
         "successes": len(wins),
         "episodes": n,
+        "success_ci95": list(wilson_interval(len(wins), n)),  # Wilson score interval (toolkit.stats)
     }
 
 
@@ -196,6 +198,18 @@ class EvalReport:
         self.row_titles[name] = title
         return self.rows[name]
 
+    def paired_tests(self) -> dict[str, Any]:
+        """Exact McNemar test of every other row against the champion, on the maps both ran.
+
+        Why paired: every row runs the very same maps, so the maps where exactly one of the two
+        succeeds are what tells them apart; `a_only` counts the champion's, `b_only` the row's.
+        """
+        if "champion" not in self.rows or not self.trials:
+            return {}
+        champ = [bool(t["champion"]["success"]) for t in self.trials]
+        return {name: mcnemar_exact(champ, [bool(t[name]["success"]) for t in self.trials]).to_dict()
+                for name in self.controllers if name != "champion"}
+
     def to_json(self) -> dict[str, Any]:
         trials = [{k: v for k, v in t.items()} for t in self.trials]
         for t in trials:
@@ -218,19 +232,24 @@ class EvalReport:
             "controllers": self.controllers,
             "row_titles": {c: self.title(c) for c in self.controllers},
             "rows": self.rows,
+            # exact McNemar per row vs the champion: a_only = maps only the champion succeeded on
+            "paired_tests": self.paired_tests(),
             "episodes": trials,
         }
 
     def table(self) -> str:
         """The side-by-side table, as printed: the champion, then each baseline."""
         extra = TARGET_COLUMNS.get(self.scenario)
-        head = ["controller"] + [title for _, title in COLUMNS] + ([extra] if extra else [])
+        paired = self.paired_tests()
+        head = (["controller"] + [title for _, title in COLUMNS] + ([extra] if extra else [])
+                + (["vs champion (McNemar)"] if paired else []))
         body = []
         for name in self.controllers:
             r = self.rows[name]
+            lo, hi = r.get("success_ci95") or wilson_interval(r["successes"], r["episodes"])
             row = [
                 self.title(name),
-                f"{100 * r['success_rate']:.0f}% ({r['successes']}/{r['episodes']})",
+                f"{100 * r['success_rate']:.0f}% ({r['successes']}/{r['episodes']}) [{100 * lo:.0f}-{100 * hi:.0f}]",
                 f"{r['avg_collisions']:.2f}",
                 "-" if r["avg_time_to_complete_s"] is None else f"{r['avg_time_to_complete_s']:.1f}",
                 f"{r['area_explored_pct']:.1f}",
@@ -238,6 +257,9 @@ class EvalReport:
             ]
             if extra:
                 row.append(f"{r['targets_mean']:.2f} +- {r['targets_sd']:.2f} of {r['num_targets']}")
+            if paired:
+                t = paired.get(name)
+                row.append("-" if t is None else f"p={t['p_value']:.2g} (+{t['a_only']}/-{t['b_only']})")
             body.append(row)
         widths = [max(len(row[i]) for row in [head] + body) for i in range(len(head))]
 
@@ -245,6 +267,9 @@ class EvalReport:
             return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True)))
 
         lines = [fmt(head), "  ".join("-" * w for w in widths)] + [fmt(row) for row in body]
+        lines.append("success: rate (successes/maps) [95% Wilson interval]"
+                     + ("; vs champion: exact McNemar p on the same maps (+maps only the champion "
+                        "succeeded on / -maps only that row did)" if paired else ""))
         return "\n".join(lines)
 
 
@@ -305,8 +330,10 @@ def evaluate_champion(
         raise ToolkitError(f"unknown baseline {', '.join(unknown)} (choose from {', '.join(BASELINES)})")
     bundle = check_eval_request(champion_path, scenario, trials, workers, seed)
     scenario = bundle.scenario
-    if max_time_s is None:
-        max_time_s = bundle.trained_max_time_s
+    if max_time_s is None:  # the task's limit, not the (often shorter) training episodes: the mission as set
+        from toolkit.spec import scenario_max_time
+
+        max_time_s = scenario_max_time(scenario)
     if not max_time_s > 0:
         raise ToolkitError(f"--max-time must be positive, got {max_time_s}")
     spec = EnvSpec(scenario, bundle.layout, max_time_s=float(max_time_s))

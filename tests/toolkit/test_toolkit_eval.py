@@ -57,10 +57,15 @@ def test_eval_is_deterministic_and_worker_independent(serial_run: Path) -> None:
     assert a.to_json()["episodes"] == b.to_json()["episodes"]
 
 
-def test_eval_defaults_to_the_training_episode_length(serial_run: Path) -> None:
-    report = evaluate_champion(serial_run / "champion.pkl", trials=1, seed=0, workers=1, keep_trajectories=0)
-    assert report.max_time_s == 10.0
+def test_eval_defaults_to_the_tasks_time_limit(serial_run: Path, capsys) -> None:
+    """The run trained on 10 s episodes; the mission is the task's 300 s, and that is what eval judges."""
+    report = evaluate_champion(serial_run / "champion.pkl", trials=1, seed=0, workers=1, keep_trajectories=0,
+                               baselines=())
+    assert report.max_time_s == 300.0
     assert report.rows["champion"]["episodes"] == 1
+    assert main(["eval", str(serial_run / "champion.pkl"), "--trials", "1", "--workers", "1", "--max-time", "5",
+                 "--baselines", "none"]) == 0
+    assert "5 s episodes (--max-time)" in capsys.readouterr().out
 
 
 def test_eval_baselines_option_chooses_the_rows(serial_run: Path, tmp_path: Path, capsys) -> None:
@@ -113,7 +118,9 @@ def test_report_add_row_refuses_mismatched_episodes(serial_run: Path) -> None:
         report.add_row("champion", "again", eps)
     report.add_row("copy", "a copy", eps)
     assert report.controllers == ["champion", "copy"] and report.title("copy") == "a copy"
-    assert report.table().splitlines()[-1].startswith("a copy")
+    lines = report.table().splitlines()
+    assert lines[-2].startswith("a copy") and "p=1 (+0/-0)" in lines[-2]  # a copy agrees on every map
+    assert lines[-1].startswith("success: rate (successes/maps) [95% Wilson interval]")
 
 
 def test_eval_table_has_the_scenario_target_column() -> None:
@@ -152,3 +159,24 @@ def test_baselines_beside_a_pooled_champion_read_the_per_target_twin(tmp_path: P
         for kind in ("heuristic", "planner"):
             alone = run_policy_episode(env, make_baseline(env, kind), seed)
             assert (trial[kind]["fitness"], trial[kind]["collisions"]) == (alone.fitness, alone.collisions)
+
+
+def test_eval_rows_carry_intervals_and_paired_tests() -> None:
+    """Success gets a Wilson interval; each row is paired with the champion map by map (exact McNemar)."""
+    from toolkit.evaluate import EvalReport, summarise
+
+    def ep(success: bool) -> dict:
+        return {"success": success, "collisions": 0, "time_s": 100.0, "area_explored": 0.5, "fitness": 1.0}
+
+    champ = [True] * 12 + [False] * 8
+    base = [False] * 10 + [True] * 2 + [False] * 8
+    trials = [{"seed": i, "champion": ep(a), "heuristic": ep(b)} for i, (a, b) in enumerate(zip(champ, base, strict=True))]
+    rows = {"champion": summarise([t["champion"] for t in trials]), "heuristic": summarise([t["heuristic"] for t in trials])}
+    report = EvalReport("c.pkl", "indoor", 0, list(range(20)), "x", 300.0, rows, trials)
+    lo, hi = rows["champion"]["success_ci95"]
+    assert round(lo, 3) == 0.387 and round(hi, 3) == 0.781  # Wilson, 12/20
+    tests = report.to_json()["paired_tests"]
+    assert tests["heuristic"]["a_only"] == 10 and tests["heuristic"]["b_only"] == 0
+    assert tests["heuristic"]["p_value"] == pytest.approx(2 / 2**10)
+    table = report.table()
+    assert "60% (12/20) [39-78]" in table and "p=0.002 (+10/-0)" in table

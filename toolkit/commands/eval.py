@@ -16,12 +16,14 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("champion", type=Path, metavar="CHAMPION", help="champion bundle (DIR/champion.pkl from evolve)")
     p.add_argument("--scenario", default=None,
                    help="scenario to evaluate in (default: the champion's; must match it)")
-    p.add_argument("--trials", type=int, default=50, metavar="N", help="held-out episodes per controller (default 50)")
+    p.add_argument("--trials", type=int, default=100, metavar="N",
+                   help="held-out maps per controller (default 100)")
     p.add_argument("--seed", type=int, default=0, metavar="S",
                    help="picks the held-out layouts (from a seed range training never uses; default 0)")
     p.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: all cores)")
     p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
-                   help="simulated seconds per episode (default: what the champion trained with)")
+                   help="simulated seconds per episode (default: the task's limit, 300 s indoor, 1200 s rescue, "
+                        "1500 s inspection, whatever the champion trained with)")
     p.add_argument("--baselines", default="heuristic,planner", metavar="LIST",
                    help="baseline rows beside the champion, comma-separated: heuristic (rule-based, the rover's "
                         "own sensors only: the research's comparison), planner (privileged map knowledge: an "
@@ -52,7 +54,10 @@ def run(args: argparse.Namespace) -> int:
         write_json,
     )
     from toolkit.evaluators import default_workers
+    from toolkit.paths import writable_file
 
+    writable_file(args.json, "--json")
+    writable_file(args.plot, "--plot")
     workers = args.workers if args.workers is not None else default_workers()
     progress = progress_default() if args.progress is None else bool(args.progress)
     # extra rows are checked before the long evaluation starts: a wrong file fails in a second
@@ -84,8 +89,9 @@ def run(args: argparse.Namespace) -> int:
         from toolkit.rl.policies import add_rl_row
 
         add_rl_row(report, "sac", args.sac, workers=workers)
+    limit = "--max-time" if args.max_time_s is not None else "the task's limit"
     print(f"{report.scenario}: {len(report.seeds)} held-out layouts (seed {report.seed}), "
-          f"{report.max_time_s:g} s episodes, layout {report.layout_name}")
+          f"{report.max_time_s:g} s episodes ({limit}), layout {report.layout_name}")
     if report.baseline_layout_name:
         print(f"  baselines read {report.baseline_layout_name}: a beacon pair per target, which the pooled champion "
               "does not get")
