@@ -11,7 +11,8 @@ here runs the real cross compiler and Unicorn (or the host's hardware), no mocks
 - a property test per activation through its cancellation bands, host reference vs M4 and M0;
 - ``verify_mode --board cortex-m4`` failing on libgcc's routine and passing with the fix;
 - a wide (730-input, recurrent) genome verifying on the M4 through a chunked input stream;
-- ``toolkit verify --board cortex-m4`` exiting 1 with ``ROVER_LIBGCC_DOUBLE=1`` and 0 without.
+- ``toolkit verify --board cortex-m4`` on a 730-input neat-python genome: exit 0, and exit 1 with
+  ``ROVER_LIBGCC_DOUBLE=1``.
 """
 
 from __future__ import annotations
@@ -263,29 +264,52 @@ def test_730_input_genome_verifies_on_m4_in_chunks() -> None:
 # ---------------------------------------------------------------------------------------------
 # toolkit verify --board cortex-m4 through the CLI
 
-def _elu_walker(tmp_path: Path) -> list[str]:
-    src = REPO / "tests" / "data" / "reference-genomes" / "bipedal-walker"
-    cfg = (src / "config-feedforward").read_text().replace("activation_options      = tanh relu sigmoid",
-                                                          "activation_options      = tanh relu sigmoid elu")
+def _wide_elu_genome(tmp_path: Path) -> list[str]:
+    """A neat-python genome with 730 inputs, 2 elu outputs, 10% of the direct connections (146)."""
+    import re
+
+    import neat
+
+    src = (REPO / "tests" / "data" / "reference-genomes" / "bipedal-walker" / "config-feedforward").read_text()
+    cfg = (src.replace("num_inputs              = 24", "num_inputs              = 730")
+           .replace("num_outputs             = 4", "num_outputs             = 2")
+           .replace("activation_options      = tanh relu sigmoid", "activation_options      = tanh relu sigmoid elu"))
+    cfg = re.sub(r"initial_connection\s*=.*", "initial_connection      = partial_direct 0.1", cfg)
     (tmp_path / "config").write_text(cfg)
-    with (src / "winner-feedforward.pickle").open("rb") as fh:
-        genome = pickle.load(fh)  # noqa: S301 - the repository's own reference genome
+    config = neat.Config(neat.DefaultGenome, neat.DefaultReproduction, neat.DefaultSpeciesSet, neat.DefaultStagnation,
+                         str(tmp_path / "config"))
+    config.genome_config.innovation_tracker = neat.innovation.InnovationTracker()
+    state = random.getstate()
+    random.seed(730)
+    try:
+        genome = neat.DefaultGenome(1)
+        genome.configure_new(config.genome_config)
+    finally:
+        random.setstate(state)
     for node in genome.nodes.values():
         node.activation = "elu"
-    with (tmp_path / "elu.pickle").open("wb") as fh:
+    with (tmp_path / "wide.pickle").open("wb") as fh:
         pickle.dump(genome, fh)
-    return [str(tmp_path / "elu.pickle"), "--config", str(tmp_path / "config")]
+    return [str(tmp_path / "wide.pickle"), "--config", str(tmp_path / "config")]
 
 
-def test_toolkit_verify_board_m4_fails_on_libgcc_double(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_toolkit_verify_board_m4_wide_genome_and_libgcc_double(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """730 inputs through ``toolkit verify --board cortex-m4`` (it used to exit 2: 100 steps did not fit the
+    emulated RAM); bit-identical with the fix, exit 1 with libgcc's add/sub (ROVER_LIBGCC_DOUBLE=1)."""
+    import json
+
     from toolkit.cli import main
 
-    args = ["verify", *_elu_walker(tmp_path), "--math", "portable", "--board", "cortex-m4", "--random", "20"]
-    monkeypatch.setenv("ROVER_SELFTEST_COUNT", "3000")
+    args = ["verify", *_wide_elu_genome(tmp_path), "--math", "portable", "--board", "cortex-m4", "--random", "100"]
+    monkeypatch.setenv("ROVER_SELFTEST_COUNT", "2000")
+    assert main([*args, "--report", str(tmp_path / "new.json")]) == 0
+    rep = json.loads((tmp_path / "new.json").read_text())
+    assert rep["bit_identical"] and rep["targets"][0]["comparisons"] > 2 * 100
     monkeypatch.setenv("ROVER_LIBGCC_DOUBLE", "1")
     assert main([*args, "--report", str(tmp_path / "old.json")]) == 1
-    monkeypatch.delenv("ROVER_LIBGCC_DOUBLE")
-    assert main([*args, "--report", str(tmp_path / "new.json")]) == 0
+    old = json.loads((tmp_path / "old.json").read_text())
+    assert not old["bit_identical"] and "cortex-m4-arithmetic-selftest" in old["mismatches"]
 
 
 # ---------------------------------------------------------------------------------------------
