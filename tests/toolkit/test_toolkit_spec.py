@@ -253,3 +253,34 @@ def test_default_spec_of_a_scenario(capsys) -> None:
     assert printed["env"]["scenario"] == "rescue" and printed["env"]["max_time"] == 1200.0
     assert RunSpec.from_dict(printed) == from_kwargs(scenario="rescue").resolved()
     assert BY_PATH["env.max_time"].flag == "--max-time"
+
+
+def test_a_checkpoint_from_before_the_spec_resumes_exactly(tmp_path: Path) -> None:
+    """Checkpoints written before the spec carry flat `options`/`features` dicts; their spec is derived
+    (the neat-python items from the config text) and the resumed run equals the uninterrupted one."""
+    import gzip
+    import pickle
+    import shutil
+
+    from toolkit.checkpoints import restricted_load
+
+    argv = ["evolve", "--generations", "3", "--pop", "6", "--episodes", "1", "--max-time", "5", "--seed", "3",
+            "--validation-episodes", "1", "--stagnation-boost", "1", "--boost-generations", "1", "--workers", "1",
+            "--set", "neat.DefaultGenome.bias_mutate_power=0.2", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    (tmp_path / "b" / "champion.pkl").unlink()
+    ckpt = tmp_path / "b" / "checkpoints" / "neat-checkpoint-1"
+    generation, config, population, species, rnd = restricted_load(gzip.decompress(ckpt.read_bytes()))
+    meta = config.toolkit_run
+    spec = RunSpec.from_dict(meta.pop("spec"))
+    meta["options"] = {"scenario": "indoor", "seed": 3, "episodes": 1, "max_time_s": 5.0, "pop": 6,
+                       "validation_episodes": 1, "validation_candidates": 3, "lidar_sectors": 16,
+                       "goal_mode": "beacons", "control_dt": 0.1}
+    meta["features"] = {"stagnation_boost": 1, "boost_generations": 1, "boost_conn_add": 0.6,
+                        "bias_mutate_power": 0.2}
+    ckpt.write_bytes(gzip.compress(pickle.dumps((generation, config, population, species, rnd))))
+    assert main(["evolve", "--resume", str(ckpt), "--generations", "3", "--workers", "1", "--no-progress"]) == 0
+    assert _rows(tmp_path / "b") == _rows(tmp_path / "a")
+    resumed = RunSpec.from_dict(json.loads((tmp_path / "b" / "run.json").read_text())["spec"])
+    assert resumed.experiment_diff(spec) == []
