@@ -69,7 +69,18 @@ def test_evolve_help_shows_at_most_fifteen_options() -> None:
     assert len(shown) <= 15, [a.option_strings for a in shown]  # 49 before the spec
     # every old flag is a hidden alias of a declared field, and nothing else is hidden but two switches
     hidden = {s for a in sub.choices["evolve"]._actions if a.help == argparse.SUPPRESS for s in a.option_strings}
-    assert hidden == {f.flag for f in FIELDS if f.flag and not f.visible} | {"--no-fast-neat", "--lockstep"}
+    from toolkit.commands.evolve import _NEAT_ITEM_FLAGS
+
+    assert hidden == ({f.flag for f in FIELDS if f.flag and not f.visible} | {"--no-fast-neat", "--lockstep"}
+                      | set(_NEAT_ITEM_FLAGS))
+
+
+def test_a_removed_neat_item_flag_names_its_replacement(capsys) -> None:
+    for argv, hint in ((["--activations", "tanh"], "--set neat.DefaultGenome.activation_options=tanh"),
+                       (["--recurrent"], "--set neat.DefaultGenome.feed_forward=false")):
+        with pytest.raises(SystemExit) as exc:
+            main(["evolve", *argv, "--out", "x"])
+        assert exc.value.code == 2 and hint in capsys.readouterr().err
 
 
 def test_toml_round_trip_and_record() -> None:

@@ -19,6 +19,21 @@ from toolkit.spec import RunSpec, Stage, flag_fields, parse_assignment
 
 _ALIAS = "_alias__"  # argparse dest prefix of the flags that set a spec field
 
+# The flags that only rewrote one neat-python item are gone (the shipped INI declares those items);
+# given one, the error names the --set that replaces it, so an old command line is easy to port.
+_NEAT_ITEM_FLAGS = {"--recurrent": "feed_forward=false", "--hidden": "num_hidden=N",
+                    "--aggregations": "aggregation_options='sum min max' (and aggregation_mutate_rate=0.1)",
+                    "--activations": "activation_options=tanh", "--bias-mutate-power": "bias_mutate_power=P",
+                    "--bias-replace-rate": "bias_replace_rate=R", "--weight-mutate-power": "weight_mutate_power=P",
+                    "--weight-replace-rate": "weight_replace_rate=R", "--initial-connection": "initial_connection=MODE"}
+
+
+class _NeatItemFlag(argparse.Action):
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        parser.error(f"{option_string} is now a neat-python item of the spec: "
+                     f"--set neat.DefaultGenome.{_NEAT_ITEM_FLAGS[str(option_string)]}")
+
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     from toolkit.neat_config import available_scenarios
@@ -47,6 +62,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     # kept, hidden: comparison/engineering switches that do not change the result
     p.add_argument("--no-fast-neat", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--lockstep", action="store_true", help=argparse.SUPPRESS)
+    for flag in _NEAT_ITEM_FLAGS:
+        p.add_argument(flag, action=_NeatItemFlag, nargs=0 if flag == "--recurrent" else None, help=argparse.SUPPRESS)
     # Spec fields with a flag: the visible run-control ones and, hidden, the old research flags. Both
     # come from the field declarations in toolkit/spec.py (type, choices, help), so there is no second list.
     for f in flag_fields():
