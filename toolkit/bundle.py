@@ -29,7 +29,14 @@ import neat
 from toolkit import __version__
 from toolkit.errors import ToolkitError
 from toolkit.neat_config import config_from_text, make_network
-from toolkit.validation import LIMITS, checked_scenario, checked_text, validate_genome, validate_layout
+from toolkit.validation import (
+    LIMITS,
+    checked_scenario,
+    checked_strings,
+    checked_text,
+    validate_genome,
+    validate_layout,
+)
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ChampionBundle", "config_from_text", "make_network"]
 
@@ -165,7 +172,17 @@ class ChampionBundle:
         if len(self.config_text) > LIMITS.max_config_bytes:
             raise ToolkitError(f"{source}: the bundle's config text is {len(self.config_text)} characters "
                                f"(at most {LIMITS.max_config_bytes})")
+        if self.spec is not None:
+            checked_strings(self.spec, f"{source}: bundle spec")
+            spec_scenario = (self.spec.get("env") or {}).get("scenario")
+            if spec_scenario != self.scenario:
+                raise ToolkitError(f"{source}: the bundle is for scenario {self.scenario!r} but its spec says "
+                                   f"{str(spec_scenario)[:40]!r}")
         layout = validate_layout(self.layout, f"{source}: bundle layout")
+        ignored = (((self.spec or {}).get("search") or {}).get("ignore_inputs")) or []
+        unknown = [str(n)[:40] for n in ignored if n not in layout.names]
+        if unknown:
+            raise ToolkitError(f"{source}: the bundle's spec ignores inputs {unknown} that its layout does not have")
         if layout.scenario != self.scenario:
             raise ToolkitError(f"{source}: the bundle is for scenario {self.scenario!r} but its layout is "
                                f"{layout.scenario!r}'s")

@@ -34,7 +34,7 @@ from toolkit.errors import ToolkitError
 
 __all__ = [
     "Limits", "LIMITS", "set_limits", "BUILTIN_ACTIVATIONS", "BUILTIN_AGGREGATIONS", "validate_genome",
-    "validate_layout", "checked_text", "checked_scenario", "find_cycle", "refuse_ctrnn",
+    "validate_layout", "checked_text", "checked_strings", "checked_scenario", "find_cycle", "refuse_ctrnn",
 ]
 
 # The built-in function objects, by name: a config that maps a name to anything else is custom.
@@ -83,6 +83,26 @@ def checked_text(value: Any, what: str, limit: int = 4096, pattern: re.Pattern[s
     if pattern is not None and not pattern.match(value):
         raise ToolkitError(f"{what} {value[:80]!r} is not of the expected form")
     return value
+
+
+def checked_strings(value: Any, what: str, limit: int = 4096, depth: int = 0) -> None:
+    """Every string (and key) in a nested record of plain data is short printable ASCII (`checked_text`).
+
+    Why: records such as a bundle's run spec are shown, stored and re-read (a neat-python item
+    value with a newline in it would be a second INI line), so none of their text may carry control
+    characters or look-alikes, wherever in the record it sits.
+    """
+    if depth > 20:
+        raise ToolkitError(f"{what} is nested too deeply")
+    if isinstance(value, str):
+        checked_text(value, what, limit)
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            checked_text(k, f"{what} key", 200)
+            checked_strings(v, f"{what}.{k}", limit, depth + 1)
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            checked_strings(v, f"{what}[{i}]", limit, depth + 1)
 
 
 def checked_scenario(value: Any, what: str) -> str:

@@ -22,7 +22,6 @@ import neat
 import pytest
 
 from toolkit.cli import main
-from toolkit.safe_pickle import safe_load
 
 REPO = Path(__file__).resolve().parents[2]
 CHAMPION = REPO / "champions" / "indoor.pkl"
@@ -42,7 +41,30 @@ def _payload(tmp: Path) -> str:
 
 
 def _base() -> dict:
-    return safe_load(CHAMPION)
+    """The shipped champion as this toolkit writes it (format 2: with its run spec)."""
+    from toolkit.bundle import ChampionBundle
+
+    return ChampionBundle.load(CHAMPION).to_dict()
+
+
+def _mut_spec_path(d: dict, p: str) -> None:
+    d["spec"]["search"]["transfer"]["init_from"] = p
+
+
+def _mut_spec_neat_item(d: dict, p: str) -> None:
+    d["spec"]["neat"]["DefaultGenome"] = {"activation_default": "tanh\nnum_inputs = 3"}
+
+
+def _mut_spec_ignored(d: dict, p: str) -> None:
+    d["spec"]["search"]["ignore_inputs"] = ["no_such_input"]
+
+
+def _mut_spec_scenario(d: dict, p: str) -> None:
+    d["spec"]["env"]["scenario"] = "rescue"
+
+
+def _mut_spec_nan(d: dict, p: str) -> None:
+    d["spec"]["env"]["control_dt"] = math.nan
 
 
 def _mut_layout_name(d: dict, p: str) -> None:
@@ -120,6 +142,11 @@ BAD_BUNDLES = {
     "custom-activation": (_mut_custom_activation, "not a neat-python built-in"),
     "ctrnn": (_mut_ctrnn, "CTRNN"),
     "string-key": (_mut_string_key, "connection gene"),
+    "spec-path": (_mut_spec_path, "bundle spec"),
+    "spec-neat-item": (_mut_spec_neat_item, "bundle spec"),
+    "spec-ignored": (_mut_spec_ignored, "ignores inputs"),
+    "spec-scenario": (_mut_spec_scenario, "its spec says"),
+    "spec-nan": (_mut_spec_nan, "control_dt"),
 }
 
 
