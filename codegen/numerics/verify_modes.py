@@ -298,11 +298,14 @@ def verify_mode(program: Program, spec: ModeSpec, traces: Sequence[Trace], *,
         b, res = cortex_m.build_and_run(render_c(program, spec, name), board, conv, program.num_inputs,
                                         program.num_outputs, ctype=spec.ctype, name=name,
                                         count=spec.numeric != "float64", softdouble=softdouble)
+        if b.ram_note:
+            say(f"{board}: {b.ram_note}")
         compare(board, [r.outputs for r in res])
         calls = [n for r in res for n in r.instructions_per_call]
         meas[board] = {"flash": b.linked_delta.flash, "ram": b.linked_delta.ram,
                        "stack": max(r.stack_activate for r in res),
-                       "instructions_max": max(calls) if calls else -1}
+                       "instructions_max": max(calls) if calls else -1,
+                       "inputs_fit_part_ram": 0 if b.ram_note else 1}
     if cpython:
         compare(f"micropython module under CPython {platform.python_version()}",
                 cpython_outputs(program, spec, conv, name=name))

@@ -152,12 +152,15 @@ class Build:
     symbols: dict[str, tuple[int, int]] = field(default_factory=dict)  # name -> (address, size)
     ctype: str = "double"
     softdouble: bool = False  # rover_softdouble.c linked (replacing libgcc's double add/sub)
+    ram_note: str = ""  # set when one step does not fit the part's RAM and the emulator's map was used
 
 
-def harness_capacity(board: str, num_inputs: int, num_outputs: int, width: int, static_ram: int) -> int:
-    """Steps the harness arrays can hold in ``board``'s real RAM next to ``static_ram`` bytes and the stack."""
+def harness_capacity(board: str, num_inputs: int, num_outputs: int, width: int, static_ram: int,
+                     ram: int | None = None) -> int:
+    """Steps the harness arrays can hold in ``board``'s real RAM (or ``ram`` bytes) next to ``static_ram``
+    bytes and the stack."""
     per_step = 1 + width * (max(num_inputs, 1) + max(num_outputs, 1))
-    free = BOARD_PARTS[board][3] - STACK_RESERVE[board] - static_ram - 64  # 64: harness_steps, alignment
+    free = (ram or BOARD_PARTS[board][3]) - STACK_RESERVE[board] - static_ram - 64  # 64: harness_steps, alignment
     cap = free // per_step
     if cap < 1:
         part, _f0, _flash, ram = BOARD_PARTS[board]
@@ -184,7 +187,6 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     out_dir.mkdir(parents=True, exist_ok=True)
     for fname, text in files.items():
         (out_dir / fname).write_text(text)
-    (out_dir / "link.ld").write_text(link_script(board))
     cc = "arm-none-eabi-gcc"
     flags = [*BOARD_FLAGS[board], *[f for f in COMMON_FLAGS if f != "-O2"], opt, "-I", str(out_dir)]
     ldflags = ["--specs=nano.specs", "--specs=nosys.specs", "-nostartfiles", "-Wl,--gc-sections",
@@ -197,7 +199,15 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     width = _FMT[ctype][1]
     header = (out_dir / f"{name}.h").read_text()
     ni, no = (_header_count(header, name, k) for k in ("INPUTS", "OUTPUTS"))
-    cap = min(max(max_steps, 1), harness_capacity(board, ni, no, width, ctrl.ram))
+    note = ""
+    try:
+        cap = harness_capacity(board, ni, no, width, ctrl.ram)
+        (out_dir / "link.ld").write_text(link_script(board))
+    except TargetError as exc:  # still run it, in the emulator's 256 KiB, and say so
+        cap = harness_capacity(board, ni, no, width, ctrl.ram, RAM_SIZE)
+        (out_dir / "link.ld").write_text((_BOARD_DIR / "link.ld").read_text())
+        note = f"{exc}; linked with the emulator's {RAM_SIZE >> 10} KiB of RAM instead"
+    cap = min(max(max_steps, 1), cap)
     (out_dir / "harness.c").write_text(render("boards/cortex_m/harness_mcu.c.j2", name=name, NAME=name.upper(),
                                               T=ctype, max_steps=cap))
     objs = [ctrl_o]
@@ -211,7 +221,7 @@ def build(files: dict[str, str], board: str, out_dir: Path, *, ctype: str, name:
     _run([cc, *flags, *ldflags, str(out_dir / "base.o"), str(objs[2]), "-o", str(base), "-lm"])
     full, zero = size_of(elf), size_of(base)
     delta = Footprint(full.text - zero.text, full.data - zero.data, full.bss - zero.bss)
-    return Build(board, elf, ctrl, delta, _symbols(elf), ctype, use_sd)
+    return Build(board, elf, ctrl, delta, _symbols(elf), ctype, use_sd, note)
 
 
 def _header_count(header: str, name: str, what: str) -> int:

@@ -261,6 +261,16 @@ def test_730_input_genome_verifies_on_m4_in_chunks() -> None:
     assert b.symbols["harness_reset"][1] == cap and len(res[0].outputs) == 40
 
 
+def test_genome_too_wide_for_the_part_still_runs_in_the_emulator_map() -> None:
+    prog = random_program(3, ["elu", "tanh"], ["sum"], num_inputs=1200, num_hidden=1, num_outputs=2, fan_in=40)
+    rng = random.Random(12)
+    traces = [[[rng.gauss(0.0, 1.0) for _ in range(1200)] for _ in range(3)]]
+    b, res = cortex_m.build_and_run(render_c(prog, SPEC), "cortex-m0", traces, 1200, 2, ctype="double", count=False)
+    assert "does not fit cortex-m0's RAM (STM32F030R8: 8 KiB" in b.ram_note
+    ref = vm_.reference_outputs(prog, SPEC, traces)
+    assert vm_.first_mismatch(ref, [r.outputs for r in res], SPEC) is None
+
+
 # ---------------------------------------------------------------------------------------------
 # toolkit verify --board cortex-m4 through the CLI
 
