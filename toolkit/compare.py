@@ -49,6 +49,18 @@ class RunInfo:
 
     @property
     def features(self) -> str:
+        """The research features the run used, read from its run spec (the command's words for old runs)."""
+        spec = self.champion.spec or self.run.get("spec")
+        if isinstance(spec, dict):
+            search, shaping = spec.get("search") or {}, (spec.get("env") or {}).get("shaping") or {}
+            used = [("recurrent", not self.champion.feed_forward),
+                    ("novelty", bool((search.get("novelty") or {}).get("on"))),
+                    ("no exploration reward", shaping.get("exploration") is False),
+                    ("re-injection", bool((search.get("reinject") or {}).get("every"))),
+                    ("stagnation boost", bool((search.get("boost") or {}).get("patience"))),
+                    ("transfer", bool((search.get("transfer") or {}).get("init_from")))]
+            names = [name for name, on in used if on]
+            return ", ".join(names) if names else "plain"
         cmd = self.run.get("command", "") or self.champion.command
         words = cmd.split()
         names = {"--recurrent": "recurrent", "--novelty": "novelty", "--no-exploration": "no exploration reward",

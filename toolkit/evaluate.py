@@ -157,6 +157,7 @@ class EvalReport:
     champion_meta: dict[str, Any] = field(default_factory=dict)
     row_titles: dict[str, str] = field(default_factory=dict)  # titles of rows added by `add_row`
     layout: dict[str, Any] = field(default_factory=dict)  # the champion's sensor layout (every row reads it)
+    control_dt: float = 0.1  # the champion's control period (its run spec): every row runs at it
 
     @property
     def baseline_layout_name(self) -> str | None:
@@ -226,6 +227,7 @@ class EvalReport:
             "heldout_seeds": self.seeds,
             "trials": len(self.seeds),
             "max_time_s": self.max_time_s,
+            "control_dt": self.control_dt,
             "columns": [key for key, _ in COLUMNS],
             "column_titles": {key: title for key, title in COLUMNS},
             "extra_columns": extra,  # the scenario's target count: rows' targets_mean / targets_sd
@@ -336,7 +338,9 @@ def evaluate_champion(
         max_time_s = scenario_max_time(scenario)
     if not max_time_s > 0:
         raise ToolkitError(f"--max-time must be positive, got {max_time_s}")
-    spec = EnvSpec(scenario, bundle.layout, max_time_s=float(max_time_s))
+    # the champion's control period (its run spec), so it is judged at the rate it was evolved for
+    control_dt = float(((bundle.spec or {}).get("env") or {}).get("control_dt") or 0.1)
+    spec = EnvSpec(scenario, bundle.layout, max_time_s=float(max_time_s), control_dt=control_dt)
     seeds = heldout_seeds(seed, trials)
     tasks = [(bundle.config_text, bundle.genome, s, i < keep_trajectories, baselines) for i, s in enumerate(seeds)]
     with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, trials)) as ev:
@@ -350,6 +354,7 @@ def evaluate_champion(
         layout_name=str(bundle.layout.get("name", "?")),
         layout=bundle.layout,
         max_time_s=float(max_time_s),
+        control_dt=control_dt,
         rows=rows,
         trials=results,
         champion_meta={
@@ -398,7 +403,7 @@ def add_champion_row(report: EvalReport, path: str | Path, name: str = "finetune
     """
     bundle = ChampionBundle.load(path)
     check_same_observations(bundle, path, report.scenario, report.champion_layout())
-    spec = EnvSpec(report.scenario, bundle.layout, max_time_s=report.max_time_s)
+    spec = EnvSpec(report.scenario, bundle.layout, max_time_s=report.max_time_s, control_dt=report.control_dt)
     keep = [i == 0 and "trajectory" in t["champion"] for i, t in enumerate(report.trials)]
     tasks = [(bundle.config_text, bundle.genome, s, k, ()) for s, k in zip(report.seeds, keep, strict=True)]
     with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, len(tasks))) as ev:
@@ -430,7 +435,8 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
     t = report.trials[trial]
     if "trajectory" not in t["champion"]:
         raise ToolkitError(f"trial {trial} was run without trajectories")
-    spec = EnvSpec(report.scenario, report.champion_layout(), max_time_s=report.max_time_s)
+    spec = EnvSpec(report.scenario, report.champion_layout(), max_time_s=report.max_time_s,
+                   control_dt=report.control_dt)
     env = spec.make()
     try:
         env.reset(seed=t["seed"])

@@ -74,11 +74,11 @@ def train_sac(opts: SacOptions, log: Any = print) -> dict[str, Any]:
     from stable_baselines3.common.logger import configure
 
     from toolkit.evaluators import EnvSpec, run_policy_episode, validation_seeds
-    from toolkit.evolve import scenario_max_time
     from toolkit.rl.callbacks import ProgressAndEpisodes
     from toolkit.rl.envs import EpisodeLog, TrainingEnv
     from toolkit.rl.policies import load_rl_policy, save_sac_policy
     from toolkit.rl.ppo import setup_torch
+    from toolkit.spec import scenario_max_time
 
     opts.validate()
     setup_torch(opts.seed)
