@@ -228,10 +228,18 @@ def _pack(recs: list[tuple[int, int, int]]) -> bytes:
     return struct.pack(f"<{3 * len(recs)}Q", *(w for r in recs for w in r))
 
 
-def host_results(recs: list[tuple[int, int, int]], cc: str = "gcc") -> list[int]:
-    """The self-test C built for the host and run on ``recs``."""
+def _host_cc() -> str:
+    ccs = host.available_compilers()
+    if not ccs:
+        raise TargetError("the arithmetic self-test needs a host C compiler (gcc or clang) for the expected results")
+    return ccs[0]
+
+
+def host_results(recs: list[tuple[int, int, int]], cc: str | None = None) -> list[int]:
+    """The self-test C built for the host (gcc, else clang) and run on ``recs``."""
     with tempfile.TemporaryDirectory(prefix="rover-selftest-host-") as tmp:
-        exe = host.build({"selftest.c": SOURCE.read_text()}, ["selftest.c"], Path(tmp), cc=cc, opt="-O2")
+        exe = host.build({"selftest.c": SOURCE.read_text()}, ["selftest.c"], Path(tmp), cc=cc or _host_cc(),
+                         opt="-O2")
         proc = subprocess.run([str(exe)], input=_pack(recs), capture_output=True, timeout=600)
         if proc.returncode != 0 or len(proc.stdout) != 8 * len(recs):
             raise TargetError(f"host self-test failed ({proc.returncode}): {proc.stderr[:300]!r}")
@@ -332,10 +340,10 @@ def cache_key(board: str, count: int, seed: int, softdouble: bool, opt: str) -> 
 
 
 def host_compiler_id() -> str:
-    """The host gcc's version line: the expected results come from it, so it is part of the key."""
+    """The host compiler's version line: the expected results come from it, so it is part of the key."""
     from codegen.verify import compiler_version
 
-    return compiler_version("gcc")
+    return compiler_version(_host_cc())
 
 
 def cached_selftest(board: str, count: int = DEFAULT_COUNT, seed: int = DEFAULT_SEED, *,
