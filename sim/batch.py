@@ -48,8 +48,10 @@ import sim  # noqa: F401  (registers the env ids)
 from sim.envs.indoor import RoverIndoorEnv
 from sim.lidar import _ARGS_CONST, _ARGS_SCAN, _DENSE_MAX_RAYS, _MODE_DENSE, _MODE_MASKED, _check
 from sim.native import build as _build
-from sim.physics import substep_plan
+from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics, substep_plan
 from sim.rover import _cp
+from sim.worlds.features import ScheduledGate
+from sim.worlds.world import MovingObstacle
 
 try:
     from pymunk._chipmunk import ffi as _ffi
@@ -77,6 +79,12 @@ class _Kernel:
         # pymunk's trampoline to a Python velocity_func (what ``body.velocity_func = f`` installs)
         self.python_velocity_fn = int(_ffi.cast("uintptr_t", _cp.ext_cpBodyVelocityFunc))
         self.set_func = addr("cpBodySetVelocityUpdateFunc")
+        lib.rb_init_obstacles.argtypes = [u64, u64]
+        lib.rb_init_obstacles.restype = None
+        lib.rb_init_obstacles(addr("cpShapeGetBB"), addr("cpBodySetPosition"))
+        lib.rb_physics.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ctypes.c_double]
+        lib.rb_physics.restype = None
+        self.physics = lib.rb_physics
         lib.rb_step_spaces.argtypes = [i64, ptr, ptr, ptr, i64]
         lib.rb_step_spaces.restype = None
         lib.rb_set_velocity_funcs.argtypes = [u64, i64, ptr, u64]
@@ -117,6 +125,38 @@ class BatchStep:
     truncated: np.ndarray
     infos: list[dict[str, Any] | None]
     stepped: np.ndarray
+
+
+def _obstacle_record(obstacle: object) -> list[float] | None:
+    """The 16 doubles of ``obstacle_state`` in batch_kernel.c, or None when the obstacle is not
+    exactly a ``MovingObstacle`` / ``ScheduledGate`` of Python floats (then Python moves it)."""
+    kind = type(obstacle)
+    if kind is MovingObstacle:
+        values = [0.0, obstacle.half_w, obstacle.half_h, *obstacle.a, *obstacle.b, obstacle.speed, obstacle.length,
+                  *obstacle.unit, obstacle.phase_m, 0.0, 0.0, 0.0, 0.0]
+    elif kind is ScheduledGate:
+        values = [1.0, obstacle.half_w, obstacle.half_h, *obstacle.a, *obstacle.b, obstacle.speed, obstacle.length,
+                  *obstacle.unit, obstacle.phase_s, obstacle.closed_s, obstacle.open_s, obstacle.period, 0.0]
+    else:
+        return None
+    if len(values) != 16 or any(type(v) is not float for v in values):
+        return None  # (ints or numpy scalars would round differently in Python's arithmetic)
+    return values
+
+
+def _native_obstacles(physics: WorldPhysics) -> tuple[np.ndarray, np.ndarray] | None:
+    """(schedules (K, 16), chipmunk bodies (K,)) of a physics' obstacles, cached on it; None
+    when one of them cannot be moved by the kernel."""
+    cached = physics.__dict__.get("_batch_obstacles", False)
+    if cached is False:
+        records = [_obstacle_record(o) for o in physics.world.obstacles]
+        if any(r is None for r in records) or physics._cbodies is None:
+            cached = None
+        else:
+            cached = (np.array(records, dtype=np.float64).reshape(-1, 16),
+                      np.array([int(_ffi.cast("uintptr_t", b)) for b in physics._cbodies], dtype=np.uint64))
+        physics._batch_obstacles = cached
+    return cached
 
 
 def make_envs(env_id: str, num: int, **kwargs: Any) -> list[gym.Env]:
@@ -235,9 +275,13 @@ class BatchEngine:
             p = cp.cpBodyGetPosition(rover._cbody)
             starts.append((p.x, p.y))
         counts = {substeps for substeps, _, _ in plans}
+        obstacles = [_native_obstacles(physics) for _, _, physics in plans] if any_obstacles else None
         kern.set_velocity_funcs(kern.set_func, n, bodies.ctypes.data, kern.velocity_fn)
         try:
-            if not any_obstacles and len(counts) == 1:
+            if obstacles is None or all(o is not None for o in obstacles):
+                # the whole substep loop of every rover in one call (obstacles moved in C)
+                self._native_loop(plans, spaces, vw, hs, obstacles)
+            elif not any_obstacles and len(counts) == 1:
                 # no Python between substeps: every substep of every space in one call
                 substeps = counts.pop()
                 kern.step_spaces(n, spaces.ctypes.data, vw.ctypes.data, hs.ctypes.data, substeps)
@@ -270,6 +314,43 @@ class BatchEngine:
             physics._boxes = None
             travelled.append(math.hypot(end.x - x0, end.y - y0))
         return travelled
+
+    def _native_loop(self, plans: list, spaces: np.ndarray, vw: np.ndarray, hs: np.ndarray,
+                     obstacles: list | None) -> None:
+        """``rb_physics``: every substep of every rover, obstacle moves included, in C; the
+        physics' clocks and time are read from and written back to the Python objects."""
+        n = len(plans)
+        shapes = np.empty(n, dtype=np.uint64)
+        substeps = np.empty(n, dtype=np.int64)
+        times = np.empty(n)
+        first = np.zeros(n + 1, dtype=np.int64)
+        for i, (count, _, physics) in enumerate(plans):
+            shape_addr = physics.__dict__.get("_batch_shape")
+            if shape_addr is None:
+                shape_addr = physics._batch_shape = int(_ffi.cast("uintptr_t", physics.rover.shape._shape))
+            shapes[i] = shape_addr
+            substeps[i] = count
+            times[i] = physics.time
+            first[i + 1] = first[i] + (len(physics.obstacle_clocks) if obstacles is not None else 0)
+        total = int(first[-1])
+        if total:
+            sched = np.concatenate([o[0] for o in obstacles if len(o[0])])
+            cbodies = np.concatenate([o[1] for o in obstacles if len(o[1])])
+            clocks = np.array([c for _, _, physics in plans for c in physics.obstacle_clocks], dtype=np.float64)
+        else:
+            sched, cbodies, clocks = np.zeros((1, 16)), np.zeros(1, dtype=np.uint64), np.zeros(1)
+        self._kernel.physics(n, spaces.ctypes.data, shapes.ctypes.data, vw.ctypes.data, hs.ctypes.data,
+                             substeps.ctypes.data, times.ctypes.data, first.ctypes.data, sched.ctypes.data,
+                             cbodies.ctypes.data, clocks.ctypes.data, OBSTACLE_STANDOFF_M)
+        back = times.tolist()
+        clock_list = clocks.tolist()
+        for i, (_, _, physics) in enumerate(plans):
+            physics.time = back[i]
+            lo, hi = int(first[i]), int(first[i + 1])
+            if hi > lo:
+                physics.obstacle_clocks[:] = clock_list[lo:hi]
+                for memo in physics._last_state:  # (a pure cache of the schedules: recomputed)
+                    memo[0] = memo[1] = None
 
     def _constants(self, lidar: Any) -> tuple:
         entry = self._consts.get(id(lidar))

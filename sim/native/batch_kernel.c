@@ -84,6 +84,122 @@ void rb_step_spaces(int64_t count, const uint64_t *spaces, const double *vw, con
     }
 }
 
+typedef struct {
+    double l, b, r, t;
+} rb_bb;
+
+typedef rb_bb (*rb_shape_bb_fn)(void *shape);
+typedef void (*rb_set_pos_fn)(void *body, rb_vect p);
+
+static rb_shape_bb_fn p_shape_bb;
+static rb_set_pos_fn p_set_position;
+
+/* Addresses of cpShapeGetBB and cpBodySetPosition (for rb_physics). */
+void rb_init_obstacles(uint64_t shape_bb, uint64_t set_position) {
+    p_shape_bb = (rb_shape_bb_fn)(uintptr_t)shape_bb;
+    p_set_position = (rb_set_pos_fn)(uintptr_t)set_position;
+}
+
+/* Python's float % (float_rem): fmod, then the sign of the divisor. */
+static double py_mod(double a, double b) {
+    double mod = fmod(a, b);
+    if (mod) {
+        if ((b < 0) != (mod < 0)) {
+            mod += b;
+        }
+    } else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
+
+/* An obstacle's schedule, 16 doubles: kind (0 MovingObstacle, 1 ScheduledGate), half_w, half_h,
+ * a0, a1, b0, b1, speed, length, ux, uy, phase (phase_m or phase_s), closed_s, open_s, period, 0.
+ * (length, unit and period are the values Python derived in __post_init__.) */
+#define RB_OBSTACLE_DOUBLES 16
+
+/* MovingObstacle.state / ScheduledGate.state (sim/worlds/world.py, features.py), operation for
+ * operation: out = (x, y, vx, vy) at schedule time t. */
+static void obstacle_state(const double *o, double t, double *out) {
+    const double a0 = o[3], a1 = o[4], speed = o[7], length = o[8], ux = o[9], uy = o[10], phase = o[11];
+    if (o[0] == 0.0) {
+        double s = py_mod(phase + speed * t, 2.0 * length);
+        if (s < length) {
+            out[0] = a0 + ux * s, out[1] = a1 + uy * s, out[2] = speed * ux, out[3] = speed * uy;
+            return;
+        }
+        double along = 2.0 * length - s;
+        out[0] = a0 + ux * along, out[1] = a1 + uy * along, out[2] = -speed * ux, out[3] = -speed * uy;
+        return;
+    }
+    const double closed_s = o[12], open_s = o[13], period = o[14];
+    double travel = length / speed;
+    double u = py_mod(phase + t, period);
+    if (u < closed_s) {
+        out[0] = a0, out[1] = a1, out[2] = 0.0, out[3] = 0.0;
+        return;
+    }
+    u -= closed_s;
+    if (u < travel) {
+        double s = speed * u;
+        out[0] = a0 + ux * s, out[1] = a1 + uy * s, out[2] = speed * ux, out[3] = speed * uy;
+        return;
+    }
+    u -= travel;
+    if (u < open_s) {
+        out[0] = o[5], out[1] = o[6], out[2] = 0.0, out[3] = 0.0;
+        return;
+    }
+    double s = length - speed * (u - open_s);
+    out[0] = a0 + ux * s, out[1] = a1 + uy * s, out[2] = -speed * ux, out[3] = -speed * uy;
+}
+
+/* WorldPhysics.step's substep loop (sim/physics.py, move_obstacles + Space.step + time += h) for
+ * `count` rovers, rover i: its space, rover shape, set-point vw[2i], vw[2i+1], substep h[i],
+ * substeps[i], time[i] (in/out), and obstacles first[i] .. first[i+1]-1 of obst (schedules),
+ * bodies (their chipmunk bodies) and clocks (in/out). The schedule memo of move_obstacles is a
+ * pure cache (the state is a function of t), so computing each state afresh gives its values. */
+void rb_physics(int64_t count, const uint64_t *spaces, const uint64_t *shapes, const double *vw, const double *h,
+                const int64_t *substeps, double *time, const int64_t *first, const double *obst,
+                const uint64_t *bodies, double *clocks, double standoff) {
+    for (int64_t i = 0; i < count; i++) {
+        void *space = (void *)(uintptr_t)spaces[i];
+        void *shape = (void *)(uintptr_t)shapes[i];
+        const double hi = h[i];
+        g_v = vw[2 * i];
+        g_omega = vw[2 * i + 1];
+        for (int64_t k = 0; k < substeps[i]; k++) {
+            if (first[i + 1] > first[i]) {
+                rb_bb bb = p_shape_bb(shape);
+                for (int64_t j = first[i]; j < first[i + 1]; j++) {
+                    const double *o = obst + RB_OBSTACLE_DOUBLES * j;
+                    void *body = (void *)(uintptr_t)bodies[j];
+                    double t0 = clocks[j];
+                    double t1 = t0 + hi;
+                    double s1[4], s0[4];
+                    obstacle_state(o, t1, s1);
+                    double half_w = o[1] + standoff;
+                    double half_h = o[2] + standoff;
+                    if (bb.l < s1[0] + half_w && bb.r > s1[0] - half_w && bb.b < s1[1] + half_h &&
+                        bb.t > s1[1] - half_h) {
+                        rb_vect zero = {0.0, 0.0};
+                        p_set_velocity(body, zero);
+                        continue;
+                    }
+                    obstacle_state(o, t0, s0);
+                    rb_vect pos = {s0[0], s0[1]};
+                    rb_vect vel = {s1[2], s1[3]};
+                    p_set_position(body, pos);
+                    p_set_velocity(body, vel);
+                    clocks[j] = t1;
+                }
+            }
+            p_space_step(space, hi);
+            time[i] += hi;
+        }
+    }
+}
+
 typedef void (*rb_set_func_fn)(void *body, void *func);
 
 /* cpBodySetVelocityUpdateFunc(bodies[i], func) for every body (set_func: its address): the

@@ -283,3 +283,37 @@ def test_sb3_adapter_is_dummy_vec_env_bit_for_bit():
         for x, y in zip(got, want, strict=True):
             assert _same_vec(x, y)
     assert ours.get_attr("scenario") == ["indoor"] * n
+
+
+def test_obstacles_that_wait_for_the_rover():
+    # a patrol box and a sliding gate across the rover's path in a hand-made room: the kernel's
+    # copy of the schedules and of the "wait while the rover is in the way" rule (obstacle clocks
+    # stop) must move them exactly as WorldPhysics.move_obstacles does
+    from sim_worlds_fixtures import box_world
+
+    from sim.worlds.features import ScheduledGate
+    from sim.worlds.world import MovingObstacle
+
+    def world(seed: int):
+        return box_world(obstacles=[MovingObstacle(0.3, 0.3, (4.0, 2.0), (4.0, 8.0), 0.5, phase_m=2.5 + 0.1 * seed),
+                                    ScheduledGate(0.2, 1.0, (7.0, 5.0), (7.0, 7.5), 0.6, 1.0, 1.5, phase_s=0.3 * seed)],
+                         seed=seed)
+
+    layout = make_layout("indoor", lidar_sectors=16, goal_mode="vector", num_targets=1)
+    specs = [("indoor", {"world_factory": world, "layout": layout, "max_time_s": 14.0}) for _ in range(4)]
+    engine = BatchEngine([gym.make(IDS[s], **kw) for s, kw in specs])
+    refs = [gym.make(IDS[s], **kw) for s, kw in specs]
+    for b in range(4):
+        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+    waited = False
+    for k in range(140):
+        actions = [np.array([0.35 + 0.1 * b, 0.15 * math.sin(0.05 * k + b)]) for b in range(4)]
+        out = engine.step(actions)
+        for b in range(4):
+            if out.stepped[b]:
+                assert _same((out.obs[b], float(out.rewards[b]), bool(out.terminated[b]), bool(out.truncated[b]),
+                              out.infos[b]), refs[b].step(actions[b])), f"rover {b} step {k}"
+                physics = engine.envs[b].physics
+                assert physics.obstacle_clocks == refs[b].unwrapped.physics.obstacle_clocks
+                waited = waited or min(physics.obstacle_clocks) < physics.time - 1e-9
+    assert waited  # an obstacle stopped for a rover at least once

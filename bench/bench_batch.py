@@ -1,0 +1,207 @@
+"""Benchmark: rover-steps per second per core of the batched engine (sim/batch.py) against the
+reference env, measured in the same run (issue 22's target: >= 10x, indoor, 720 rays, B = 100).
+
+``python bench/bench_batch.py [--quick] [--breakdown]``
+
+* **engine vs reference**, per scenario (indoor, rescue, inspection), 720 rays, B = 100 rovers on
+  one map (seed 0), episode resets included (to the same map, as evolution replays its maps).
+  Every rover drives an open-loop wander (forward 0.7, a random turn in [-0.3, 0.3] each step),
+  the same action streams for both, so both run the very same episodes (checked: the summed
+  rewards must be equal bit for bit). The reference is B ``gymnasium.make`` envs (unwrapped)
+  stepped one after another with those streams.
+* **vector env**: ``RoverVectorEnv("RoverIndoor-v0", 16)`` (default layout, NextStep autoreset)
+  against one reference env, env-steps per second.
+
+Times are process CPU seconds, engine and reference interleaved in chunks so both see the same
+machine load. ``--breakdown`` adds, per scenario, where the engine's time goes (wall clock of
+each phase in a separate short run: the native calls, the Python around them, the env's own
+per-rover bookkeeping, resets).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import sim  # noqa: F401
+from sim.batch import BatchEngine
+from sim.layout import make_layout
+from sim.vector_env import RoverVectorEnv
+
+IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
+
+
+def _actions(rng: np.random.Generator, steps: int, rovers: int) -> np.ndarray:
+    a = np.empty((steps, rovers, 2))
+    a[..., 0] = 0.7
+    a[..., 1] = rng.uniform(-0.3, 0.3, (steps, rovers))
+    return a
+
+
+class _Reference:
+    def __init__(self, env_id: str, rovers: int, layout: object) -> None:
+        self.envs = [gym.make(env_id, layout=layout).unwrapped for _ in range(rovers)]
+        for env in self.envs:
+            env.reset(seed=0)
+        self.cpu = 0.0
+        self.steps = 0
+        self.total = 0.0
+
+    def run(self, actions: np.ndarray) -> None:
+        t0 = time.process_time()
+        total = 0.0
+        for row in actions:
+            for env, action in zip(self.envs, row, strict=True):
+                _o, r, term, trunc, _i = env.step(action)
+                total += r
+                if term or trunc:
+                    env.reset(seed=0)
+        self.cpu += time.process_time() - t0
+        self.steps += actions.shape[0] * actions.shape[1]
+        self.total += total
+
+
+class _Engine:
+    def __init__(self, env_id: str, rovers: int, layout: object) -> None:
+        self.engine = BatchEngine.make(env_id, rovers, layout=layout)
+        self.engine.reset_all([0] * rovers)
+        self.cpu = 0.0
+        self.steps = 0
+        self.total = 0.0
+
+    def run(self, actions: np.ndarray) -> None:
+        engine = self.engine
+        t0 = time.process_time()
+        total = 0.0
+        for row in actions:
+            out = engine.step(row)
+            for b in range(engine.num):  # the same summation order as the reference loop
+                total += out.rewards[b]
+                if out.terminated[b] or out.truncated[b]:
+                    engine.reset(b, seed=0)
+        self.cpu += time.process_time() - t0
+        self.steps += actions.shape[0] * actions.shape[1]
+        self.total += total
+
+
+def bench_scenario(scenario: str, rovers: int, steps: int, chunks: int) -> tuple[float, float]:
+    layout = make_layout(scenario, lidar_sectors=None)
+    ref, eng = _Reference(IDS[scenario], rovers, layout), _Engine(IDS[scenario], rovers, layout)
+    rng = np.random.default_rng(7)
+    warm = _actions(rng, 3, rovers)
+    ref.run(warm)
+    eng.run(warm)
+    ref.cpu = eng.cpu = 0.0
+    ref.steps = eng.steps = 0
+    for _ in range(chunks):
+        actions = _actions(rng, steps // chunks, rovers)
+        ref.run(actions)
+        eng.run(actions)
+    if float(ref.total).hex() != float(eng.total).hex():
+        raise SystemExit(f"{scenario}: engine and reference episodes differ ({ref.total!r} vs {eng.total!r})")
+    return ref.steps / ref.cpu, eng.steps / eng.cpu
+
+
+def bench_vector(num_envs: int, steps: int, chunks: int) -> tuple[float, float]:
+    vec = RoverVectorEnv("RoverIndoor-v0", num_envs)
+    vec.reset(seed=0)
+    one = gym.make("RoverIndoor-v0").unwrapped
+    one.reset(seed=0)
+    rng = np.random.default_rng(3)
+    cpu_v = cpu_1 = 0.0
+    n_v = n_1 = 0
+    for _ in range(chunks):
+        actions = _actions(rng, steps // chunks, num_envs)
+        t0 = time.process_time()
+        for row in actions:
+            vec.step(row)
+        cpu_v += time.process_time() - t0
+        n_v += actions.shape[0] * num_envs
+        t0 = time.process_time()
+        for row in actions.reshape(-1, 2)[: actions.shape[0] * num_envs]:
+            _o, _r, term, trunc, _i = one.step(row)
+            if term or trunc:
+                one.reset()
+        cpu_1 += time.process_time() - t0
+        n_1 += actions.shape[0] * num_envs
+    return n_1 / cpu_1, n_v / cpu_v
+
+
+def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
+    """Wall microseconds per rover-step of each phase of ``BatchEngine.step`` (short run)."""
+    eng = _Engine(IDS[scenario], rovers, make_layout(scenario, lidar_sectors=None))
+    engine = eng.engine
+    kern = engine._kernel
+    times = dict.fromkeys(("cpSpaceStep (native)", "physics, Python", "LIDAR (native)", "LIDAR, Python",
+                           "env bookkeeping + observation", "resets", "engine rest"), 0.0)
+
+    def timed(name: str, fn: object) -> object:
+        def wrapper(*args: object) -> object:
+            t0 = time.perf_counter()
+            out = fn(*args)  # type: ignore[operator]
+            times[name] += time.perf_counter() - t0
+            return out
+        return wrapper
+
+    step_spaces, scan_batch = kern.step_spaces, kern.scan_batch
+    kern.step_spaces = timed("cpSpaceStep (native)", step_spaces)
+    kern.scan_batch = timed("LIDAR (native)", scan_batch)
+    physics, lidar = engine._physics, engine._lidar
+    engine._physics = timed("physics, Python", physics)
+    engine._lidar = timed("LIDAR, Python", lidar)
+    after = {}
+    for env in engine.envs:
+        after[id(env)] = env._after_physics
+        env._after_physics = timed("env bookkeeping + observation", env._after_physics)
+    engine_reset = engine.reset
+    engine.reset = timed("resets", engine_reset)
+    rng = np.random.default_rng(11)
+    eng.run(_actions(rng, 3, rovers))
+    for key in times:
+        times[key] = 0.0
+    actions = _actions(rng, steps, rovers)
+    t0 = time.perf_counter()
+    eng.run(actions)
+    wall = time.perf_counter() - t0
+    kern.step_spaces, kern.scan_batch = step_spaces, scan_batch
+    times["physics, Python"] -= times["cpSpaceStep (native)"]
+    times["LIDAR, Python"] -= times["LIDAR (native)"]
+    times["engine rest"] = wall - sum(times.values())
+    n = steps * rovers
+    out = {k: v / n * 1e6 for k, v in times.items()}
+    out["total"] = wall / n * 1e6
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps")
+    parser.add_argument("--breakdown", action="store_true", help="also time the engine's phases")
+    parser.add_argument("--rovers", type=int, default=100)
+    args = parser.parse_args(argv)
+    steps = 40 if args.quick else 160  # control steps per rover (x rovers rover-steps)
+    chunks = 4
+    engine = BatchEngine.make("RoverIndoor-v0", 1)
+    print(f"batched engine: native kernel {'on' if engine.native else 'OFF (reference path)'}; "
+          f"B = {args.rovers}, 720 rays, one map, CPU seconds per core")
+    print(f"{'scenario':<12} {'reference':>14} {'engine':>14} {'ratio':>7}")
+    for scenario in IDS:
+        ref, eng = bench_scenario(scenario, args.rovers, steps, chunks)
+        print(f"{scenario:<12} {ref:>10.0f} /s {eng:>10.0f} /s {eng / ref:>6.2f}x")
+    one, vec = bench_vector(16, 4 * steps, chunks)
+    print(f"{'vector x16':<12} {one:>10.0f} /s {vec:>10.0f} /s {vec / one:>6.2f}x   "
+          f"(RoverVectorEnv(16) vs one reference env, indoor default layout)")
+    if args.breakdown:
+        for scenario in IDS:
+            parts = breakdown(scenario, args.rovers, max(20, steps // 4))
+            total = parts.pop("total")
+            text = ", ".join(f"{k} {v:.1f}" for k, v in parts.items())
+            print(f"{scenario}: {total:.1f} us per rover-step (wall): {text}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
