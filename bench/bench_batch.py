@@ -146,8 +146,9 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
             return out
         return wrapper
 
-    step_spaces, scan_batch = kern.step_spaces, kern.scan_batch
+    step_spaces, scan_batch, native_physics = kern.step_spaces, kern.scan_batch, kern.physics
     kern.step_spaces = timed("cpSpaceStep (native)", step_spaces)
+    kern.physics = timed("cpSpaceStep (native)", native_physics)  # (with the obstacle moves)
     kern.scan_batch = timed("LIDAR (native)", scan_batch)
     physics, lidar = engine._physics, engine._lidar
     engine._physics = timed("physics, Python", physics)
@@ -166,7 +167,7 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
     t0 = time.perf_counter()
     eng.run(actions)
     wall = time.perf_counter() - t0
-    kern.step_spaces, kern.scan_batch = step_spaces, scan_batch
+    kern.step_spaces, kern.scan_batch, kern.physics = step_spaces, scan_batch, native_physics
     times["physics, Python"] -= times["cpSpaceStep (native)"]
     times["LIDAR, Python"] -= times["LIDAR (native)"]
     times["engine rest"] = wall - sum(times.values())

@@ -22,6 +22,60 @@ from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
 
 from sim.batch import BatchEngine
 
+_SCALARS = (int, float, bool)
+
+
+def batch_infos(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[str, Any] | None:
+    """``VectorEnv._add_info`` applied to ``items`` (env index, info) in order, in one pass.
+
+    Why: ``_add_info`` is called per env and per key and allocates a mask per call; for the
+    rover envs' 13 keys and two nested dicts it cost more than a third of a vector step. This
+    builds the same dict (keys in the same order, each ``_key`` mask right after its key, the
+    same dtypes and values). It returns None where it cannot promise that (a key that is a dict
+    for one env and not for another), and the caller falls back to ``_add_info``.
+    """
+    groups: dict[str, list[tuple[int, Any]]] = {}
+    for i, info in items:
+        for key, value in info.items():
+            group = groups.get(key)
+            if group is None:
+                groups[key] = [(i, value)]
+            else:
+                group.append((i, value))
+    out: dict[str, Any] = {}
+    for key, pairs in groups.items():
+        first = pairs[0][1]
+        index = [i for i, _ in pairs]
+        if key == "final_obs":
+            array: Any = np.full(num_envs, fill_value=None, dtype=object)
+            for i, value in pairs:
+                array[i] = value
+        elif isinstance(first, dict):
+            if not all(isinstance(v, dict) for _, v in pairs):
+                return None
+            array = batch_infos(num_envs, pairs)
+            if array is None:
+                return None
+        else:
+            if any(isinstance(v, dict) for _, v in pairs):
+                return None
+            kind = type(first)
+            if kind in _SCALARS or issubclass(kind, np.number):
+                array = np.zeros(num_envs, dtype=kind)
+            elif isinstance(first, np.ndarray):
+                array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
+            else:
+                array = np.full(num_envs, fill_value=None, dtype=object)
+            if array.dtype != object and all(type(v) is kind for _, v in pairs) and kind in _SCALARS:
+                array[index] = [v for _, v in pairs]  # (the same casts as one assignment each)
+            else:
+                for i, value in pairs:
+                    array[i] = value
+        mask = np.zeros(num_envs, dtype=np.bool_)
+        mask[index] = True
+        out[key], out[f"_{key}"] = array, mask
+    return out
+
 
 class RoverVectorEnv(VectorEnv):
     """``num_envs`` copies of ``env_id`` (built with ``kwargs``) on one ``BatchEngine``."""
@@ -91,7 +145,7 @@ class RoverVectorEnv(VectorEnv):
         if (~resetting & ~self.engine.active).any():
             raise RuntimeError("call reset() first")
         out = self.engine.step([actions[i] for i in range(n)])
-        infos: dict[str, Any] = {}
+        items: list[tuple[int, dict[str, Any]]] = []
         for i in range(n):
             if resetting[i]:
                 self._env_obs[i], info = self.engine.reset(i)
@@ -105,9 +159,14 @@ class RoverVectorEnv(VectorEnv):
                 self._truncations[i] = out.truncated[i]
                 info = out.infos[i]
                 if mode == AutoresetMode.SAME_STEP and (out.terminated[i] or out.truncated[i]):
-                    infos = self._add_info(infos, {"final_obs": out.obs[i], "final_info": info}, i)
+                    items.append((i, {"final_obs": out.obs[i], "final_info": info}))
                     self._env_obs[i], info = self.engine.reset(i)
-            infos = self._add_info(infos, info, i)
+            items.append((i, info))
+        infos = batch_infos(n, items)
+        if infos is None:  # (never for the rover envs' infos)
+            infos = {}
+            for i, info in items:
+                infos = self._add_info(infos, info, i)
         self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
         return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),

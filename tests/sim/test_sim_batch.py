@@ -317,3 +317,19 @@ def test_obstacles_that_wait_for_the_rover():
                 assert physics.obstacle_clocks == refs[b].unwrapped.physics.obstacle_clocks
                 waited = waited or min(physics.obstacle_clocks) < physics.time - 1e-9
     assert waited  # an obstacle stopped for a rover at least once
+
+
+def test_batch_infos_is_add_info():
+    from sim.vector_env import RoverVectorEnv, batch_infos
+
+    vec = RoverVectorEnv("RoverIndoor-v0", 4)
+    env = gym.make("RoverIndoor-v0")
+    _, reset_info = env.reset(seed=0)
+    obs, _, _, _, step_info = env.step(np.array([0.5, 0.1]))
+    items = [(0, step_info), (1, reset_info), (1, {"final_obs": obs, "final_info": step_info}),
+             (3, {**reset_info, "extra": np.arange(3), "count": 2}), (2, {**step_info, "count": 1.5})]
+    want: dict = {}
+    for i, info in items:
+        want = vec._add_info(want, info, i)
+    assert _same_vec(batch_infos(4, items), want)
+    assert batch_infos(2, [(0, {"a": {"b": 1}}), (1, {"a": 2})]) is None  # (then _add_info is used)
