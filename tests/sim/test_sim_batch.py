@@ -134,11 +134,36 @@ def _specs(scenario: str, n: int, base_time: float, layouts: tuple = (None,),
     return out
 
 
-def test_the_kernel_loads_here():
-    # everything below also holds on the reference path, but the point is the native one
+def test_the_kernel_does_the_physics_and_the_lidar(monkeypatch):
+    # everything below also holds on the reference path, but the point is the native one: no
+    # per-rover scan, no pymunk Space.step, no Python velocity callback during an engine step
     if kernel() is None:
         pytest.skip("batch kernel not available (no C compiler or ROVER_NATIVE=0)")
-    assert BatchEngine([gym.make("RoverIndoor-v0")]).native
+    import pymunk
+
+    from sim.lidar import FastLidar
+    from sim.physics import WorldPhysics
+    from sim.rover import Rover
+
+    layout = make_layout("indoor", lidar_sectors=None)
+    engine = BatchEngine([gym.make("RoverIndoor-v0", layout=layout), gym.make("RoverInspection-v0"),
+                          gym.make("RoverRescue-v0")])
+    assert engine.native
+    for b in range(3):
+        engine.reset(b, seed=0)
+
+    def forbidden(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the engine fell back to a per-rover path")
+
+    for cls, name in ((FastLidar, "scan"), (pymunk.Space, "step"), (Rover, "_velocity_update"),
+                      (WorldPhysics, "move_obstacles"), (WorldPhysics, "step")):
+        monkeypatch.setattr(cls, name, forbidden)
+    calls = []  # (an exception inside a chipmunk callback would only be printed: count instead)
+    for env in engine.envs:
+        env.physics.rover.body._velocity_func = lambda *args: calls.append(args)
+    for _ in range(3):
+        assert engine.step([np.array([0.5, 0.2])] * 3).stepped.all()
+    assert not calls
 
 
 def test_batch_of_one_indoor_720_rays():
@@ -333,3 +358,23 @@ def test_batch_infos_is_add_info():
         want = vec._add_info(want, info, i)
     assert _same_vec(batch_infos(4, items), want)
     assert batch_infos(2, [(0, {"a": {"b": 1}}), (1, {"a": 2})]) is None  # (then _add_info is used)
+
+
+@pytest.mark.parametrize("every", [45, 2])  # 16 rays (the kernel's dense mode), 360 rays (masked mode)
+def test_pruned_lidar_rays_needed(every):
+    # a pruned controller's env computes only the rays it reads (SensorSuite.rays_needed)
+    layout = make_layout("indoor", lidar_sectors=None)
+    engine = BatchEngine([gym.make("RoverIndoor-v0", layout=layout, max_time_s=2.0) for _ in range(3)])
+    refs = [gym.make("RoverIndoor-v0", layout=layout, max_time_s=2.0) for _ in range(3)]
+    mask = np.zeros(720, dtype=bool)
+    mask[::every] = True
+    for b in range(3):
+        engine.reset(b, seed=b)
+        refs[b].reset(seed=b)
+        engine.envs[b].sensors.rays_needed = mask
+        refs[b].unwrapped.sensors.rays_needed = mask
+    for k in range(20):
+        actions = [np.array([0.9, 0.5 * math.sin(0.2 * k + b)]) for b in range(3)]
+        out = engine.step(actions)
+        for b in range(3):
+            assert _same((out.obs[b], out.infos[b]), (lambda r: (r[0], r[4]))(refs[b].step(actions[b])))
