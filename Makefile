@@ -88,7 +88,7 @@ fuzz: install
 
 # 100k lockstep SITL steps with faults: firmware RSS must stay flat, no unplanned frame loss.
 soak: install
-	$(BIN)/python -m hil.soak --steps 100000
+	$(BIN)/python -m toolkit.soak --steps 100000
 
 lint: install
 	$(BIN)/ruff check .

@@ -19,7 +19,7 @@ STEPS = 2000
 
 def _controller():
     champions = sorted((Path(__file__).resolve().parents[1] / "champions").glob("*.pkl"))
-    from hil.sitl import controller_from_source
+    from toolkit.controllers import controller_from_source
 
     if champions:
         return controller_from_source(champions[0]), champions[0].name

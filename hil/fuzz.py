@@ -138,15 +138,17 @@ def seed_corpus(bus: str, wl: wire.WireLayout, out: Path) -> list[Path]:
 
 
 def _genome_controller(layout: dict) -> dict[str, str]:
-    """A real generated controller (a seeded neat-python genome through codegen) to link against."""
-    import neat
+    """A real generated controller (a seeded random program through codegen's renderer) to link against.
 
-    from hil.sitl import controller_from_genome
-    from toolkit.neat_config import config_from_text, render_config
+    The fuzzer exercises the frame decoders around it, so any program of the layout's width will
+    do; a codegen sample program keeps hil from importing the toolkit's neat-python configs.
+    """
+    from codegen.numerics.sample_programs import random_program
+    from codegen.render import render
 
-    config = config_from_text(render_config("indoor", num_inputs=len(layout["inputs"]), pop_size=4))
-    genome = sorted(neat.Population(config, seed=1).population.values(), key=lambda g: g.key)[0]
-    return controller_from_genome(genome, config, True, layout).sources
+    program = random_program(1, ("tanh", "sigmoid"), ("sum",), num_inputs=len(layout["inputs"]), num_outputs=2)
+    files = render(program, "c", "controller")
+    return {k: v for k, v in files.items() if k in ("controller.h", "controller.c")}
 
 
 def main(argv: list[str] | None = None) -> int:

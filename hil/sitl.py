@@ -18,7 +18,6 @@ is absent rather than `true`.
 from __future__ import annotations
 
 import math
-import shlex
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from codegen.errors import UserError
 from hil import wire
 from hil.build import DEFAULT_BUILD_ROOT, build_firmware
 from hil.core_model import CoreModel
@@ -111,76 +111,16 @@ def controller_from_genome(
     )
 
 
-def _command_option(command: str, flag: str) -> float | None:
-    """`flag`'s value in a stored command line, or None (absent, unparsable, not finite/positive)."""
-    try:
-        parts = shlex.split(command)
-        value = float(parts[parts.index(flag) + 1])
-    except (ValueError, IndexError):
-        return None
-    return value if math.isfinite(value) and value > 0 else None
-
-
 def scenario_max_time(scenario: str) -> float:
-    """The task's time limit (sim.fitness); an unknown scenario is a one-line ToolkitError."""
+    """The task's time limit (sim.fitness); an unknown scenario is a one-line user error."""
     from sim.fitness import SCENARIO_MAX_TIME_S
-    from toolkit.errors import ToolkitError
 
     try:
         return float(SCENARIO_MAX_TIME_S[scenario])
     except KeyError:
-        raise ToolkitError(
+        raise UserError(
             f"unknown scenario {scenario!r} (known: {', '.join(SCENARIO_MAX_TIME_S)})"
         ) from None
-
-
-def trained_episode(loaded: Any, scenario: str) -> tuple[float, float, dict[str, str]]:
-    """(max_time_s, control_dt, where each came from) for a loaded source.
-
-    A champion bundle runs the episode it was trained on (ChampionBundle.trained_max_time_s, and
-    the control period of its run: the spec's env.control_dt where the bundle has one, else its
-    command's --control-dt), so a 600 s rescue champion is not cut off at 300 s. Other sources
-    get the scenario's defaults.
-    """
-    if getattr(loaded, "kind", None) == "bundle" and getattr(loaded, "path", ""):
-        from toolkit.bundle import ChampionBundle
-
-        bundle = ChampionBundle.load(loaded.path)
-        spec_env = (getattr(bundle, "spec", None) or {}).get("env") or {}
-        dt = spec_env.get("control_dt")
-        if not isinstance(dt, (int, float)) or isinstance(dt, bool) or not (math.isfinite(dt) and dt > 0):
-            dt = _command_option(bundle.command, "--control-dt")
-        return (
-            float(bundle.trained_max_time_s),
-            float(dt) if dt is not None else DEFAULT_CONTROL_DT_S,
-            {"max_time_s": "bundle", "control_dt": "bundle" if dt is not None else "default"},
-        )
-    return (
-        scenario_max_time(scenario),
-        DEFAULT_CONTROL_DT_S,
-        {"max_time_s": "scenario default", "control_dt": "default"},
-    )
-
-
-def controller_from_source(path: str | Path, config_path: str | Path | None = None) -> Controller:
-    """A champion bundle, pickled genome or network JSON, loaded by the toolkit's safe loader."""
-    from toolkit.sources import load_source
-
-    loaded = load_source(path, config_path)
-    layout = loaded.layout
-    if layout is None:
-        from sim.layout import make_layout
-
-        layout = make_layout().to_dict()
-    meta = getattr(loaded, "meta", {}) or {}
-    scenario = str(meta.get("scenario") or layout.get("scenario") or "indoor")
-    max_time_s, control_dt, source = trained_episode(loaded, scenario)
-    ctrl = controller_from_genome(
-        loaded.genome, loaded.config, loaded.feed_forward, layout, scenario, max_time_s, control_dt
-    )
-    ctrl.episode_from = source
-    ctrl.source_kind = str(getattr(loaded, "kind", ""))
-    return ctrl
 
 
 @dataclass
@@ -223,10 +163,17 @@ def episode_settings(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
 
 
 def make_env(ctrl: Controller, opts: SitlOptions) -> Any:
-    from toolkit.evaluators import EnvSpec
+    """The reference env of the controller's scenario, with this run's episode settings."""
+    import gymnasium
+
+    from sim import SCENARIO_ENV_IDS  # registers the env ids
 
     ep = episode_settings(ctrl, opts)
-    return EnvSpec(ctrl.scenario, ctrl.layout, ep["max_time_s"], ep["control_dt_s"]).make()
+    try:
+        env_id = SCENARIO_ENV_IDS[ctrl.scenario]
+    except KeyError:
+        raise UserError(f"unknown scenario {ctrl.scenario!r} (known: {', '.join(SCENARIO_ENV_IDS)})") from None
+    return gymnasium.make(env_id, layout=ctrl.layout, max_time_s=ep["max_time_s"], control_dt=ep["control_dt_s"])
 
 
 def log_epoch(opts: SitlOptions) -> float:

@@ -1,5 +1,9 @@
-"""User-facing errors, shared by every stage so the CLI can print them as one clean line."""
+"""User-facing errors, shared by every stage so the CLI can print them as one clean line.
 
+`ToolkitError` is `codegen.errors.UserError` under the toolkit's name: the stages below the command
+layer (codegen, hil) raise the same class without importing toolkit.
+"""
 
-class ToolkitError(Exception):
-    """An error the user can act on: printed as one line, exit status 2, no traceback."""
+from codegen.errors import UserError as ToolkitError
+
+__all__ = ["ToolkitError"]

@@ -169,6 +169,6 @@ def build_root() -> Path:
 
 @pytest.fixture(scope="session")
 def controller(champion_path):
-    from hil.sitl import controller_from_source
+    from toolkit.controllers import controller_from_source
 
     return controller_from_source(champion_path)

@@ -73,7 +73,7 @@ def test_tilt_layout_duplicates_count_once_per_message(tilt_vector_champion_path
     duplicated HEARTBEAT (one datagram every 10 frames) is no duplicate to the firmware, so there
     the count may fall short by at most the number of heartbeats sent.
     """
-    from hil.sitl import controller_from_source
+    from toolkit.controllers import controller_from_source
 
     steps = 60
     r = run(controller_from_source(tilt_vector_champion_path), build_root, bus, "dup:0.3", steps=steps)

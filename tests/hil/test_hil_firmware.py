@@ -142,7 +142,7 @@ def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path
     move with the tilt alone. (The sender clamps, so the firmware itself only sees values in [-1, 1].)"""
     import math
 
-    from hil.sitl import controller_from_source
+    from toolkit.controllers import controller_from_source
 
     ctrl = controller_from_source(tilt_vector_champion_path)
     twl = wire.wire_layout(ctrl.layout)
@@ -161,7 +161,7 @@ def test_firmware_reads_the_tilt_inputs_at_their_edges(tilt_vector_champion_path
 def test_firmware_reads_the_pooled_beacon_pair(pooled_beacons_champion_path, build_root, bus):
     """`--pooled-beacons` on the wire: the one pair goes as a one-target BEACONS part. Every lit
     combination through the real firmware gives the model's command, and the command moves with it."""
-    from hil.sitl import controller_from_source
+    from toolkit.controllers import controller_from_source
 
     ctrl = controller_from_source(pooled_beacons_champion_path)
     pwl = wire.wire_layout(ctrl.layout)

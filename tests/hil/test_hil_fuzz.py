@@ -20,7 +20,7 @@ def test_bounded_fuzz_run_is_clean(controller, breed_champion, build_root, tmp_p
     """The shipped champion's layout, and a field layout with the tilt decode paths (CAN TILT
     frame, ATTITUDE pitch/roll) and proximity LIDAR inputs."""
     if which == "tilt_proximity":
-        from hil.sitl import controller_from_source
+        from toolkit.controllers import controller_from_source
 
         path = breed_champion(tmp_path / "tilt.pkl", seed=4, lidar_sectors=4, goal_mode="vector",
                               scenario="inspection", lidar_range_m=1.5, lidar_encoding="proximity")

@@ -13,7 +13,8 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.sitl import SitlOptions, controller_from_source, run_sitl
+from hil.sitl import SitlOptions, run_sitl
+from toolkit.controllers import controller_from_source
 
 STEPS = 120
 REPO = Path(__file__).resolve().parents[2]

@@ -17,7 +17,8 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.sitl import LOCKSTEP_LOG_EPOCH_S, SitlOptions, controller_from_source, make_env, run_sitl
+from hil.sitl import LOCKSTEP_LOG_EPOCH_S, SitlOptions, make_env, run_sitl
+from toolkit.controllers import controller_from_source
 
 REPO = Path(__file__).resolve().parents[2]
 FAILSAFE_KEYS = (

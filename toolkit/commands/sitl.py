@@ -246,11 +246,11 @@ def run(args: argparse.Namespace) -> int:
         VERDICT_FAIL,
         VERDICT_PASS,
         SitlOptions,
-        controller_from_source,
         run_sitl,
         scenario_max_time,
     )
     from hil.wire import WireError
+    from toolkit.controllers import controller_from_source
 
     check_args(args)
     ctrl = controller_from_source(args.source, args.config)
