@@ -71,6 +71,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cflags", default="", metavar="FLAGS",
                    help="extra compiler flags appended to -std=c99 -Wall -Wextra -Wpedantic -Werror "
                         "-ffp-contract=off -O<n>, e.g. --cflags=-march=native")
+    p.add_argument("--libgcc-double", action="store_true",
+                   help="float64 on Cortex-M: link libgcc's double add/sub instead of the toolkit's correctly rounded "
+                        "ones (libgcc's Thumb-2 dsub misrounds; shows why they are replaced, docs/numerics.md)")
     p.add_argument("--strict-nan", action="store_true",
                    help="also require NaN results to carry identical sign/payload bits")
     p.add_argument("--report", type=Path, default=None, metavar="FILE", help="write the JSON report here")
@@ -281,7 +284,8 @@ def _run_mode(args: argparse.Namespace, loaded: Any, program: Any, spec: Any, bo
         rep = verify_mode(program, spec, traces, compilers=compilers if "host" in boards else (),
                           boards=[b for b in boards if b != "host"], micropython_vm=vm == "micropython", mpy=True,
                           cpython=vm == "cpython", opt_levels=opt_levels, extra_flags=shlex.split(args.cflags),
-                          log=lambda m: print(m, flush=True), name=args.name).to_dict()
+                          log=lambda m: print(m, flush=True), name=args.name,
+                          softdouble=False if args.libgcc_double else None).to_dict()
     except (OSError, RuntimeError) as exc:  # a ToolkitError (TargetError, UnsupportedError) passes through
         raise ToolkitError(f"cannot run the target: {exc}") from None
     if not rep["targets"]:
@@ -313,6 +317,7 @@ def _run_mode(args: argparse.Namespace, loaded: Any, program: Any, spec: Any, bo
                             "open-loop comparison of the target, so the target sees the same inputs."],
         "source": {"path": str(args.path), "kind": loaded.kind, "feed_forward": loaded.feed_forward},
         "pruning": program.report.to_dict(), "scenario": scenario,
+        "selftests": rep.get("selftests"), "band_vectors": rep.get("band_vectors"),
     }
     if note:
         report["closed_loop_note"] = note
