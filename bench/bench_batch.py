@@ -9,8 +9,8 @@ reference env, measured in the same run (issue 22's target: >= 10x, indoor, 720 
   the same action streams for both, so both run the very same episodes (checked: the summed
   rewards must be equal bit for bit). The reference is B ``gymnasium.make`` envs (unwrapped)
   stepped one after another with those streams.
-* **vector env**: ``RoverVectorEnv("RoverIndoor-v0", 16)`` (default layout, NextStep autoreset)
-  against one reference env, env-steps per second.
+* **vector env**: ``RoverVectorEnv("RoverIndoor-v0", 16)`` (default layout, NextStep autoreset,
+  floors drawn from five cached ones) against one reference env, env-steps per second.
 
 Times are process CPU seconds, engine and reference interleaved in chunks so both see the same
 machine load. ``--breakdown`` adds, per scenario, where the engine's time goes (wall clock of
@@ -28,6 +28,7 @@ import numpy as np
 
 import sim  # noqa: F401
 from sim.batch import BatchEngine
+from sim.envs.indoor import indoor_world
 from sim.layout import make_layout
 from sim.vector_env import RoverVectorEnv
 
@@ -105,10 +106,16 @@ def bench_scenario(scenario: str, rovers: int, steps: int, chunks: int) -> tuple
     return ref.steps / ref.cpu, eng.steps / eng.cpu
 
 
+def _five_floors(seed: int) -> object:
+    """Autoresets draw a new floor number each time: five cached floors, as evolution replays its
+    maps (otherwise a floor's generation, ~30 ms, is most of what a reset-heavy run measures)."""
+    return indoor_world(seed % 5)
+
+
 def bench_vector(num_envs: int, steps: int, chunks: int) -> tuple[float, float]:
-    vec = RoverVectorEnv("RoverIndoor-v0", num_envs)
+    vec = RoverVectorEnv("RoverIndoor-v0", num_envs, world_factory=_five_floors)
     vec.reset(seed=0)
-    one = gym.make("RoverIndoor-v0").unwrapped
+    one = gym.make("RoverIndoor-v0", world_factory=_five_floors).unwrapped
     one.reset(seed=0)
     rng = np.random.default_rng(3)
     cpu_v = cpu_1 = 0.0

@@ -34,31 +34,31 @@ def batch_infos(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[
     same dtypes and values). It returns None where it cannot promise that (a key that is a dict
     for one env and not for another), and the caller falls back to ``_add_info``.
     """
-    groups: dict[str, list[tuple[int, Any]]] = {}
+    groups: dict[str, tuple[list[int], list[Any]]] = {}
     for i, info in items:
         for key, value in info.items():
             group = groups.get(key)
             if group is None:
-                groups[key] = [(i, value)]
+                groups[key] = ([i], [value])
             else:
-                group.append((i, value))
+                group[0].append(i)
+                group[1].append(value)
     out: dict[str, Any] = {}
-    for key, pairs in groups.items():
-        first = pairs[0][1]
-        index = [i for i, _ in pairs]
+    for key, (index, values) in groups.items():
+        first = values[0]
+        types = set(map(type, values))
+        nested = [issubclass(t, dict) for t in types]
         if key == "final_obs":
             array: Any = np.full(num_envs, fill_value=None, dtype=object)
-            for i, value in pairs:
+            for i, value in zip(index, values, strict=True):
                 array[i] = value
-        elif isinstance(first, dict):
-            if not all(isinstance(v, dict) for _, v in pairs):
+        elif any(nested):
+            if not all(nested):
                 return None
-            array = batch_infos(num_envs, pairs)
+            array = batch_infos(num_envs, list(zip(index, values, strict=True)))
             if array is None:
                 return None
         else:
-            if any(isinstance(v, dict) for _, v in pairs):
-                return None
             kind = type(first)
             if kind in _SCALARS or issubclass(kind, np.number):
                 array = np.zeros(num_envs, dtype=kind)
@@ -66,10 +66,10 @@ def batch_infos(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[
                 array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
             else:
                 array = np.full(num_envs, fill_value=None, dtype=object)
-            if array.dtype != object and all(type(v) is kind for _, v in pairs) and kind in _SCALARS:
-                array[index] = [v for _, v in pairs]  # (the same casts as one assignment each)
+            if len(types) == 1 and kind in _SCALARS:
+                array[index] = values  # (the same casts as one assignment each)
             else:
-                for i, value in pairs:
+                for i, value in zip(index, values, strict=True):
                     array[i] = value
         mask = np.zeros(num_envs, dtype=np.bool_)
         mask[index] = True
