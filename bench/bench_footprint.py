@@ -27,6 +27,8 @@ sys.path.insert(0, str(ROOT))
 
 from codegen.ir import compile_genome  # noqa: E402
 from codegen.numerics import footprint  # noqa: E402
+
+REFERENCE_GENOME = ROOT / "tests" / "data" / "reference-genomes" / "bipedal-walker"
 from codegen.numerics.render_modes import ModeSpec  # noqa: E402
 from codegen.targets import cortex_m  # noqa: E402
 from toolkit.sources import load_source  # noqa: E402
@@ -63,7 +65,7 @@ def rows_for(prog, with_mlp: bool) -> list[footprint.Row]:  # noqa: ANN001 - cod
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("path", nargs="?", type=Path, default=footprint.REFERENCE_GENOME / "winner-feedforward.pickle")
+    ap.add_argument("path", nargs="?", type=Path, default=REFERENCE_GENOME / "winner-feedforward.pickle")
     ap.add_argument("--config", type=Path, default=None)
     ap.add_argument("--no-mlp", action="store_true", help="skip the dense MLP (slow to emulate)")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown (docs/numerics.md)")
@@ -72,8 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         print("arm-none-eabi-gcc, unicorn and pyelftools are needed (make install)", file=sys.stderr)
         return 2
     config = args.config
-    if config is None and args.path == footprint.REFERENCE_GENOME / "winner-feedforward.pickle":
-        config = footprint.REFERENCE_GENOME / "config-feedforward"
+    if config is None and args.path == REFERENCE_GENOME / "winner-feedforward.pickle":
+        config = REFERENCE_GENOME / "config-feedforward"
     src = load_source(args.path, config)
     prog = compile_genome(src.genome, src.config.genome_config, src.feed_forward)
     t0 = time.perf_counter()

@@ -84,26 +84,15 @@ def mlp_files(num_inputs: int, hidden: tuple[int, ...] = (256, 256, 256), num_ou
     return {f"{name}.h": header, f"{name}.c": src, "portable_mathf.h": render_header("float32")}, weights
 
 
-REFERENCE_GENOME = Path(__file__).resolve().parents[2] / "tests" / "data" / "reference-genomes" / "bipedal-walker"
-
-
-def reference_genome() -> Program:
-    """neat-python's BipedalWalker winner (24 inputs, 4 outputs): a real evolved ~50-weight genome."""
-    from codegen.ir import compile_genome
-    from toolkit.sources import load_source
-
-    src = load_source(REFERENCE_GENOME / "winner-feedforward.pickle", REFERENCE_GENOME / "config-feedforward")
-    return compile_genome(src.genome, src.config.genome_config, src.feed_forward)
-
-
 def weight_count(prog: Program) -> int:
     """Connection weights plus each node's bias and response."""
     return prog.num_links + 2 * len(prog.nodes)
 
 
 def table(prog: Program | None = None, label: str = "NEAT genome", with_mlp: bool = True) -> list[Row]:
-    """The rows of docs/numerics.md's footprint table (default genome: the BipedalWalker winner)."""
-    prog = prog or reference_genome()
+    """The rows of docs/numerics.md's footprint table (default genome: `champion_like()`; the docs'
+    table is bench/bench_footprint.py's, on neat-python's BipedalWalker winner)."""
+    prog = prog or champion_like()
     rows = []
     for board, spec, opt in (("cortex-m4", ModeSpec("float32", "portable"), "-O2"),
                              ("cortex-m4", ModeSpec("float32", "portable"), "-Os"),

@@ -11,6 +11,7 @@ import random
 
 import neat
 import pytest
+from reference_genome import REFERENCE_GENOME, reference_genome
 
 from codegen.numerics import footprint
 from codegen.numerics import verify_modes as vm_
@@ -19,13 +20,13 @@ from codegen.targets import cortex_m
 from codegen.targets import micropython_vm as mpvm
 from toolkit.sources import load_source
 
-GENOME_DIR = footprint.REFERENCE_GENOME
+GENOME_DIR = REFERENCE_GENOME
 
 
 @pytest.fixture(scope="module")
 def walker():  # noqa: ANN201 - returns (program, neat network)
     src = load_source(GENOME_DIR / "winner-feedforward.pickle", GENOME_DIR / "config-feedforward")
-    prog = footprint.reference_genome()
+    prog = reference_genome()
     return prog, neat.nn.FeedForwardNetwork.create(src.genome, src.config)
 
 

@@ -8,8 +8,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from reference_genome import reference_genome
 
-from codegen.numerics import footprint
 from codegen.numerics.render_modes import ModeSpec, reference
 from codegen.targets import project
 from codegen.targets.errors import TargetError
@@ -17,7 +17,7 @@ from codegen.targets.errors import TargetError
 
 @pytest.fixture(scope="module")
 def walker():  # noqa: ANN201
-    return footprint.reference_genome()
+    return reference_genome()
 
 
 @pytest.mark.parametrize("spec", [ModeSpec("float64", "portable"), ModeSpec("fixed")], ids=["float64", "fixed"])
