@@ -94,6 +94,13 @@ def _control_dt(command: Any) -> float | None:
     return v if math.isfinite(v) and v > 0 else None
 
 
+def _positive(x: Any) -> float | None:
+    """`x` as a float when it is a finite positive number (the run spec's control period), else None."""
+    if isinstance(x, bool) or not isinstance(x, int | float) or not (math.isfinite(x) and x > 0):
+        return None
+    return float(x)
+
+
 @dataclass(frozen=True)
 class ExportFacts:
     """What the command layer knows about an export beyond the genome: where it came from, what it drives.
@@ -175,7 +182,7 @@ def describe(num_inputs: int, num_outputs: int, used_inputs: list[int], prefix: 
             "lidar_inputs": int(lidar_width) if lidar_width is not None else None,
         },
         "layout_note": note,
-        "control_dt_s": _control_dt(meta.get("command")),
+        "control_dt_s": _positive(meta.get("control_dt")) or _control_dt(meta.get("command")),
         "scenario": _text(meta.get("scenario")) if meta.get("scenario") is not None else None,
         "inputs": inputs,
         "outputs": outs,

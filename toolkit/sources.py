@@ -204,6 +204,7 @@ def _from_bundle(p: Path, obj: dict[str, Any], config_text: str | None) -> Loade
                 raise ToolkitError(f"{p}: --config has {item}={getattr(b, item)} but the bundle's config has {getattr(a, item)}")
         config, text = override, config_text
     meta = {k: obj.get(k) for k in ("scenario", "seed", "fitness", "toolkit_version", "generations", "command", "created")}
+    meta["control_dt"] = ((bundle.spec or {}).get("env") or {}).get("control_dt")  # the run spec's period
     return LoadedGenome(bundle.genome, config, text, bundle.layout, bool(bundle.feed_forward), meta, "bundle", str(p))
 
 
