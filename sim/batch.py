@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import struct
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -59,6 +60,8 @@ except ImportError:  # pragma: no cover - a pymunk without cffi bindings: the re
     _ffi = None
 
 _ARGS_SIZE = _ARGS_SCAN.size + _ARGS_CONST.size
+# one pack per scan: the per-scan and per-caster fields of ``rl_args`` back to back (no padding)
+_ARGS = struct.Struct(_ARGS_SCAN.format + _ARGS_CONST.format.lstrip("=@<>!"))
 _LOCK = threading.RLock()  # the kernel's set-point statics are per process: one batch step at a time
 
 
@@ -66,7 +69,7 @@ class _Kernel:
     """The loaded batch kernel and the chipmunk addresses it calls."""
 
     def __init__(self, lib: ctypes.CDLL) -> None:
-        if int(lib.rb_args_size()) != _ARGS_SIZE:
+        if int(lib.rb_args_size()) != _ARGS_SIZE or _ARGS.size != _ARGS_SIZE:
             raise RuntimeError("batch kernel argument block does not match sim/lidar.py")
         addr = self._address
         u64, i64, ptr = ctypes.c_uint64, ctypes.c_int64, ctypes.c_void_p
@@ -79,10 +82,11 @@ class _Kernel:
         # pymunk's trampoline to a Python velocity_func (what ``body.velocity_func = f`` installs)
         self.python_velocity_fn = int(_ffi.cast("uintptr_t", _cp.ext_cpBodyVelocityFunc))
         self.set_func = addr("cpBodySetVelocityUpdateFunc")
-        lib.rb_init_obstacles.argtypes = [u64, u64]
+        lib.rb_init_obstacles.argtypes = [u64, u64, u64]
         lib.rb_init_obstacles.restype = None
-        lib.rb_init_obstacles(addr("cpShapeGetBB"), addr("cpBodySetPosition"))
-        lib.rb_physics.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ctypes.c_double]
+        lib.rb_init_obstacles(addr("cpShapeGetBB"), addr("cpBodySetPosition"), addr("cpBodyGetPosition"))
+        lib.rb_physics.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ctypes.c_double,
+                                   ptr, ptr]
         lib.rb_physics.restype = None
         self.physics = lib.rb_physics
         lib.rb_step_spaces.argtypes = [i64, ptr, ptr, ptr, i64]
@@ -98,6 +102,10 @@ class _Kernel:
     @staticmethod
     def _address(name: str) -> int:
         return int(_ffi.cast("uintptr_t", _ffi.addressof(_cp, name)))
+
+    @staticmethod
+    def pointer(cdata: object) -> int:
+        return int(_ffi.cast("uintptr_t", cdata))
 
 
 _KERNEL: _Kernel | None | bool = False  # False: not tried yet
@@ -144,19 +152,39 @@ def _obstacle_record(obstacle: object) -> list[float] | None:
     return values
 
 
-def _native_obstacles(physics: WorldPhysics) -> tuple[np.ndarray, np.ndarray] | None:
-    """(schedules (K, 16), chipmunk bodies (K,)) of a physics' obstacles, cached on it; None
-    when one of them cannot be moved by the kernel."""
-    cached = physics.__dict__.get("_batch_obstacles", False)
-    if cached is False:
+class _Slot:
+    """What the kernel needs of one episode's physics, computed once (a reset builds a new
+    ``WorldPhysics``, and with it a new slot): chipmunk addresses and the obstacle schedules."""
+
+    __slots__ = ("space", "body", "shape", "sched", "cbodies", "count", "dt", "substeps", "h")
+
+    def __init__(self, physics: WorldPhysics) -> None:
+        addr = _Kernel.pointer
+        self.space = addr(physics.space._space)
+        self.body = addr(physics.rover._cbody)
+        self.shape = addr(physics.rover.shape._shape)
         records = [_obstacle_record(o) for o in physics.world.obstacles]
-        if any(r is None for r in records) or physics._cbodies is None:
-            cached = None
-        else:
-            cached = (np.array(records, dtype=np.float64).reshape(-1, 16),
-                      np.array([int(_ffi.cast("uintptr_t", b)) for b in physics._cbodies], dtype=np.uint64))
-        physics._batch_obstacles = cached
-    return cached
+        self.count = len(records)
+        self.sched: np.ndarray | None = None  # None: an obstacle the kernel cannot move
+        self.cbodies = np.zeros(0, dtype=np.uint64)
+        if all(r is not None for r in records) and physics._cbodies is not None:
+            self.sched = np.array(records, dtype=np.float64).reshape(-1, 16)
+            self.cbodies = np.array([addr(b) for b in physics._cbodies], dtype=np.uint64)
+        self.dt: float | None = None
+        self.substeps, self.h = 0, 0.0
+
+    def plan(self, control_dt: float) -> tuple[int, float]:
+        if self.dt != control_dt:
+            self.substeps, self.h = substep_plan(control_dt)
+            self.dt = control_dt
+        return self.substeps, self.h
+
+
+def _slot(physics: WorldPhysics) -> _Slot:
+    slot = physics.__dict__.get("_batch_slot")
+    if slot is None:
+        slot = physics._batch_slot = _Slot(physics)
+    return slot
 
 
 def make_envs(env_id: str, num: int, **kwargs: Any) -> list[gym.Env]:
@@ -226,10 +254,15 @@ class BatchEngine:
         envs = self.envs
         if index:
             with _LOCK:
+                travelled = None
                 if self._kernel is not None and all(envs[b].physics._cbodies is not None for b in index):
-                    travelled = self._physics(index, actions)
-                    self._lidar(index)
-                else:  # the reference path, rover by rover
+                    slots = [_slot(envs[b].physics) for b in index]
+                    if all(slot.sched is not None for slot in slots):
+                        travelled = self._native_step(index, slots, actions)
+                    else:  # an obstacle the kernel cannot move: Python moves it between substeps
+                        travelled = self._physics(index, actions)
+                        self._lidar(index)
+                if travelled is None:  # the reference path, rover by rover
                     travelled = [envs[b].physics.step(envs[b]._drive_action(actions[b]), envs[b].control_dt)
                                  for b in index]
             for b, dist in zip(index, travelled, strict=True):
@@ -275,13 +308,9 @@ class BatchEngine:
             p = cp.cpBodyGetPosition(rover._cbody)
             starts.append((p.x, p.y))
         counts = {substeps for substeps, _, _ in plans}
-        obstacles = [_native_obstacles(physics) for _, _, physics in plans] if any_obstacles else None
         kern.set_velocity_funcs(kern.set_func, n, bodies.ctypes.data, kern.velocity_fn)
         try:
-            if obstacles is None or all(o is not None for o in obstacles):
-                # the whole substep loop of every rover in one call (obstacles moved in C)
-                self._native_loop(plans, spaces, vw, hs, obstacles)
-            elif not any_obstacles and len(counts) == 1:
+            if not any_obstacles and len(counts) == 1:
                 # no Python between substeps: every substep of every space in one call
                 substeps = counts.pop()
                 kern.step_spaces(n, spaces.ctypes.data, vw.ctypes.data, hs.ctypes.data, substeps)
@@ -315,42 +344,127 @@ class BatchEngine:
             travelled.append(math.hypot(end.x - x0, end.y - y0))
         return travelled
 
-    def _native_loop(self, plans: list, spaces: np.ndarray, vw: np.ndarray, hs: np.ndarray,
-                     obstacles: list | None) -> None:
-        """``rb_physics``: every substep of every rover, obstacle moves included, in C; the
-        physics' clocks and time are read from and written back to the Python objects."""
-        n = len(plans)
-        shapes = np.empty(n, dtype=np.uint64)
-        substeps = np.empty(n, dtype=np.int64)
-        times = np.empty(n)
-        first = np.zeros(n + 1, dtype=np.int64)
-        for i, (count, _, physics) in enumerate(plans):
-            shape_addr = physics.__dict__.get("_batch_shape")
-            if shape_addr is None:
-                shape_addr = physics._batch_shape = int(_ffi.cast("uintptr_t", physics.rover.shape._shape))
-            shapes[i] = shape_addr
-            substeps[i] = count
-            times[i] = physics.time
-            first[i + 1] = first[i] + (len(physics.obstacle_clocks) if obstacles is not None else 0)
-        total = int(first[-1])
+    def _native_step(self, index: list[int], slots: list[_Slot], actions: Any) -> list[float]:
+        """Physics and LIDAR of every rover of ``index`` in two kernel calls.
+
+        Python does what the reference does in Python and the kernel cannot: the env's
+        ``_drive_action`` and ``Rover.command`` (set-points), the distance travelled
+        (``math.hypot``: CPython's own algorithm, not libm's ``hypot``) and the grid cell of each
+        scan (built lazily in Python). The kernel runs ``rb_physics`` (every substep: obstacle
+        moves, ``cpSpaceStep``, the clocks) and returns poses and obstacle boxes, which feed
+        ``rb_scan_batch``.
+        """
+        kern = self._kernel
+        envs = self.envs
+        n = len(index)
+        spaces, shapes, rovers, vw, hs, subs, times, first, clocks = [], [], [], [], [], [], [], [0], []
+        scheds, cbodies = [], []
+        for b, slot in zip(index, slots, strict=True):
+            env = envs[b]
+            physics = env.physics
+            substeps, h = slot.plan(env.control_dt)
+            rover = physics.rover
+            rover.command(env._drive_action(actions[b]), h)
+            spaces.append(slot.space)
+            shapes.append(slot.shape)
+            rovers.append(slot.body)
+            vw.append(rover.v)
+            vw.append(rover.omega)
+            hs.append(h)
+            subs.append(substeps)
+            times.append(physics.time)
+            if slot.count:
+                clocks.extend(physics.obstacle_clocks)
+                scheds.append(slot.sched)
+                cbodies.append(slot.cbodies)
+            first.append(first[-1] + slot.count)
+        total = first[-1]
+        u64 = np.uint64
+        a_spaces, a_shapes, a_rovers = np.array(spaces, dtype=u64), np.array(shapes, dtype=u64), np.array(rovers, dtype=u64)
+        a_vw, a_h, a_times = np.array(vw, dtype=np.float64), np.array(hs, dtype=np.float64), np.array(times, dtype=np.float64)
+        a_subs, a_first = np.array(subs, dtype=np.int64), np.array(first, dtype=np.int64)
         if total:
-            sched = np.concatenate([o[0] for o in obstacles if len(o[0])])
-            cbodies = np.concatenate([o[1] for o in obstacles if len(o[1])])
-            clocks = np.array([c for _, _, physics in plans for c in physics.obstacle_clocks], dtype=np.float64)
+            a_sched, a_cb = np.concatenate(scheds), np.concatenate(cbodies)
+            a_clocks = np.array(clocks, dtype=np.float64)
         else:
-            sched, cbodies, clocks = np.zeros((1, 16)), np.zeros(1, dtype=np.uint64), np.zeros(1)
-        self._kernel.physics(n, spaces.ctypes.data, shapes.ctypes.data, vw.ctypes.data, hs.ctypes.data,
-                             substeps.ctypes.data, times.ctypes.data, first.ctypes.data, sched.ctypes.data,
-                             cbodies.ctypes.data, clocks.ctypes.data, OBSTACLE_STANDOFF_M)
-        back = times.tolist()
-        clock_list = clocks.tolist()
-        for i, (_, _, physics) in enumerate(plans):
+            a_sched, a_cb, a_clocks = np.zeros((1, 16)), np.zeros(1, dtype=u64), np.zeros(1)
+        pose = np.empty(5 * n)
+        boxes = np.empty(4 * max(1, total))
+        kern.set_velocity_funcs(kern.set_func, n, a_rovers.ctypes.data, kern.velocity_fn)
+        try:
+            kern.physics(n, a_spaces.ctypes.data, a_shapes.ctypes.data, a_rovers.ctypes.data, a_vw.ctypes.data,
+                         a_h.ctypes.data, a_subs.ctypes.data, a_times.ctypes.data, a_first.ctypes.data,
+                         a_sched.ctypes.data, a_cb.ctypes.data, a_clocks.ctypes.data, OBSTACLE_STANDOFF_M,
+                         pose.ctypes.data, boxes.ctypes.data)
+        finally:  # the rovers' own Python velocity update again: env.step works as before
+            kern.set_velocity_funcs(kern.set_func, n, a_rovers.ctypes.data, kern.python_velocity_fn)
+        p = pose.tolist()
+        back = a_times.tolist()
+        clock_list = a_clocks.tolist() if total else []
+        travelled = []
+        hypot = math.hypot
+        for i, b in enumerate(index):
+            physics = envs[b].physics
             physics.time = back[i]
-            lo, hi = int(first[i]), int(first[i + 1])
+            lo, hi = first[i], first[i + 1]
             if hi > lo:
                 physics.obstacle_clocks[:] = clock_list[lo:hi]
                 for memo in physics._last_state:  # (a pure cache of the schedules: recomputed)
                     memo[0] = memo[1] = None
+            physics._boxes = None
+            travelled.append(hypot(p[5 * i + 2] - p[5 * i], p[5 * i + 3] - p[5 * i + 1]))
+        self._scan_all(index, p, first, boxes)
+        return travelled
+
+    def _scan_all(self, index: list[int], p: list[float], first: list[int], boxes: np.ndarray) -> None:
+        """``rb_scan_batch`` at the poses ``p`` (x0, y0, x, y, theta per rover) with the obstacle
+        boxes ``boxes`` (rows from ``first[i]`` for rover i), left in ``sensors.prescan``."""
+        envs = self.envs
+        args = self._args
+        pack = _ARGS.pack_into
+        boxes_addr = boxes.ctypes.data
+        jobs = []
+        lidars = []
+        total_rays = 0
+        for b in index:
+            lidar = envs[b].sensors.lidar
+            lidars.append(lidar)
+            if lidar._kernel is not None:
+                total_rays += lidar.rays
+        out = np.empty(max(1, total_rays))
+        out_addr = out.ctypes.data
+        ro = j = 0
+        cos, sin = math.cos, math.sin
+        for i, b in enumerate(index):
+            lidar = lidars[i]
+            if lidar._kernel is None:
+                continue  # a numpy caster: the env scans itself (same bits)
+            env = envs[b]
+            x, y, theta = p[5 * i + 2], p[5 * i + 3], p[5 * i + 4]
+            addr, ncols, off_grid = lidar._grid.native_block(x, y)
+            _, cos_a, sin_a, rays, range_m, range_m2, inv_step, _ = self._constants(lidar)
+            mode = mask_addr = idx_addr = nidx = 0
+            rays_needed = env.sensors.rays_needed if isinstance(env, RoverIndoorEnv) else None
+            if rays_needed is not None:
+                needed = lidar._rays(rays_needed)
+                mode = _MODE_DENSE if needed[0].size <= _DENSE_MAX_RAYS else _MODE_MASKED
+                idx64, mask = lidar._needed_native
+                mask_addr, idx_addr, nidx = mask.ctypes.data, idx64.ctypes.data, idx64.size
+            flags = (1 if off_grid or theta != theta else 0) | (mode << 1)
+            pack(args, j * _ARGS_SIZE, x, y, cos(theta), sin(theta), addr, ncols, 0, 0,
+                 boxes_addr + 32 * first[i], first[i + 1] - first[i], flags,
+                 mask_addr, idx_addr, nidx, cos_a, sin_a, rays, out_addr + 8 * ro, range_m, range_m2, inv_step)
+            jobs.append((env, x, y, theta, rays_needed, ro, rays))
+            ro += rays
+            j += 1
+        if not jobs:
+            return
+        self._kernel.scan_batch(self._args_addr, j, _ARGS_SIZE, self._status_addr)
+        status = self._status[:j]
+        if status.any():
+            _check(int(status[np.flatnonzero(status)[0]]))
+        for env, x, y, theta, rays_needed, ro, rays in jobs:
+            env.sensors.prescan = (x, y, theta, rays_needed, out[ro:ro + rays])
 
     def _constants(self, lidar: Any) -> tuple:
         entry = self._consts.get(id(lidar))

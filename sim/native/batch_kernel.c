@@ -91,13 +91,17 @@ typedef struct {
 typedef rb_bb (*rb_shape_bb_fn)(void *shape);
 typedef void (*rb_set_pos_fn)(void *body, rb_vect p);
 
+typedef rb_vect (*rb_get_pos_fn)(void *body);
+
 static rb_shape_bb_fn p_shape_bb;
 static rb_set_pos_fn p_set_position;
+static rb_get_pos_fn p_get_position;
 
-/* Addresses of cpShapeGetBB and cpBodySetPosition (for rb_physics). */
-void rb_init_obstacles(uint64_t shape_bb, uint64_t set_position) {
+/* Addresses of cpShapeGetBB, cpBodySetPosition and cpBodyGetPosition (for rb_physics). */
+void rb_init_obstacles(uint64_t shape_bb, uint64_t set_position, uint64_t get_position) {
     p_shape_bb = (rb_shape_bb_fn)(uintptr_t)shape_bb;
     p_set_position = (rb_set_pos_fn)(uintptr_t)set_position;
+    p_get_position = (rb_get_pos_fn)(uintptr_t)get_position;
 }
 
 /* Python's float % (float_rem): fmod, then the sign of the divisor. */
@@ -159,15 +163,23 @@ static void obstacle_state(const double *o, double t, double *out) {
  * substeps[i], time[i] (in/out), and obstacles first[i] .. first[i+1]-1 of obst (schedules),
  * bodies (their chipmunk bodies) and clocks (in/out). The schedule memo of move_obstacles is a
  * pure cache (the state is a function of t), so computing each state afresh gives its values. */
-void rb_physics(int64_t count, const uint64_t *spaces, const uint64_t *shapes, const double *vw, const double *h,
-                const int64_t *substeps, double *time, const int64_t *first, const double *obst,
-                const uint64_t *bodies, double *clocks, double standoff) {
+/* pose[5i..5i+4] receives the rover's x, y before and x, y, angle after (cpBodyGetPosition /
+ * cpBodyGetAngle: what Rover.pose returns), boxes[4j..4j+3] obstacle j's x, y, half_w, half_h
+ * after (the rows of WorldPhysics.obstacle_boxes). */
+void rb_physics(int64_t count, const uint64_t *spaces, const uint64_t *shapes, const uint64_t *rovers,
+                const double *vw, const double *h, const int64_t *substeps, double *time, const int64_t *first,
+                const double *obst, const uint64_t *bodies, double *clocks, double standoff, double *pose,
+                double *boxes) {
     for (int64_t i = 0; i < count; i++) {
         void *space = (void *)(uintptr_t)spaces[i];
         void *shape = (void *)(uintptr_t)shapes[i];
+        void *rover = (void *)(uintptr_t)rovers[i];
         const double hi = h[i];
         g_v = vw[2 * i];
         g_omega = vw[2 * i + 1];
+        rb_vect start = p_get_position(rover);
+        pose[5 * i] = start.x;
+        pose[5 * i + 1] = start.y;
         for (int64_t k = 0; k < substeps[i]; k++) {
             if (first[i + 1] > first[i]) {
                 rb_bb bb = p_shape_bb(shape);
@@ -196,6 +208,17 @@ void rb_physics(int64_t count, const uint64_t *spaces, const uint64_t *shapes, c
             }
             p_space_step(space, hi);
             time[i] += hi;
+        }
+        rb_vect end = p_get_position(rover);
+        pose[5 * i + 2] = end.x;
+        pose[5 * i + 3] = end.y;
+        pose[5 * i + 4] = p_get_angle(rover);
+        for (int64_t j = first[i]; j < first[i + 1]; j++) {
+            rb_vect p = p_get_position((void *)(uintptr_t)bodies[j]);
+            boxes[4 * j] = p.x;
+            boxes[4 * j + 1] = p.y;
+            boxes[4 * j + 2] = obst[RB_OBSTACLE_DOUBLES * j + 1];
+            boxes[4 * j + 3] = obst[RB_OBSTACLE_DOUBLES * j + 2];
         }
     }
 }

@@ -24,6 +24,7 @@ import pytest
 import sim  # noqa: F401  (registers the env ids)
 from sim.batch import BatchEngine, kernel
 from sim.layout import make_layout
+from sim.worlds.world import MovingObstacle
 
 IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
 
@@ -310,17 +311,21 @@ def test_sb3_adapter_is_dummy_vec_env_bit_for_bit():
     assert ours.get_attr("scenario") == ["indoor"] * n
 
 
-def test_obstacles_that_wait_for_the_rover():
+class _PythonBox(MovingObstacle):
+    """Not exactly a MovingObstacle: the engine moves it in Python between native substeps."""
+
+
+@pytest.mark.parametrize("box", [MovingObstacle, _PythonBox], ids=["kernel-moves-it", "python-moves-it"])
+def test_obstacles_that_wait_for_the_rover(box):
     # a patrol box and a sliding gate across the rover's path in a hand-made room: the kernel's
     # copy of the schedules and of the "wait while the rover is in the way" rule (obstacle clocks
     # stop) must move them exactly as WorldPhysics.move_obstacles does
     from sim_worlds_fixtures import box_world
 
     from sim.worlds.features import ScheduledGate
-    from sim.worlds.world import MovingObstacle
 
     def world(seed: int):
-        return box_world(obstacles=[MovingObstacle(0.3, 0.3, (4.0, 2.0), (4.0, 8.0), 0.5, phase_m=2.5 + 0.1 * seed),
+        return box_world(obstacles=[box(0.3, 0.3, (4.0, 2.0), (4.0, 8.0), 0.5, phase_m=2.5 + 0.1 * seed),
                                     ScheduledGate(0.2, 1.0, (7.0, 5.0), (7.0, 7.5), 0.6, 1.0, 1.5, phase_s=0.3 * seed)],
                          seed=seed)
 
