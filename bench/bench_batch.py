@@ -142,8 +142,10 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
     eng = _Engine(IDS[scenario], rovers, make_layout(scenario, lidar_sectors=None))
     engine = eng.engine
     kern = engine._kernel
-    times = dict.fromkeys(("cpSpaceStep (native)", "physics, Python", "LIDAR (native)", "LIDAR, Python",
-                           "env bookkeeping + observation", "resets", "engine rest"), 0.0)
+    names = ("physics kernel (substeps, obstacles, cpSpaceStep)", "set-points and glue (Python)",
+             "LIDAR kernel", "LIDAR arguments (Python)", "env bookkeeping, observation, info (Python)",
+             "resets", "engine rest")
+    times = dict.fromkeys(names, 0.0)
 
     def timed(name: str, fn: object) -> object:
         def wrapper(*args: object) -> object:
@@ -153,30 +155,27 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
             return out
         return wrapper
 
-    step_spaces, scan_batch, native_physics = kern.step_spaces, kern.scan_batch, kern.physics
-    kern.step_spaces = timed("cpSpaceStep (native)", step_spaces)
-    kern.physics = timed("cpSpaceStep (native)", native_physics)  # (with the obstacle moves)
-    kern.scan_batch = timed("LIDAR (native)", scan_batch)
-    physics, lidar = engine._physics, engine._lidar
-    engine._physics = timed("physics, Python", physics)
-    engine._lidar = timed("LIDAR, Python", lidar)
-    after = {}
+    native_physics, scan_batch = kern.physics, kern.scan_batch
+    kern.physics = timed(names[0], native_physics)
+    kern.scan_batch = timed(names[2], scan_batch)
+    engine._native_step = timed(names[1], engine._native_step)
+    engine._scan_all = timed(names[3], engine._scan_all)
     for env in engine.envs:
-        after[id(env)] = env._after_physics
-        env._after_physics = timed("env bookkeeping + observation", env._after_physics)
-    engine_reset = engine.reset
-    engine.reset = timed("resets", engine_reset)
+        env._after_physics = timed(names[4], env._after_physics)
+    engine.reset = timed(names[5], engine.reset)
     rng = np.random.default_rng(11)
-    eng.run(_actions(rng, 3, rovers))
-    for key in times:
-        times[key] = 0.0
-    actions = _actions(rng, steps, rovers)
-    t0 = time.perf_counter()
-    eng.run(actions)
-    wall = time.perf_counter() - t0
-    kern.step_spaces, kern.scan_batch, kern.physics = step_spaces, scan_batch, native_physics
-    times["physics, Python"] -= times["cpSpaceStep (native)"]
-    times["LIDAR, Python"] -= times["LIDAR (native)"]
+    try:
+        eng.run(_actions(rng, 3, rovers))
+        for key in times:
+            times[key] = 0.0
+        actions = _actions(rng, steps, rovers)
+        t0 = time.perf_counter()
+        eng.run(actions)
+        wall = time.perf_counter() - t0
+    finally:
+        kern.physics, kern.scan_batch = native_physics, scan_batch
+    times[names[1]] -= times[names[0]] + times[names[3]]  # (_native_step includes both)
+    times[names[3]] -= times[names[2]]
     times["engine rest"] = wall - sum(times.values())
     n = steps * rovers
     out = {k: v / n * 1e6 for k, v in times.items()}
