@@ -180,13 +180,6 @@ class _Slot:
         return self.substeps, self.h
 
 
-def _slot(physics: WorldPhysics) -> _Slot:
-    slot = physics.__dict__.get("_batch_slot")
-    if slot is None:
-        slot = physics._batch_slot = _Slot(physics)
-    return slot
-
-
 def make_envs(env_id: str, num: int, **kwargs: Any) -> list[gym.Env]:
     """``num`` unwrapped reference envs of ``env_id`` (the engine's rovers)."""
     return [gym.make(env_id, **kwargs).unwrapped for _ in range(num)]
@@ -211,6 +204,17 @@ class BatchEngine:
         self._status = np.zeros(max(1, self.num), dtype=np.int32)
         self._status_addr = self._status.ctypes.data
         self._consts: dict[int, tuple] = {}  # id(FastLidar) -> (lidar, constants for its blocks)
+        self._slots: list[tuple[WorldPhysics, _Slot] | None] = [None] * self.num
+
+    def _slot(self, b: int) -> _Slot:
+        """Rover b's slot for its current episode. Kept here, keyed by the very physics object
+        (a reset builds a new one), not on the physics: a copied or unpickled physics must never
+        inherit another space's addresses."""
+        physics = self.envs[b].physics
+        entry = self._slots[b]
+        if entry is None or entry[0] is not physics:
+            entry = self._slots[b] = (physics, _Slot(physics))
+        return entry[1]
 
     @classmethod
     def make(cls, env_id: str, num: int, native: bool | None = None, **kwargs: Any) -> BatchEngine:
@@ -256,7 +260,7 @@ class BatchEngine:
             with _LOCK:
                 travelled = None
                 if self._kernel is not None and all(envs[b].physics._cbodies is not None for b in index):
-                    slots = [_slot(envs[b].physics) for b in index]
+                    slots = [self._slot(b) for b in index]
                     if all(slot.sched is not None for slot in slots):
                         travelled = self._native_step(index, slots, actions)
                     else:  # an obstacle the kernel cannot move: Python moves it between substeps
@@ -295,11 +299,8 @@ class BatchEngine:
             substeps, h = substep_plan(env.control_dt)
             rover = physics.rover
             rover.command(env._drive_action(actions[b]), h)
-            addrs = physics.__dict__.get("_batch_addrs")
-            if addrs is None:  # (the space and rover body of this episode: fixed until reset)
-                addrs = physics._batch_addrs = (int(_ffi.cast("uintptr_t", physics.space._space)),
-                                                int(_ffi.cast("uintptr_t", rover._cbody)))
-            spaces[i], bodies[i] = addrs
+            slot = self._slot(b)
+            spaces[i], bodies[i] = slot.space, slot.body
             vw[2 * i] = rover.v
             vw[2 * i + 1] = rover.omega
             hs[i] = h
