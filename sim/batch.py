@@ -38,6 +38,7 @@ import ctypes
 import math
 import struct
 import threading
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -112,14 +113,72 @@ _KERNEL: _Kernel | None | bool = False  # False: not tried yet
 
 
 def kernel() -> _Kernel | None:
-    """The batch kernel, or None (no compiler, ``ROVER_NATIVE=0``, no cffi pymunk)."""
+    """The batch kernel once it has reproduced the reference here, or None (no compiler,
+    ``ROVER_NATIVE=0``, no cffi pymunk, or a self-test that differs: one warning)."""
     global _KERNEL
-    if _KERNEL is False:
-        lib = None
-        if _cp is not None and _ffi is not None:
-            lib = _build.load_with_includes("batch_kernel", ("lidar_kernel",), python_api=True)
-        _KERNEL = _Kernel(lib) if lib is not None else None
+    with _LOCK:
+        if _KERNEL is False:
+            lib = None
+            if _cp is not None and _ffi is not None:
+                lib = _build.load_with_includes("batch_kernel", ("lidar_kernel",), python_api=True)
+            found = _Kernel(lib) if lib is not None else None
+            if found is not None and not _self_test(found):
+                warnings.warn("rover-toolkit: the batch kernel does not reproduce the reference env's bits on "
+                              "this platform; the batched engine steps each env itself", RuntimeWarning,
+                              stacklevel=2)
+                found = None
+            _KERNEL = found
     return _KERNEL  # type: ignore[return-value]
+
+
+def _self_test(found: _Kernel) -> bool:
+    """Engine vs reference, bit for bit, on a small synthetic room (~20 ms, once per process).
+
+    Why: like the LIDAR kernel's self-test, bit-identity rests on the platform doing plain IEEE
+    double arithmetic and on libm being the one Python's ``math`` calls; a patrol box and a gate
+    that wait for the rovers, a wall to hit, turning and straight driving exercise the ported
+    velocity update and schedules, ``cpSpaceStep`` and the batched scans.
+    """
+    from sim.envs.indoor import RoverIndoorEnv
+    from sim.layout import make_layout
+    from sim.worlds.world import Rect, Room, World
+
+    def room(seed: int) -> World:
+        walls = np.array([[0, 0, 12, 0], [12, 0, 12, 8], [12, 8, 0, 8], [0, 8, 0, 0], [6, 3, 8, 5]], dtype=np.float64)
+        target = Rect(9.0, 1.0, 11.0, 3.0)
+        world = World(seed=seed, width=12.0, height=8.0, walls=walls, debris=[], rooms=[Room("t", target, target, True)],
+                      targets=[target], hazards=[Rect(2.0, 5.5, 4.0, 7.5)], start=(1.5, 2.0 + 0.5 * seed, 0.3 * seed),
+                      start_zone=Rect(0.0, 0.0, 2.5, 8.0),
+                      obstacles=[MovingObstacle(0.3, 0.3, (3.0, 1.0), (3.0, 7.0), 0.6, phase_m=1.0 + seed),
+                                 ScheduledGate(0.2, 0.8, (5.0, 4.0), (5.0, 6.0), 0.6, 0.8, 1.0, phase_s=0.5 * seed)],
+                      hallway=Rect(0.0, 0.0, 12.0, 8.0))
+        world.reachable_cells = np.ones(world.grid_shape, dtype=bool)
+        return world
+
+    layout = make_layout("indoor", lidar_sectors=None, goal_mode="vector", num_targets=1)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            make = [RoverIndoorEnv(layout=layout, world_factory=room, max_time_s=6.0) for _ in range(6)]
+            engine, refs = BatchEngine(make[:3], native=False), make[3:]
+            engine._kernel = found
+            for b in range(3):
+                engine.reset(b, seed=b)
+                refs[b].reset(seed=b)
+            for k in range(40):
+                actions = [np.array([1.0 - 0.3 * b, math.sin(0.15 * k + b)]) for b in range(3)]
+                out = engine.step(actions)
+                for b in range(3):
+                    if not out.stepped[b]:
+                        continue
+                    o, r, term, trunc, info = refs[b].step(actions[b])
+                    if (o.tobytes() != out.obs[b].tobytes() or float(r).hex() != float(out.rewards[b]).hex()
+                            or term != out.terminated[b] or trunc != out.truncated[b]
+                            or info["pose"] != out.infos[b]["pose"]):
+                        return False
+        return True
+    except Exception:  # noqa: BLE001 - any failure of the kernel path means: do not use it
+        return False
 
 
 @dataclass
