@@ -16,8 +16,12 @@ the work that can be done for all rovers at once without changing a bit:
 * **LIDAR**: all rovers' scans in one native call of the very ``rl_scan`` that ``FastLidar``
   uses, one argument block per rover (same arguments, same function, same bits); each scan is
   handed to the env through ``SensorSuite.prescan``, which it uses only for that pose and mask.
-* the rest of a step (targets, cells, hazards, plumes, stagnation, fitness, observation
-  assembly, ``info``) is the env's own ``_after_physics``, per rover.
+* **observation** (indoor envs with a beacons layout, the default): every rover's observation
+  (sector minima, encoding, compass, beacons with this step's visits, hazard level) in one
+  native call (``rb_observe_batch``), handed over through ``SensorSuite.preobs``, which
+  ``observe`` uses only for that very scan and the visited flags it assumed.
+* the rest of a step (targets, cells, hazards, plumes, stagnation, fitness, the field envs'
+  observations, ``info``) is the env's own ``_after_physics``, per rover.
 
 Separate spaces and not one shared space: chipmunk solves a body's contacts in arbiter order,
 and that order depends on what else is in the space, so rovers sharing a space would not give
@@ -52,6 +56,7 @@ from sim.lidar import _ARGS_CONST, _ARGS_SCAN, _DENSE_MAX_RAYS, _MODE_DENSE, _MO
 from sim.native import build as _build
 from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics, substep_plan
 from sim.rover import _cp
+from sim.sensors import BEACON_RADIUS_M, HEAT_FALLOFF_M, SensorSuite
 from sim.worlds.features import ScheduledGate
 from sim.worlds.world import MovingObstacle
 
@@ -63,6 +68,9 @@ except ImportError:  # pragma: no cover - a pymunk without cffi bindings: the re
 _ARGS_SIZE = _ARGS_SCAN.size + _ARGS_CONST.size
 # one pack per scan: the per-scan and per-caster fields of ``rl_args`` back to back (no padding)
 _ARGS = struct.Struct(_ARGS_SCAN.format + _ARGS_CONST.format.lstrip("=@<>!"))
+# rb_obs_args (batch_kernel.c): x, y, theta, raw, rays, sectors, order, bounds, range_m, proximity,
+# targets, nt, visited, hazards, nh, pooled, out, after
+_OBS_ARGS = struct.Struct("=3dQqqQQdqQqQQqqQQ")
 _LOCK = threading.RLock()  # the kernel's set-point statics are per process: one batch step at a time
 
 
@@ -96,6 +104,11 @@ class _Kernel:
         lib.rb_set_velocity_funcs.restype = None
         lib.rb_scan_batch.argtypes = [ptr, i64, i64, ptr]
         lib.rb_scan_batch.restype = None
+        lib.rb_observe_batch.argtypes = [ptr, i64, i64, ctypes.c_double, ctypes.c_double]
+        lib.rb_observe_batch.restype = None
+        if int(lib.rb_obs_args_size()) != _OBS_ARGS.size:
+            raise RuntimeError("batch kernel observation block does not match sim/batch.py")
+        self.observe_batch = lib.rb_observe_batch
         self.step_spaces = lib.rb_step_spaces
         self.set_velocity_funcs = lib.rb_set_velocity_funcs
         self.scan_batch = lib.rb_scan_batch
@@ -155,7 +168,7 @@ def _self_test(found: _Kernel) -> bool:
         world.reachable_cells = np.ones(world.grid_shape, dtype=bool)
         return world
 
-    layout = make_layout("indoor", lidar_sectors=None, goal_mode="vector", num_targets=1)
+    layout = make_layout("indoor", lidar_sectors=16, num_targets=1)  # (beacons: the observation kernel too)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -264,6 +277,8 @@ class BatchEngine:
         self._status_addr = self._status.ctypes.data
         self._consts: dict[int, tuple] = {}  # id(FastLidar) -> (lidar, constants for its blocks)
         self._slots: list[tuple[WorldPhysics, _Slot] | None] = [None] * self.num
+        self._rects: dict[int, tuple] = {}  # id(World) -> (world, targets (n, 4), hazards (m, 4))
+        self._obs_args = np.zeros(max(1, self.num) * _OBS_ARGS.size, dtype=np.uint8)
 
     def _slot(self, b: int) -> _Slot:
         """Rover b's slot for its current episode. Kept here, keyed by the very physics object
@@ -329,7 +344,11 @@ class BatchEngine:
                     travelled = [envs[b].physics.step(envs[b]._drive_action(actions[b]), envs[b].control_dt)
                                  for b in index]
             for b, dist in zip(index, travelled, strict=True):
-                obs, reward, term, trunc, info = envs[b]._after_physics(dist)
+                env = envs[b]
+                obs, reward, term, trunc, info = env._after_physics(dist)
+                sensors = env.sensors
+                if sensors.prescan is not None or sensors.preobs is not None:
+                    sensors.prescan = sensors.preobs = None  # (unused: never carried to a later step)
                 self.last_obs[b] = obs
                 rewards[b], terminated[b], truncated[b], infos[b] = reward, term, trunc, info
                 stepped[b] = True
@@ -523,8 +542,84 @@ class BatchEngine:
         status = self._status[:j]
         if status.any():
             _check(int(status[np.flatnonzero(status)[0]]))
+        observe = []
         for env, x, y, theta, rays_needed, ro, rays in jobs:
-            env.sensors.prescan = (x, y, theta, rays_needed, out[ro:ro + rays])
+            ranges = out[ro:ro + rays].copy()  # (its own array, as FastLidar.scan returns)
+            env.sensors.prescan = (x, y, theta, rays_needed, ranges)
+            if self._observes(env):
+                observe.append((env, x, y, theta, ranges, out_addr + 8 * ro, rays))
+        if observe:
+            self._observe_all(observe)
+
+    def _observes(self, env: Any) -> bool:
+        """Whether the kernel assembles this env's observation (indoor, beacons, the suite as is)."""
+        layout = env.layout
+        return (type(env) is RoverIndoorEnv and type(env.sensors) is SensorSuite and layout.goal_mode == "beacons"
+                and layout.lidar_encoding in ("range", "proximity"))
+
+    def _world_rects(self, world: Any) -> tuple[np.ndarray, np.ndarray]:
+        entry = self._rects.get(id(world))
+        if entry is None or entry[0] is not world:
+            def rects(zones: list) -> np.ndarray:
+                values = [[z.x0, z.y0, z.x1, z.y1] for z in zones]
+                if any(type(v) is not float for row in values for v in row):
+                    raise TypeError("zone corners must be Python floats")
+                return np.array(values, dtype=np.float64).reshape(-1, 4)
+
+            entry = self._rects[id(world)] = (world, rects(world.targets), rects(world.hazards))
+            if len(self._rects) > 4 * max(1, self.num):
+                self._rects = {id(world): entry}
+        return entry[1], entry[2]
+
+    def _observe_all(self, jobs: list) -> None:
+        """``rb_observe_batch``: the observation of every job's rover from its scan, left in
+        ``sensors.preobs`` with the visited flags it assumed (``SensorSuite.observe`` checks)."""
+        visited = np.concatenate([env.visited for env, *_ in jobs]).astype(np.uint8)
+        after = np.zeros(max(1, visited.size), dtype=np.uint8)
+        widths, rect_addrs, keep = [], [], []
+        for env, *_ in jobs:
+            try:
+                targets, hazards = self._world_rects(env.world)
+            except TypeError:
+                rect_addrs.append(None)
+                widths.append(0)
+                continue
+            layout = env.layout
+            k = layout.lidar_width
+            width = 2 if layout.pooled_beacons else 2 * len(targets)
+            widths.append(k + 3 + width)
+            rect_addrs.append((targets, hazards))
+        obs = np.empty(max(1, sum(widths)))
+        obs_addr, vis_addr, after_addr = obs.ctypes.data, visited.ctypes.data, after.ctypes.data
+        args = self._obs_args
+        if args.size < len(jobs) * _OBS_ARGS.size:
+            args = self._obs_args = np.zeros(len(jobs) * _OBS_ARGS.size, dtype=np.uint8)
+        pack = _OBS_ARGS.pack_into
+        j = o = v = 0
+        for (env, x, y, theta, ranges, raw_addr, rays), rects, width in zip(jobs, rect_addrs, widths, strict=True):
+            nt = len(env.visited)
+            if rects is not None:
+                targets, hazards = rects
+                sensors = env.sensors
+                layout = env.layout
+                sectors = layout.lidar_sectors or 0
+                order_addr = bounds_addr = 0
+                if sectors:
+                    order_addr, bounds_addr = sensors._order.ctypes.data, sensors._bounds.ctypes.data
+                pack(args, j * _OBS_ARGS.size, x, y, theta, raw_addr, rays, sectors, order_addr, bounds_addr,
+                     layout.lidar_range_m, int(layout.proximity), targets.ctypes.data, len(targets),
+                     vis_addr + v, hazards.ctypes.data, len(hazards), int(layout.pooled_beacons),
+                     obs_addr + 8 * o, after_addr + v)
+                keep.append((sensors, ranges, o, width, v, nt))
+                j += 1
+                o += width
+            v += nt
+        if not j:
+            return
+        self._kernel.observe_batch(args.ctypes.data, j, _OBS_ARGS.size, BEACON_RADIUS_M, HEAT_FALLOFF_M)
+        flags = after.astype(bool).tolist()
+        for sensors, ranges, o, width, v, nt in keep:
+            sensors.preobs = (ranges, flags[v:v + nt], obs[o:o + width].copy())
 
     def _constants(self, lidar: Any) -> tuple:
         entry = self._consts.get(id(lidar))

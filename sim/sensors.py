@@ -117,6 +117,8 @@ class SensorSuite:
     # (x, y, theta, rays_needed, ranges) of a scan cast ahead by the batched engine, or None
     # (a class default too, so a suite unpickled from before the attribute existed has it)
     prescan: tuple | None = None
+    # (ranges, visited flags, observation) assembled ahead by the batched engine, or None
+    preobs: tuple | None = None
 
     def __init__(self, layout: SensorLayout, world: World, used_inputs: Sequence[int] | None = None) -> None:
         self.layout = layout
@@ -153,6 +155,13 @@ class SensorSuite:
         x, y, theta = physics.rover.pose
         raw = self._scan(physics, x, y, theta, self.rays_needed)
         self.last_ranges = raw  # kept for privileged users (the heuristic): no second scan
+        pre = self.preobs
+        if pre is not None:
+            # the batched engine (``sim.batch``) assembles every rover's observation in one native
+            # call from the very scan above and these visited flags: used only if both match
+            self.preobs = None
+            if pre[0] is raw and pre[1] == visited.tolist():
+                return pre[2]
         # written into one fresh array (callers keep observations): lidar, compass, goal, hazard.
         # Its length is that of those parts, not ``layout.width``: an env may add inputs of its
         # own (the indoor env inserts zero tilt inputs for tilt layouts).

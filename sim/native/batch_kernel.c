@@ -243,3 +243,121 @@ void rb_scan_batch(const char *args, int64_t count, int64_t stride, int32_t *sta
 
 /* For the build check: the struct layout the Python side packs (that of lidar_kernel.c). */
 int64_t rb_args_size(void) { return (int64_t)sizeof(rl_args); }
+
+int64_t rb_obs_args_size(void);
+
+/* ---- indoor observation (SensorSuite.observe, beacons mode) --------------------------------- */
+
+/* Per rover (8-byte fields; must match _OBS_ARGS in sim/batch.py). */
+typedef struct {
+    double x, y, theta;
+    uint64_t raw;      /* const double[rays]: this step's scan (rb_scan_batch) */
+    int64_t rays;
+    int64_t sectors;   /* 0: one input per ray */
+    uint64_t order;    /* const int64_t[rays] (sector_index) */
+    uint64_t bounds;   /* const int64_t[sectors] */
+    double range_m;
+    int64_t proximity; /* 1: inputs read 1 - d/R */
+    uint64_t targets;  /* const double[nt][4]: x0, y0, x1, y1 */
+    int64_t nt;
+    uint64_t visited;  /* const uint8_t[nt]: before this step's visits */
+    uint64_t hazards;  /* const double[nh][4] */
+    int64_t nh;
+    int64_t pooled;    /* one beacon pair for all targets */
+    uint64_t out;      /* double[k + 3 + width] */
+    uint64_t after;    /* uint8_t[nt]: the visited flags after this step's visits (for the check) */
+} rb_obs_args;
+
+/* Python's max(a, b) / min(a, b): the first argument unless the second compares greater/less. */
+static double py_max(double a, double b) { return b > a ? b : a; }
+static double py_min(double a, double b) { return b < a ? b : a; }
+
+static double (*volatile p_hypot)(double, double) = hypot;
+
+/* The observation SensorSuite.observe returns for an indoor beacons layout, operation for
+ * operation: LIDAR (sector minimum in numpy's order and NaN semantics, then d / R, or 1 - d / R),
+ * math.sin / math.cos of the heading, the beacons (sim.sensors.beacons, pooled or per target) with
+ * the visited flags after this step's visits, the hazard level (hazard_level: Rect.distance is
+ * np.hypot, i.e. libm's hypot). The caller checks pose, rays and visited flags before using it. */
+void rb_observe_batch(const char *args, int64_t count, int64_t stride, double beacon_radius, double falloff) {
+    for (int64_t q = 0; q < count; q++) {
+        const rb_obs_args *a = (const rb_obs_args *)(const void *)(args + q * stride);
+        const double x = a->x, y = a->y, theta = a->theta;
+        const double *raw = (const double *)(uintptr_t)a->raw;
+        double *out = (double *)(uintptr_t)a->out;
+        int64_t k;
+        if (a->sectors > 0) {
+            const int64_t *order = (const int64_t *)(uintptr_t)a->order;
+            const int64_t *bounds = (const int64_t *)(uintptr_t)a->bounds;
+            k = a->sectors;
+            for (int64_t s = 0; s < k; s++) {
+                int64_t lo = bounds[s], hi = s + 1 < k ? bounds[s + 1] : a->rays;
+                double acc = raw[order[lo]];
+                for (int64_t j = lo + 1; j < hi; j++) {
+                    acc = np_min(acc, raw[order[j]]);
+                }
+                out[s] = acc;
+            }
+        } else {
+            k = a->rays;
+            for (int64_t j = 0; j < k; j++) {
+                out[j] = raw[j];
+            }
+        }
+        for (int64_t j = 0; j < k; j++) {
+            out[j] = out[j] / a->range_m;
+            if (a->proximity) {
+                out[j] = 1.0 - out[j];
+            }
+        }
+        out[k] = p_sin(theta);
+        out[k + 1] = p_cos(theta);
+        const double *tg = (const double *)(uintptr_t)a->targets;
+        const uint8_t *visited = (const uint8_t *)(uintptr_t)a->visited;
+        double *goal = out + k + 2;
+        int64_t width = a->pooled ? 2 : 2 * a->nt;
+        for (int64_t j = 0; j < width; j++) {
+            goal[j] = 0.0;
+        }
+        double c = 0.0, s = 0.0, r2 = beacon_radius * beacon_radius;
+        int trig = 0;
+        uint8_t *after = (uint8_t *)(uintptr_t)a->after;
+        for (int64_t i = 0; i < a->nt; i++) {
+            const double *z = tg + 4 * i;
+            /* visited after this step: before, or the pose inside the zone (Rect.contains) */
+            after[i] = visited[i] || (z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3]);
+            if (after[i]) {
+                continue;
+            }
+            double dx = py_min(py_max(x, z[0]), z[2]) - x;
+            double dy = py_min(py_max(y, z[1]), z[3]) - y;
+            if (dx * dx + dy * dy > r2) {
+                continue;
+            }
+            if (!trig) {
+                c = p_cos(theta);
+                s = p_sin(theta);
+                trig = 1;
+            }
+            double lateral = -s * dx + c * dy;
+            int64_t slot = a->pooled ? 0 : 2 * i;
+            if (lateral >= 0.0) {
+                goal[slot] = 1.0;
+            }
+            if (lateral <= 0.0) {
+                goal[slot + 1] = 1.0;
+            }
+        }
+        const double *hz = (const double *)(uintptr_t)a->hazards;
+        double level = 0.0;
+        for (int64_t i = 0; i < a->nh; i++) {
+            const double *z = hz + 4 * i;
+            double dx = py_max(py_max(z[0] - x, 0.0), x - z[2]);
+            double dy = py_max(py_max(z[1] - y, 0.0), y - z[3]);
+            level = py_max(level, 1.0 - p_hypot(dx, dy) / falloff);
+        }
+        out[k + 2 + width] = py_max(0.0, py_min(1.0, level));
+    }
+}
+
+int64_t rb_obs_args_size(void) { return (int64_t)sizeof(rb_obs_args); }

@@ -383,3 +383,44 @@ def test_pruned_lidar_rays_needed(every):
         out = engine.step(actions)
         for b in range(3):
             assert _same((out.obs[b], out.infos[b]), (lambda r: (r[0], r[4]))(refs[b].step(actions[b])))
+
+
+@pytest.mark.parametrize("pooled", [False, True])
+def test_kernel_observation_with_lit_beacons_and_visits(pooled, monkeypatch):
+    # the kernel assembles indoor beacon observations (rb_observe_batch): beacons lit left/right,
+    # a target reached in the very step (its beacons go dark at once), heat near a fire zone
+    from sim_worlds_fixtures import box_world
+
+    import sim.sensors
+    from sim.worlds.world import Rect
+
+    def world(seed: int):
+        return box_world(width=14.0, targets=[Rect(6.0, 4.0, 8.0, 6.0), Rect(10.0, 1.0, 12.0, 3.0)],
+                         hazards=[Rect(3.0, 7.0, 5.0, 9.5)], start=(2.05, 4.2 + 0.4 * seed, 0.05 * seed), seed=seed)
+
+    layout = make_layout("indoor", lidar_sectors=16, num_targets=1 if pooled else 2, pooled_beacons=pooled)
+    kw = {"world_factory": world, "layout": layout, "max_time_s": 12.0}
+    engine = BatchEngine([gym.make("RoverIndoor-v0", **kw) for _ in range(3)])
+    refs = [gym.make("RoverIndoor-v0", **kw) for _ in range(3)]
+    for b in range(3):
+        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+    calls = []
+    python_beacons = sim.sensors.beacons
+    monkeypatch.setattr(sim.sensors, "beacons", lambda *a, **k: calls.append(1) or python_beacons(*a, **k))
+    lit = visits = heat = 0
+    k_beacon = layout.lidar_width + 2
+    for k in range(110):
+        actions = [np.array([0.7, 0.25 * math.sin(0.04 * k + b) - 0.1 * (k > 60)]) for b in range(3)]
+        before = len(calls)
+        out = engine.step(actions)
+        if engine.native:
+            assert len(calls) == before  # (the kernel's observation was used)
+        for b in range(3):
+            if out.stepped[b]:
+                want = refs[b].step(actions[b])
+                assert _same((out.obs[b], float(out.rewards[b]), bool(out.terminated[b]), bool(out.truncated[b]),
+                              out.infos[b]), (want[0], float(want[1]), want[2], want[3], want[4])), f"rover {b} step {k}"
+                lit += int(out.obs[b][k_beacon:-1].sum() > 0)
+                visits += int(out.infos[b]["reward_terms"]["goal"] > 0)
+                heat += int(out.obs[b][-1] > 0)
+    assert lit and visits and heat
