@@ -51,13 +51,14 @@ import gymnasium as gym
 import numpy as np
 
 import sim  # noqa: F401  (registers the env ids)
+from sim.envs.field import FieldEnv
 from sim.envs.indoor import RoverIndoorEnv
 from sim.lidar import _ARGS_CONST, _ARGS_SCAN, _DENSE_MAX_RAYS, _MODE_DENSE, _MODE_MASKED, _check
 from sim.native import build as _build
 from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics, substep_plan
 from sim.rover import _cp
 from sim.sensors import BEACON_RADIUS_M, HEAT_FALLOFF_M, SensorSuite
-from sim.worlds.features import ScheduledGate
+from sim.worlds.features import TILT_FULL_SCALE_RAD, ScheduledGate
 from sim.worlds.world import MovingObstacle
 
 try:
@@ -70,7 +71,8 @@ _ARGS_SIZE = _ARGS_SCAN.size + _ARGS_CONST.size
 _ARGS = struct.Struct(_ARGS_SCAN.format + _ARGS_CONST.format.lstrip("=@<>!"))
 # rb_obs_args (batch_kernel.c): x, y, theta, raw, rays, sectors, order, bounds, range_m, proximity,
 # targets, nt, visited, hazards, nh, pooled, out, after
-_OBS_ARGS = struct.Struct("=3dQqqQQdqQqQQqqQQ")
+# targets, nt, visited, hazards, nh, pooled, out, after, goal_width, field, tilt, hills, nhills, tilt_scale
+_OBS_ARGS = struct.Struct("=3dQqqQQdqQqQQqqQQqqqQqd")
 _LOCK = threading.RLock()  # the kernel's set-point statics are per process: one batch step at a time
 
 
@@ -152,8 +154,9 @@ def _self_test(found: _Kernel) -> bool:
     that wait for the rovers, a wall to hit, turning and straight driving exercise the ported
     velocity update and schedules, ``cpSpaceStep`` and the batched scans.
     """
-    from sim.envs.indoor import RoverIndoorEnv
+    from sim.envs.rescue import RoverRescueEnv
     from sim.layout import make_layout
+    from sim.worlds.features import Plume, Terrain
     from sim.worlds.world import Rect, Room, World
 
     def room(seed: int) -> World:
@@ -168,11 +171,23 @@ def _self_test(found: _Kernel) -> bool:
         world.reachable_cells = np.ones(world.grid_shape, dtype=bool)
         return world
 
+    def field(seed: int) -> World:  # the same room as open ground: hills and craters, a plume
+        world = room(seed)
+        world.scenario = "rescue"
+        world.terrain = Terrain(cx=[4.0, 9.0, 6.0], cy=[2.0, 5.0, 7.0], amp=[0.8, -0.5, 0.4], sigma=[2.0, 1.5, 3.0])
+        world.plumes = [Plume((-3.0, 4.0), (1.0, 0.0), 0.3, 20.0, 1.0, phase_m=2.0 + seed)]
+        world.hazards = []
+        return world
+
     layout = make_layout("indoor", lidar_sectors=16, num_targets=1)  # (beacons: the observation kernel too)
+    field_layout = make_layout("rescue", lidar_sectors=None, num_targets=1)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            make = [RoverIndoorEnv(layout=layout, world_factory=room, max_time_s=6.0) for _ in range(6)]
+            make = [RoverIndoorEnv(layout=layout, world_factory=room, max_time_s=6.0) for _ in range(2)]
+            make.append(RoverRescueEnv(layout=field_layout, world_factory=field, max_time_s=6.0))
+            make += [RoverIndoorEnv(layout=layout, world_factory=room, max_time_s=6.0) for _ in range(2)]
+            make.append(RoverRescueEnv(layout=field_layout, world_factory=field, max_time_s=6.0))
             engine, refs = BatchEngine(make[:3], native=False), make[3:]
             engine._kernel = found
             for b in range(3):
@@ -552,12 +567,17 @@ class BatchEngine:
             self._observe_all(observe)
 
     def _observes(self, env: Any) -> bool:
-        """Whether the kernel assembles this env's observation (indoor, beacons, the suite as is)."""
+        """Whether the kernel assembles this env's observation: a beacons layout, the env's and the
+        suite's own observation code (indoor: ``SensorSuite.observe``; field: ``FieldEnv._observe``)."""
         layout = env.layout
-        return (type(env) is RoverIndoorEnv and type(env.sensors) is SensorSuite and layout.goal_mode == "beacons"
-                and layout.lidar_encoding in ("range", "proximity"))
+        if (type(env.sensors) is not SensorSuite or layout.goal_mode != "beacons"
+                or layout.lidar_encoding not in ("range", "proximity")):
+            return False
+        if type(env) is RoverIndoorEnv:
+            return True
+        return isinstance(env, FieldEnv) and type(env)._observe is FieldEnv._observe
 
-    def _world_rects(self, world: Any) -> tuple[np.ndarray, np.ndarray]:
+    def _world_rects(self, world: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         entry = self._rects.get(id(world))
         if entry is None or entry[0] is not world:
             def rects(zones: list) -> np.ndarray:
@@ -566,10 +586,16 @@ class BatchEngine:
                     raise TypeError("zone corners must be Python floats")
                 return np.array(values, dtype=np.float64).reshape(-1, 4)
 
-            entry = self._rects[id(world)] = (world, rects(world.targets), rects(world.hazards))
+            terrain = world.terrain
+            hills = None
+            if terrain is not None:
+                hills = np.array(terrain._hills, dtype=np.float64).reshape(-1, 4)
+                if any(type(v) is not float for row in terrain._hills for v in row):
+                    raise TypeError("terrain hills must be Python floats")
+            entry = self._rects[id(world)] = (world, rects(world.targets), rects(world.hazards), hills)
             if len(self._rects) > 4 * max(1, self.num):
                 self._rects = {id(world): entry}
-        return entry[1], entry[2]
+        return entry[1], entry[2], entry[3]
 
     def _observe_all(self, jobs: list) -> None:
         """``rb_observe_batch``: the observation of every job's rover from its scan, left in
@@ -579,16 +605,16 @@ class BatchEngine:
         widths, rect_addrs, keep = [], [], []
         for env, *_ in jobs:
             try:
-                targets, hazards = self._world_rects(env.world)
+                rects = self._world_rects(env.world)
             except TypeError:
                 rect_addrs.append(None)
                 widths.append(0)
                 continue
             layout = env.layout
-            k = layout.lidar_width
-            width = 2 if layout.pooled_beacons else 2 * len(targets)
-            widths.append(k + 3 + width)
-            rect_addrs.append((targets, hazards))
+            field = type(env) is not RoverIndoorEnv
+            goal = 2 if layout.pooled_beacons else 2 * (layout.num_targets if field else len(rects[0]))
+            widths.append(layout.lidar_width + 3 + goal + (2 if field and env._tilt else 0))
+            rect_addrs.append((*rects, goal, field))
         obs = np.empty(max(1, sum(widths)))
         obs_addr, vis_addr, after_addr = obs.ctypes.data, visited.ctypes.data, after.ctypes.data
         args = self._obs_args
@@ -599,17 +625,21 @@ class BatchEngine:
         for (env, x, y, theta, ranges, raw_addr, rays), rects, width in zip(jobs, rect_addrs, widths, strict=True):
             nt = len(env.visited)
             if rects is not None:
-                targets, hazards = rects
+                targets, hazards, hills, goal, field = rects
                 sensors = env.sensors
                 layout = env.layout
                 sectors = layout.lidar_sectors or 0
                 order_addr = bounds_addr = 0
-                if sectors:
-                    order_addr, bounds_addr = sensors._order.ctypes.data, sensors._bounds.ctypes.data
+                if sectors:  # (the field envs pool with their own tables: the same values)
+                    holder = env if field else sensors
+                    order_addr, bounds_addr = holder._order.ctypes.data, holder._bounds.ctypes.data
+                tilt = bool(field and env._tilt)
                 pack(args, j * _OBS_ARGS.size, x, y, theta, raw_addr, rays, sectors, order_addr, bounds_addr,
                      layout.lidar_range_m, int(layout.proximity), targets.ctypes.data, len(targets),
                      vis_addr + v, hazards.ctypes.data, len(hazards), int(layout.pooled_beacons),
-                     obs_addr + 8 * o, after_addr + v)
+                     obs_addr + 8 * o, after_addr + v, goal, int(field), int(tilt),
+                     hills.ctypes.data if hills is not None else 0, len(hills) if hills is not None else -1,
+                     TILT_FULL_SCALE_RAD)
                 keep.append((sensors, ranges, o, width, v, nt))
                 j += 1
                 o += width

@@ -215,6 +215,15 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         x, y, theta = self.physics.rover.pose
         raw = self.sensors.lidar_ranges(self.physics)
         self.sensors.last_ranges = raw  # the heuristics read it: no second scan
+        pre = self.sensors.preobs
+        if pre is not None:
+            # the batched engine (``sim.batch``) assembles every rover's observation but the hazard
+            # reading in one native call, from the very scan above and these visited flags
+            self.sensors.preobs = None
+            if pre[0] is raw and pre[1] == self.visited.tolist():
+                obs = pre[2]
+                obs[-1] = self.hazard_reading(x, y)
+                return obs
         if layout.lidar_sectors is not None:
             ranges = layout.encode_lidar(np.minimum.reduceat(raw[self._order], self._bounds))
         else:

@@ -266,7 +266,16 @@ typedef struct {
     int64_t pooled;    /* one beacon pair for all targets */
     uint64_t out;      /* double[k + 3 + width] */
     uint64_t after;    /* uint8_t[nt]: the visited flags after this step's visits (for the check) */
+    int64_t goal_width; /* beacon inputs: 2 pooled, else 2 * nt (indoor) or 2 * num_targets (field) */
+    int64_t field;     /* 1: FieldEnv._observe's layout (tilt inputs, hazard left to Python) */
+    int64_t tilt;      /* field: the layout has the tilt inputs */
+    uint64_t hills;    /* const double[nhills][4]: Terrain._hills (cx, cy, inv2s2, k) */
+    int64_t nhills;    /* -1: no terrain (tilt reads atan(0)) */
+    double tilt_scale; /* TILT_FULL_SCALE_RAD */
 } rb_obs_args;
+
+static double (*volatile p_exp)(double) = exp;
+static double (*volatile p_atan)(double) = atan;
 
 /* Python's max(a, b) / min(a, b): the first argument unless the second compares greater/less. */
 static double py_max(double a, double b) { return b > a ? b : a; }
@@ -315,7 +324,7 @@ void rb_observe_batch(const char *args, int64_t count, int64_t stride, double be
         const double *tg = (const double *)(uintptr_t)a->targets;
         const uint8_t *visited = (const uint8_t *)(uintptr_t)a->visited;
         double *goal = out + k + 2;
-        int64_t width = a->pooled ? 2 : 2 * a->nt;
+        int64_t width = a->goal_width;
         for (int64_t j = 0; j < width; j++) {
             goal[j] = 0.0;
         }
@@ -347,6 +356,33 @@ void rb_observe_batch(const char *args, int64_t count, int64_t stride, double be
             if (lateral <= 0.0) {
                 goal[slot + 1] = 1.0;
             }
+        }
+        if (a->field) {
+            double *rest = goal + width;
+            if (a->tilt) {
+                /* Terrain.slopes (gradient: hill by hill, math.exp, in order), tilt_inputs */
+                double along = 0.0, across = 0.0;
+                if (a->nhills >= 0) {
+                    const double *hl = (const double *)(uintptr_t)a->hills;
+                    double gx = 0.0, gy = 0.0;
+                    for (int64_t i = 0; i < a->nhills; i++) {
+                        double dx = x - hl[4 * i];
+                        double dy = y - hl[4 * i + 1];
+                        double w = hl[4 * i + 3] * p_exp(-(dx * dx + dy * dy) * hl[4 * i + 2]);
+                        gx += w * dx;
+                        gy += w * dy;
+                    }
+                    double tc = p_cos(theta), ts = p_sin(theta);
+                    along = tc * gx + ts * gy;
+                    across = -ts * gx + tc * gy;
+                }
+                double pitch = p_atan(along) / a->tilt_scale;
+                double roll = p_atan(across) / a->tilt_scale;
+                *rest++ = py_min(py_max(pitch, -1.0), 1.0);
+                *rest++ = py_min(py_max(roll, -1.0), 1.0);
+            }
+            *rest = 0.0; /* the hazard reading: FieldEnv.hazard_reading, in Python (plumes use math.hypot) */
+            continue;
         }
         const double *hz = (const double *)(uintptr_t)a->hazards;
         double level = 0.0;

@@ -135,7 +135,7 @@ def _specs(scenario: str, n: int, base_time: float, layouts: tuple = (None,),
     return out
 
 
-def test_the_kernel_does_the_physics_and_the_lidar(monkeypatch):
+def test_the_kernel_does_the_physics_lidar_and_observations(monkeypatch):
     # everything below also holds on the reference path, but the point is the native one: no
     # per-rover scan, no pymunk Space.step, no Python velocity callback during an engine step
     if kernel() is None:
@@ -156,8 +156,13 @@ def test_the_kernel_does_the_physics_and_the_lidar(monkeypatch):
     def forbidden(*args: object, **kwargs: object) -> None:
         raise AssertionError("the engine fell back to a per-rover path")
 
+    import sim.envs.field
+    import sim.sensors
+
     for cls, name in ((FastLidar, "scan"), (pymunk.Space, "step"), (Rover, "_velocity_update"),
-                      (WorldPhysics, "move_obstacles"), (WorldPhysics, "step")):
+                      (WorldPhysics, "move_obstacles"), (WorldPhysics, "step"),
+                      # the observations too (default layouts: beacons; the field envs' tilt inputs)
+                      (sim.sensors, "beacons"), (sim.envs.field, "beacons"), (sim.envs.field, "tilt_inputs")):
         monkeypatch.setattr(cls, name, forbidden)
     calls = []  # (an exception inside a chipmunk callback would only be printed: count instead)
     for env in engine.envs:
