@@ -58,7 +58,14 @@ from sim.native import build as _build
 from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics, substep_plan
 from sim.rover import _cp
 from sim.sensors import BEACON_RADIUS_M, HEAT_FALLOFF_M, SensorSuite
-from sim.worlds.features import TILT_FULL_SCALE_RAD, ScheduledGate
+from sim.worlds.features import (
+    CROSS_SLOPE_LOSS,
+    DOWNHILL_LOSS,
+    MIN_TRACTION,
+    TILT_FULL_SCALE_RAD,
+    UPHILL_LOSS,
+    ScheduledGate,
+)
 from sim.worlds.world import MovingObstacle
 
 try:
@@ -72,7 +79,8 @@ _ARGS = struct.Struct(_ARGS_SCAN.format + _ARGS_CONST.format.lstrip("=@<>!"))
 # rb_obs_args (batch_kernel.c): x, y, theta, raw, rays, sectors, order, bounds, range_m, proximity,
 # targets, nt, visited, hazards, nh, pooled, out, after
 # targets, nt, visited, hazards, nh, pooled, out, after, goal_width, field, tilt, hills, nhills, tilt_scale
-_OBS_ARGS = struct.Struct("=3dQqqQQdqQqQQqqQQqqqQqd")
+# surfaces, nsurf, base_traction, uphill, downhill, cross, min_traction, traction
+_OBS_ARGS = struct.Struct("=3dQqqQQdqQqQQqqQQqqqQqdQqdddddQ")
 _LOCK = threading.RLock()  # the kernel's set-point statics are per process: one batch step at a time
 
 
@@ -364,6 +372,8 @@ class BatchEngine:
                 sensors = env.sensors
                 if sensors.prescan is not None or sensors.preobs is not None:
                     sensors.prescan = sensors.preobs = None  # (unused: never carried to a later step)
+                if env.__dict__.get("_pretraction") is not None:
+                    env._pretraction = None
                 self.last_obs[b] = obs
                 rewards[b], terminated[b], truncated[b], infos[b] = reward, term, trunc, info
                 stepped[b] = True
@@ -577,7 +587,7 @@ class BatchEngine:
             return True
         return isinstance(env, FieldEnv) and type(env)._observe is FieldEnv._observe
 
-    def _world_rects(self, world: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    def _world_rects(self, world: Any) -> tuple:
         entry = self._rects.get(id(world))
         if entry is None or entry[0] is not world:
             def rects(zones: list) -> np.ndarray:
@@ -592,10 +602,14 @@ class BatchEngine:
                 hills = np.array(terrain._hills, dtype=np.float64).reshape(-1, 4)
                 if any(type(v) is not float for row in terrain._hills for v in row):
                     raise TypeError("terrain hills must be Python floats")
-            entry = self._rects[id(world)] = (world, rects(world.targets), rects(world.hazards), hills)
+            surfaces = [[*(s.rect.x0, s.rect.y0, s.rect.x1, s.rect.y1), s.traction] for s in world.surfaces]
+            if any(type(v) is not float for row in surfaces for v in row) or type(world.base_traction) is not float:
+                raise TypeError("surfaces and traction must be Python floats")
+            entry = self._rects[id(world)] = (world, rects(world.targets), rects(world.hazards), hills,
+                                              np.array(surfaces, dtype=np.float64).reshape(-1, 5))
             if len(self._rects) > 4 * max(1, self.num):
                 self._rects = {id(world): entry}
-        return entry[1], entry[2], entry[3]
+        return entry[1:]
 
     def _observe_all(self, jobs: list) -> None:
         """``rb_observe_batch``: the observation of every job's rover from its scan, left in
@@ -616,6 +630,8 @@ class BatchEngine:
             widths.append(layout.lidar_width + 3 + goal + (2 if field and env._tilt else 0))
             rect_addrs.append((*rects, goal, field))
         obs = np.empty(max(1, sum(widths)))
+        traction = np.zeros(max(1, len(jobs)))
+        traction_addr = traction.ctypes.data
         obs_addr, vis_addr, after_addr = obs.ctypes.data, visited.ctypes.data, after.ctypes.data
         args = self._obs_args
         if args.size < len(jobs) * _OBS_ARGS.size:
@@ -625,7 +641,7 @@ class BatchEngine:
         for (env, x, y, theta, ranges, raw_addr, rays), rects, width in zip(jobs, rect_addrs, widths, strict=True):
             nt = len(env.visited)
             if rects is not None:
-                targets, hazards, hills, goal, field = rects
+                targets, hazards, hills, surfaces, goal, field = rects
                 sensors = env.sensors
                 layout = env.layout
                 sectors = layout.lidar_sectors or 0
@@ -639,8 +655,9 @@ class BatchEngine:
                      vis_addr + v, hazards.ctypes.data, len(hazards), int(layout.pooled_beacons),
                      obs_addr + 8 * o, after_addr + v, goal, int(field), int(tilt),
                      hills.ctypes.data if hills is not None else 0, len(hills) if hills is not None else -1,
-                     TILT_FULL_SCALE_RAD)
-                keep.append((sensors, ranges, o, width, v, nt))
+                     TILT_FULL_SCALE_RAD, surfaces.ctypes.data, len(surfaces), env.world.base_traction,
+                     UPHILL_LOSS, DOWNHILL_LOSS, CROSS_SLOPE_LOSS, MIN_TRACTION, traction_addr + 8 * j)
+                keep.append((env if field else None, x, y, theta, j, sensors, ranges, o, width, v, nt))
                 j += 1
                 o += width
             v += nt
@@ -648,8 +665,11 @@ class BatchEngine:
             return
         self._kernel.observe_batch(args.ctypes.data, j, _OBS_ARGS.size, BEACON_RADIUS_M, HEAT_FALLOFF_M)
         flags = after.astype(bool).tolist()
-        for sensors, ranges, o, width, v, nt in keep:
+        grip = traction.tolist()
+        for field_env, x, y, theta, j, sensors, ranges, o, width, v, nt in keep:
             sensors.preobs = (ranges, flags[v:v + nt], obs[o:o + width].copy())
+            if field_env is not None:
+                field_env._pretraction = (x, y, theta, grip[j])
 
     def _constants(self, lidar: Any) -> tuple:
         entry = self._consts.get(id(lidar))

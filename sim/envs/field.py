@@ -71,6 +71,8 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
     default_max_time_s: ClassVar[float] = 900.0
     fitness_constants: ClassVar[FitnessConstants]
     render_scale: ClassVar[int] = 4
+    # (x, y, theta, traction) computed ahead by the batched engine (``sim.batch``), or None
+    _pretraction: tuple | None = None
 
     def __init__(self, layout: SensorLayout | dict | None = None, control_dt: float = 0.1,
                  max_time_s: float | None = None, render_mode: str | None = None,
@@ -167,7 +169,12 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         self.steps += 1
         x, y, theta = self.physics.rover.pose
         self.trail.append((x, y))
-        self.traction = ground_traction(world, x, y, theta)
+        pre = self._pretraction
+        if pre is not None and pre[0] == x and pre[1] == y and pre[2] == theta:
+            self.traction = pre[3]  # computed natively for this very pose by the batched engine
+        else:
+            self.traction = ground_traction(world, x, y, theta)
+        self._pretraction = None
 
         impacts = self.physics.rover.monitor.drain()
         severe = any(speed >= SEVERE_IMPACT_SPEED for speed in impacts)

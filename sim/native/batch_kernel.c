@@ -272,6 +272,12 @@ typedef struct {
     uint64_t hills;    /* const double[nhills][4]: Terrain._hills (cx, cy, inv2s2, k) */
     int64_t nhills;    /* -1: no terrain (tilt reads atan(0)) */
     double tilt_scale; /* TILT_FULL_SCALE_RAD */
+    /* field: ground_traction at the pose (sim/envs/field.py) into *traction */
+    uint64_t surfaces; /* const double[nsurf][5]: x0, y0, x1, y1, traction */
+    int64_t nsurf;
+    double base_traction;
+    double uphill, downhill, cross, min_traction; /* features.UPHILL_LOSS, ... MIN_TRACTION */
+    uint64_t traction; /* double[1] */
 } rb_obs_args;
 
 static double (*volatile p_exp)(double) = exp;
@@ -359,23 +365,38 @@ void rb_observe_batch(const char *args, int64_t count, int64_t stride, double be
         }
         if (a->field) {
             double *rest = goal + width;
-            if (a->tilt) {
-                /* Terrain.slopes (gradient: hill by hill, math.exp, in order), tilt_inputs */
-                double along = 0.0, across = 0.0;
-                if (a->nhills >= 0) {
-                    const double *hl = (const double *)(uintptr_t)a->hills;
-                    double gx = 0.0, gy = 0.0;
-                    for (int64_t i = 0; i < a->nhills; i++) {
-                        double dx = x - hl[4 * i];
-                        double dy = y - hl[4 * i + 1];
-                        double w = hl[4 * i + 3] * p_exp(-(dx * dx + dy * dy) * hl[4 * i + 2]);
-                        gx += w * dx;
-                        gy += w * dy;
-                    }
-                    double tc = p_cos(theta), ts = p_sin(theta);
-                    along = tc * gx + ts * gy;
-                    across = -ts * gx + tc * gy;
+            /* Terrain.slopes (gradient: hill by hill, math.exp, in order): for the tilt inputs and
+             * the traction (the reference computes them twice at the same pose: the same bits) */
+            double along = 0.0, across = 0.0;
+            if (a->nhills >= 0) {
+                const double *hl = (const double *)(uintptr_t)a->hills;
+                double gx = 0.0, gy = 0.0;
+                for (int64_t i = 0; i < a->nhills; i++) {
+                    double dx = x - hl[4 * i];
+                    double dy = y - hl[4 * i + 1];
+                    double w = hl[4 * i + 3] * p_exp(-(dx * dx + dy * dy) * hl[4 * i + 2]);
+                    gx += w * dx;
+                    gy += w * dy;
                 }
+                double tc = p_cos(theta), ts = p_sin(theta);
+                along = tc * gx + ts * gy;
+                across = -ts * gx + tc * gy;
+            }
+            /* ground_traction: the last surface patch containing the pose, times slope_traction */
+            double factor = a->base_traction;
+            const double *sf = (const double *)(uintptr_t)a->surfaces;
+            for (int64_t i = 0; i < a->nsurf; i++) {
+                const double *z = sf + 5 * i;
+                if (z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3]) {
+                    factor = z[4];
+                }
+            }
+            if (a->nhills >= 0) {
+                double loss = a->uphill * py_max(along, 0.0) + a->downhill * py_max(-along, 0.0) + a->cross * fabs(across);
+                factor *= py_max(a->min_traction, 1.0 - loss);
+            }
+            *(double *)(uintptr_t)a->traction = factor;
+            if (a->tilt) {
                 double pitch = p_atan(along) / a->tilt_scale;
                 double roll = p_atan(across) / a->tilt_scale;
                 *rest++ = py_min(py_max(pitch, -1.0), 1.0);

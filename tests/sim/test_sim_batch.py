@@ -162,7 +162,8 @@ def test_the_kernel_does_the_physics_lidar_and_observations(monkeypatch):
     for cls, name in ((FastLidar, "scan"), (pymunk.Space, "step"), (Rover, "_velocity_update"),
                       (WorldPhysics, "move_obstacles"), (WorldPhysics, "step"),
                       # the observations too (default layouts: beacons; the field envs' tilt inputs)
-                      (sim.sensors, "beacons"), (sim.envs.field, "beacons"), (sim.envs.field, "tilt_inputs")):
+                      (sim.sensors, "beacons"), (sim.envs.field, "beacons"), (sim.envs.field, "tilt_inputs"),
+                      (sim.envs.field, "ground_traction")):
         monkeypatch.setattr(cls, name, forbidden)
     calls = []  # (an exception inside a chipmunk callback would only be printed: count instead)
     for env in engine.envs:
