@@ -300,8 +300,10 @@ class BatchEngine:
         self._status_addr = self._status.ctypes.data
         self._consts: dict[int, tuple] = {}  # id(FastLidar) -> (lidar, constants for its blocks)
         self._slots: list[tuple[WorldPhysics, _Slot] | None] = [None] * self.num
-        self._rects: dict[int, tuple] = {}  # id(World) -> (world, targets (n, 4), hazards (m, 4))
-        self._obs_args = np.zeros(max(1, self.num) * _OBS_ARGS.size, dtype=np.uint8)
+        self._rects: dict[int, tuple] = {}  # id(World) -> (world, its zone arrays, their addresses)
+        self._sector_tables: dict[int, tuple] = {}
+        self._obs_args = np.zeros(max(1, self.num) * _OBS_ARGS.size, dtype=np.uint8)  # (jobs <= rovers)
+        self._obs_args_addr = self._obs_args.ctypes.data
 
     def _slot(self, b: int) -> _Slot:
         """Rover b's slot for its current episode. Kept here, keyed by the very physics object
@@ -605,11 +607,27 @@ class BatchEngine:
             surfaces = [[*(s.rect.x0, s.rect.y0, s.rect.x1, s.rect.y1), s.traction] for s in world.surfaces]
             if any(type(v) is not float for row in surfaces for v in row) or type(world.base_traction) is not float:
                 raise TypeError("surfaces and traction must be Python floats")
-            entry = self._rects[id(world)] = (world, rects(world.targets), rects(world.hazards), hills,
-                                              np.array(surfaces, dtype=np.float64).reshape(-1, 5))
+            arrays = (rects(world.targets), rects(world.hazards), hills,
+                      np.array(surfaces, dtype=np.float64).reshape(-1, 5))
+            targets, hazards, _, surf = arrays
+            # addresses taken once: ``ndarray.ctypes`` costs ~1.5 us a call (the arrays live here)
+            info = (targets.ctypes.data, len(targets), hazards.ctypes.data, len(hazards),
+                    hills.ctypes.data if hills is not None else 0, len(hills) if hills is not None else -1,
+                    surf.ctypes.data, len(surf))
+            entry = self._rects[id(world)] = (world, arrays, info)
             if len(self._rects) > 4 * max(1, self.num):
                 self._rects = {id(world): entry}
-        return entry[1:]
+        return entry[2]
+
+    def _tables(self, holder: Any) -> tuple[int, int]:
+        """Addresses of a holder's sector tables (``_order``, ``_bounds``), taken once."""
+        entry = self._sector_tables.get(id(holder))
+        if entry is None or entry[0] is not holder or entry[1] is not holder._order:
+            entry = self._sector_tables[id(holder)] = (holder, holder._order, holder._bounds,
+                                                       holder._order.ctypes.data, holder._bounds.ctypes.data)
+            if len(self._sector_tables) > 8 * max(1, self.num):
+                self._sector_tables = {id(holder): entry}
+        return entry[3], entry[4]
 
     def _observe_all(self, jobs: list) -> None:
         """``rb_observe_batch``: the observation of every job's rover from its scan, left in
@@ -626,7 +644,7 @@ class BatchEngine:
                 continue
             layout = env.layout
             field = type(env) is not RoverIndoorEnv
-            goal = 2 if layout.pooled_beacons else 2 * (layout.num_targets if field else len(rects[0]))
+            goal = 2 if layout.pooled_beacons else 2 * (layout.num_targets if field else rects[1])
             widths.append(layout.lidar_width + 3 + goal + (2 if field and env._tilt else 0))
             rect_addrs.append((*rects, goal, field))
         obs = np.empty(max(1, sum(widths)))
@@ -634,28 +652,24 @@ class BatchEngine:
         traction_addr = traction.ctypes.data
         obs_addr, vis_addr, after_addr = obs.ctypes.data, visited.ctypes.data, after.ctypes.data
         args = self._obs_args
-        if args.size < len(jobs) * _OBS_ARGS.size:
-            args = self._obs_args = np.zeros(len(jobs) * _OBS_ARGS.size, dtype=np.uint8)
         pack = _OBS_ARGS.pack_into
         j = o = v = 0
         for (env, x, y, theta, ranges, raw_addr, rays), rects, width in zip(jobs, rect_addrs, widths, strict=True):
             nt = len(env.visited)
             if rects is not None:
-                targets, hazards, hills, surfaces, goal, field = rects
+                t_addr, n_t, h_addr, n_h, hills_addr, n_hills, s_addr, n_s, goal, field = rects
                 sensors = env.sensors
                 layout = env.layout
                 sectors = layout.lidar_sectors or 0
                 order_addr = bounds_addr = 0
                 if sectors:  # (the field envs pool with their own tables: the same values)
-                    holder = env if field else sensors
-                    order_addr, bounds_addr = holder._order.ctypes.data, holder._bounds.ctypes.data
+                    order_addr, bounds_addr = self._tables(env if field else sensors)
                 tilt = bool(field and env._tilt)
                 pack(args, j * _OBS_ARGS.size, x, y, theta, raw_addr, rays, sectors, order_addr, bounds_addr,
-                     layout.lidar_range_m, int(layout.proximity), targets.ctypes.data, len(targets),
-                     vis_addr + v, hazards.ctypes.data, len(hazards), int(layout.pooled_beacons),
-                     obs_addr + 8 * o, after_addr + v, goal, int(field), int(tilt),
-                     hills.ctypes.data if hills is not None else 0, len(hills) if hills is not None else -1,
-                     TILT_FULL_SCALE_RAD, surfaces.ctypes.data, len(surfaces), env.world.base_traction,
+                     layout.lidar_range_m, int(layout.proximity), t_addr, n_t,
+                     vis_addr + v, h_addr, n_h, int(layout.pooled_beacons),
+                     obs_addr + 8 * o, after_addr + v, goal, int(field), int(tilt), hills_addr, n_hills,
+                     TILT_FULL_SCALE_RAD, s_addr, n_s, env.world.base_traction,
                      UPHILL_LOSS, DOWNHILL_LOSS, CROSS_SLOPE_LOSS, MIN_TRACTION, traction_addr + 8 * j)
                 keep.append((env if field else None, x, y, theta, j, sensors, ranges, o, width, v, nt))
                 j += 1
@@ -663,7 +677,7 @@ class BatchEngine:
             v += nt
         if not j:
             return
-        self._kernel.observe_batch(args.ctypes.data, j, _OBS_ARGS.size, BEACON_RADIUS_M, HEAT_FALLOFF_M)
+        self._kernel.observe_batch(self._obs_args_addr, j, _OBS_ARGS.size, BEACON_RADIUS_M, HEAT_FALLOFF_M)
         flags = after.astype(bool).tolist()
         grip = traction.tolist()
         for field_env, x, y, theta, j, sensors, ranges, o, width, v, nt in keep:
