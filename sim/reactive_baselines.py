@@ -85,7 +85,8 @@ STEP_RAD = math.radians(5.0)
 STALL_S = 7.0  # no 0.5 m of progress towards the goal in this long: follow the boundary
 FOLLOW_LIMIT_S = 25.0  # first boundary-following leg; doubled on every side flip
 STAGNATION_GUARD_S = 3.0  # under 0.6 m moved in this long: drive out (the env ends at 0.5 m / 5 s) ...
-STAGNATION_WINDOW_S = 4.5  # ... or under 0.75 m in this long (loops and U-turns)
+STAGNATION_WINDOW_S = 4.2  # ... or under STAGNATION_WINDOW_M in this long (loops, U-turns): the env
+STAGNATION_WINDOW_M = 0.95  # looks 5 s back, so this leaves 0.8 s to drive out of the 0.5 m disc
 BREADCRUMB_CELL_M = 0.5
 MAP_RES_M = 0.1
 MAP_CARVE_M = 4.0  # carving radius (the toroidal window is 4x as wide: stale cells are forgotten before aliasing)
@@ -451,6 +452,7 @@ class ReactiveBaseline:
     hazard_warn = 0.5  # the hazard reflex acts above this level
     map_radius_m = MAP_CARVE_M
     carve_every = 1  # steps between two carvings of the free-space map
+    unstick_fast = 0.45  # m/s the stagnation guard drives out at (0: as fast as _steer allows)
 
     def __init__(self, env: gym.Env, speed: float | None = None) -> None:
         base = env.unwrapped
@@ -777,9 +779,14 @@ class ReactiveBaseline:
             _, x0, y0 = next(p for p in hist if p[0] >= self.t - STAGNATION_GUARD_S - 1e-6)
             _, x1, y1 = hist[0]
             if (math.hypot(self.odo.x - x0, self.odo.y - y0) < 0.6
-                    or math.hypot(self.odo.x - x1, self.odo.y - y1) < 0.75):
-                # drive out a metre: the least turn that opens at least 1 m (away from heat if any)
+                    or math.hypot(self.odo.x - x1, self.odo.y - y1) < STAGNATION_WINDOW_M):
+                # drive out a metre: the least turn that opens at least 1 m, preferably away from
+                # where the rover was 4 s ago (the env's 5 s window compares with that point), and
+                # away from heat if any
                 off = np.abs(_wrap_array(DIRECTIONS - self.heading))
+                if math.hypot(self.odo.x - x1, self.odo.y - y1) > 0.05:
+                    away = math.atan2(self.odo.y - y1, self.odo.x - x1)
+                    off = off + 0.5 * np.abs(_wrap_array(DIRECTIONS - away))
                 if self.hazard > 0.3:
                     g = self._hazard_gradient()
                     if g is not None:
@@ -791,6 +798,27 @@ class ReactiveBaseline:
                 self.unsticks += 1
                 return self._unstick_heading
         return None
+
+    def _drive_out(self, heading: float) -> tuple[float, float]:
+        """(v, omega) for the stagnation guard: turn onto ``heading``, then drive at a set 0.3-0.45 m/s.
+
+        ``_steer`` slows in proportion to the free distance ahead, which in a cluttered pocket
+        (a ruin, rubble, a room corner) creeps at under 0.1 m/s: still under the env's 0.5 m in
+        5 s. Contact below 0.5 m/s is not a severe impact, so here the speed is held up until
+        something is closer than 0.35 m ahead; then the guard picks a new way out next step.
+        """
+        if self.unstick_fast <= 0.0:
+            return self._steer(heading, self.cruise_speed)
+        e = wrap(heading - self.heading)
+        if abs(e) > 0.35:
+            return 0.0, (1.0 if e > 0.0 else -1.0) * self.omega_max
+        ahead = min(self.map.free_along(self.odo.x, self.odo.y, self.t, self.heading, self.body_m, 2.0),
+                    float(self.ranges[0]) - 0.05)
+        if ahead < 0.35:
+            self._unstick_until = -1.0  # blocked this way: choose again
+            return 0.0, (1.0 if e > 0.0 else -1.0) * self.omega_max
+        v = self.unstick_fast if ahead > 0.9 else 0.3
+        return v, max(-1.0, min(1.0, 2.5 * e / (0.5 * math.pi))) * self.omega_max
 
     def _hazard_gradient(self) -> tuple[float, float] | None:
         """Least-squares gradient of the hazard level over the recent path (odometry frame), if observable."""
@@ -890,7 +918,7 @@ class ReactiveBaseline:
         guard = self._stagnation_guard()
         if guard is not None:
             self._turn = None
-            return self._act(*self._steer(guard, self.cruise_speed))
+            return self._act(*self._drive_out(guard))
         turning = self._turning()
         if turning is not None:
             return self._act(*turning)
@@ -992,6 +1020,7 @@ class ReactiveRoomSearch(ReactiveBaseline):
     opening_m = 2.5  # free this far sideways through the wall line: a doorway
     match_rad = math.radians(35.0)  # bearing within this of the opening: the target is through it
     enter_patience_s = 25.0
+    home_wall_m = 5.0  # this close to the odometry origin, home is the hallway's end wall
     bypass_patience_s = 100.0
 
     def _reset_scenario(self) -> None:
@@ -1009,6 +1038,7 @@ class ReactiveRoomSearch(ReactiveBaseline):
         self._exit_since: float | None = None
         self._bypassed: list[tuple[float, float]] = []  # dead ends already tried
         self._dead_ends: list[tuple[float, float]] = []  # dead ends turned back at
+        self._wall_home: float | None = None  # when the drive to the hallway's end wall began
         self.state = "explore"
 
     def _decide(self) -> tuple[float, float]:
@@ -1019,8 +1049,7 @@ class ReactiveRoomSearch(ReactiveBaseline):
         tr = self.tracker
         x, y = self.odo.x, self.odo.y
         if tr.visited.all():
-            self.state = "home"
-            return self._home(trail=True)
+            return self._home_indoor()
         out = None
         if self.state == "bypass":
             out = self._do_bypass()
@@ -1040,6 +1069,27 @@ class ReactiveRoomSearch(ReactiveBaseline):
             else:
                 return self.navigate(self._trail_goal(self._resume), key=("exit", self._resume), bug=False)
         return self._explore()
+
+    def _home_indoor(self) -> tuple[float, float]:
+        """Home: along the breadcrumbs, then down the hallway to its end wall.
+
+        The start zone is the hallway's first ``2.5`` m, the rover started facing along the
+        hallway with the end wall behind it: the wall is a landmark that odometry (which drifts a
+        metre or two over a mission) is not. Near the odometry origin the rover drives the way
+        opposite its starting heading, centred between the walls, until the wall ahead stops it.
+        """
+        x, y = self.odo.x, self.odo.y
+        if self._wall_home is None and math.hypot(x, y) < self.home_wall_m:
+            self._wall_home = self.t
+        if self._wall_home is not None and self.t - self._wall_home < 40.0 and not self._searching_home:
+            self.state = "home-wall"
+            if float(self.ranges[0]) < 0.7 and abs(wrap(self.heading - self.home_heading - math.pi)) < 0.4:
+                self._searching_home = True  # at the wall and not home: circle the odometry origin
+            else:
+                return self.navigate_dir(wrap(self.home_heading + math.pi), "home-wall", speed=0.6,
+                                         window=math.radians(60.0), centre=True)
+        self.state = "home"
+        return self._home(trail=True)
 
     def _decide_vector(self) -> tuple[float, float]:
         """Goal-vector layouts: the same hallway routine, with the goal's bearing given by the sensor.
@@ -1313,6 +1363,24 @@ def lawnmower_waypoints(forward: float, spacing: float = 12.0, half_width: float
     return pts
 
 
+def square_rings(first: float, spacing: float, rings: int, step: float) -> list[tuple[float, float]]:
+    """Points every ``step`` round concentric squares of half-side ``first``, ``first + spacing``, ...
+
+    Each ring starts and ends at the middle of its east side (odometry frame), counter-clockwise;
+    the hop to the next ring is the ``spacing`` eastwards. Neighbouring rings are ``spacing``
+    apart, so a sweep width of ``spacing`` leaves no gap between them.
+    """
+    pts: list[tuple[float, float]] = []
+    for k in range(rings):
+        r = first + k * spacing
+        corners = [(r, 0.0), (r, r), (-r, r), (-r, -r), (r, -r), (r, 0.0)]
+        pts.append(corners[0])
+        for (x0, y0), (x1, y1) in zip(corners[:-1], corners[1:], strict=True):
+            n = max(1, int(round(math.hypot(x1 - x0, y1 - y0) / step)))
+            pts.extend((x0 + (x1 - x0) * i / n, y0 + (y1 - y0) * i / n) for i in range(1, n + 1))
+    return pts
+
+
 class ReactiveSpiralSearch(ReactiveBaseline):
     """Rescue: outward square spiral from the base, divert to lit survivor beacons, home after three.
 
@@ -1327,7 +1395,7 @@ class ReactiveSpiralSearch(ReactiveBaseline):
     cruise_speed = 1.0
     look_m = 3.0
     map_radius_m = 6.0
-    carve_every = 1
+    carve_every = 2  # the 6 m map every 0.2 s (0.2 m driven): half the controller's cost, same free space
     clearance_m = 0.35
     hazard_warn = 0.3
     needed = 3  # survivors for success: then home (all four when the time left allows)
@@ -1335,9 +1403,17 @@ class ReactiveSpiralSearch(ReactiveBaseline):
     edge_min_m = 25.0
     edge_margin_m = 5.0
     sweep_bug = False  # open ground: no boundary following to sweep points (a blocked one is given up)
+    # the sweep's first ring (half-side, m): 0 = the square spiral out of the base; else concentric
+    # square rings from this half-side out (the mission brief puts no survivor within 25 m of the
+    # base, so lanes closer in would sweep ground that holds none)
+    first_ring_m = 2.0 * lane_m
+    home_early = False  # True: head home near the time limit even with fewer than ``needed`` found
 
     def _reset_scenario(self) -> None:
-        self._waypoints = square_spiral(self.lane_m, self.lane_m, legs=20)
+        if self.first_ring_m > 0.0:
+            self._waypoints = square_rings(self.first_ring_m, self.lane_m, rings=8, step=self.lane_m)
+        else:
+            self._waypoints = square_spiral(self.lane_m, self.lane_m, legs=20)
         self._wp = 0
         self._wp_since = 0.0
         self._homing = False
@@ -1356,7 +1432,9 @@ class ReactiveSpiralSearch(ReactiveBaseline):
         enough = found >= min(self.needed, self.num_targets)
         if enough and (found >= self.num_targets or self.max_time_s - self.t < self._time_to_home() + 200.0):
             return True
-        return self.max_time_s - self.t < self._time_to_home() and found >= 1
+        # fewer than needed: going home cannot make the mission a success (the env counts
+        # survivors found within the time limit; the return is a bonus), so search to the end
+        return self.home_early and self.max_time_s - self.t < self._time_to_home() and found >= 1
 
     def _decide(self) -> tuple[float, float]:
         if not self._homing and self._should_home():
