@@ -124,7 +124,10 @@ def test_recurrent_genomes_are_refused(tmp_path, capsys):
     genome, config = make_genome(3, False)
     with pytest.raises(UnsupportedGenome, match="recurrent"):
         module_for(genome, config.genome_config)
-    path = ChampionBundle(genome=genome, config_text=zoo_config_text(False), layout={}, scenario="indoor", seed=0,
+    from sim.layout import make_layout
+
+    layout = make_layout("indoor", lidar_sectors=2, num_targets=0).to_dict()  # the genome's 5 inputs
+    path = ChampionBundle(genome=genome, config_text=zoo_config_text(False), layout=layout, scenario="indoor", seed=0,
                           fitness=0.0, feed_forward=False).save(tmp_path / "rec.pkl")
     assert main(["finetune", str(path), "--steps", "10", "--out", str(tmp_path / "out"), "--no-progress"]) == 2
     err = capsys.readouterr().err
