@@ -143,8 +143,8 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
     engine = eng.engine
     kern = engine._kernel
     names = ("physics kernel (substeps, obstacles, cpSpaceStep)", "set-points and glue (Python)",
-             "LIDAR kernel", "LIDAR arguments (Python)", "env bookkeeping, observation, info (Python)",
-             "resets", "engine rest")
+             "LIDAR kernel", "LIDAR arguments (Python)", "observation kernel", "observation arguments (Python)",
+             "env bookkeeping, info (Python)", "resets", "engine rest")
     times = dict.fromkeys(names, 0.0)
 
     def timed(name: str, fn: object) -> object:
@@ -155,14 +155,16 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
             return out
         return wrapper
 
-    native_physics, scan_batch = kern.physics, kern.scan_batch
+    native_physics, scan_batch, observe_batch = kern.physics, kern.scan_batch, kern.observe_batch
     kern.physics = timed(names[0], native_physics)
     kern.scan_batch = timed(names[2], scan_batch)
+    kern.observe_batch = timed(names[4], observe_batch)
     engine._native_step = timed(names[1], engine._native_step)
     engine._scan_all = timed(names[3], engine._scan_all)
+    engine._observe_all = timed(names[5], engine._observe_all)
     for env in engine.envs:
-        env._after_physics = timed(names[4], env._after_physics)
-    engine.reset = timed(names[5], engine.reset)
+        env._after_physics = timed(names[6], env._after_physics)
+    engine.reset = timed(names[7], engine.reset)
     rng = np.random.default_rng(11)
     try:
         eng.run(_actions(rng, 3, rovers))
@@ -173,9 +175,11 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
         eng.run(actions)
         wall = time.perf_counter() - t0
     finally:
-        kern.physics, kern.scan_batch = native_physics, scan_batch
-    times[names[1]] -= times[names[0]] + times[names[3]]  # (_native_step includes both)
-    times[names[3]] -= times[names[2]]
+        kern.physics, kern.scan_batch, kern.observe_batch = native_physics, scan_batch, observe_batch
+    # nested phases: _native_step > (physics kernel, _scan_all > (LIDAR kernel, _observe_all > kernel))
+    times[names[1]] -= times[names[0]] + times[names[3]]
+    times[names[3]] -= times[names[2]] + times[names[5]]
+    times[names[5]] -= times[names[4]]
     times["engine rest"] = wall - sum(times.values())
     n = steps * rovers
     out = {k: v / n * 1e6 for k, v in times.items()}
