@@ -302,6 +302,7 @@ class BatchEngine:
         self._slots: list[tuple[WorldPhysics, _Slot] | None] = [None] * self.num
         self._rects: dict[int, tuple] = {}  # id(World) -> (world, its zone arrays, their addresses)
         self._sector_tables: dict[int, tuple] = {}
+        self._static: list[tuple | None] = [None] * self.num  # per rover: see _statics
         self._obs_args = np.zeros(max(1, self.num) * _OBS_ARGS.size, dtype=np.uint8)  # (jobs <= rovers)
         self._obs_args_addr = self._obs_args.ctypes.data
 
@@ -522,35 +523,73 @@ class BatchEngine:
         self._scan_all(index, p, first, boxes)
         return travelled
 
+    def _statics(self, b: int) -> tuple:
+        """Rover b's per-episode arguments of the LIDAR and observation kernels, computed once and
+        kept while its physics, sensor suite and caster are the same objects."""
+        env = self.envs[b]
+        sensors = env.sensors
+        lidar = sensors.lidar
+        entry = self._static[b]
+        if entry is None or entry[0] is not env.physics or entry[1] is not sensors or entry[2] is not lidar:
+            lidar_static = obs_static = None
+            if lidar._kernel is not None:
+                _, cos_a, sin_a, rays, range_m, range_m2, inv_step, _ = self._constants(lidar)
+                lidar_static = (cos_a, sin_a, rays, range_m, range_m2, inv_step)
+                if self._observes(env):
+                    obs_static = self._obs_static(env, rays)
+            entry = self._static[b] = (env.physics, sensors, lidar, lidar_static, obs_static,
+                                       isinstance(env, RoverIndoorEnv))
+        return entry
+
+    def _obs_static(self, env: Any, rays: int) -> tuple | None:
+        try:
+            t_addr, n_t, h_addr, n_h, hills_addr, n_hills, s_addr, n_s = self._world_rects(env.world)
+        except TypeError:
+            return None
+        layout = env.layout
+        field = type(env) is not RoverIndoorEnv
+        goal = 2 if layout.pooled_beacons else 2 * (layout.num_targets if field else n_t)
+        tilt = bool(field and env._tilt)
+        sectors = layout.lidar_sectors or 0
+        order_addr = bounds_addr = 0
+        if sectors:  # (the field envs pool with their own tables: the same values)
+            order_addr, bounds_addr = self._tables(env if field else env.sensors)
+        width = layout.lidar_width + 3 + goal + (2 if tilt else 0)
+        s1 = (rays, sectors, order_addr, bounds_addr, layout.lidar_range_m, int(layout.proximity), t_addr, n_t)
+        s2 = (h_addr, n_h, int(layout.pooled_beacons))
+        s3 = (goal, int(field), int(tilt), hills_addr, n_hills, TILT_FULL_SCALE_RAD, s_addr, n_s,
+              env.world.base_traction, UPHILL_LOSS, DOWNHILL_LOSS, CROSS_SLOPE_LOSS, MIN_TRACTION)
+        return s1, s2, s3, width, n_t, field
+
     def _scan_all(self, index: list[int], p: list[float], first: list[int], boxes: np.ndarray) -> None:
         """``rb_scan_batch`` at the poses ``p`` (x0, y0, x, y, theta per rover) with the obstacle
-        boxes ``boxes`` (rows from ``first[i]`` for rover i), left in ``sensors.prescan``."""
+        boxes ``boxes`` (rows from ``first[i]`` for rover i), left in ``sensors.prescan``; then
+        ``rb_observe_batch`` for the rovers whose observation the kernel assembles."""
         envs = self.envs
-        args = self._args
-        pack = _ARGS.pack_into
-        boxes_addr = boxes.ctypes.data
-        jobs = []
-        lidars = []
-        total_rays = 0
-        for b in index:
-            lidar = envs[b].sensors.lidar
-            lidars.append(lidar)
-            if lidar._kernel is not None:
-                total_rays += lidar.rays
+        statics = [self._statics(b) for b in index]
+        total_rays = sum(st[3][2] for st in statics if st[3] is not None)
         out = np.empty(max(1, total_rays))
         out_addr = out.ctypes.data
+        boxes_addr = boxes.ctypes.data
+        args = self._args
+        pack = _ARGS.pack_into
+        jobs = []
         ro = j = 0
         cos, sin = math.cos, math.sin
         for i, b in enumerate(index):
-            lidar = lidars[i]
-            if lidar._kernel is None:
+            st = statics[i]
+            lidar_static = st[3]
+            if lidar_static is None:
                 continue  # a numpy caster: the env scans itself (same bits)
             env = envs[b]
+            lidar = st[2]
             x, y, theta = p[5 * i + 2], p[5 * i + 3], p[5 * i + 4]
             addr, ncols, off_grid = lidar._grid.native_block(x, y)
-            _, cos_a, sin_a, rays, range_m, range_m2, inv_step, _ = self._constants(lidar)
+            cos_a, sin_a, rays, range_m, range_m2, inv_step = lidar_static
             mode = mask_addr = idx_addr = nidx = 0
-            rays_needed = env.sensors.rays_needed if isinstance(env, RoverIndoorEnv) else None
+            # the rays the env's observation will ask for: the suite's mask indoors, all rays in the
+            # field envs (a wrong guess only means the env casts its own scan: same bits)
+            rays_needed = st[1].rays_needed if st[5] else None
             if rays_needed is not None:
                 needed = lidar._rays(rays_needed)
                 mode = _MODE_DENSE if needed[0].size <= _DENSE_MAX_RAYS else _MODE_MASKED
@@ -560,7 +599,7 @@ class BatchEngine:
             pack(args, j * _ARGS_SIZE, x, y, cos(theta), sin(theta), addr, ncols, 0, 0,
                  boxes_addr + 32 * first[i], first[i + 1] - first[i], flags,
                  mask_addr, idx_addr, nidx, cos_a, sin_a, rays, out_addr + 8 * ro, range_m, range_m2, inv_step)
-            jobs.append((env, x, y, theta, rays_needed, ro, rays))
+            jobs.append((env, st, x, y, theta, rays_needed, ro, rays))
             ro += rays
             j += 1
         if not jobs:
@@ -570,11 +609,11 @@ class BatchEngine:
         if status.any():
             _check(int(status[np.flatnonzero(status)[0]]))
         observe = []
-        for env, x, y, theta, rays_needed, ro, rays in jobs:
+        for env, st, x, y, theta, rays_needed, ro, rays in jobs:
             ranges = out[ro:ro + rays].copy()  # (its own array, as FastLidar.scan returns)
             env.sensors.prescan = (x, y, theta, rays_needed, ranges)
-            if self._observes(env):
-                observe.append((env, x, y, theta, ranges, out_addr + 8 * ro, rays))
+            if st[4] is not None:
+                observe.append((env, st[4], x, y, theta, ranges, out_addr + 8 * ro))
         if observe:
             self._observe_all(observe)
 
@@ -631,56 +670,29 @@ class BatchEngine:
 
     def _observe_all(self, jobs: list) -> None:
         """``rb_observe_batch``: the observation of every job's rover from its scan, left in
-        ``sensors.preobs`` with the visited flags it assumed (``SensorSuite.observe`` checks)."""
+        ``sensors.preobs`` with the visited flags it assumed (``SensorSuite.observe`` and
+        ``FieldEnv._observe`` check them), and the field envs' traction in ``_pretraction``."""
         visited = np.concatenate([env.visited for env, *_ in jobs]).astype(np.uint8)
         after = np.zeros(max(1, visited.size), dtype=np.uint8)
-        widths, rect_addrs, keep = [], [], []
-        for env, *_ in jobs:
-            try:
-                rects = self._world_rects(env.world)
-            except TypeError:
-                rect_addrs.append(None)
-                widths.append(0)
-                continue
-            layout = env.layout
-            field = type(env) is not RoverIndoorEnv
-            goal = 2 if layout.pooled_beacons else 2 * (layout.num_targets if field else rects[1])
-            widths.append(layout.lidar_width + 3 + goal + (2 if field and env._tilt else 0))
-            rect_addrs.append((*rects, goal, field))
-        obs = np.empty(max(1, sum(widths)))
-        traction = np.zeros(max(1, len(jobs)))
-        traction_addr = traction.ctypes.data
+        obs = np.empty(max(1, sum(job[1][3] for job in jobs)))
+        traction = np.zeros(len(jobs))
         obs_addr, vis_addr, after_addr = obs.ctypes.data, visited.ctypes.data, after.ctypes.data
+        traction_addr = traction.ctypes.data
         args = self._obs_args
         pack = _OBS_ARGS.pack_into
-        j = o = v = 0
-        for (env, x, y, theta, ranges, raw_addr, rays), rects, width in zip(jobs, rect_addrs, widths, strict=True):
-            nt = len(env.visited)
-            if rects is not None:
-                t_addr, n_t, h_addr, n_h, hills_addr, n_hills, s_addr, n_s, goal, field = rects
-                sensors = env.sensors
-                layout = env.layout
-                sectors = layout.lidar_sectors or 0
-                order_addr = bounds_addr = 0
-                if sectors:  # (the field envs pool with their own tables: the same values)
-                    order_addr, bounds_addr = self._tables(env if field else sensors)
-                tilt = bool(field and env._tilt)
-                pack(args, j * _OBS_ARGS.size, x, y, theta, raw_addr, rays, sectors, order_addr, bounds_addr,
-                     layout.lidar_range_m, int(layout.proximity), t_addr, n_t,
-                     vis_addr + v, h_addr, n_h, int(layout.pooled_beacons),
-                     obs_addr + 8 * o, after_addr + v, goal, int(field), int(tilt), hills_addr, n_hills,
-                     TILT_FULL_SCALE_RAD, s_addr, n_s, env.world.base_traction,
-                     UPHILL_LOSS, DOWNHILL_LOSS, CROSS_SLOPE_LOSS, MIN_TRACTION, traction_addr + 8 * j)
-                keep.append((env if field else None, x, y, theta, j, sensors, ranges, o, width, v, nt))
-                j += 1
-                o += width
+        size = _OBS_ARGS.size
+        keep = []
+        o = v = 0
+        for j, (env, (s1, s2, s3, width, nt, field), x, y, theta, ranges, raw_addr) in enumerate(jobs):
+            pack(args, j * size, x, y, theta, raw_addr, *s1, vis_addr + v, *s2, obs_addr + 8 * o, after_addr + v,
+                 *s3, traction_addr + 8 * j)
+            keep.append((env if field else None, x, y, theta, env.sensors, ranges, o, width, v, nt))
+            o += width
             v += nt
-        if not j:
-            return
-        self._kernel.observe_batch(self._obs_args_addr, j, _OBS_ARGS.size, BEACON_RADIUS_M, HEAT_FALLOFF_M)
+        self._kernel.observe_batch(self._obs_args_addr, len(jobs), size, BEACON_RADIUS_M, HEAT_FALLOFF_M)
         flags = after.astype(bool).tolist()
         grip = traction.tolist()
-        for field_env, x, y, theta, j, sensors, ranges, o, width, v, nt in keep:
+        for j, (field_env, x, y, theta, sensors, ranges, o, width, v, nt) in enumerate(keep):
             sensors.preobs = (ranges, flags[v:v + nt], obs[o:o + width].copy())
             if field_env is not None:
                 field_env._pretraction = (x, y, theta, grip[j])
