@@ -430,3 +430,29 @@ def test_kernel_observation_with_lit_beacons_and_visits(pooled, monkeypatch):
                 visits += int(out.infos[b]["reward_terms"]["goal"] > 0)
                 heat += int(out.obs[b][-1] > 0)
     assert lit and visits and heat
+
+
+@pytest.mark.parametrize("scenario", ["indoor", "rescue"])
+def test_planner_driven_rovers(scenario):
+    # the planners read ``sensors.last_ranges`` (privileged users of the scan): through the engine
+    # they must see, and so do, exactly what they see on the reference env
+    from sim.baselines import make_baseline
+
+    engine = BatchEngine([gym.make(IDS[scenario]) for _ in range(2)])
+    refs = [gym.make(IDS[scenario]).unwrapped for _ in range(2)]
+    mine = [make_baseline(env, kind="planner") for env in engine.envs]
+    theirs = [make_baseline(env, kind="planner") for env in refs]
+    obs = [engine.reset(b, seed=4)[0] for b in range(2)]
+    ref_obs = [refs[b].reset(seed=4)[0] for b in range(2)]
+    for planner in mine + theirs:
+        planner.reset()
+    for k in range(60):
+        actions = [mine[b](obs[b]) for b in range(2)]
+        for b in range(2):
+            assert _same(np.asarray(actions[b]), np.asarray(theirs[b](ref_obs[b])))
+        out = engine.step(actions)
+        for b in range(2):
+            if out.stepped[b]:
+                want = refs[b].step(actions[b])
+                assert _same((out.obs[b], out.infos[b]), (want[0], want[4])), f"rover {b} step {k}"
+                obs[b], ref_obs[b] = out.obs[b], want[0]
