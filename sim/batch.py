@@ -56,7 +56,7 @@ from sim.envs.indoor import RoverIndoorEnv
 from sim.lidar import _ARGS_CONST, _ARGS_SCAN, _DENSE_MAX_RAYS, _MODE_DENSE, _MODE_MASKED, _check
 from sim.native import build as _build
 from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics, substep_plan
-from sim.rover import _cp
+from sim.rover import DriveLimits, Rover, _cp
 from sim.sensors import BEACON_RADIUS_M, HEAT_FALLOFF_M, SensorSuite
 from sim.worlds.features import (
     CROSS_SLOPE_LOSS,
@@ -105,7 +105,7 @@ class _Kernel:
         lib.rb_init_obstacles.restype = None
         lib.rb_init_obstacles(addr("cpShapeGetBB"), addr("cpBodySetPosition"), addr("cpBodyGetPosition"))
         lib.rb_physics.argtypes = [i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr, ctypes.c_double,
-                                   ptr, ptr]
+                                   ptr, ptr, ptr, ptr]
         lib.rb_physics.restype = None
         self.physics = lib.rb_physics
         lib.rb_step_spaces.argtypes = [i64, ptr, ptr, ptr, i64]
@@ -251,7 +251,7 @@ class _Slot:
     """What the kernel needs of one episode's physics, computed once (a reset builds a new
     ``WorldPhysics``, and with it a new slot): chipmunk addresses and the obstacle schedules."""
 
-    __slots__ = ("space", "body", "shape", "sched", "cbodies", "count", "dt", "substeps", "h")
+    __slots__ = ("space", "body", "shape", "sched", "cbodies", "count", "dt", "substeps", "h", "drive")
 
     def __init__(self, physics: WorldPhysics) -> None:
         addr = _Kernel.pointer
@@ -267,6 +267,24 @@ class _Slot:
             self.cbodies = np.array([addr(b) for b in physics._cbodies], dtype=np.uint64)
         self.dt: float | None = None
         self.substeps, self.h = 0, 0.0
+        self.drive: tuple[float, ...] | None = None
+
+    def drive_mode(self, env: Any) -> tuple[float, ...]:
+        """(mode, lo, v_max, omega_max rad/s) of ``set_point`` in batch_kernel.c: mode 1 for
+        ``RoverIndoorEnv._drive_action``, 2 for ``FieldEnv._drive_action``, with the very
+        ``Rover.command`` and ``DriveLimits``; 0 (Python sets the point) for anything else."""
+        if self.drive is None:
+            rover = env.physics.rover
+            limits = rover.limits
+            kind = type(env)._drive_action
+            mode = 1.0 if kind is RoverIndoorEnv._drive_action else 2.0 if kind is FieldEnv._drive_action else 0.0
+            numbers = (limits.v_max, limits.omega_max_deg)
+            if (type(rover) is not Rover or type(limits) is not DriveLimits
+                    or any(type(v) not in (float, int) for v in numbers)):
+                mode = 0.0
+            lo = -1.0 if limits.allow_reverse else 0.0
+            self.drive = (mode, lo, float(limits.v_max), math.radians(limits.omega_max_deg)) if mode else (0.0,)
+        return self.drive
 
     def plan(self, control_dt: float) -> tuple[int, float]:
         if self.dt != control_dt:
@@ -465,18 +483,35 @@ class BatchEngine:
         envs = self.envs
         n = len(index)
         spaces, shapes, rovers, vw, hs, subs, times, first, clocks = [], [], [], [], [], [], [], [0], []
-        scheds, cbodies = [], []
+        scheds, cbodies, drive = [], [], []
+        act = None
+        try:  # the raw actions as DriveLimits.scale reads them (float64); other shapes: per rover
+            act = np.asarray([actions[b] for b in index], dtype=np.float64)
+        except (ValueError, TypeError):
+            pass
+        if act is None or act.shape != (n, 2):
+            act = np.array([np.asarray(actions[b], dtype=np.float64).reshape(2) for b in index])
+        act = np.ascontiguousarray(act)
         for b, slot in zip(index, slots, strict=True):
             env = envs[b]
             physics = env.physics
             substeps, h = slot.plan(env.control_dt)
             rover = physics.rover
-            rover.command(env._drive_action(actions[b]), h)
+            mode = slot.drive_mode(env)
+            if mode[0]:  # the kernel takes the set-point (set_point in batch_kernel.c)
+                drive.extend(mode)
+                drive.append(env.traction if mode[0] == 2.0 else 1.0)
+                drive.append(float(rover.monitor.touching))
+                vw.append(0.0)
+                vw.append(0.0)
+            else:  # an env or rover of its own kind: its own Python, as the reference
+                rover.command(env._drive_action(actions[b]), h)
+                drive.extend((0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                vw.append(rover.v)
+                vw.append(rover.omega)
             spaces.append(slot.space)
             shapes.append(slot.shape)
             rovers.append(slot.body)
-            vw.append(rover.v)
-            vw.append(rover.omega)
             hs.append(h)
             subs.append(substeps)
             times.append(physics.time)
@@ -490,6 +525,7 @@ class BatchEngine:
         a_spaces, a_shapes, a_rovers = np.array(spaces, dtype=u64), np.array(shapes, dtype=u64), np.array(rovers, dtype=u64)
         a_vw, a_h, a_times = np.array(vw, dtype=np.float64), np.array(hs, dtype=np.float64), np.array(times, dtype=np.float64)
         a_subs, a_first = np.array(subs, dtype=np.int64), np.array(first, dtype=np.int64)
+        a_drive = np.array(drive, dtype=np.float64)
         if total:
             a_sched, a_cb = np.concatenate(scheds), np.concatenate(cbodies)
             a_clocks = np.array(clocks, dtype=np.float64)
@@ -502,17 +538,22 @@ class BatchEngine:
             kern.physics(n, a_spaces.ctypes.data, a_shapes.ctypes.data, a_rovers.ctypes.data, a_vw.ctypes.data,
                          a_h.ctypes.data, a_subs.ctypes.data, a_times.ctypes.data, a_first.ctypes.data,
                          a_sched.ctypes.data, a_cb.ctypes.data, a_clocks.ctypes.data, OBSTACLE_STANDOFF_M,
-                         pose.ctypes.data, boxes.ctypes.data)
+                         pose.ctypes.data, boxes.ctypes.data, act.ctypes.data, a_drive.ctypes.data)
         finally:  # the rovers' own Python velocity update again: env.step works as before
             kern.set_velocity_funcs(kern.set_func, n, a_rovers.ctypes.data, kern.python_velocity_fn)
         p = pose.tolist()
         back = a_times.tolist()
+        set_points = a_vw.tolist()
+        modes = drive[::6]
         clock_list = a_clocks.tolist() if total else []
         travelled = []
         hypot = math.hypot
         for i, b in enumerate(index):
             physics = envs[b].physics
             physics.time = back[i]
+            if modes[i]:  # (Rover.command's state: the set-point the kernel computed)
+                rover = physics.rover
+                rover.v, rover.omega = set_points[2 * i], set_points[2 * i + 1]
             lo, hi = first[i], first[i + 1]
             if hi > lo:
                 physics.obstacle_clocks[:] = clock_list[lo:hi]

@@ -104,6 +104,10 @@ void rb_init_obstacles(uint64_t shape_bb, uint64_t set_position, uint64_t get_po
     p_get_position = (rb_get_pos_fn)(uintptr_t)get_position;
 }
 
+/* Python's max(a, b) / min(a, b): the first argument unless the second compares greater/less. */
+static double py_max(double a, double b) { return b > a ? b : a; }
+static double py_min(double a, double b) { return b < a ? b : a; }
+
 /* Python's float % (float_rem): fmod, then the sign of the divisor. */
 static double py_mod(double a, double b) {
     double mod = fmod(a, b);
@@ -166,15 +170,45 @@ static void obstacle_state(const double *o, double t, double *out) {
 /* pose[5i..5i+4] receives the rover's x, y before and x, y, angle after (cpBodyGetPosition /
  * cpBodyGetAngle: what Rover.pose returns), boxes[4j..4j+3] obstacle j's x, y, half_w, half_h
  * after (the rows of WorldPhysics.obstacle_boxes). */
+/* The set-point of a control step (drive[6i..6i+5]: mode, lo, v_max, omega_max in rad/s, traction,
+ * touching). Mode 0: Python applied Rover.command already and vw holds (v, omega). Modes 1 (indoor)
+ * and 2 (field): the kernel does, from the raw action act[2i], act[2i+1], operation for operation:
+ * FieldEnv._drive_action (mode 2: finite-or-0, clip to [lo, 1], times the traction), then
+ * DriveLimits.scale (finite-or-0, clip, times v_max / omega_max) and Rover.command (the chord
+ * velocity at once when the rover touches nothing); (v, omega) go back to Python through vw. */
+static void set_point(void *rover, const double *act, const double *drive, double *vw, double h) {
+    const double lo = drive[1];
+    double a0 = act[0], a1 = act[1];
+    if (drive[0] == 2.0) {
+        double v = isfinite(a0) ? a0 : 0.0;
+        a0 = py_min(py_max(v, lo), 1.0) * drive[4];
+    }
+    a0 = isfinite(a0) ? a0 : 0.0;
+    a1 = isfinite(a1) ? a1 : 0.0;
+    a0 = py_min(py_max(a0, lo), 1.0);
+    a1 = py_min(py_max(a1, -1.0), 1.0);
+    vw[0] = a0 * drive[2];
+    vw[1] = a1 * drive[3];
+    g_v = vw[0];
+    g_omega = vw[1];
+    if (drive[5] == 0.0) {
+        rb_vect zero = {0.0, 0.0};
+        rb_velocity(rover, zero, 1.0, h);
+    }
+}
+
 void rb_physics(int64_t count, const uint64_t *spaces, const uint64_t *shapes, const uint64_t *rovers,
-                const double *vw, const double *h, const int64_t *substeps, double *time, const int64_t *first,
+                double *vw, const double *h, const int64_t *substeps, double *time, const int64_t *first,
                 const double *obst, const uint64_t *bodies, double *clocks, double standoff, double *pose,
-                double *boxes) {
+                double *boxes, const double *act, const double *drive) {
     for (int64_t i = 0; i < count; i++) {
         void *space = (void *)(uintptr_t)spaces[i];
         void *shape = (void *)(uintptr_t)shapes[i];
         void *rover = (void *)(uintptr_t)rovers[i];
         const double hi = h[i];
+        if (drive[6 * i] != 0.0) {
+            set_point(rover, act + 2 * i, drive + 6 * i, vw + 2 * i, hi);
+        }
         g_v = vw[2 * i];
         g_omega = vw[2 * i + 1];
         rb_vect start = p_get_position(rover);
@@ -283,9 +317,6 @@ typedef struct {
 static double (*volatile p_exp)(double) = exp;
 static double (*volatile p_atan)(double) = atan;
 
-/* Python's max(a, b) / min(a, b): the first argument unless the second compares greater/less. */
-static double py_max(double a, double b) { return b > a ? b : a; }
-static double py_min(double a, double b) { return b < a ? b : a; }
 
 static double (*volatile p_hypot)(double, double) = hypot;
 

@@ -197,9 +197,29 @@ def test_mixed_batch_of_scenarios_and_layouts():
              ("indoor", {"max_time_s": 2.0, "layout": make_layout("indoor", lidar_sectors=8, goal_mode="vector")}),
              ("rescue", {"max_time_s": 4.0, "layout": make_layout("rescue", lidar_sectors=None, tilt=False)}),
              ("inspection", {"max_time_s": 2.0, "layout": make_layout("inspection", lidar_sectors=16)}),
-             ("indoor", {"max_time_s": 2.5, "control_dt": 0.05})]  # other substeps in the same batch
-    counts = lockstep(specs, [0, 1, 1, 2, 0, 0, 5], 60)
-    assert counts["ends"] >= 7
+             ("indoor", {"max_time_s": 2.5, "control_dt": 0.05}),  # other substeps in the same batch
+             ("rescue", {"max_time_s": 3.0, "allow_reverse": True}),  # (random rovers: 8 is one)
+             ("indoor", {"max_time_s": 3.0, "allow_reverse": True})]
+    counts = lockstep(specs, [0, 1, 1, 2, 0, 0, 5, 1, 3], 60)
+    assert counts["ends"] >= 9
+
+
+def test_action_forms():
+    # DriveLimits.scale reads any action as float64 reshaped to 2: float32 arrays, lists, (1, 2)
+    forms = [lambda a: a.astype(np.float32), lambda a: a.tolist(), lambda a: a.reshape(1, 2), lambda a: a]
+    engine = BatchEngine([gym.make("RoverIndoor-v0"), gym.make("RoverRescue-v0")])
+    refs = [gym.make("RoverIndoor-v0"), gym.make("RoverRescue-v0")]
+    for b in range(2):
+        engine.reset(b, seed=2)
+        refs[b].reset(seed=2)
+    rng = np.random.default_rng(9)
+    for k in range(24):
+        raw = [rng.uniform(-1.5, 1.5, 2) for _ in range(2)]
+        actions = [forms[(k + b) % len(forms)](raw[b]) for b in range(2)]
+        out = engine.step(actions if k % 3 else np.array([np.asarray(a, dtype=np.float64).reshape(2) for a in actions]))
+        for b in range(2):
+            want = refs[b].step(np.asarray(actions[b], dtype=np.float64).reshape(2))
+            assert _same(out.obs[b], want[0]) and _same(out.infos[b], want[4]), f"rover {b} step {k}"
 
 
 def test_batch_of_hundred_short_run():
