@@ -6,12 +6,13 @@ keeps every rover in *its own* reference env object -- its own world instance, i
 ``Space`` -- so physics and bookkeeping are the reference's by construction, and batches only
 the work that can be done for all rovers at once without changing a bit:
 
-* **physics**: each control step the rovers' set-points are taken by the env's own code
-  (``_drive_action``, ``Rover.command``), then every substep of every space runs in one native
-  call (``sim/native/batch_kernel.c``: ``cpSpaceStep`` through pymunk's exported chipmunk, the
-  rover's Python velocity callback replaced by the same double arithmetic in C). Moving
-  obstacles still move by ``WorldPhysics.move_obstacles`` (Python schedules) between substeps;
-  batches without moving obstacles step all substeps in one call. Collision callbacks stay
+* **physics**: one native call a step for the batch (``sim/native/batch_kernel.c``,
+  ``rb_physics``): the set-points (``FieldEnv._drive_action``, ``DriveLimits.scale``,
+  ``Rover.command``), then every substep of every space: the obstacle schedules and their
+  "wait for the rover" rule (``WorldPhysics.move_obstacles``), ``cpSpaceStep`` through pymunk's
+  exported chipmunk with the rover's Python velocity callback replaced by the same double
+  arithmetic in C, the clocks; all ported operation for operation. Obstacles of other kinds are
+  moved by ``move_obstacles`` in Python between native substeps. Collision callbacks stay
   pymunk's (Python, rare: one per contact begin/separate).
 * **LIDAR**: all rovers' scans in one native call of the very ``rl_scan`` that ``FastLidar``
   uses, one argument block per rover (same arguments, same function, same bits); each scan is
@@ -472,12 +473,11 @@ class BatchEngine:
     def _native_step(self, index: list[int], slots: list[_Slot], actions: Any) -> list[float]:
         """Physics and LIDAR of every rover of ``index`` in two kernel calls.
 
-        Python does what the reference does in Python and the kernel cannot: the env's
-        ``_drive_action`` and ``Rover.command`` (set-points), the distance travelled
-        (``math.hypot``: CPython's own algorithm, not libm's ``hypot``) and the grid cell of each
-        scan (built lazily in Python). The kernel runs ``rb_physics`` (every substep: obstacle
-        moves, ``cpSpaceStep``, the clocks) and returns poses and obstacle boxes, which feed
-        ``rb_scan_batch``.
+        Python keeps what the kernel cannot do exactly: the distance travelled (``math.hypot``:
+        CPython's own algorithm, not libm's ``hypot``), the grid cell of each scan (built lazily
+        in Python), and the set-points of envs or rovers of other kinds. The kernel runs
+        ``rb_physics`` (set-points, every substep: obstacle moves, ``cpSpaceStep``, the clocks)
+        and returns poses and obstacle boxes, which feed ``rb_scan_batch``.
         """
         kern = self._kernel
         envs = self.envs
