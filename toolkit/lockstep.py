@@ -133,24 +133,46 @@ def _episode_result(env: Any, info: dict[str, Any], steps: int, poses: list[Any]
         targets_visited=int(info["targets_visited"]), num_targets=int(info["num_targets"]), seed=seed, info=info)
 
 
+_ENGINES: dict[tuple[int, ...], tuple[list[Any], Any]] = {}
+
+
+def _engine_for(envs: Sequence[Any]) -> Any:
+    """The `sim.batch.BatchEngine` over exactly these envs (kept per env list: its caches persist).
+
+    The env objects are held with the engine, so an id in the key can never be reused by another env.
+    """
+    key = tuple(id(e) for e in envs)
+    hit = _ENGINES.get(key)
+    if hit is None:
+        from sim.batch import BatchEngine  # lazy: sim registers the Gymnasium envs on import
+
+        if len(_ENGINES) > 32:
+            _ENGINES.clear()
+        hit = _ENGINES[key] = (list(envs), BatchEngine(list(envs)))
+    return hit[1]
+
+
 def run_lockstep_episode(nets: LockstepNetworks, envs: Sequence[Any], seed: int, recurrent: bool,
-                         record: bool = False) -> list[Any]:
+                         record: bool = False, batch: bool = True) -> list[Any]:
     """One episode with seed `seed` for every genome of `nets` (env ``envs[g]`` for genome g), in lockstep.
 
     Returns per genome ``(fitness, steps)``, or with `record` the `EpisodeResult` that
     ``run_policy_episode(env, NetworkPolicy(genome, config), seed)`` returns (observations,
-    actions, trajectory and info included).
+    actions, trajectory and info included). `batch` steps the envs through `sim.batch.BatchEngine`
+    (physics, LIDAR and observations of all rovers in one native call each; the same bits as
+    stepping each env, tests/sim/test_sim_batch.py); False steps them one by one.
     """
     n = len(nets.nets)
     if len(envs) < n:
         raise ValueError(f"{n} genomes need {n} envs, got {len(envs)}")
+    engine = _engine_for(envs[:n]) if batch else None
     seed_globals(seed)  # as run_policy_episode; the resets and steps of the sim draw only from their own RNGs
     obs = np.empty((n, nets.num_inputs), dtype=np.float64)
     poses: list[list[Any]] = [[] for _ in range(n)]
     observations: list[list[np.ndarray]] = [[] for _ in range(n)]
     actions_of: list[list[np.ndarray]] = [[] for _ in range(n)]
     for g in range(n):
-        first, info = envs[g].reset(seed=seed)
+        first, info = engine.reset(g, seed=seed) if engine is not None else envs[g].reset(seed=seed)
         obs[g] = first
         if record:
             poses[g].append(info["pose"])
@@ -165,8 +187,15 @@ def run_lockstep_episode(nets: LockstepNetworks, envs: Sequence[Any], seed: int,
         # NetworkPolicy.__call__ + run_episode: clip to the action box, then reshape(2) per row
         actions = np.clip(nets.activate(obs), -1.0, 1.0).reshape(len(running), 2)
         ended: list[int] = []
+        if engine is not None:
+            full = np.zeros((n, 2), dtype=np.float64)
+            full[running] = actions
+            res = engine.step(full)
         for r, g in enumerate(running):
-            o, _reward, terminated, truncated, info = envs[g].step(actions[r])
+            if engine is not None:
+                o, terminated, truncated, info = res.obs[g], bool(res.terminated[g]), bool(res.truncated[g]), res.infos[g]
+            else:
+                o, _reward, terminated, truncated, info = envs[g].step(actions[r])
             steps[g] += 1
             if record:
                 actions_of[g].append(actions[r])

@@ -57,6 +57,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
                    help="write a neat-python checkpoint every N generations (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (still prints a summary)")
+    p.add_argument("--engine", choices=("batch", "reference"), default="batch",
+                   help="batch (default): each worker steps its genomes' episodes together (sim.batch: physics, "
+                        "LIDAR, observations in native calls; networks in one call); reference: one env at a time. "
+                        "Same bits, same champion (Dask and --no-fast-neat use reference)")
     p.add_argument("--print-spec", action="store_true", help="print the resolved spec (each stage's) as TOML and exit")
     p.add_argument("--spec-doc", action="store_true", help="print the spec reference (docs/spec.md) and exit")
     # kept, hidden: comparison/engineering switches that do not change the result
@@ -184,13 +188,15 @@ def _resume_stage(args: argparse.Namespace, cli: list[tuple[str, Any]]) -> Stage
 
 
 def _evaluator_factory(args: argparse.Namespace) -> Any:
+    """The evaluator: Dask, or a local pool stepping episodes in lockstep on the batch engine (the
+    default), or one env at a time (`--engine reference`). All give the same bits."""
     if args.dask is not None or args.dask_local is not None:
         if args.lockstep:
             raise ToolkitError("--lockstep does not combine with --dask/--dask-local (Dask workers take one genome each)")
         from toolkit.dask_evaluator import make_evaluator  # only imported (and needs dask) when asked for
 
         return functools.partial(make_evaluator, dask_address=args.dask, dask_local=args.dask_local)
-    if args.lockstep:
+    if args.lockstep or (args.engine == "batch" and not args.no_fast_neat):
         from toolkit.evaluators import GenomeEvaluator
 
         return functools.partial(GenomeEvaluator, lockstep=True)
