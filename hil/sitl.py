@@ -492,6 +492,18 @@ def fault_record(
         else:
             why.append(what)
 
+    def check_resumed(failure: str) -> None:
+        """After the window (the run went past step b): did fresh control come back, and when."""
+        fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
+        if fresh is not None:
+            effect["control_resumed"] = True
+            effect["resumed_at_step"] = fresh
+            effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
+        else:
+            if not others_active(range(b, n)):
+                effect["control_resumed"] = False
+            no_resume(failure)
+
     events_in = [(i, e) for i, e in enumerate(tr.failsafe_events) if e[0] is not None and a <= e[0] < b]
     if events_in:
         effect["failsafe_events"] = [e for _, e in events_in]
@@ -516,15 +528,7 @@ def fault_record(
             effect["rover_stopped_after_ms"] = tr.t_ms[stop_at] - tr.t_ms[a - 1]
         exercised["restarted"] = n > b
         if n > b:
-            fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
-            if fresh is not None:
-                effect["control_resumed"] = True
-                effect["resumed_at_step"] = fresh
-                effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
-            else:
-                if not others_active(range(b, n)):
-                    effect["control_resumed"] = False
-                no_resume(f"the restarted firmware never drove the rover (steps {b}..{n - 1})")
+            check_resumed(f"the restarted firmware never drove the rover (steps {b}..{n - 1})")
         else:
             incomplete.append(
                 f"the run ended at step {n}, inside the window: restart and resumed control not seen"
@@ -560,15 +564,7 @@ def fault_record(
                     if not effect["stopped_in_failsafe"]:
                         why.append("the rover moved during the failsafe")
         if n > b:
-            fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
-            if fresh is not None:
-                effect["control_resumed"] = True
-                effect["resumed_at_step"] = fresh
-                effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
-            else:
-                if not others_active(range(b, n)):
-                    effect["control_resumed"] = False
-                no_resume(f"control did not resume after the stream came back at step {b}")
+            check_resumed(f"control did not resume after the stream came back at step {b}")
         else:
             incomplete.append(f"the run ended at step {n}, inside the window: resumed control not seen")
     else:  # drop, dup, corrupt, delay: frames drawn by probability (delay: every sensor frame)
