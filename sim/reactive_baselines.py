@@ -453,6 +453,7 @@ class ReactiveBaseline:
     map_radius_m = MAP_CARVE_M
     carve_every = 1  # steps between two carvings of the free-space map
     unstick_fast = 0.45  # m/s the stagnation guard drives out at (0: as fast as _steer allows)
+    follow_limit_s = FOLLOW_LIMIT_S  # first boundary-following leg before the side flips
 
     def __init__(self, env: gym.Env, speed: float | None = None) -> None:
         base = env.unwrapped
@@ -484,6 +485,7 @@ class ReactiveBaseline:
         self._speed_scale = 1.0
         self._last_ranges: np.ndarray | None = None
         self._moving_dir: float | None = None
+        self._last_step = 0.0
         self._history: deque[tuple[float, float, float]] = deque()
         self._choice = 0.0  # last chosen heading (world)
         self._arc_side = 0.0  # a big turn in progress, to this side (0: none)
@@ -532,6 +534,7 @@ class ReactiveBaseline:
             step = self._last_v * self.dt * self._speed_scale if self._moved(heading) else 0.0
             mid = self.odo.heading + 0.5 * wrap(heading - self.odo.heading)
             self._moving_dir = mid if step > 1e-6 else None
+            self._last_step = step
             self.odo.advance(heading, step)
             self.t += self.dt
         self._speed_scale = d.slope_speed_scale(obs) * self.surface_scale
@@ -663,7 +666,7 @@ class ReactiveBaseline:
             self._goal_key = key
             self._best, self._best_t = dist, self.t
             self._follow = None
-            self._follow_limit = FOLLOW_LIMIT_S
+            self._follow_limit = self.follow_limit_s
             self._next_side = 0.0
         if dist < self._best - 0.5:
             self._best, self._best_t = dist, self.t
@@ -1511,6 +1514,9 @@ class ReactiveCheckpointSearch(ReactiveSpiralSearch):
         super()._reset_scenario()
         # the rover starts at the plant's edge (its gate), facing in: lanes across, stepping inwards
         self._waypoints = None
+        self._vgoal_key: int | None = None
+        self._vclosed = 0.0
+        self._vprev_bearing: float | None = None
 
     def _sweep(self) -> tuple[float, float]:
         if self._waypoints is None:
@@ -1521,6 +1527,41 @@ class ReactiveCheckpointSearch(ReactiveSpiralSearch):
         if self.decoder.beacons is None:
             return False  # the goal vector itself points home once every checkpoint is done
         return bool(self.tracker.visited.all()) or self.max_time_s - self.t < self._time_to_home()
+
+    # -- goal-vector layouts: greedy to the bearing, Bug2 with the distance closed measured ------
+    virtual_range_m = 100.0  # a saturated goal is put this far out, minus the distance closed on it
+    vector_follow_limit_s = 90.0  # fences run 200 m with openings only at the roads: follow long
+
+    def _vector_goal(self) -> tuple[float, float]:
+        """Towards the goal vector's target, Bug2-style, with progress measured, not guessed.
+
+        Beyond 10 m the vector is saturated: it gives the bearing, not the distance. The rate at
+        which the distance falls is still known exactly: the speed driven times the cosine of the
+        angle between the motion and the bearing. Integrated per goal, that is the distance closed
+        since the goal appeared; the goal handed to ``navigate`` is ``virtual_range_m`` minus it,
+        along the bearing, so the stall test and the boundary-following leave rule ("closer than
+        where following began, and the way to it free") compare real progress. Inside 10 m the
+        vector gives the goal's position itself. A jump of the implied goal (a checkpoint visited,
+        or another became the nearest) starts a new goal key, so the progress bookkeeping restarts.
+        """
+        fwd, left = self.goal_vec
+        norm = math.hypot(fwd, left)
+        bearing = self.heading + math.atan2(left, fwd) if norm > 1e-9 else self.heading
+        if self.vector_jump or self._vgoal_key is None:
+            self._vgoal_key = (self._vgoal_key or 0) + 1
+            self._vclosed = 0.0
+        elif self._moving_dir is not None and self._vprev_bearing is not None:
+            step = self._last_step
+            self._vclosed += step * math.cos(wrap(self._moving_dir - self._vprev_bearing))
+        self._vprev_bearing = bearing
+        x, y = self.odo.x, self.odo.y
+        if norm < 0.97:
+            goal = self.goal_point
+        else:
+            r = max(10.0, self.virtual_range_m - self._vclosed)
+            goal = (x + r * math.cos(bearing), y + r * math.sin(bearing))
+        self.follow_limit_s = self.vector_follow_limit_s
+        return self.navigate(goal, key=("vector", self._vgoal_key))
 
 
 REACTIVE_BASELINES: dict[str, type[ReactiveBaseline]] = {
