@@ -52,14 +52,16 @@ Scenario logic:
   still missing, follow walls through the rooms to get round it (debris can close the hallway;
   side doors between rooms keep the floor solvable); home along the breadcrumbs after all five.
   With ``goal_mode="vector"`` the same routine, the goal's bearing read from the vector.
-* ``ReactiveSpiralSearch`` (rescue): an outward square spiral from the base in the odometry frame,
-  lanes 12 m apart (twice the beacon range plus a survivor's size), diverting to a survivor
-  whose beacon lights; sweep points given up against something far out mark the area's edge;
-  home (towards the odometry origin) after three, or four when time allows. With the goal
-  vector it goes greedily where the vector points instead of sweeping.
+* ``ReactiveSpiralSearch`` (rescue): outward concentric square rings round the base in the
+  odometry frame, from 24 m half-side (no survivor is within 25 m of the base), lanes 12 m apart
+  (twice the beacon range plus a survivor's size), diverting to a survivor whose beacon lights;
+  sweep points given up against something far out mark the area's edge; home (towards the
+  odometry origin) after three, or four when time allows; with fewer than three it searches to
+  the end. With the goal vector it goes greedily where the vector points instead of sweeping.
 * ``ReactiveCheckpointSearch`` (inspection): greedy to the nearest checkpoint bearing: the goal
-  vector points at the nearest unvisited checkpoint, then home; bug-style round equipment,
-  fences and shut gates. A beacon layout gives no bearing beyond 5 m: it sweeps like the rescue
+  vector points at the nearest unvisited checkpoint, then home; Bug2 round equipment, fences and
+  shut gates, with the distance closed on a saturated (bearing-only) goal integrated from its own
+  motion. A beacon layout gives no bearing beyond 5 m: it sweeps like the rescue
   controller, then heads home by dead reckoning.
 """
 
@@ -1013,7 +1015,11 @@ class ReactiveRoomSearch(ReactiveBaseline):
     target's bearing, and goes in only if that bearing points into the opening. After the room
     it goes back along its breadcrumbs to where it left the hallway. At a dead end it turns back;
     reaching the same dead end again with targets still missing, it tries to get round it
-    through the rooms (``_start_bypass``).
+    through the rooms (``_start_bypass``). Home: the breadcrumbs, then the hallway to its end wall
+    (``_home_indoor``), a landmark that odometry drift does not move.
+
+    Reads: the observation (LIDAR sectors or rays, compass, the five beacon pairs or the goal
+    vector, hazard) and its own odometry, free-space map, breadcrumbs and beacon history.
     """
 
     scenario = "indoor"
@@ -1391,7 +1397,14 @@ class ReactiveSpiralSearch(ReactiveBaseline):
     beacon range plus a survivor's size, so no survivor lies between two lanes unseen. The base
     is somewhere inside the search area, not at a known place: when a waypoint has to be given up
     against something at least ``edge_min_m`` out along a leg, that is taken as the area's edge and
-    later waypoints beyond it are pulled inside.
+    later waypoints beyond it are pulled inside. The sweep is concentric square rings from
+    ``first_ring_m`` out (the mission brief puts every survivor 25 m or more from the base), and
+    with fewer than ``needed`` survivors found it searches to the time limit (only the survivors
+    found count for success; the return is a bonus).
+
+    Reads: the observation (LIDAR, compass, the survivor beacon pairs or the goal vector, tilt,
+    hazard) and its own odometry, free-space map and beacon history; the mission's rules (time
+    limit, survivors needed, their least distance from the base), no map.
     """
 
     scenario = "rescue"
@@ -1505,7 +1518,12 @@ class ReactiveSpiralSearch(ReactiveBaseline):
 
 
 class ReactiveCheckpointSearch(ReactiveSpiralSearch):
-    """Inspection: greedy to the nearest checkpoint bearing, bug-style round equipment, then home."""
+    """Inspection: greedy to the nearest checkpoint bearing, bug-style round equipment, then home.
+
+    Reads: the observation (LIDAR, compass, the goal vector or the checkpoint beacon pairs, tilt)
+    and its own odometry, free-space map and the distance it has closed on the current goal
+    (``_vector_goal``). With beacons (no bearing beyond 5 m) it sweeps lanes from its gate.
+    """
 
     scenario = "inspection"
     surface_scale = 0.8  # gravel (0.7) with concrete roads (1.0): the drive's average on a plant
