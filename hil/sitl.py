@@ -492,6 +492,12 @@ def fault_record(
         else:
             why.append(what)
 
+    def not_exercised() -> dict[str, Any]:
+        """The record of a kill or stop the run never reached (it ended first)."""
+        rec.update(exercised=exercised, verdict=VERDICT_NOT_EXERCISED,
+                   why=[f"the run ended at step {n}, before the {f.kind} at step {a}"])
+        return rec
+
     def check_resumed(failure: str) -> None:
         """After the window (the run went past step b): did fresh control come back, and when."""
         fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
@@ -512,12 +518,7 @@ def fault_record(
     if f.kind == "kill":
         exercised["killed"] = n > a
         if n <= a:
-            rec.update(
-                exercised=exercised,
-                verdict=VERDICT_NOT_EXERCISED,
-                why=[f"the run ended at step {n}, before the kill at step {a}"],
-            )
-            return rec
+            return not_exercised()
         down = range(a + g, min(b, n))  # each window with its own grace after its own kill
         if len(down):
             effect["stopped_while_firmware_down"] = zero_in(down)
@@ -536,12 +537,7 @@ def fault_record(
     elif f.kind == "stop":
         exercised["frames"] = plan.touched[index]
         if n <= a:
-            rec.update(
-                exercised=exercised,
-                verdict=VERDICT_NOT_EXERCISED,
-                why=[f"the run ended at step {n}, before the stop at step {a}"],
-            )
-            return rec
+            return not_exercised()
         # a failsafe is due `g` steps after the last complete set, when the stream was healthy
         expect_at = a - 1 + g
         if a >= 1 and tr.modes[a - 1] == wire.MODE_FRESH and expect_at < b:

@@ -218,6 +218,17 @@ def _self_test(found: _Kernel) -> bool:
         return False
 
 
+def _ray_selection(lidar: Any, rays_needed: Any) -> tuple[int, int, int, int]:
+    """(kernel ray mode, mask address, index address, index count) for casting `rays_needed` of `lidar`
+    (all rays when None): the one place the scan and the observation jobs choose dense or masked."""
+    if rays_needed is None:
+        return 0, 0, 0, 0
+    needed = lidar._rays(rays_needed)
+    mode = _MODE_DENSE if needed[0].size <= _DENSE_MAX_RAYS else _MODE_MASKED
+    idx64, mask = lidar._needed_native
+    return mode, mask.ctypes.data, idx64.ctypes.data, idx64.size
+
+
 @dataclass
 class BatchStep:
     """One engine step for the whole batch. Rows of rovers not stepped (``stepped`` False:
@@ -627,15 +638,10 @@ class BatchEngine:
             x, y, theta = p[5 * i + 2], p[5 * i + 3], p[5 * i + 4]
             addr, ncols, off_grid = lidar._grid.native_block(x, y)
             cos_a, sin_a, rays, range_m, range_m2, inv_step = lidar_static
-            mode = mask_addr = idx_addr = nidx = 0
             # the rays the env's observation will ask for: the suite's mask indoors, all rays in the
             # field envs (a wrong guess only means the env casts its own scan: same bits)
             rays_needed = st[1].rays_needed if st[5] else None
-            if rays_needed is not None:
-                needed = lidar._rays(rays_needed)
-                mode = _MODE_DENSE if needed[0].size <= _DENSE_MAX_RAYS else _MODE_MASKED
-                idx64, mask = lidar._needed_native
-                mask_addr, idx_addr, nidx = mask.ctypes.data, idx64.ctypes.data, idx64.size
+            mode, mask_addr, idx_addr, nidx = _ray_selection(lidar, rays_needed)
             flags = (1 if off_grid or theta != theta else 0) | (mode << 1)
             pack(args, j * _ARGS_SIZE, x, y, cos(theta), sin(theta), addr, ncols, 0, 0,
                  boxes_addr + 32 * first[i], first[i + 1] - first[i], flags,
@@ -783,12 +789,7 @@ class BatchEngine:
             x, y, theta = env.physics.rover.pose
             addr, ncols, off_grid = lidar._grid.native_block(x, y)
             _, cos_a, sin_a, rays, range_m, range_m2, inv_step, kern = self._constants(lidar)
-            mode = mask_addr = idx_addr = nidx = 0
-            if rays_needed is not None:
-                needed = lidar._rays(rays_needed)
-                mode = _MODE_DENSE if needed[0].size <= _DENSE_MAX_RAYS else _MODE_MASKED
-                idx64, mask = lidar._needed_native
-                mask_addr, idx_addr, nidx = mask.ctypes.data, idx64.ctypes.data, idx64.size
+            mode, mask_addr, idx_addr, nidx = _ray_selection(lidar, rays_needed)
             flags = (1 if off_grid or theta != theta else 0) | (mode << 1)
             nb = 0
             box_addr = extra_addr + 8 * bo
