@@ -82,7 +82,7 @@ def _text(x: Any, limit: int = 200) -> str:
     return "" if x is None else str(x)[:limit]
 
 
-def _control_dt(command: Any) -> float | None:
+def command_control_dt(command: Any) -> float | None:
     """The --control-dt the bundle's evolve command used, if it names one (None otherwise)."""
     import shlex
 
@@ -182,7 +182,7 @@ def describe(num_inputs: int, num_outputs: int, used_inputs: list[int], prefix: 
             "lidar_inputs": int(lidar_width) if lidar_width is not None else None,
         },
         "layout_note": note,
-        "control_dt_s": _positive(meta.get("control_dt")) or _control_dt(meta.get("command")),
+        "control_dt_s": _positive(meta.get("control_dt")) or command_control_dt(meta.get("command")),
         "scenario": _text(meta.get("scenario")) if meta.get("scenario") is not None else None,
         "inputs": inputs,
         "outputs": outs,

@@ -8,25 +8,15 @@ sources, a reference network factory, the layout, scenario and episode settings)
 from __future__ import annotations
 
 import math
-import shlex
 from pathlib import Path
 from typing import Any
 
+from codegen.interface import command_control_dt
 from hil.sitl import DEFAULT_CONTROL_DT_S, Controller, controller_from_genome, scenario_max_time
 from toolkit.bundle import ChampionBundle
 from toolkit.sources import load_source
 
 __all__ = ["controller_from_source", "trained_episode"]
-
-
-def _command_option(command: str, flag: str) -> float | None:
-    """`flag`'s value in a stored command line, or None (absent, unparsable, not finite/positive)."""
-    try:
-        parts = shlex.split(command)
-        value = float(parts[parts.index(flag) + 1])
-    except (ValueError, IndexError):
-        return None
-    return value if math.isfinite(value) and value > 0 else None
 
 
 def trained_episode(loaded: Any, scenario: str) -> tuple[float, float, dict[str, str]]:
@@ -42,7 +32,7 @@ def trained_episode(loaded: Any, scenario: str) -> tuple[float, float, dict[str,
         spec_env = (getattr(bundle, "spec", None) or {}).get("env") or {}
         dt = spec_env.get("control_dt")
         if not isinstance(dt, int | float) or isinstance(dt, bool) or not (math.isfinite(dt) and dt > 0):
-            dt = _command_option(bundle.command, "--control-dt")
+            dt = command_control_dt(bundle.command)  # a version-1 bundle without a derived spec
         return (
             float(bundle.trained_max_time_s),
             float(dt) if dt is not None else DEFAULT_CONTROL_DT_S,
