@@ -166,7 +166,11 @@ def load_source(path: str | os.PathLike[str], config_path: str | os.PathLike[str
             raise ToolkitError(f"{p}: --ctrnn applies to a plain pickled neat.DefaultGenome with its --config "
                                f"(this is a {'champion bundle' if loaded.kind == 'bundle' else 'network JSON export'})")
         loaded.ctrnn, loaded.feed_forward = ctrnn, False
-    validate_genome(loaded.genome, loaded.config, loaded.feed_forward, source=str(p), ctrnn=ctrnn is not None)
+    # A bundle (ChampionBundle.from_dict) and a JSON export (_from_json) have had their genes checked
+    # against their own config already; a plain pickle, or a bundle under another --config, is checked
+    # here against the config it will be compiled with.
+    if loaded.kind == "pickle" or (loaded.kind == "bundle" and config_text is not None):
+        validate_genome(loaded.genome, loaded.config, loaded.feed_forward, source=str(p), ctrnn=ctrnn is not None)
     return loaded
 
 
