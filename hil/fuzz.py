@@ -21,7 +21,8 @@ from pathlib import Path
 
 from hil import wire
 from hil.build import TEMPLATES, BuildError, Firmware
-from sim.layout import SCENARIO_TARGETS, make_layout  # (hil.wire imports sim.layout already)
+from sim.layout import make_layout  # (hil.wire imports sim.layout already)
+from sim.scenarios import SCENARIO_NAMES
 
 CORPUS = Path(__file__).resolve().parent / "fuzz" / "corpus"
 SAN = ("-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=undefined")
@@ -155,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bus", choices=("can", "mavlink"), default="can")
     ap.add_argument("--seconds", type=int, default=60)
-    ap.add_argument("--scenario", choices=tuple(SCENARIO_TARGETS), default="indoor",
+    ap.add_argument("--scenario", choices=SCENARIO_NAMES, default="indoor",
                     help="whose default layout to fuzz (rescue and inspection add the tilt decode paths)")
     ap.add_argument(
         "--seed-corpus", action="store_true", help="rewrite hil/fuzz/corpus/<bus>/seed_* from real traffic"

@@ -32,6 +32,7 @@ from hil.build import DEFAULT_BUILD_ROOT, build_firmware
 from hil.core_model import CoreModel
 from hil.faults import Fault, FaultPlan, parse_faults
 from hil.firmware import FirmwareError, FirmwareProcess
+from sim.scenarios import Scenario, UnknownScenario, get_scenario
 
 # Lockstep runs stamp their logs (CAN .log/.asc, MAVLink .tlog) with this fixed epoch plus the
 # simulated time: absolute times, as candump writes them, that do not depend on when the run was
@@ -111,16 +112,17 @@ def controller_from_genome(
     )
 
 
-def scenario_max_time(scenario: str) -> float:
-    """The task's time limit (sim.fitness); an unknown scenario is a one-line user error."""
-    from sim.fitness import SCENARIO_MAX_TIME_S
-
+def scenario_entry(scenario: str) -> Scenario:
+    """The scenario's registry entry; an unknown scenario is a one-line user error."""
     try:
-        return float(SCENARIO_MAX_TIME_S[scenario])
-    except KeyError:
-        raise UserError(
-            f"unknown scenario {scenario!r} (known: {', '.join(SCENARIO_MAX_TIME_S)})"
-        ) from None
+        return get_scenario(scenario)
+    except UnknownScenario as exc:
+        raise UserError(str(exc)) from None
+
+
+def scenario_max_time(scenario: str) -> float:
+    """The task's time limit (sim.scenarios)."""
+    return scenario_entry(scenario).max_time_s
 
 
 @dataclass
@@ -166,13 +168,10 @@ def make_env(ctrl: Controller, opts: SitlOptions) -> Any:
     """The reference env of the controller's scenario, with this run's episode settings."""
     import gymnasium
 
-    from sim import SCENARIO_ENV_IDS  # registers the env ids
+    import sim  # noqa: F401  (registers the env ids)
 
     ep = episode_settings(ctrl, opts)
-    try:
-        env_id = SCENARIO_ENV_IDS[ctrl.scenario]
-    except KeyError:
-        raise UserError(f"unknown scenario {ctrl.scenario!r} (known: {', '.join(SCENARIO_ENV_IDS)})") from None
+    env_id = scenario_entry(ctrl.scenario).env_id
     return gymnasium.make(env_id, layout=ctrl.layout, max_time_s=ep["max_time_s"], control_dt=ep["control_dt_s"])
 
 

@@ -18,27 +18,19 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
+from sim.scenarios import get_scenario
 
-from sim.heuristic import GreedyRoomHeuristic
-from sim.heuristic_inspection import GreedyCheckpointHeuristic
-from sim.heuristic_rescue import SpiralSweepHeuristic
-from sim.reactive_baselines import REACTIVE_BASELINES
-
-PLANNERS = {"indoor": GreedyRoomHeuristic, "rescue": SpiralSweepHeuristic,
-            "inspection": GreedyCheckpointHeuristic}
-HEURISTICS = dict(REACTIVE_BASELINES)
-BASELINE_KINDS = {"heuristic": HEURISTICS, "planner": PLANNERS}
-# the table of each kind, by scenario (kept under its old name: before the sensor-only
-# heuristics existed it held the planners, which callers should now ask for as kind="planner")
-BASELINES = PLANNERS
+BASELINE_KINDS = ("heuristic", "planner")
 
 
-def make_baseline(env: gym.Env, kind: str = "heuristic") -> Any:
+def baseline_class(scenario: str, kind: str = "heuristic") -> type:
+    """The ``kind`` baseline class of ``scenario``, from the registry (``sim.scenarios``)."""
+    if kind not in BASELINE_KINDS:
+        raise ValueError(f"unknown baseline kind {kind!r} (known: {', '.join(BASELINE_KINDS)})")
+    entry = get_scenario(scenario)
+    return entry.heuristic_class() if kind == "heuristic" else entry.planner_class()
+
+
+def make_baseline(env: Any, kind: str = "heuristic") -> Any:
     """The ``kind`` baseline for ``env``'s scenario (``scenario`` class attribute; indoor when absent)."""
-    try:
-        table = BASELINE_KINDS[kind]
-    except KeyError:
-        raise ValueError(f"unknown baseline kind {kind!r} (known: {', '.join(BASELINE_KINDS)})") from None
-    scenario = getattr(env.unwrapped, "scenario", "indoor")
-    return table[scenario](env)
+    return baseline_class(getattr(env.unwrapped, "scenario", "indoor"), kind)(env)

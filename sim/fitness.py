@@ -43,18 +43,12 @@ FITNESS = FitnessConstants()
 # still below one survivor's worth (60 cells, +600).
 RESCUE_FITNESS = FitnessConstants(goal=1000.0, return_bonus=1000.0, exploration_cap_cells=60)
 RESCUE_SURVIVORS_FOR_SUCCESS = 3
-RESCUE_MAX_TIME_S = 1200.0
 
 # Scenario C (inspection): +500 per checkpoint (the number), +1000 for the return after
 # all five; the hazard term stays 0 (the plant has no fire), collisions with the forklift, the
 # patrol robot or a gate count like any other.
 INSPECTION_FITNESS = FitnessConstants(goal=500.0, return_bonus=1000.0, exploration_cap_cells=30)
-INSPECTION_MAX_TIME_S = 1500.0
-
-SCENARIO_FITNESS = {"indoor": FITNESS, "rescue": RESCUE_FITNESS, "inspection": INSPECTION_FITNESS}
-# each env's default episode length; callers that pass max_time_s should take it from here
-# (300 s on the 100 m / 200 m maps leaves no time to reach the far targets)
-SCENARIO_MAX_TIME_S = {"indoor": 300.0, "rescue": RESCUE_MAX_TIME_S, "inspection": INSPECTION_MAX_TIME_S}
+# Which constants each scenario uses, and its time limit, are registry facts (sim.scenarios).
 
 
 class FitnessAccumulator:

@@ -13,15 +13,13 @@ from typing import Any
 
 import numpy as np
 
+from sim.scenarios import OUTDOOR_RANGE_M, SCENARIOS
+
 LIDAR_RAYS = 720
-INDOOR_RANGE_M = 10.0
-OUTDOOR_RANGE_M = 20.0
-INDOOR_TARGETS = 5
+# A layout names its scenario, but a layout for a scenario outside the registry (a user's own
+# world) still gets defaults: five beacon targets, the outdoor LIDAR scale, no tilt.
+FALLBACK_TARGETS = 5
 GOAL_MODES = ("beacons", "vector")
-# beacon targets per scenario: target rooms, survivors, checkpoints (unknown scenarios: 5)
-SCENARIO_TARGETS = {"indoor": 5, "rescue": 4, "inspection": 5}
-# scenarios whose default layout carries the tilt inputs (the indoor floor is flat)
-TILT_SCENARIOS = ("rescue", "inspection")
 TILT_FULL_SCALE_DEG = 30.0  # a tilt input of +-1 means a slope of 30 degrees or more
 TILT_NAMES = ("tilt_pitch", "tilt_roll")
 # How a LIDAR distance d becomes an input: "range" d/R (1 = nothing within R), or "proximity"
@@ -246,7 +244,8 @@ def _tilt_inputs() -> list[InputSpec]:
 
 def default_lidar_range_m(scenario: str) -> float:
     """The LIDAR's full scale when a layout names none: the indoor rooms are smaller than its 20 m reach."""
-    return INDOOR_RANGE_M if scenario == "indoor" else OUTDOOR_RANGE_M
+    entry = SCENARIOS.get(scenario)
+    return entry.lidar_range_m if entry is not None else OUTDOOR_RANGE_M
 
 
 def make_layout(
@@ -286,9 +285,9 @@ def make_layout(
     pairs on the inputs and on the wire), whatever the world holds.
     """
     if num_targets is None:
-        num_targets = SCENARIO_TARGETS.get(scenario, INDOOR_TARGETS)
+        num_targets = SCENARIOS[scenario].targets if scenario in SCENARIOS else FALLBACK_TARGETS
     if tilt is None:
-        tilt = scenario in TILT_SCENARIOS
+        tilt = scenario in SCENARIOS and SCENARIOS[scenario].tilt
     if goal_mode not in GOAL_MODES:
         raise ValueError(f"goal_mode must be one of {GOAL_MODES}, got {goal_mode!r}")
     if pooled_beacons:

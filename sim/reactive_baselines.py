@@ -1581,6 +1581,3 @@ class ReactiveCheckpointSearch(ReactiveSpiralSearch):
         self.follow_limit_s = self.vector_follow_limit_s
         return self.navigate(goal, key=("vector", self._vgoal_key))
 
-
-REACTIVE_BASELINES: dict[str, type[ReactiveBaseline]] = {
-    "indoor": ReactiveRoomSearch, "rescue": ReactiveSpiralSearch, "inspection": ReactiveCheckpointSearch}

@@ -12,10 +12,11 @@ import time
 
 import numpy as np
 
-from sim.envs.indoor import RoverIndoorEnv, indoor_world
+from sim.envs.indoor import indoor_world
 from sim.layout import make_layout
 from sim.lidar import FastLidar, box_segments, pymunk_scan
 from sim.physics import WorldPhysics
+from sim.scenarios import get_scenario
 
 
 def env_steps_per_second(lidar_sectors: int | None, goal_mode: str = "beacons", steps: int = 4000,
@@ -26,9 +27,7 @@ def env_steps_per_second(lidar_sectors: int | None, goal_mode: str = "beacons", 
     paid once per process, not per episode. The LIDAR's culling cells are built lazily as the rover
     first reaches them (~30 µs each), inside the timing, which is well under 1% of it.
     """
-    from sim.envs import RoverInspectionEnv, RoverRescueEnv
-
-    cls = {"indoor": RoverIndoorEnv, "rescue": RoverRescueEnv, "inspection": RoverInspectionEnv}[scenario]
+    cls = get_scenario(scenario).env_class()
     env = cls(layout=make_layout(scenario, lidar_sectors=lidar_sectors, goal_mode=goal_mode))
     rng = np.random.default_rng(0)
     actions = np.column_stack([np.full(steps, 0.7), rng.uniform(-0.3, 0.3, steps)])

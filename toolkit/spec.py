@@ -44,25 +44,24 @@ from toolkit.option_checks import KINDS
 
 SPEC_VERSION = 1
 
-# ---- scenario registry (time limits) ------------------------------------------------------------
+# ---- the scenario registry's facts the spec derives defaults from (sim.scenarios) ------------------
 
 
 def scenario_max_time(scenario: str) -> float:
     """The task's time limit for a scenario: 300 s indoors, longer on the big outdoor maps.
 
-    The table itself lives with the fitness constants (sim.fitness); imported here lazily because
-    importing `sim` registers the Gymnasium envs (~130 ms), which the CLI's start-up should not pay.
+    Imported on use: `sim` pulls in numpy for the sensor layout, which `toolkit --help` need not pay.
     """
-    from sim.fitness import SCENARIO_MAX_TIME_S
+    from sim.scenarios import UnknownScenario, max_time_s
 
     try:
-        return float(SCENARIO_MAX_TIME_S[scenario])
-    except KeyError:
-        raise ToolkitError(f"unknown scenario {scenario!r}") from None
+        return max_time_s(scenario)
+    except UnknownScenario as exc:
+        raise ToolkitError(str(exc)) from None
 
 
 def scenario_lidar_range(scenario: str) -> float:
-    """The scenario's default LIDAR range in metres (10 m indoors, 20 m outside); lazy for the same reason."""
+    """The scenario's default LIDAR range in metres (10 m indoors, 20 m outside)."""
     from sim.layout import default_lidar_range_m
 
     return float(default_lidar_range_m(scenario))

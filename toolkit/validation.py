@@ -107,11 +107,11 @@ def checked_strings(value: Any, what: str, limit: int = 4096, depth: int = 0) ->
 
 def checked_scenario(value: Any, what: str) -> str:
     """A scenario name from the registry (the scenarios whose worlds sim/ has)."""
-    from sim.layout import SCENARIO_TARGETS
+    from sim.scenarios import SCENARIOS
 
-    if not isinstance(value, str) or value not in SCENARIO_TARGETS:
+    if not isinstance(value, str) or value not in SCENARIOS:
         shown = value[:40] if isinstance(value, str) else value
-        raise ToolkitError(f"{what} {shown!r} is not a known scenario ({', '.join(SCENARIO_TARGETS)})")
+        raise ToolkitError(f"{what} {shown!r} is not a known scenario ({', '.join(SCENARIOS)})")
     return value
 
 

@@ -14,11 +14,12 @@ import gymnasium as gym
 import numpy as np
 
 from sim.envs.episode_state import EpisodeStateMixin
-from sim.fitness import FITNESS, TERMS, FitnessAccumulator, StagnationDetector
+from sim.fitness import TERMS, FitnessAccumulator, StagnationDetector
 from sim.layout import SensorLayout, coerce_layout
 from sim.physics import WorldPhysics
 from sim.render import render_world
 from sim.rover import SEVERE_IMPACT_SPEED, DriveLimits
+from sim.scenarios import SCENARIOS
 from sim.sensors import SensorSuite
 from sim.worlds.indoor import generate_indoor
 from sim.worlds.world import World
@@ -38,9 +39,10 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     scenario = "indoor"
+    fitness_constants = SCENARIOS["indoor"].fitness
 
     def __init__(self, layout: SensorLayout | dict | None = None, control_dt: float = 0.1,
-                 max_time_s: float = 300.0, render_mode: str | None = None,
+                 max_time_s: float = SCENARIOS["indoor"].max_time_s, render_mode: str | None = None,
                  allow_reverse: bool = False,
                  world_factory: Callable[[int], World] | None = None,
                  charge_early_end: bool = False, collision_penalty: float | None = None,
@@ -83,9 +85,9 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.explored = int(self.world.reachable_cells[self.world.cell_of(x, y)])
         self.reachable = int(self.world.reachable_cells.sum())
         self.in_hazard = [zone.contains(x, y) for zone in self.world.hazards]
-        self.fitness = FitnessAccumulator(self._episode_constants(FITNESS))
+        self.fitness = FitnessAccumulator(self._episode_constants(self.fitness_constants))
         self._start_goal_progress(x, y)
-        self.stagnation = StagnationDetector(self.control_dt, FITNESS)
+        self.stagnation = StagnationDetector(self.control_dt, self.fitness_constants)
         self.stagnation.reset(x, y)
         self.steps = 0
         self.collisions = 0

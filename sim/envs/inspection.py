@@ -10,7 +10,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 from sim.envs.field import FieldEnv
-from sim.fitness import INSPECTION_FITNESS, INSPECTION_MAX_TIME_S
+from sim.scenarios import SCENARIOS
 from sim.worlds.inspection import generate_inspection
 from sim.worlds.world import World
 
@@ -25,8 +25,8 @@ class RoverInspectionEnv(FieldEnv):
     """All five checkpoints in any order, then back to the start."""
 
     scenario = "inspection"
-    default_max_time_s = INSPECTION_MAX_TIME_S
-    fitness_constants = INSPECTION_FITNESS
+    default_max_time_s = SCENARIOS["inspection"].max_time_s
+    fitness_constants = SCENARIOS["inspection"].fitness
     render_scale = 3
 
     @staticmethod

@@ -12,7 +12,8 @@ from functools import lru_cache
 import numpy as np
 
 from sim.envs.field import FieldEnv
-from sim.fitness import RESCUE_FITNESS, RESCUE_MAX_TIME_S, RESCUE_SURVIVORS_FOR_SUCCESS
+from sim.fitness import RESCUE_SURVIVORS_FOR_SUCCESS
+from sim.scenarios import SCENARIOS
 from sim.worlds.rescue import generate_rescue
 from sim.worlds.world import World
 
@@ -27,8 +28,8 @@ class RoverRescueEnv(FieldEnv):
     """Reach at least 3 of 4 survivors, then (for the bonus) return to the base."""
 
     scenario = "rescue"
-    default_max_time_s = RESCUE_MAX_TIME_S
-    fitness_constants = RESCUE_FITNESS
+    default_max_time_s = SCENARIOS["rescue"].max_time_s
+    fitness_constants = SCENARIOS["rescue"].fitness
     render_scale = 5
 
     @staticmethod

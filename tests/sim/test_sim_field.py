@@ -14,7 +14,8 @@ from sim.envs import RoverIndoorEnv, RoverInspectionEnv, RoverRescueEnv
 from sim.envs.field import plume_level
 from sim.envs.inspection import inspection_world
 from sim.envs.rescue import rescue_world
-from sim.fitness import INSPECTION_FITNESS, RESCUE_FITNESS, SCENARIO_FITNESS, SCENARIO_MAX_TIME_S, TERMS
+from sim.fitness import INSPECTION_FITNESS, RESCUE_FITNESS, TERMS
+from sim.scenarios import SCENARIOS
 from sim.layout import make_layout
 from sim.worlds.features import Plume, ScheduledGate, Surface, Terrain, slope_traction, tilt_inputs
 from sim.worlds.grid import ROVER_CLEARANCE_M, OccupancyGrid, world_grid
@@ -78,7 +79,7 @@ def test_layouts_tilt_targets_and_transfer():
     assert obs[names.index("target4_left")] == 0.0 and obs[names.index("target4_right")] == 0.0
     with pytest.raises(ValueError):
         RoverInspectionEnv(layout=make_layout("inspection", num_targets=4)).reset(seed=1)
-    assert SCENARIO_FITNESS["rescue"] is RESCUE_FITNESS and INSPECTION_FITNESS.goal == 500.0
+    assert SCENARIOS["rescue"].fitness is RESCUE_FITNESS and INSPECTION_FITNESS.goal == 500.0
 
 
 def _rollout(cls, seed, steps=120):
@@ -340,8 +341,8 @@ def test_stuck_and_time_limit_terms(cls):
     assert infos[-1]["fitness"] == pytest.approx(-5.0 - 100.0)
     env = cls(layout=make_layout(cls.scenario, lidar_sectors=8, num_targets=5), world_factory=lambda s: world,
               max_time_s=2.0)
-    assert cls().max_time_s == SCENARIO_MAX_TIME_S[cls.scenario] == (1200.0 if cls is RoverRescueEnv else 1500.0)
-    assert RoverIndoorEnv().max_time_s == SCENARIO_MAX_TIME_S["indoor"]
+    assert cls().max_time_s == SCENARIOS[cls.scenario].max_time_s == (1200.0 if cls is RoverRescueEnv else 1500.0)
+    assert RoverIndoorEnv().max_time_s == SCENARIOS["indoor"].max_time_s
     env.reset(seed=0)
     infos, terminated, truncated = run(env, [TURN_LEFT] * 100)
     assert truncated and not terminated and len(infos) == 20

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sim.fitness import SCENARIO_MAX_TIME_S
+from sim.scenarios import SCENARIOS
 from sim.layout import make_layout
 from toolkit.neat_config import available_scenarios, config_from_text, render_config, scenario_config_path
 from toolkit.spec import scenario_max_time
@@ -25,5 +25,5 @@ def test_shipped_config_matches_the_default_layout_and_the_research_values(scena
 
 def test_episode_length_defaults_to_the_scenario_task_limit() -> None:
     assert scenario_max_time("indoor") == 300.0
-    assert scenario_max_time("rescue") == SCENARIO_MAX_TIME_S["rescue"] > 300.0
-    assert scenario_max_time("inspection") == SCENARIO_MAX_TIME_S["inspection"] > 300.0
+    assert scenario_max_time("rescue") == SCENARIOS["rescue"].max_time_s > 300.0
+    assert scenario_max_time("inspection") == SCENARIOS["inspection"].max_time_s > 300.0
