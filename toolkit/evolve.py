@@ -6,7 +6,8 @@ overrides, run control). A run directory holds everything needed to audit or con
     spec.toml        the run's spec, every field (`toolkit evolve DIR/spec.toml --out NEW` reruns it)
     config.ini       the exact neat-python config text used (shipped file + the spec's items)
     layout.json      the sensor layout (what each network input means)
-    run.json         the spec's record, the invocation (workers, out), a command line and versions
+    run.json         the spec's record, the invocation (workers, out), a command line and versions; with
+                     --init-from, the champion it started from (and what role matching dropped)
     stats.csv        one row per generation: best/mean/stdev fitness, species, sizes, timing, seeds
     fitness.png      best / mean / champion fitness per generation
     champion.pkl     the best genome so far as a champion bundle (rewritten atomically as it improves)
@@ -449,7 +450,7 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
             if init_from is not None:
                 meta["feature_state"]["transfer"] = seed_population(
                     pop, Path(init_from), layout_dict, min(search.transfer.clones, spec.run.pop),
-                    feed_forward=bool(config.genome_config.feed_forward))
+                    feed_forward=bool(config.genome_config.feed_forward), match=search.transfer.match)
             if ignored:  # the first generation is evaluated without them too
                 InputMask.for_layout(layout_dict, ignored).prune(pop.population)
     opts.spec = spec
@@ -465,6 +466,9 @@ def run_evolution(opts: EvolveOptions, make_evaluator: Callable[..., GenomeEvalu
                 "checkpoint_every": opts.checkpoint_every, "resume": str(opts.resume) if resuming else None,
                 "fast_neat": opts.fast_neat, "toolkit_version": __version__, "neat_python_version": _neat_version(),
                 "seed_scheme": "toolkit.seeds.training_seeds(seed, generation, episodes)"}
+    transfer = meta.get("feature_state", {}).get("transfer")
+    if transfer:  # where the first generation came from, and what role matching dropped
+        run_info["transfer"] = transfer
     (out / "run.json").write_text(json.dumps(run_info, indent=1) + "\n")
     stats_path = out / "stats.csv"
     if resuming and stats_path.exists():  # drop rows the checkpoint does not include (they will be redone)

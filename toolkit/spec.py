@@ -186,13 +186,17 @@ class Boost:
 
 @dataclass(frozen=True)
 class Transfer:
-    """Transfer: seed the first generation from a champion (inputs matched by name)."""
+    """Transfer: seed the first generation from a champion (inputs matched by name, or by role)."""
 
     init_from: str | None = knob(None, "champion bundle whose clones and mutated copies form the first "
                                  "generation (in a staged spec: the previous stage's champion)",
                                  flag="--init-from", switch=True)
     clones: int = knob(20, "exact clones among the first generation (at most run.pop)", check="non-negative",
                        flag="--init-clones", kw="init_clones")
+    match: str = knob("name", "how the champion's inputs find this run's: name (a missing input is refused) or "
+                      "role (beacon pairs by target index, a pooled pair onto every pair; links from the pairs "
+                      "of targets this scenario lacks are dropped and listed in run.json)",
+                      choices=("name", "role"))
 
 
 @dataclass(frozen=True)

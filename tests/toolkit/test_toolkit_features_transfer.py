@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -104,3 +105,81 @@ def test_input_map_of_bare_layouts_needs_only_the_names() -> None:
     src = {"inputs": ["sector_00", "goal_dx", "hazard"]}
     dst = {"inputs": [{"name": n} for n in ("hazard", "sector_00", "goal_dx")]}
     assert input_map(src, dst, {-1, -2}, "bare.pkl") == {-1: -2, -2: -3, -3: -1}
+
+
+def test_role_matching_carries_an_indoor_champion_into_rescue(champion: Path) -> None:
+    """search.transfer.match = "role": A -> B works; dropped and fanned-out links are exactly the rule's."""
+    import copy
+    import types
+
+    import neat
+
+    from sim.layout import make_layout
+    from toolkit.neat_config import config_from_text, render_config
+    from toolkit.transfer import input_names, transferred_genome
+
+    bundle = ChampionBundle.load(champion)
+    src_names = input_names(bundle.layout)
+    genome = copy.deepcopy(bundle.genome)
+    # make sure the champion reads the fifth pair (rescue has 4 survivors) and the first one
+    template = next(iter(genome.connections.values()))
+    for name in ("target4_left", "target0_right"):
+        key = (-(src_names.index(name) + 1), 0)
+        if key not in genome.connections:
+            c = copy.deepcopy(template)
+            c.key, c.weight = key, 0.75
+            genome.connections[key] = c
+    dst = make_layout("rescue", lidar_sectors=16).to_dict()
+    dst_names = input_names(dst)
+
+    def transfer(src: Any, layout: dict) -> tuple[Any, dict]:
+        config = config_from_text(render_config("rescue", num_inputs=len(layout["inputs"]), pop_size=4))
+        pop = neat.Population(config, seed=3)
+        report: dict = {}
+        g = transferred_genome(src, layout, config.genome_config, pop.reproduction.innovation_tracker,
+                               "champ.pkl", "role", report)
+        return g, report
+
+    src = types.SimpleNamespace(genome=genome, layout=bundle.layout, config=bundle.config)
+    with pytest.raises(ToolkitError, match="target4_left"):  # by name: refused, as before
+        config = config_from_text(render_config("rescue", num_inputs=len(dst["inputs"]), pop_size=4))
+        transferred_genome(src, dst, config.genome_config, neat.Population(config, seed=3).reproduction
+                           .innovation_tracker, "champ.pkl")
+    g, report = transfer(src, dst)
+    assert "target4_left" in report["dropped_inputs"] and report["fanned_out"] == {}
+    expected = {(dst_names.index(src_names[-a - 1]) * -1 - 1 if a < 0 else a, b): c.weight
+                for (a, b), c in genome.connections.items()
+                if a >= 0 or not src_names[-a - 1].startswith("target4_")}
+    assert {k: c.weight for k, c in g.connections.items()} == expected
+
+    # a pooled champion feeds every per-target pair of the new layout, with the same weight
+    pooled = make_layout("indoor", lidar_sectors=16, pooled_beacons=True).to_dict()
+    pooled_names = input_names(pooled)
+    pg = copy.deepcopy(genome)
+    pg.connections = {}
+    c = copy.deepcopy(template)
+    c.key, c.weight = (-(pooled_names.index("beacon_left") + 1), 1), -0.5
+    pg.connections[c.key] = c
+    g, report = transfer(types.SimpleNamespace(genome=pg, layout=pooled, config=bundle.config), dst)
+    assert report["fanned_out"] == {"beacon_left": 4} and report["dropped_inputs"] == []
+    assert sorted(dst_names[-a - 1] for (a, _b) in g.connections) == [f"target{i}_left" for i in range(4)]
+    assert {c.weight for c in g.connections.values()} == {-0.5}
+    # many pairs onto one pooled pair has no one answer: refused
+    with pytest.raises(ToolkitError, match="by name or by role"):
+        transfer(src, make_layout("rescue", lidar_sectors=16, pooled_beacons=True).to_dict())
+
+
+def test_role_matched_transfer_runs_and_is_recorded(champion: Path, tmp_path: Path) -> None:
+    """The research's A -> B transfer as a run: refused by name, run by role, the drop in run.json."""
+    import json
+
+    from toolkit.spec import from_kwargs
+
+    kwargs = dict(generations=1, seed=2, scenario="rescue", init_from=champion, init_clones=3, pop=6, episodes=1,
+                  max_time_s=8.0, validation_episodes=1, lidar_range_m=10.0)
+    spec = from_kwargs(None, **kwargs).replace({"search.transfer.match": "role"}).validate()
+    r = run_evolution(EvolveOptions(tmp_path / "role", spec, progress=False, workers=1))
+    assert r.champion.scenario == "rescue"
+    state = json.loads((tmp_path / "role" / "run.json").read_text())
+    transfer = json.dumps(state)
+    assert '"match": "role"' in transfer and "dropped_inputs" in transfer
