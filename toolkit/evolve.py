@@ -547,7 +547,7 @@ def _install_features(spec: RunSpec, run: _Run, pop: Any, meta: dict[str, Any], 
     if search.reinject.every:
         run.reinjected = state.setdefault("reinjected", {})  # in the checkpoint: a resumed stats.csv matches
         Reinjector(search.reinject.every, search.reinject.count, state.get("initial_innovations", []),
-                   run.reinjected).install(pop)
+                   run.reinjected, search.reinject.replace).install(pop)
     if search.ignore_inputs:  # after Reinjector: its fresh genomes are pruned too
         InputMask.for_layout(run.layout, search.ignore_inputs).install(pop)
     boost = search.boost

@@ -291,6 +291,11 @@ def initial_innovations(tracker: Any) -> list[list[int]]:
 class Reinjector:
     """Every `every` generations, `count` fresh minimal genomes replace the weakest offspring.
 
+    `replace="lowest"` is the research's variant: the `count` lowest-fitness genomes of the
+    evaluated generation are taken out of their species before neat-python reproduces (so they
+    neither breed nor survive as elites; a species' last member stays, the next-lowest goes
+    instead), reproduction fills `pop_size - count` places, and the fresh genomes take the rest.
+
     Runs right after neat-python's `reproduce` (which it wraps on the population's reproduction
     object) and before speciation, so the fresh genomes are speciated like any other. "Weakest":
     the non-elite offspring whose parents had the lowest mean fitness (ties: the newest genome
@@ -301,9 +306,11 @@ class Reinjector:
     and crossover aligns them.
     """
 
-    def __init__(self, every: int, count: int, initial: list[list[int]], log: dict[int, int]) -> None:
+    def __init__(self, every: int, count: int, initial: list[list[int]], log: dict[int, int],
+                 replace: str = "offspring") -> None:
         self.every = every
         self.count = count
+        self.replace = replace
         self.initial = initial
         self.log = log  # generation of the new population -> genomes re-injected (goes into stats.csv)
 
@@ -312,9 +319,14 @@ class Reinjector:
         genome_type = pop.config.genome_type
 
         def reproduce(config: Any, species: Any, pop_size: int, generation: int) -> dict[int, Any]:
+            due = (generation + 1) % self.every == 0
+            if due and self.replace == "lowest":
+                removed = self._remove_lowest(species)
+                new_pop = type(repro).reproduce(repro, config, species, pop_size - removed, generation)
+                return self._add_fresh(repro, genome_type, config, new_pop, removed, generation) if new_pop else new_pop
             parents = {gid: g.fitness for s in species.species.values() for gid, g in s.members.items()}
             new_pop = type(repro).reproduce(repro, config, species, pop_size, generation)
-            if (generation + 1) % self.every != 0 or not new_pop:
+            if not due or not new_pop:
                 return new_pop
             offspring = [gid for gid in new_pop if gid not in parents]
 
@@ -327,15 +339,36 @@ class Reinjector:
                 return new_pop
             for gid in victims:
                 del new_pop[gid]
-            tracker = repro.innovation_tracker
-            for i, o, n in self.initial:
-                tracker.generation_innovations[(i, o, "initial_connection")] = n
-            fresh = repro.create_new(genome_type, config.genome_config, len(victims))
-            new_pop.update(fresh)
-            self.log[generation + 1] = len(fresh)
-            return new_pop
+            return self._add_fresh(repro, genome_type, config, new_pop, len(victims), generation)
 
         repro.reproduce = reproduce
+
+    def _remove_lowest(self, species: Any) -> int:
+        """Take the `count` lowest-fitness genomes out of their species (ties: the newest first)."""
+        members = sorted(((g.fitness if g.fitness is not None else -np.inf, -gid, sid)
+                          for sid, s in species.species.items() for gid, g in s.members.items()))
+        removed = 0
+        for _fit, neg_gid, sid in members:
+            if removed == self.count:
+                break
+            s = species.species[sid]
+            if len(s.members) > 1:  # an empty species would break neat's fitness sharing
+                del s.members[-neg_gid]
+                removed += 1
+        return removed
+
+    def _add_fresh(self, repro: Any, genome_type: Any, config: Any, new_pop: dict[int, Any], n: int,
+                   generation: int) -> dict[int, Any]:
+        """`n` fresh minimal genomes, whose initial connections carry the first generation's innovations."""
+        if n <= 0:
+            return new_pop
+        tracker = repro.innovation_tracker
+        for i, o, innovation in self.initial:
+            tracker.generation_innovations[(i, o, "initial_connection")] = innovation
+        fresh = repro.create_new(genome_type, config.genome_config, n)
+        new_pop.update(fresh)
+        self.log[generation + 1] = len(fresh)
+        return new_pop
 
 
 # ---- stagnation response -----------------------------------------------------------------------

@@ -163,11 +163,14 @@ class Novelty:
 
 @dataclass(frozen=True)
 class Reinject:
-    """Diversity re-injection: fresh minimal genomes replace the weakest offspring."""
+    """Diversity re-injection: fresh minimal genomes replace the weakest offspring or genomes."""
 
     every: int = knob(0, "every K generations (0 = off)", check="non-negative", flag="--reinject-every",
                       kw="reinject_every", switch=True)
     count: int = knob(0, "genomes re-injected each time", check="non-negative", flag="--reinject", kw="reinject")
+    replace: str = knob("offspring", "what the fresh genomes replace: offspring (the children of the weakest "
+                        "parents) or lowest (the research's: the lowest-fitness genomes of the generation, which "
+                        "then neither breed nor survive as elites)", choices=("offspring", "lowest"))
 
 
 @dataclass(frozen=True)

@@ -316,6 +316,35 @@ def test_reinjected_genomes_reuse_the_initial_innovation_numbers(tmp_path: Path)
         assert {k: c.innovation for k, c in g.connections.items()} == first
 
 
+def test_research_reinjection_replaces_the_lowest_fitness_genomes() -> None:
+    """replace="lowest": the research's rule - the worst genomes neither breed nor survive; fresh ones take their places."""
+    import neat
+
+    from toolkit.features import Reinjector, initial_innovations
+    from toolkit.neat_config import config_from_text, render_config
+
+    config = config_from_text(render_config("indoor", num_inputs=29, pop_size=20))
+    pop = neat.Population(config, seed=2)
+    initial = initial_innovations(pop.reproduction.innovation_tracker)
+    first = {k: c.innovation for k, c in next(iter(pop.population.values())).connections.items()}
+    log: dict[int, int] = {}
+    Reinjector(1, 5, initial, log, replace="lowest").install(pop)
+    for g in pop.population.values():
+        g.fitness = float(g.key)  # genome 1..5 are the lowest
+    lowest = sorted(pop.population)[:5]
+    old = set(pop.population)
+    new = pop.reproduction.reproduce(config, pop.species, 20, 0)
+    assert log == {1: 5} and len(new) == 20
+    assert not set(lowest) & set(new)  # not kept as elites ...
+    ancestors = {p for k in new if k not in old for p in pop.reproduction.ancestors.get(k, ())}
+    assert not set(lowest) & ancestors  # ... and no child of theirs
+    fresh = sorted(new)[-5:]
+    assert all(not pop.reproduction.ancestors.get(k) for k in fresh)
+    for k in fresh:
+        assert {key: c.innovation for key, c in new[k].connections.items()} == first
+    assert max(ancestors) > 5
+
+
 # ---- stagnation boost --------------------------------------------------------------------------
 def test_stagnation_boost_raises_conn_add_then_restores_it(tmp_path: Path) -> None:
     r = run_evolution(EvolveOptions(out=tmp_path / "sb", generations=6, workers=1, stagnation_boost=1,
