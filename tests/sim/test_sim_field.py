@@ -15,8 +15,8 @@ from sim.envs.field import plume_level
 from sim.envs.inspection import inspection_world
 from sim.envs.rescue import rescue_world
 from sim.fitness import INSPECTION_FITNESS, RESCUE_FITNESS, TERMS
-from sim.scenarios import SCENARIOS
 from sim.layout import make_layout
+from sim.scenarios import SCENARIOS
 from sim.worlds.features import Plume, ScheduledGate, Surface, Terrain, slope_traction, tilt_inputs
 from sim.worlds.grid import ROVER_CLEARANCE_M, OccupancyGrid, world_grid
 from sim.worlds.inspection import generate_inspection

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from sim.scenarios import SCENARIOS
 from sim.layout import make_layout
+from sim.scenarios import SCENARIOS
 from toolkit.neat_config import available_scenarios, config_from_text, render_config, scenario_config_path
 from toolkit.spec import scenario_max_time
 
