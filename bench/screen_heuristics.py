@@ -1,11 +1,15 @@
 """Screen the sensor-only heuristics on SCREENING maps (never the report maps of `toolkit eval`).
 
-    python bench/screen_heuristics.py SCENARIO [--n N] [--start S] [--goal-mode beacons|vector] [--report]
+    python bench/screen_heuristics.py SCENARIO [--n N] [--seed S | --start M] [--goal-mode beacons|vector]
+                                      [--report]
 
-Screening seeds are ``range(start, start + n)`` with ``start`` 5_000_000 by default: below
-``toolkit.seeds.HELDOUT_SEED_BASE`` (2**30), so disjoint from every ``toolkit eval`` report map.
-``--report`` runs ``toolkit.seeds.heldout_seeds(1000, n)`` instead (the final figures, once).
-Each episode runs at the task's time limit (``sim.fitness.SCENARIO_MAX_TIME_S``). One process,
+The maps are ``toolkit.seeds.screening_seeds(S, n)`` (block S, default 0): the very maps of
+``toolkit eval --maps screening --seed S``, in the screening space [2**31, 2**31+2**30), disjoint
+by construction from training, validation and report maps (``toolkit.seeds``). ``--start M``
+runs the raw map seeds ``range(M, M + n)`` instead; they must lie in the screening space, and a
+report map seed is refused (one line, exit 2). ``--report`` runs the report block S
+(``toolkit.seeds.report_seeds(S, n)``, the final figures, once; a spent block is warned about).
+Each episode runs at the task's time limit (``toolkit.spec.scenario_max_time``). One process,
 one episode at a time (the machine is shared).
 """
 
@@ -13,20 +17,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
-import gymnasium as gym
-
-import sim  # noqa: F401
 from sim.baselines import make_baseline
 from sim.episode import run_episode
-from sim.fitness import SCENARIO_MAX_TIME_S
 from sim.layout import make_layout
-from toolkit.seeds import HELDOUT_SEED_BASE, heldout_seeds
+from toolkit.errors import ToolkitError
+from toolkit.evaluators import ENV_IDS, EnvSpec
+from toolkit.seeds import check_seeds, report_seeds, screening_seeds, spent_warning
+from toolkit.spec import scenario_max_time
 from toolkit.stats import wilson_interval
-
-ENV_IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
-SCREEN_START = 5_000_000
 
 
 def outcome(info: dict, success: bool) -> str:
@@ -42,24 +43,39 @@ def outcome(info: dict, success: bool) -> str:
     return "other"
 
 
+def pick_seeds(a: argparse.Namespace) -> list[int]:
+    """The episode seeds: a screening block, raw screening seeds (checked), or a report block."""
+    if a.report:
+        if a.start is not None:
+            raise ToolkitError("--report takes its maps from --seed, not --start")
+        warning = spent_warning("report", a.seed)
+        if warning:
+            print(warning, file=sys.stderr)
+        return report_seeds(a.seed, a.n)
+    if a.start is not None:
+        return check_seeds(range(a.start, a.start + a.n), "screening", "--start")
+    return screening_seeds(a.seed, a.n)
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("scenario", choices=sorted(ENV_IDS))
     p.add_argument("--n", type=int, default=20)
-    p.add_argument("--start", type=int, default=SCREEN_START)
+    p.add_argument("--seed", type=int, default=0, help="block of screening (or, with --report, report) maps")
+    p.add_argument("--start", type=int, default=None, help="raw screening map seeds start..start+n-1 instead")
     p.add_argument("--goal-mode", default="beacons")
     p.add_argument("--report", action="store_true")
     p.add_argument("--json", default=None)
     p.add_argument("--max-time", type=float, default=None)
     a = p.parse_args()
-    if a.report:
-        seeds = heldout_seeds(1000, a.n)
-    else:
-        seeds = list(range(a.start, a.start + a.n))
-        assert max(seeds) < HELDOUT_SEED_BASE, "screening seeds must stay below the report range"
-    max_time = a.max_time or SCENARIO_MAX_TIME_S[a.scenario]
+    try:
+        seeds = pick_seeds(a)
+    except ToolkitError as exc:
+        print(f"screen_heuristics: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    max_time = a.max_time or scenario_max_time(a.scenario)
     layout = make_layout(a.scenario, goal_mode=a.goal_mode)
-    env = gym.make(ENV_IDS[a.scenario], layout=layout, max_time_s=max_time)
+    env = EnvSpec(a.scenario, layout.to_dict(), max_time_s=max_time).make()
     policy = make_baseline(env, "heuristic")
     rows = []
     t0 = time.time()
@@ -78,7 +94,8 @@ def main() -> None:
           f"targets {mean_t:.2f} wall {time.time() - t0:.0f}s")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"scenario": a.scenario, "goal_mode": a.goal_mode, "report": a.report, "rows": rows}, f)
+            json.dump({"scenario": a.scenario, "goal_mode": a.goal_mode, "report": a.report,
+                       "maps": "report" if a.report else "screening", "rows": rows}, f)
 
 
 if __name__ == "__main__":

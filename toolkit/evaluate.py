@@ -1,8 +1,19 @@
 """`toolkit eval`: a champion against the baselines on held-out layouts (the research's Table 1).
 
-Held-out means the seeds come from `toolkit.evaluators.heldout_seeds`, a range training never draws
-from, so every layout here is one the champion has never seen. Champion and baselines run on the
-*same* seeds, so the rows differ only by the controller. Two baselines (`sim.baselines`):
+Held-out means the maps come from a seed space training and validation never draw from
+(`toolkit.seeds`): `maps="report"` (the default, `report_seeds`, the maps a result is reported on)
+or `maps="screening"` (`screening_seeds`, the maps that choose between candidates, so that the
+report maps stay unseen by every choice). Champion and baselines run on the *same* seeds, so the
+rows differ only by the controller.
+
+Engines (`engine`): "batch" (default) runs the champion's episodes on all maps of a row at once on
+`sim.batch.BatchEngine` (one env per map, all networks in one native call per step, as
+`toolkit.lockstep` does for evolution); "reference" runs them one by one through
+`run_policy_episode`. The engine is bit-exact, so the JSON is the same either way except the
+`engine` / `row_engines` fields. The baselines are Python controllers and always run on the
+reference path (`row_engines` says so).
+
+Two baselines (`sim.baselines`):
 
     heuristic  the research's rule-based comparison row, from the rover's own sensors only (the
                observation the network gets, plus its own odometry and memory)
@@ -32,7 +43,8 @@ import numpy as np
 
 from toolkit.bundle import ChampionBundle
 from toolkit.errors import ToolkitError
-from toolkit.evaluators import EnvSpec, GenomeEvaluator, NetworkPolicy, heldout_seeds, run_policy_episode
+from toolkit.evaluators import EnvSpec, GenomeEvaluator, NetworkPolicy, run_policy_episode
+from toolkit.seeds import MAP_BLOCKS, map_seeds, seed_globals, spent_warning
 from toolkit.stats import mcnemar_exact, wilson_interval
 
 COLUMNS = [
@@ -49,6 +61,8 @@ ROW_TITLES = {"champion": "NEAT champion", "heuristic": "heuristic (sensors only
               "planner": "planner (privileged map)"}
 # the scenario's extra column: mean (and spread) of targets reached per episode
 TARGET_COLUMNS = {"rescue": "survivors found", "inspection": "checkpoints (mean +- sd)"}
+ENGINES = ("batch", "reference")  # `--engine`: the champion rows' episodes all at once, or one by one
+DEFAULT_ENGINE = "batch"
 
 _CONFIG_CACHE: dict[str, Any] = {}
 
@@ -82,8 +96,11 @@ def _episode_record(result: Any, keep_trajectory: bool) -> dict[str, Any]:
 
 
 def run_trial(env: Any, config_text: str, genome: Any, seed: int, keep_trajectory: bool,
-              baselines: tuple[str, ...] = DEFAULT_BASELINES) -> dict[str, Any]:
-    """Champion and the chosen baselines on one held-out seed (module-level so pool workers can run it)."""
+              baselines: tuple[str, ...] = DEFAULT_BASELINES, champion: bool = True) -> dict[str, Any]:
+    """Champion and the chosen baselines on one held-out seed (module-level so pool workers can run it).
+
+    `champion` False runs only the baselines (the batch engine ran the champion's episodes already).
+    """
     from sim.baselines import make_baseline
     from toolkit.neat_config import config_from_text
 
@@ -91,8 +108,9 @@ def run_trial(env: Any, config_text: str, genome: Any, seed: int, keep_trajector
     if config is None:
         config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))
     trial: dict[str, Any] = {"seed": int(seed)}
-    champion = run_policy_episode(env, NetworkPolicy(genome, config), seed)
-    trial["champion"] = _episode_record(champion, keep_trajectory)
+    if champion:
+        result = run_policy_episode(env, NetworkPolicy(genome, config), seed)
+        trial["champion"] = _episode_record(result, keep_trajectory)
     base_env = _baseline_env(env) if baselines else env
     for kind in baselines:  # the scenario's sensor-only heuristic and its privileged planner
         result = run_policy_episode(base_env, make_baseline(base_env, kind), seed)
@@ -120,6 +138,155 @@ def _baseline_env(env: Any) -> Any:
         cached = _TWIN_ENVS[id(env)] = (env, type(raw)(layout=twin, max_time_s=raw.max_time_s,
                                                         control_dt=raw.control_dt))
     return cached[1]
+
+
+def _info_record(info: dict[str, Any], steps: int, poses: list[Any] | None) -> dict[str, Any]:
+    """`_episode_record` of the episode whose last step returned `info` (the batch engine's path).
+
+    The same fields from the same info entries as `sim.episode.run_episode` reads, so a record is
+    the reference's bit for bit.
+    """
+    rec = {
+        "success": bool(info["success"]),
+        "targets_visited": int(info["targets_visited"]),
+        "num_targets": int(info["num_targets"]),
+        "collisions": int(info["collisions"]),
+        "time_s": float(info["sim_time"]),
+        "area_explored": float(info["area_explored"]),
+        "fitness": float(info["fitness"]),
+        "steps": int(steps),
+        "terms": {k: float(v) for k, v in dict(info["fitness_terms"]).items()},
+    }
+    if poses is not None:
+        rec["trajectory"] = np.asarray(poses, dtype=np.float64).reshape(-1, 3)[:, :3].tolist()
+    return rec
+
+
+def run_champion_batch(env: Any, spec: EnvSpec, config_text: str, genome: Any, seeds: list[int],
+                       keep: list[bool], on_done: Callable[[int], Any] | None = None) -> list[dict[str, Any]]:
+    """The champion on every map of `seeds` at once: one env per map, one `BatchEngine` step for all.
+
+    Why: a row's maps are independent episodes of one genome, so they batch like a population's
+    (`toolkit.lockstep`): all networks in one native call per step (`LockstepNetworks`, one fresh
+    network per map, as `NetworkPolicy` is per trial) and physics, LIDAR and observations of all
+    rovers in one native call each. Records are `run_trial`'s champion records bit for bit (the
+    engine is exact; every env is reset with its map seed after `seed_globals`, as
+    `run_policy_episode` does). `env` (the evaluator's) is the first map's env; `on_done(k)` is
+    called as k more episodes end (the progress bar, in-process only). Module-level for pool workers.
+    """
+    from sim.batch import BatchEngine  # lazy: sim registers the Gymnasium envs on import
+    from toolkit.lockstep import LockstepNetworks
+    from toolkit.neat_config import config_from_text
+
+    n = len(seeds)
+    if n == 0:
+        return []
+    config = _CONFIG_CACHE.get(config_text)
+    if config is None:
+        config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))
+    own = [spec.make() for _ in range(n - 1)]
+    envs = [env, *own]
+    try:
+        nets = LockstepNetworks.from_genomes([genome] * n, config)
+        engine = BatchEngine(envs)
+        obs = np.empty((n, nets.num_inputs), dtype=np.float64)
+        poses: list[list[Any] | None] = [[] if keep[g] else None for g in range(n)]
+        for g, seed in enumerate(seeds):
+            seed_globals(int(seed))
+            first, info = engine.reset(g, seed=int(seed))
+            obs[g] = first
+            if poses[g] is not None:
+                poses[g].append(info["pose"])
+        if not config.genome_config.feed_forward:
+            nets.reset()  # NetworkPolicy.reset at the episode start (fresh networks are reset anyway)
+        running = list(range(n))
+        nets.select(running)
+        steps = [0] * n
+        records: list[dict[str, Any] | None] = [None] * n
+        full = np.zeros((n, 2), dtype=np.float64)
+        while running:
+            actions = np.clip(nets.activate(obs), -1.0, 1.0).reshape(len(running), 2)
+            full[running] = actions
+            res = engine.step(full)
+            ended: list[int] = []
+            for r, g in enumerate(running):
+                info = res.infos[g]
+                steps[g] += 1
+                if poses[g] is not None:
+                    poses[g].append(info["pose"])
+                if res.terminated[g] or res.truncated[g]:
+                    ended.append(r)
+                    records[g] = _info_record(info, steps[g], poses[g])
+                else:
+                    obs[r] = res.obs[g]
+            if ended:
+                alive = np.ones(len(running), dtype=bool)
+                alive[ended] = False
+                obs = np.ascontiguousarray(obs[alive])
+                running = [g for g, a in zip(running, alive.tolist(), strict=True) if a]
+                nets.select(running)
+                if on_done is not None:
+                    on_done(len(ended))
+        return [r for r in records if r is not None]
+    finally:
+        for e in own:
+            e.close()
+
+
+def _chunks(items: list[Any], parts: int) -> list[list[Any]]:
+    """`items` in `parts` contiguous, near-equal, non-empty slices, in order."""
+    parts = max(1, min(parts, len(items)))
+    size, extra = divmod(len(items), parts)
+    out, start = [], 0
+    for i in range(parts):
+        stop = start + size + (1 if i < extra else 0)
+        out.append(items[start:stop])
+        start = stop
+    return out
+
+
+def champion_episodes(ev: GenomeEvaluator, spec: EnvSpec, config_text: str, genome: Any, seeds: list[int],
+                      keep: list[bool], engine: str, progress: bool = False,
+                      desc: str = "eval") -> list[dict[str, Any]]:
+    """The champion's episode record on each of `seeds` (in order), on `engine`.
+
+    batch: the maps split into one contiguous chunk per worker, each chunk one `run_champion_batch`;
+    reference: one `run_trial` per map. Both give the same records.
+    """
+    if engine == "reference":
+        tasks = [(config_text, genome, s, k, ()) for s, k in zip(seeds, keep, strict=True)]
+        return [r["champion"] for r in map_trials(ev, run_trial, tasks, progress, desc=desc)]
+    if engine != "batch":
+        raise ToolkitError(f"--engine: unknown {engine!r} (choose from {', '.join(ENGINES)})")
+    chunks = _chunks(list(range(len(seeds))), ev.workers)
+    tasks = [(spec, config_text, genome, [seeds[i] for i in c], [keep[i] for i in c]) for c in chunks]
+    if not progress:
+        parts = ev.map_env(run_champion_batch, tasks)
+    else:
+        from tqdm import tqdm
+
+        ev.start()
+        with tqdm(total=len(seeds), desc=desc, unit="map", dynamic_ncols=True, leave=False, file=sys.stderr) as bar:
+            if ev.workers > 1:
+                parts = []
+                for part in _imap(ev, run_champion_batch, tasks):
+                    parts.append(part)
+                    bar.update(len(part))
+            else:  # in-process: the bar moves as each episode ends
+                parts = ev.map_env(run_champion_batch, [(*t, bar.update) for t in tasks])
+    return [rec for part in parts for rec in part]
+
+
+def _imap(ev: GenomeEvaluator, func: Callable[..., Any], tasks: list[tuple[Any, ...]]) -> Any:
+    """`ev.map_env(func, tasks)` as results come in (the pool's ordered imap), for a progress bar."""
+    from toolkit import evaluators
+
+    pool = getattr(ev, "_pool", None)
+    worker_call = getattr(evaluators, "_worker_call", None)
+    if pool is None or worker_call is None:
+        yield from ev.map_env(func, tasks)
+        return
+    yield from pool.imap(worker_call, [(func, tuple(t)) for t in tasks], chunksize=1)
 
 
 def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -158,6 +325,22 @@ class EvalReport:
     row_titles: dict[str, str] = field(default_factory=dict)  # titles of rows added by `add_row`
     layout: dict[str, Any] = field(default_factory=dict)  # the champion's sensor layout (every row reads it)
     control_dt: float = 0.1  # the champion's control period (its run spec): every row runs at it
+    maps: str = "report"  # the seed space `seed` picks from (toolkit.seeds.MAP_BLOCKS)
+    engine: str = DEFAULT_ENGINE  # what the champion rows ran on (`--engine`)
+    row_engines: dict[str, str] = field(default_factory=dict)  # per row: "batch" or "reference"
+
+    @property
+    def spent(self) -> str | None:
+        """Why this report's block is spent for choosing (`toolkit.seeds.SPENT_REPORT_BLOCKS`), or None."""
+        return spent_warning(self.maps, self.seed)
+
+    def heading(self, limit: str | None = None) -> str:
+        """The table's title: which maps (space, block, count), how long (`limit`: why), which layout, which engine."""
+        engines = sorted(set(self.row_engines.get(c, "reference") for c in self.controllers))
+        per_row = ", ".join(f"{c} {self.row_engines.get(c, 'reference')}" for c in self.controllers)
+        return (f"{self.scenario}: {len(self.seeds)} {self.maps} maps (--maps {self.maps} --seed {self.seed}), "
+                f"{self.max_time_s:g} s episodes{f' ({limit})' if limit else ''}, layout {self.layout_name}, engine "
+                + (engines[0] if len(engines) == 1 else f"{self.engine} ({per_row})"))
 
     @property
     def baseline_layout_name(self) -> str | None:
@@ -181,7 +364,8 @@ class EvalReport:
         """A row's title in the table, the JSON and the plot legend."""
         return self.row_titles.get(name) or ROW_TITLES.get(name, name)
 
-    def add_row(self, name: str, title: str, episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    def add_row(self, name: str, title: str, episodes: list[dict[str, Any]],
+                engine: str = "reference") -> dict[str, Any]:
         """Another controller run on this report's very seeds (one record per trial, in order).
 
         Rows compare only when they ran the same layouts for the same time, so the count must match
@@ -197,6 +381,7 @@ class EvalReport:
             trial[name] = {k: v for k, v in episode.items() if k != "seed"}
         self.rows[name] = summarise([t[name] for t in self.trials])
         self.row_titles[name] = title
+        self.row_engines[name] = engine
         return self.rows[name]
 
     def paired_tests(self) -> dict[str, Any]:
@@ -224,10 +409,14 @@ class EvalReport:
             "layout": self.layout_name,
             **({"baseline_layout": self.baseline_layout_name} if self.baseline_layout_name else {}),
             "seed": self.seed,
+            "maps": self.maps,  # which seed space `seed` picked from: report or screening (toolkit.seeds)
+            **({"spent": self.spent} if self.spent else {}),
             "heldout_seeds": self.seeds,
             "trials": len(self.seeds),
             "max_time_s": self.max_time_s,
             "control_dt": self.control_dt,
+            "engine": self.engine,  # --engine; the rows' own in row_engines (baselines: reference)
+            "row_engines": {c: self.row_engines.get(c, "reference") for c in self.controllers},
             "columns": [key for key, _ in COLUMNS],
             "column_titles": {key: title for key, title in COLUMNS},
             "extra_columns": extra,  # the scenario's target count: rows' targets_mean / targets_sd
@@ -321,16 +510,21 @@ def evaluate_champion(
     keep_trajectories: int = 1,
     baselines: tuple[str, ...] | list[str] = DEFAULT_BASELINES,
     progress: bool = False,
+    maps: str = "report",
+    engine: str = DEFAULT_ENGINE,
 ) -> EvalReport:
     """Run the champion and `baselines` on `trials` held-out seeds; the first `keep_trajectories` keep paths.
 
-    `progress` draws a bar of finished maps on stderr (`toolkit eval` turns it on on a terminal).
+    `maps` picks the seed space (report: the maps results are reported on; screening: the maps
+    choices are made on), `seed` the block in it. `engine` runs the champion's episodes all at
+    once ("batch") or one by one ("reference"): the same records either way. `progress` draws a
+    bar of finished maps on stderr (`toolkit eval` turns it on on a terminal).
     """
     baselines = tuple(baselines)
     unknown = [b for b in baselines if b not in BASELINES]
     if unknown:
         raise ToolkitError(f"unknown baseline {', '.join(unknown)} (choose from {', '.join(BASELINES)})")
-    bundle = check_eval_request(champion_path, scenario, trials, workers, seed)
+    bundle = check_eval_request(champion_path, scenario, trials, workers, seed, maps=maps, engine=engine)
     scenario = bundle.scenario
     if max_time_s is None:  # the task's limit, not the (often shorter) training episodes: the mission as set
         from toolkit.spec import scenario_max_time
@@ -341,10 +535,22 @@ def evaluate_champion(
     # the champion's control period (its run spec), so it is judged at the rate it was evolved for
     control_dt = float(((bundle.spec or {}).get("env") or {}).get("control_dt") or 0.1)
     spec = EnvSpec(scenario, bundle.layout, max_time_s=float(max_time_s), control_dt=control_dt)
-    seeds = heldout_seeds(seed, trials)
-    tasks = [(bundle.config_text, bundle.genome, s, i < keep_trajectories, baselines) for i, s in enumerate(seeds)]
+    seeds = map_seeds(maps, seed, trials)
+    keep = [i < keep_trajectories for i in range(trials)]
     with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, trials)) as ev:
-        results = map_trials(ev, run_trial, tasks, progress, desc=f"eval {scenario}")
+        if engine == "reference":  # as before the batch engine: champion and baselines trial by trial
+            tasks = [(bundle.config_text, bundle.genome, s, k, baselines) for s, k in zip(seeds, keep, strict=True)]
+            results = map_trials(ev, run_trial, tasks, progress, desc=f"eval {scenario}")
+        else:
+            champ = champion_episodes(ev, spec, bundle.config_text, bundle.genome, seeds, keep, engine,
+                                      progress, desc=f"eval {scenario}")
+            results = [{"seed": int(s), "champion": c} for s, c in zip(seeds, champ, strict=True)]
+            if baselines:  # Python controllers: the reference path, trial by trial
+                tasks = [(bundle.config_text, bundle.genome, s, k, baselines, False)
+                         for s, k in zip(seeds, keep, strict=True)]
+                for trial, base in zip(results, map_trials(ev, run_trial, tasks, progress,
+                                                           desc=f"eval {scenario} baselines"), strict=True):
+                    trial.update({k: v for k, v in base.items() if k != "seed"})
     rows = {c: summarise([r[c] for r in results]) for c in CONTROLLERS if c == "champion" or c in baselines}
     return EvalReport(
         champion_path=str(champion_path),
@@ -357,6 +563,9 @@ def evaluate_champion(
         control_dt=control_dt,
         rows=rows,
         trials=results,
+        maps=maps,
+        engine=engine,
+        row_engines={c: engine if c == "champion" else "reference" for c in rows},
         champion_meta={
             "fitness": bundle.fitness,
             "seed": bundle.seed,
@@ -370,8 +579,12 @@ def evaluate_champion(
 
 
 def check_eval_request(champion_path: str | Path, scenario: str | None, trials: int, workers: int,
-                       seed: int) -> ChampionBundle:
-    """The champion, once the numbers and the scenario asked for are known to be usable."""
+                       seed: int, maps: str = "report", engine: str = DEFAULT_ENGINE) -> ChampionBundle:
+    """The champion, once the numbers, the maps, the engine and the scenario asked for are known to be usable."""
+    if maps not in MAP_BLOCKS:
+        raise ToolkitError(f"--maps: unknown {maps!r} (choose from {', '.join(MAP_BLOCKS)})")
+    if engine not in ENGINES:
+        raise ToolkitError(f"--engine: unknown {engine!r} (choose from {', '.join(ENGINES)})")
     if trials < 1:
         raise ToolkitError(f"--trials must be at least 1, got {trials}")
     if workers < 1:
@@ -395,20 +608,23 @@ def check_same_observations(bundle: ChampionBundle, path: str | Path, scenario: 
 
 def add_champion_row(report: EvalReport, path: str | Path, name: str = "finetuned",
                      title: str = "NEAT + PPO (fine-tuned)", workers: int = 1,
-                     progress: bool = False) -> dict[str, Any]:
+                     progress: bool = False, engine: str | None = None) -> dict[str, Any]:
     """Another champion bundle (e.g. `toolkit finetune`'s) as a row of `report`, on its very seeds.
 
     It must be for the report's scenario and read the same sensor layout, since rows compare only
-    on the same observations; the first trial keeps its path when the report's does.
+    on the same observations; the first trial keeps its path when the report's does. `engine`
+    (default: the report's) as for the champion row.
     """
+    engine = report.engine if engine is None else engine
     bundle = ChampionBundle.load(path)
     check_same_observations(bundle, path, report.scenario, report.champion_layout())
     spec = EnvSpec(report.scenario, bundle.layout, max_time_s=report.max_time_s, control_dt=report.control_dt)
     keep = [i == 0 and "trajectory" in t["champion"] for i, t in enumerate(report.trials)]
-    tasks = [(bundle.config_text, bundle.genome, s, k, ()) for s, k in zip(report.seeds, keep, strict=True)]
-    with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, len(tasks))) as ev:
-        results = map_trials(ev, run_trial, tasks, progress, desc=f"eval {name}")
-    return report.add_row(name, title, [r["champion"] for r in results])
+    seeds = list(report.seeds)
+    with GenomeEvaluator(bundle.config_text, spec, seeds_for=lambda g: [], workers=min(workers, len(seeds))) as ev:
+        episodes = champion_episodes(ev, spec, bundle.config_text, bundle.genome, seeds, keep, engine,
+                                     progress, desc=f"eval {name}")
+    return report.add_row(name, title, episodes, engine=engine)
 
 
 def write_json(report: EvalReport, path: str | Path) -> Path:
@@ -479,9 +695,9 @@ def plot_trajectories(report: EvalReport, path: str | Path, trial: int = 0) -> P
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        # --seed is what the user typed; the map's own seed is derived from it (heldout_seeds).
-        ax.set_title(f"{report.scenario}: held-out map {trial + 1} of {len(report.seeds)} for --seed {report.seed} "
-                     f"(map seed {t['seed']}), {report.max_time_s:g} s episodes")
+        # --maps/--seed is what the user typed; the map's own seed is derived from it (toolkit.seeds).
+        ax.set_title(f"{report.scenario}: {report.maps} map {trial + 1} of {len(report.seeds)} for --maps "
+                     f"{report.maps} --seed {report.seed} (map seed {t['seed']}), {report.max_time_s:g} s episodes")
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=3, fontsize=8, frameon=False)
         fig.tight_layout()
         path = Path(path)

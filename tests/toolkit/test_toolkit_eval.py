@@ -180,3 +180,45 @@ def test_eval_rows_carry_intervals_and_paired_tests() -> None:
     assert tests["heuristic"]["p_value"] == pytest.approx(2 / 2**10)
     table = report.table()
     assert "60% (12/20) [39-78]" in table and "p=0.002 (+10/-0)" in table
+
+
+def _without_engine(data: dict) -> dict:
+    return {k: v for k, v in data.items() if k not in ("engine", "row_engines")}
+
+
+@pytest.mark.parametrize("name", ["indoor", "rescue", "inspection"])
+def test_eval_json_is_identical_on_the_batch_and_reference_engines(name: str, tmp_path: Path, capsys) -> None:
+    """Issue 22: the batched engine runs all maps of the champion row at once, and changes no number."""
+    champion = Path(__file__).parents[2] / "champions" / f"{name}.pkl"
+    if not champion.exists():
+        pytest.skip(f"no shipped {name} champion")
+    out = {}
+    for engine, workers in (("reference", "1"), ("batch", "1"), ("batch", "2")):
+        js = tmp_path / f"{engine}{workers}.json"
+        assert main(["eval", str(champion), "--trials", "3", "--seed", "7", "--maps", "screening", "--max-time", "15",
+                     "--baselines", "heuristic", "--workers", workers, "--engine", engine, "--no-progress",
+                     "--json", str(js)]) == 0
+        out[engine, workers] = json.loads(js.read_text())
+    ref = out["reference", "1"]
+    assert ref["engine"] == "reference" and ref["row_engines"] == {"champion": "reference", "heuristic": "reference"}
+    for key in (("batch", "1"), ("batch", "2")):
+        assert out[key]["engine"] == "batch"
+        assert out[key]["row_engines"] == {"champion": "batch", "heuristic": "reference"}  # baselines: Python
+        assert _without_engine(out[key]) == _without_engine(ref)
+    assert "engine batch (champion batch, heuristic reference)" in capsys.readouterr().out
+
+
+def test_batch_engine_records_equal_the_reference_trajectories_included(serial_run: Path) -> None:
+    """Kept trajectories and every record field agree too (the plot reads them), feed-forward genome."""
+    kw = {"trials": 3, "seed": 2, "workers": 1, "max_time_s": 10.0, "keep_trajectories": 2, "baselines": ()}
+    ref = evaluate_champion(serial_run / "champion.pkl", engine="reference", **kw)
+    batch = evaluate_champion(serial_run / "champion.pkl", engine="batch", **kw)
+    assert batch.trials == ref.trials and batch.rows == ref.rows
+    assert "trajectory" in batch.trials[1]["champion"] and "trajectory" not in batch.trials[2]["champion"]
+
+
+def test_eval_refuses_an_unknown_engine_or_map_space(serial_run: Path) -> None:
+    with pytest.raises(ToolkitError, match="--engine: unknown 'gpu'"):
+        evaluate_champion(serial_run / "champion.pkl", trials=1, engine="gpu")
+    with pytest.raises(ToolkitError, match="--maps: unknown 'training'"):
+        evaluate_champion(serial_run / "champion.pkl", trials=1, maps="training")

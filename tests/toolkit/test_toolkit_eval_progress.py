@@ -13,9 +13,10 @@ CHAMPION = Path(__file__).parents[2] / "champions" / "indoor.pkl"
 pytestmark = pytest.mark.skipif(not CHAMPION.exists(), reason="no shipped indoor champion")
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_progress_bar_gives_the_same_report(workers: int, capsys: pytest.CaptureFixture[str]) -> None:
-    kw: dict[str, Any] = {"trials": 2, "seed": 1000, "workers": workers, "max_time_s": 2.0, "keep_trajectories": 1}
+@pytest.mark.parametrize("workers,engine", [(1, "batch"), (2, "batch"), (1, "reference"), (2, "reference")])
+def test_progress_bar_gives_the_same_report(workers: int, engine: str, capsys: pytest.CaptureFixture[str]) -> None:
+    kw: dict[str, Any] = {"trials": 3, "seed": 1000, "workers": workers, "max_time_s": 2.0, "keep_trajectories": 1,
+                          "engine": engine}
     plain = evaluate_champion(CHAMPION, **kw)
     capsys.readouterr()
     shown = evaluate_champion(CHAMPION, progress=True, **kw)
@@ -33,5 +34,5 @@ def test_plot_title_names_the_user_seed(tmp_path: Path, monkeypatch: pytest.Monk
                         lambda self, label, *a, **k: (titles.append(label), original(self, label, *a, **k))[1])
     plot_trajectories(report, tmp_path / "t.png")
     assert (tmp_path / "t.png").stat().st_size > 0
-    assert "--seed 1000" in titles[0] and f"map seed {report.seeds[0]}" in titles[0]
-    assert "held-out map 1 of 1" in titles[0]
+    assert "--maps report --seed 1000" in titles[0] and f"map seed {report.seeds[0]}" in titles[0]
+    assert "report map 1 of 1" in titles[0]

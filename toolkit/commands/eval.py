@@ -1,5 +1,9 @@
 """Evaluate a champion against the baselines on held-out layouts never used in training.
 
+`--maps report` (default) reports on report maps; `--maps screening` is for choosing between
+candidates, so the report maps stay unseen by every choice (toolkit.seeds declares the spaces).
+A report block already spent for choosing (toolkit.seeds.SPENT_REPORT_BLOCKS) gets a warning.
+
 Prints the research's Table 1 columns (success rate, average collisions, average time to complete,
 % area explored, average reward; rescue also survivors found, inspection checkpoints mean +- sd)
 for the champion, the sensor-only heuristic (the research's comparison row) and the privileged
@@ -19,7 +23,15 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=100, metavar="N",
                    help="held-out maps per controller (default 100)")
     p.add_argument("--seed", type=int, default=0, metavar="S",
-                   help="picks the held-out layouts (from a seed range training never uses; default 0)")
+                   help="the block of maps in the --maps space (default 0); training and validation never "
+                        "draw from either space")
+    p.add_argument("--maps", choices=("report", "screening"), default="report",
+                   help="seed space of the maps: report (what results are reported on) or screening (what "
+                        "candidates are chosen on, so report maps stay unseen by every choice; default report)")
+    p.add_argument("--engine", choices=("batch", "reference"), default="batch",
+                   help="batch: the champion's episodes on all maps at once on the batched engine (sim.batch); "
+                        "reference: one by one; the same JSON either way (default batch). The baselines always "
+                        "run on the reference path")
     p.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: all cores)")
     p.add_argument("--max-time", type=float, default=None, metavar="SECONDS", dest="max_time_s",
                    help="simulated seconds per episode (default: the task's limit, 300 s indoor, 1200 s rescue, "
@@ -43,6 +55,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
     from toolkit.evaluate import (
         add_champion_row,
         check_eval_request,
@@ -55,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from toolkit.evaluators import default_workers
     from toolkit.paths import writable_file
+    from toolkit.seeds import spent_warning
 
     writable_file(args.json, "--json")
     writable_file(args.plot, "--plot")
@@ -64,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     if args.finetuned is not None or args.sac is not None:
         from toolkit.bundle import ChampionBundle
 
-        champion = check_eval_request(args.champion, args.scenario, args.trials, workers, args.seed)
+        champion = check_eval_request(args.champion, args.scenario, args.trials, workers, args.seed,
+                                      maps=args.maps, engine=args.engine)
         scenario = champion.scenario
         if args.finetuned is not None:
             check_same_observations(ChampionBundle.load(args.finetuned), args.finetuned, scenario, champion.layout)
@@ -72,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
             from toolkit.rl.policies import cached_policy, check_compatible
 
             check_compatible(cached_policy(args.sac), scenario, champion.layout)
+    spent = spent_warning(args.maps, args.seed)
+    if spent:
+        print(spent, file=sys.stderr)
     report = evaluate_champion(
         args.champion,
         scenario=args.scenario,
@@ -82,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
         keep_trajectories=1 if args.plot else 0,
         baselines=parse_baselines(args.baselines),
         progress=progress,
+        maps=args.maps,
+        engine=args.engine,
     )
     if args.finetuned is not None:
         add_champion_row(report, args.finetuned, workers=workers, progress=progress)
@@ -90,8 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
         add_rl_row(report, "sac", args.sac, workers=workers)
     limit = "--max-time" if args.max_time_s is not None else "the task's limit"
-    print(f"{report.scenario}: {len(report.seeds)} held-out layouts (seed {report.seed}), "
-          f"{report.max_time_s:g} s episodes ({limit}), layout {report.layout_name}")
+    print(report.heading(limit))
     if report.baseline_layout_name:
         print(f"  baselines read {report.baseline_layout_name}: a beacon pair per target, which the pooled champion "
               "does not get")
