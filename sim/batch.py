@@ -54,10 +54,13 @@ import numpy as np
 import sim  # noqa: F401  (registers the env ids)
 from sim.envs.field import FieldEnv
 from sim.envs.indoor import RoverIndoorEnv
+from sim.envs.inspection import RoverInspectionEnv
+from sim.envs.rescue import RoverRescueEnv
+from sim.fitness import RESCUE_SURVIVORS_FOR_SUCCESS, TERMS, FitnessAccumulator, StagnationDetector
 from sim.lidar import _ARGS_CONST, _ARGS_SCAN, _DENSE_MAX_RAYS, _MODE_DENSE, _MODE_MASKED, _check
 from sim.native import build as _build
 from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics, substep_plan
-from sim.rover import DriveLimits, Rover, _cp
+from sim.rover import SEVERE_IMPACT_SPEED, CollisionMonitor, DriveLimits, Rover, _cp
 from sim.sensors import BEACON_RADIUS_M, HEAT_FALLOFF_M, SensorSuite
 from sim.worlds.features import (
     CROSS_SLOPE_LOSS,
@@ -65,6 +68,7 @@ from sim.worlds.features import (
     MIN_TRACTION,
     TILT_FULL_SCALE_RAD,
     UPHILL_LOSS,
+    Plume,
     ScheduledGate,
 )
 from sim.worlds.world import MovingObstacle
@@ -83,6 +87,58 @@ _ARGS = struct.Struct(_ARGS_SCAN.format + _ARGS_CONST.format.lstrip("=@<>!"))
 # surfaces, nsurf, base_traction, uphill, downhill, cross, min_traction, traction
 _OBS_ARGS = struct.Struct("=3dQqqQQdqQqQQqqQQqqqQqdQqdddddQ")
 _LOCK = threading.RLock()  # the kernel's set-point statics are per process: one batch step at a time
+
+_D, _Q, _I = ctypes.c_double, ctypes.c_uint64, ctypes.c_int64
+
+
+class _RlArgs(ctypes.Structure):
+    """ctypes mirror of ``rl_args`` (sim/native/lidar_kernel.c; the fields of ``_ARGS``)."""
+
+    _fields_ = [("x", _D), ("y", _D), ("c", _D), ("s", _D), ("block", _Q), ("nblock", _I), ("dyn", _Q), ("ndyn", _I),
+                ("boxes", _Q), ("nbox", _I), ("flags", _I), ("mask", _Q), ("idx", _Q), ("nidx", _I), ("cos_t", _Q),
+                ("sin_t", _Q), ("rays", _I), ("out", _Q), ("range_m", _D), ("range_m2", _D), ("inv_step", _D)]
+
+
+class _ObsArgs(ctypes.Structure):
+    """ctypes mirror of ``rb_obs_args`` (sim/native/batch_kernel.c; the fields of ``_OBS_ARGS``)."""
+
+    _fields_ = [("x", _D), ("y", _D), ("theta", _D), ("raw", _Q), ("rays", _I), ("sectors", _I), ("order", _Q),
+                ("bounds", _Q), ("range_m", _D), ("proximity", _I), ("targets", _Q), ("nt", _I), ("visited", _Q),
+                ("hazards", _Q), ("nh", _I), ("pooled", _I), ("out", _Q), ("after", _Q), ("goal_width", _I),
+                ("field", _I), ("tilt", _I), ("hills", _Q), ("nhills", _I), ("tilt_scale", _D), ("surfaces", _Q),
+                ("nsurf", _I), ("base_traction", _D), ("uphill", _D), ("downhill", _D), ("cross", _D),
+                ("min_traction", _D), ("traction", _Q)]
+
+
+class _Lean(ctypes.Structure):
+    """ctypes mirror of ``rb_lean`` (sim/native/batch_kernel.c): one rover's episode state in lean
+    mode. Every field is 8 bytes wide, so the layout has no padding; checked against the kernel."""
+
+    _fields_ = [("space", _Q), ("shape", _Q), ("body", _Q), ("h", _D), ("substeps", _I), ("time", _D),
+                ("nobst", _I), ("obst", _Q), ("bodies", _Q), ("clocks", _Q), ("boxes", _Q), ("drive", _D * 6),
+                ("vw", _D * 2), ("pose", _D * 5),
+                ("grid", _Q), ("gx0", _D), ("gy0", _D), ("gcell", _D), ("gnx", _I), ("gny", _I), ("every_block", _Q),
+                ("every_cols", _I), ("scan_mode", _I), ("scan", _RlArgs), ("obs", _ObsArgs), ("hq", _Q), ("hr", _Q),
+                ("field", _I), ("success_rule", _I), ("need_return", _I), ("success_count", _I),
+                ("start_zone", _D * 4), ("visited", _Q), ("nt", _I), ("targets", _Q), ("hazards", _Q), ("nh", _I),
+                ("in_hazard", _Q), ("nplumes", _I), ("plumes", _Q), ("in_plume", _Q), ("cells", _Q),
+                ("reachable", _Q), ("rows", _I), ("cols", _I), ("cell_size", _D), ("explored", _I), ("steps", _I),
+                ("control_dt", _D), ("max_time_s", _D), ("charge_early_end", _I), ("collisions", _I),
+                ("success", _I), ("returned", _I), ("window", _I), ("min_disp", _D), ("hist", _Q),
+                ("hist_len", _I), ("hist_head", _I), ("since_goal", _I), ("c", _D * 8), ("cap", _I),
+                ("cells_rewarded", _I), ("totals", _D * 8), ("terms", _D * 8), ("impacts", _I), ("severe", _I),
+                ("reward", _D), ("terminated", _I), ("truncated", _I), ("stuck", _I), ("after", _Q),
+                ("trail", _Q), ("trail_cap", _I), ("trail_len", _I)]
+
+
+_LEAN_WORDS = ctypes.sizeof(_Lean) // 8
+# word offsets (float64 / int64 columns of the blocks seen as a (B, words) array)
+_W_REWARD = _Lean.reward.offset // 8
+_W_TERMINATED = _Lean.terminated.offset // 8
+_W_TRUNCATED = _Lean.truncated.offset // 8
+_W_IMPACTS = _Lean.impacts.offset // 8
+_W_SEVERE = _Lean.severe.offset // 8
+_W_POSE = _Lean.pose.offset // 8
 
 
 class _Kernel:
@@ -120,6 +176,23 @@ class _Kernel:
         if int(lib.rb_obs_args_size()) != _OBS_ARGS.size:
             raise RuntimeError("batch kernel observation block does not match sim/batch.py")
         self.observe_batch = lib.rb_observe_batch
+        lib.rb_lean_size.restype = i64
+        offsets = (ctypes.c_int64 * 5)()
+        lib.rb_lean_offsets.argtypes = [ptr]
+        lib.rb_lean_offsets.restype = None
+        lib.rb_lean_offsets(ctypes.addressof(offsets))
+        if int(lib.rb_lean_size()) != ctypes.sizeof(_Lean) or list(offsets) != [
+                _Lean.scan.offset, _Lean.obs.offset, _Lean.hq.offset, _Lean.totals.offset, _Lean.after.offset]:
+            raise RuntimeError("batch kernel lean block does not match sim/batch.py")
+        lib.rb_init_lean.argtypes = [u64, u64]
+        lib.rb_init_lean.restype = None
+        lib.rb_init_lean(self.set_func, self.python_velocity_fn)
+        lib.rb_lean_physics.argtypes = [ptr, ptr, i64, ptr, ptr, ctypes.c_double]
+        lib.rb_lean_physics.restype = None
+        lib.rb_lean_finish.argtypes = [ptr, ptr, i64, ptr, ctypes.c_double, ctypes.c_double]
+        lib.rb_lean_finish.restype = None
+        self.lean_physics = lib.rb_lean_physics
+        self.lean_finish = lib.rb_lean_finish
         self.step_spaces = lib.rb_step_spaces
         self.set_velocity_funcs = lib.rb_set_velocity_funcs
         self.scan_batch = lib.rb_scan_batch
@@ -242,6 +315,21 @@ class BatchStep:
     stepped: np.ndarray
 
 
+@dataclass
+class LeanStep:
+    """One lean engine step (``BatchEngine.step_lean``). ``obs`` is the engine's (B, width)
+    buffer, overwritten by the next step: row b holds rover b's observation of this step where
+    ``stepped[b]`` (copy what you keep). ``infos`` maps each rover whose episode ended this step
+    to the info ``step`` would have returned; there are no per-step infos."""
+
+    obs: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    stepped: np.ndarray
+    infos: dict[int, dict[str, Any]]
+
+
 def _obstacle_record(obstacle: object) -> list[float] | None:
     """The 16 doubles of ``obstacle_state`` in batch_kernel.c, or None when the obstacle is not
     exactly a ``MovingObstacle`` / ``ScheduledGate`` of Python floats (then Python moves it)."""
@@ -335,6 +423,19 @@ class BatchEngine:
         self._static: list[tuple | None] = [None] * self.num  # per rover: see _statics
         self._obs_args = np.zeros(max(1, self.num) * _OBS_ARGS.size, dtype=np.uint8)  # (jobs <= rovers)
         self._obs_args_addr = self._obs_args.ctypes.data
+        # lean mode (step_lean): one rb_lean block per rover, seen by numpy as (B, words) columns
+        self._lean_arr = (_Lean * max(1, self.num))()
+        self._lean_addr = ctypes.addressof(self._lean_arr)
+        self._lean_f = np.frombuffer(self._lean_arr, dtype=np.float64).reshape(max(1, self.num), _LEAN_WORDS)
+        self._lean_i = np.frombuffer(self._lean_arr, dtype=np.int64).reshape(max(1, self.num), _LEAN_WORDS)
+        self._lean_keep: list[dict[str, Any] | None] = [None] * self.num  # what each block points at
+        self._lean_live = np.zeros(self.num, dtype=bool)  # the block is newer than the env object
+        self._lean_act = np.zeros((self.num, 2))
+        self._lean_monitors: list[Any] = [None] * self.num
+        self._lean_hq = np.zeros((self.num, 1, 2))  # hypot requests: displacement, plume offsets
+        self._lean_hr = np.zeros((self.num, 1))
+        self._lean_obs: np.ndarray | None = None  # (B, width), allocated by the first lean rover
+        self._grid_tables: dict[int, tuple] = {}
 
     def _slot(self, b: int) -> _Slot:
         """Rover b's slot for its current episode. Kept here, keyed by the very physics object
@@ -361,6 +462,8 @@ class BatchEngine:
               ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset rover ``index`` (``env.reset(seed=..., options=...)``) and mark it active."""
         obs, info = self.envs[index].reset(seed=seed, options=options)
+        self._lean_live[index] = False  # (the env starts afresh: a lean block is rewritten at its next step)
+        self._lean_keep[index] = None
         self.active[index] = True
         self.last_obs[index] = obs
         return obs, info
@@ -386,6 +489,11 @@ class BatchEngine:
         infos: list[dict[str, Any] | None] = [None] * self.num
         stepped = np.zeros(self.num, dtype=bool)
         envs = self.envs
+        if self._lean_live.any():  # rovers last stepped by step_lean: their envs first
+            for b in np.flatnonzero(self._lean_live).tolist():
+                self.sync(b)
+        for b in index:  # (their lean blocks, if any, fall behind the envs now)
+            self._lean_keep[b] = None
         if index:
             with _LOCK:
                 travelled = None
@@ -809,3 +917,347 @@ class BatchEngine:
             _check(int(status[np.flatnonzero(status)[0]]))
         for env, x, y, theta, rays_needed, ro, rays in slots:
             env.sensors.prescan = (x, y, theta, rays_needed, out[ro:ro + rays])
+
+    # ---- lean mode ------------------------------------------------------------------------
+    def step_lean(self, actions: np.ndarray | Sequence[np.ndarray]) -> LeanStep:
+        """``step`` without the per-step ``info`` dicts: the same observations, rewards,
+        terminations and truncations bit for bit, and the info of each rover whose episode ended
+        this step (``LeanStep.infos``, the very dict ``step`` would have returned).
+
+        Why: evolution and evaluation read only the observations and each episode's outcome, and
+        the per-rover Python of a step (the env's bookkeeping, info dicts, the kernels' argument
+        packing) was most of the engine's time. Here each rover's episode state lives in a kernel
+        block (``rb_lean``), written once per episode; a step is two kernel calls and a few
+        batch-wide numpy operations (see batch_kernel.c). The env objects are written back at an
+        episode's end (or by ``sync``); between, read the engine, not the envs. A batch with a
+        rover the lean kernel cannot run (another env class, a tilt layout indoors, goal-progress
+        shaping, obstacles or zones that are not plain floats, no native kernel) is stepped by
+        ``step`` and the result converted: the same values, no gain.
+        """
+        if len(actions) != self.num:
+            raise ValueError(f"{len(actions)} actions for {self.num} rovers")
+        index = np.flatnonzero(self.active).tolist()
+        rewards = np.zeros(self.num)
+        terminated = np.zeros(self.num, dtype=bool)
+        truncated = np.zeros(self.num, dtype=bool)
+        stepped = np.zeros(self.num, dtype=bool)
+        infos: dict[int, dict[str, Any]] = {}
+        if not index:
+            return LeanStep(self._lean_obs_buffer(), rewards, terminated, truncated, stepped, infos)
+        with _LOCK:
+            if not all(self._lean_ready(b) for b in index):
+                return self._lean_fallback(actions, index)
+            kern = self._kernel
+            act = self._lean_act
+            try:
+                act[:] = actions
+            except (ValueError, TypeError):
+                act[:] = [np.asarray(actions[b] if self.active[b] else (0.0, 0.0), dtype=np.float64).reshape(2)
+                          for b in range(self.num)]
+            idx = np.array(index, dtype=np.int64)
+            monitors = self._lean_monitors
+            touching = np.array([monitors[b].touching for b in index], dtype=np.int64)
+            kern.lean_physics(self._lean_addr, idx.ctypes.data, len(index), act.ctypes.data, touching.ctypes.data,
+                              OBSTACLE_STANDOFF_M)
+            # the lengths CPython's math.hypot gives (its own algorithm, not libm's hypot)
+            q = self._lean_hq[idx]
+            hypot = math.hypot
+            self._lean_hr[idx] = np.fromiter(map(hypot, q[..., 0].ravel().tolist(), q[..., 1].ravel().tolist()),
+                                             dtype=np.float64, count=q.shape[0] * q.shape[1]).reshape(q.shape[:2])
+            words = self._lean_i
+            words[idx, _W_IMPACTS] = 0
+            words[idx, _W_SEVERE] = 0
+            for b in [b for b in index if monitors[b].events]:  # (rare: a contact began)
+                impacts = monitors[b].drain()
+                words[b, _W_IMPACTS] = len(impacts)
+                words[b, _W_SEVERE] = int(any(speed >= SEVERE_IMPACT_SPEED for speed in impacts))
+            self._lean_finish(idx)
+            live = self._lean_live
+            live[idx] = True
+            rewards[idx] = self._lean_f[idx, _W_REWARD]
+            terminated[idx] = words[idx, _W_TERMINATED] != 0
+            truncated[idx] = words[idx, _W_TRUNCATED] != 0
+            stepped[idx] = True
+            ended = np.flatnonzero(terminated | truncated).tolist()
+            for b in ended:
+                infos[b] = self._lean_end(b)
+        return LeanStep(self._lean_obs, rewards, terminated, truncated, stepped, infos)
+
+    def _lean_finish(self, idx: np.ndarray) -> None:
+        """``rb_lean_finish`` for the rovers ``idx``; grid cells not built yet are built (Python,
+        ``LidarGrid.native_block``) and those rovers finished in a second call."""
+        status = self._status[:idx.size]
+        self._kernel.lean_finish(self._lean_addr, idx.ctypes.data, idx.size, status.ctypes.data, BEACON_RADIUS_M,
+                                 HEAT_FALLOFF_M)
+        if not status.any():
+            return
+        bad = status[status > 0]
+        if bad.size:
+            _check(int(bad[0]))
+        again = idx[status < 0]
+        poses = self._lean_f[again, _W_POSE + 2:_W_POSE + 4].tolist()
+        for b, (x, y) in zip(again.tolist(), poses, strict=True):
+            keep = self._lean_keep[b]
+            grid, table = keep["grid"], keep["table"]
+            addr, ncols, every = grid.native_block(x, y)
+            k = int((y - grid.y0) / grid.cell_m) * grid.nx + int((x - grid.x0) / grid.cell_m)
+            table[k] = (addr, ncols, int(every))
+        again = np.ascontiguousarray(again)
+        self._lean_finish(again)
+
+    def _lean_obs_buffer(self) -> np.ndarray:
+        return self._lean_obs if self._lean_obs is not None else np.zeros((self.num, 0))
+
+    def _lean_fallback(self, actions: Any, index: list[int]) -> LeanStep:
+        """``step`` for a batch the lean kernel cannot run, in ``LeanStep`` form."""
+        for b in index:
+            if self._lean_live[b]:
+                self.sync(b)
+        out = self.step(actions)
+        rows = [out.obs[b] for b in range(self.num)]
+        widths = {o.size for b, o in enumerate(rows) if out.stepped[b]}
+        if len(widths) > 1:
+            raise ValueError("step_lean needs one observation width for the whole batch")
+        width = widths.pop() if widths else 0
+        obs = np.zeros((self.num, width))
+        for b in np.flatnonzero(out.stepped).tolist():
+            obs[b] = rows[b]
+        infos = {b: out.infos[b] for b in np.flatnonzero(out.terminated | out.truncated).tolist()}
+        return LeanStep(obs, out.rewards, out.terminated, out.truncated, out.stepped, infos)
+
+    def _lean_end(self, b: int) -> dict[str, Any]:
+        """Rover b's episode ended in lean mode: its env written back, its final info built by
+        the env's own ``_info`` (as ``_finish_step`` does), its observation kept."""
+        self.sync(b)
+        block = self._lean_arr[b]
+        env = self.envs[b]
+        info = env._info(dict(zip(TERMS, block.terms, strict=True)))
+        info["severe_collision"] = bool(block.severe)
+        info["stuck"] = bool(block.stuck)
+        self.active[b] = False
+        self.last_obs[b] = self._lean_obs[b].copy()
+        return info
+
+    def sync(self, b: int) -> None:
+        """Write rover b's lean-mode state back into its env (and physics, rover, sensors), so the
+        env object is what stepping it alone would have left; a no-op if nothing is pending."""
+        if not self._lean_live[b]:
+            return
+        self._lean_live[b] = False
+        keep = self._lean_keep[b]
+        block = self._lean_arr[b]
+        env = self.envs[b]
+        if block.trail_len > block.trail_cap:
+            raise RuntimeError("lean mode: trail buffer overflow (this is a bug)")
+        trail = keep["trail"][:block.trail_len].tolist()
+        env.trail.extend(map(tuple, trail))
+        block.trail_len = 0
+        env.steps = int(block.steps)
+        env.explored = int(block.explored)
+        env.collisions = int(block.collisions)
+        env.success = bool(block.success)
+        env.in_hazard = [bool(v) for v in keep["in_hazard"].tolist()]
+        if block.field:
+            env.returned = bool(block.returned)
+            env.traction = float(block.drive[4])
+            env.in_plume = [bool(v) for v in keep["in_plume"].tolist()]
+        totals = env.fitness.totals
+        for key, value in zip(TERMS, block.totals, strict=True):
+            totals[key] = value
+        env.fitness.cells_rewarded = int(block.cells_rewarded)
+        stagnation = env.stagnation
+        hist = keep["hist"]
+        cap = block.window + 1
+        order = [(block.hist_head + k) % cap for k in range(block.hist_len)]
+        stagnation.history.clear()
+        stagnation.history.extend((float(hist[k, 0]), float(hist[k, 1])) for k in order)
+        stagnation.steps_since_goal = int(block.since_goal)
+        physics = env.physics
+        physics.time = float(block.time)
+        if block.nobst:
+            physics.obstacle_clocks[:] = keep["clocks"].tolist()
+            for memo in physics._last_state:  # (a pure cache of the schedules: recomputed)
+                memo[0] = memo[1] = None
+        physics._boxes = None
+        rover = physics.rover
+        rover.v, rover.omega = float(block.vw[0]), float(block.vw[1])
+        if block.steps > keep["steps0"]:  # (the last scan, as the env's observation leaves it)
+            env.sensors.last_ranges = keep["ranges"].copy()
+
+    def _lean_ready(self, b: int) -> bool:
+        """Whether rover b runs in the lean kernel; its block is (re)written for a new episode."""
+        keep = self._lean_keep[b]
+        env = self.envs[b]
+        if keep is not None and keep["physics"] is env.physics:
+            return keep["ok"]
+        self._lean_live[b] = False
+        ok = False
+        try:
+            ok = self._lean_setup(b)
+        except TypeError:  # (numbers of other types: the reference path)
+            ok = False
+        if not ok:
+            self._lean_keep[b] = {"physics": env.physics, "ok": False}
+        return ok
+
+    def _lean_setup(self, b: int) -> bool:
+        """Write rover b's block from its env's current state (after a reset, or mid-episode);
+        False if the lean kernel cannot run it exactly."""
+        env = self.envs[b]
+        kern = self._kernel
+        cls = type(env)
+        if kern is None or cls not in (RoverIndoorEnv, RoverRescueEnv, RoverInspectionEnv) or env.physics is None:
+            return False
+        physics = env.physics
+        if physics._cbodies is None or env.goal_progress or (cls is RoverIndoorEnv and env._tilt):
+            return False
+        slot = self._slot(b)
+        mode = slot.drive_mode(env)
+        rover = physics.rover
+        if slot.sched is None or not mode[0] or type(rover.monitor) is not CollisionMonitor:
+            return False
+        st = self._statics(b)
+        lidar_static, obs_static = st[3], st[4]
+        if lidar_static is None or obs_static is None:
+            return False
+        s1, s2, s3, width, n_t, field = obs_static
+        if self._lean_obs is None:
+            self._lean_obs = np.zeros((self.num, width))  # (kept: blocks point into it)
+        if self._lean_obs.shape[1] != width:
+            return False  # one observation width per batch
+        world = env.world
+        fitness, stagnation = env.fitness, env.stagnation
+        if type(fitness) is not FitnessAccumulator or type(stagnation) is not StagnationDetector:
+            return False
+        c = fitness.constants
+        numbers = [c.goal, c.return_bonus, c.exploration_per_cell, c.time_per_s, c.distance_per_m, c.collision,
+                   c.hazard_entry, c.stagnation]
+        totals = [fitness.totals[k] for k in TERMS]
+        if list(fitness.totals) != list(TERMS) or any(type(v) is not float for v in (*numbers, *totals)):
+            return False
+        zone = world.start_zone
+        floats = [zone.x0, zone.y0, zone.x1, zone.y1, world.cell_size, env.control_dt, env.max_time_s,
+                  stagnation.min_displacement, physics.time, *physics.obstacle_clocks]
+        ints = [c.exploration_cap_cells, fitness.cells_rewarded, env.steps, env.explored, env.collisions,
+                stagnation.window, stagnation.steps_since_goal]
+        if any(type(v) is not float for v in floats) or any(type(v) is not int for v in ints):
+            return False
+        rows, cols = world.grid_shape
+        cells, reach = env.cells, world.reachable_cells
+        for arr in (cells, reach):
+            if arr.dtype != np.bool_ or arr.shape != (rows, cols) or not arr.flags.c_contiguous:
+                return False
+        visited = env.visited
+        if visited.dtype != np.bool_ or visited.shape != (n_t,) or not visited.flags.c_contiguous:
+            return False
+        plumes = list(world.plumes) if field else []
+        rec = []
+        for plume in plumes:
+            if type(plume) is not Plume:
+                return False
+            rec.append([*plume.origin, *plume.direction, plume.speed, plume.length, plume.radius, plume.phase_m])
+        if any(type(v) is not float for row in rec for v in row):
+            return False
+        lidar = st[2]
+        grid = lidar._grid
+        table = self._grid_table(grid)
+        cos_a, sin_a, rays, range_m, range_m2, inv_step = lidar_static
+        rays_needed = st[1].rays_needed if st[5] else None
+        ray_mode, mask_addr, idx_addr, nidx = _ray_selection(lidar, rays_needed)
+        t_addr, n_targets, h_addr, n_h = s1[6], s1[7], s2[0], s2[1]
+
+        block = self._lean_arr[b]
+        ctypes.memset(ctypes.addressof(block), 0, ctypes.sizeof(_Lean))
+        substeps, h = slot.plan(env.control_dt)
+        nobst = slot.count
+        steps_left = int(math.ceil((env.max_time_s - env.sim_time) / env.control_dt)) + 16
+        keep: dict[str, Any] = {
+            "physics": physics, "ok": True, "grid": grid, "table": table, "sched": slot.sched,
+            "cbodies": slot.cbodies, "clocks": np.array(physics.obstacle_clocks, dtype=np.float64),
+            "boxes": np.zeros((max(1, nobst), 4)), "ranges": np.zeros(rays),
+            "in_hazard": np.array(env.in_hazard, dtype=np.uint8).reshape(-1),
+            "in_plume": np.array(env.in_plume if field else [], dtype=np.uint8).reshape(-1),
+            "plumes": np.array(rec, dtype=np.float64).reshape(-1, 8),
+            "hist": np.zeros((stagnation.window + 1, 2)), "after": np.zeros(max(1, n_t), dtype=np.uint8),
+            "trail": np.zeros((max(1, steps_left), 2)), "steps0": env.steps, "visited": visited, "cells": cells,
+            "reach": reach, "world": world, "rects": self._rects.get(id(world)),
+        }
+        if len(env.in_hazard) != n_h or (field and len(env.in_plume) != len(plumes)):
+            return False
+        self._lean_plume_room(len(plumes))
+        hq, hr = self._lean_hq, self._lean_hr
+        block.space, block.shape, block.body = slot.space, slot.shape, slot.body
+        block.h, block.substeps, block.time = h, substeps, physics.time
+        block.nobst, block.obst, block.bodies = nobst, slot.sched.ctypes.data, slot.cbodies.ctypes.data
+        block.clocks, block.boxes = keep["clocks"].ctypes.data, keep["boxes"].ctypes.data
+        traction = env.traction if field else 1.0
+        if type(traction) is not float:
+            return False
+        block.drive[:] = [*mode, traction, 0.0]
+        block.grid, block.gx0, block.gy0, block.gcell = table.ctypes.data, grid.x0, grid.y0, grid.cell_m
+        block.gnx, block.gny = grid.nx, grid.ny
+        every = grid._everything_ref
+        block.every_block, block.every_cols = every[0], every[1]
+        block.scan_mode = ray_mode << 1
+        scan = block.scan
+        scan.mask, scan.idx, scan.nidx, scan.cos_t, scan.sin_t, scan.rays = mask_addr, idx_addr, nidx, cos_a, sin_a, rays
+        scan.out, scan.range_m, scan.range_m2, scan.inv_step = keep["ranges"].ctypes.data, range_m, range_m2, inv_step
+        obs = block.obs
+        (obs.rays, obs.sectors, obs.order, obs.bounds, obs.range_m, obs.proximity, obs.targets, obs.nt) = s1
+        obs.visited = visited.ctypes.data
+        obs.hazards, obs.nh, obs.pooled = s2
+        (obs.goal_width, obs.field, obs.tilt, obs.hills, obs.nhills, obs.tilt_scale, obs.surfaces, obs.nsurf,
+         obs.base_traction, obs.uphill, obs.downhill, obs.cross, obs.min_traction) = s3
+        obs.out = self._lean_obs[b].ctypes.data
+        block.hq, block.hr = hq[b].ctypes.data, hr[b].ctypes.data
+        block.field = int(field)
+        if cls is RoverRescueEnv:
+            block.success_rule, block.success_count = 2, min(RESCUE_SURVIVORS_FOR_SUCCESS, len(world.targets))
+        else:
+            block.success_rule = 1 if field else 0
+        block.need_return = env.targets_for_return() if field else n_t
+        block.start_zone[:] = [zone.x0, zone.y0, zone.x1, zone.y1]
+        block.visited, block.nt, block.targets = visited.ctypes.data, n_targets, t_addr
+        block.hazards, block.nh, block.in_hazard = h_addr, n_h, keep["in_hazard"].ctypes.data
+        block.nplumes, block.plumes, block.in_plume = len(plumes), keep["plumes"].ctypes.data, keep["in_plume"].ctypes.data
+        block.cells, block.reachable, block.rows, block.cols = cells.ctypes.data, reach.ctypes.data, rows, cols
+        block.cell_size, block.explored, block.steps = world.cell_size, env.explored, env.steps
+        block.control_dt, block.max_time_s, block.charge_early_end = env.control_dt, env.max_time_s, int(env.charge_early_end)
+        block.collisions, block.success = env.collisions, int(bool(env.success))
+        block.returned = int(bool(env.returned)) if field else 0
+        block.window, block.min_disp, block.hist = stagnation.window, stagnation.min_displacement, keep["hist"].ctypes.data
+        history = list(stagnation.history)
+        for k, (hx, hy) in enumerate(history):
+            keep["hist"][k] = (hx, hy)
+        block.hist_len, block.hist_head, block.since_goal = len(history), 0, stagnation.steps_since_goal
+        block.c[:] = numbers
+        block.cap, block.cells_rewarded = c.exploration_cap_cells, fitness.cells_rewarded
+        block.totals[:] = totals
+        block.after = keep["after"].ctypes.data
+        block.trail, block.trail_cap, block.trail_len = keep["trail"].ctypes.data, keep["trail"].shape[0], 0
+        self._lean_keep[b] = keep
+        self._lean_monitors[b] = rover.monitor
+        return True
+
+    def _lean_plume_room(self, plumes: int) -> None:
+        """The hypot hand-over arrays hold 1 + ``plumes`` lengths per rover (grown, and every
+        block re-pointed, when a rover needs more)."""
+        if self._lean_hr.shape[1] >= 1 + plumes:
+            return
+        hq = np.zeros((self.num, 1 + plumes, 2))
+        hr = np.zeros((self.num, 1 + plumes))
+        self._lean_hq, self._lean_hr = hq, hr
+        for b in range(self.num):
+            self._lean_arr[b].hq, self._lean_arr[b].hr = hq[b].ctypes.data, hr[b].ctypes.data
+
+    def _grid_table(self, grid: Any) -> np.ndarray:
+        """(nx * ny, 3) int64 table of a LIDAR grid's cells (block address, columns, everything),
+        0 where a cell is not built yet (the kernel then asks, see ``_lean_finish``)."""
+        entry = self._grid_tables.get(id(grid))
+        if entry is None or entry[0] is not grid:
+            table = np.zeros((grid.nx * grid.ny, 3), dtype=np.int64)
+            for k, ref in enumerate(grid._refs):
+                if ref is not None:
+                    table[k] = (ref[0], ref[1], int(ref[2]))
+            entry = self._grid_tables[id(grid)] = (grid, table)
+        return entry[1]

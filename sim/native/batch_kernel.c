@@ -27,6 +27,7 @@
  * one FastLidar.scan per rover, so the same bits, for one ctypes call per batch.
  */
 #include "lidar_kernel.c"
+#include <stddef.h>
 
 typedef struct {
     double x, y;
@@ -197,63 +198,70 @@ static void set_point(void *rover, const double *act, const double *drive, doubl
     }
 }
 
+/* One rover's control step (set-point, substeps, obstacles, pose, boxes): the body of rb_physics,
+ * with this rover's obstacles at obst/bodies/clocks/boxes (nobst of them). */
+static void physics_one(void *space, void *shape, void *rover, double *vw, const double hi, int64_t substeps,
+                        double *time, int64_t nobst, const double *obst, const uint64_t *bodies, double *clocks,
+                        double standoff, double *pose, double *boxes, const double *act, const double *drive) {
+    if (drive[0] != 0.0) {
+        set_point(rover, act, drive, vw, hi);
+    }
+    g_v = vw[0];
+    g_omega = vw[1];
+    rb_vect start = p_get_position(rover);
+    pose[0] = start.x;
+    pose[1] = start.y;
+    for (int64_t k = 0; k < substeps; k++) {
+        if (nobst > 0) {
+            rb_bb bb = p_shape_bb(shape);
+            for (int64_t j = 0; j < nobst; j++) {
+                const double *o = obst + RB_OBSTACLE_DOUBLES * j;
+                void *body = (void *)(uintptr_t)bodies[j];
+                double t0 = clocks[j];
+                double t1 = t0 + hi;
+                double s1[4], s0[4];
+                obstacle_state(o, t1, s1);
+                double half_w = o[1] + standoff;
+                double half_h = o[2] + standoff;
+                if (bb.l < s1[0] + half_w && bb.r > s1[0] - half_w && bb.b < s1[1] + half_h &&
+                    bb.t > s1[1] - half_h) {
+                    rb_vect zero = {0.0, 0.0};
+                    p_set_velocity(body, zero);
+                    continue;
+                }
+                obstacle_state(o, t0, s0);
+                rb_vect pos = {s0[0], s0[1]};
+                rb_vect vel = {s1[2], s1[3]};
+                p_set_position(body, pos);
+                p_set_velocity(body, vel);
+                clocks[j] = t1;
+            }
+        }
+        p_space_step(space, hi);
+        *time += hi;
+    }
+    rb_vect end = p_get_position(rover);
+    pose[2] = end.x;
+    pose[3] = end.y;
+    pose[4] = p_get_angle(rover);
+    for (int64_t j = 0; j < nobst; j++) {
+        rb_vect p = p_get_position((void *)(uintptr_t)bodies[j]);
+        boxes[4 * j] = p.x;
+        boxes[4 * j + 1] = p.y;
+        boxes[4 * j + 2] = obst[RB_OBSTACLE_DOUBLES * j + 1];
+        boxes[4 * j + 3] = obst[RB_OBSTACLE_DOUBLES * j + 2];
+    }
+}
+
 void rb_physics(int64_t count, const uint64_t *spaces, const uint64_t *shapes, const uint64_t *rovers,
                 double *vw, const double *h, const int64_t *substeps, double *time, const int64_t *first,
                 const double *obst, const uint64_t *bodies, double *clocks, double standoff, double *pose,
                 double *boxes, const double *act, const double *drive) {
     for (int64_t i = 0; i < count; i++) {
-        void *space = (void *)(uintptr_t)spaces[i];
-        void *shape = (void *)(uintptr_t)shapes[i];
-        void *rover = (void *)(uintptr_t)rovers[i];
-        const double hi = h[i];
-        if (drive[6 * i] != 0.0) {
-            set_point(rover, act + 2 * i, drive + 6 * i, vw + 2 * i, hi);
-        }
-        g_v = vw[2 * i];
-        g_omega = vw[2 * i + 1];
-        rb_vect start = p_get_position(rover);
-        pose[5 * i] = start.x;
-        pose[5 * i + 1] = start.y;
-        for (int64_t k = 0; k < substeps[i]; k++) {
-            if (first[i + 1] > first[i]) {
-                rb_bb bb = p_shape_bb(shape);
-                for (int64_t j = first[i]; j < first[i + 1]; j++) {
-                    const double *o = obst + RB_OBSTACLE_DOUBLES * j;
-                    void *body = (void *)(uintptr_t)bodies[j];
-                    double t0 = clocks[j];
-                    double t1 = t0 + hi;
-                    double s1[4], s0[4];
-                    obstacle_state(o, t1, s1);
-                    double half_w = o[1] + standoff;
-                    double half_h = o[2] + standoff;
-                    if (bb.l < s1[0] + half_w && bb.r > s1[0] - half_w && bb.b < s1[1] + half_h &&
-                        bb.t > s1[1] - half_h) {
-                        rb_vect zero = {0.0, 0.0};
-                        p_set_velocity(body, zero);
-                        continue;
-                    }
-                    obstacle_state(o, t0, s0);
-                    rb_vect pos = {s0[0], s0[1]};
-                    rb_vect vel = {s1[2], s1[3]};
-                    p_set_position(body, pos);
-                    p_set_velocity(body, vel);
-                    clocks[j] = t1;
-                }
-            }
-            p_space_step(space, hi);
-            time[i] += hi;
-        }
-        rb_vect end = p_get_position(rover);
-        pose[5 * i + 2] = end.x;
-        pose[5 * i + 3] = end.y;
-        pose[5 * i + 4] = p_get_angle(rover);
-        for (int64_t j = first[i]; j < first[i + 1]; j++) {
-            rb_vect p = p_get_position((void *)(uintptr_t)bodies[j]);
-            boxes[4 * j] = p.x;
-            boxes[4 * j + 1] = p.y;
-            boxes[4 * j + 2] = obst[RB_OBSTACLE_DOUBLES * j + 1];
-            boxes[4 * j + 3] = obst[RB_OBSTACLE_DOUBLES * j + 2];
-        }
+        int64_t f = first[i];
+        physics_one((void *)(uintptr_t)spaces[i], (void *)(uintptr_t)shapes[i], (void *)(uintptr_t)rovers[i],
+                    vw + 2 * i, h[i], substeps[i], time + i, first[i + 1] - f, obst + RB_OBSTACLE_DOUBLES * f,
+                    bodies + f, clocks + f, standoff, pose + 5 * i, boxes + 4 * f, act + 2 * i, drive + 6 * i);
     }
 }
 
@@ -325,127 +333,497 @@ static double (*volatile p_hypot)(double, double) = hypot;
  * math.sin / math.cos of the heading, the beacons (sim.sensors.beacons, pooled or per target) with
  * the visited flags after this step's visits, the hazard level (hazard_level: Rect.distance is
  * np.hypot, i.e. libm's hypot). The caller checks pose, rays and visited flags before using it. */
-void rb_observe_batch(const char *args, int64_t count, int64_t stride, double beacon_radius, double falloff) {
-    for (int64_t q = 0; q < count; q++) {
-        const rb_obs_args *a = (const rb_obs_args *)(const void *)(args + q * stride);
-        const double x = a->x, y = a->y, theta = a->theta;
-        const double *raw = (const double *)(uintptr_t)a->raw;
-        double *out = (double *)(uintptr_t)a->out;
-        int64_t k;
-        if (a->sectors > 0) {
-            const int64_t *order = (const int64_t *)(uintptr_t)a->order;
-            const int64_t *bounds = (const int64_t *)(uintptr_t)a->bounds;
-            k = a->sectors;
-            for (int64_t s = 0; s < k; s++) {
-                int64_t lo = bounds[s], hi = s + 1 < k ? bounds[s + 1] : a->rays;
-                double acc = raw[order[lo]];
-                for (int64_t j = lo + 1; j < hi; j++) {
-                    acc = np_min(acc, raw[order[j]]);
-                }
-                out[s] = acc;
+static void observe_one(const rb_obs_args *a, double beacon_radius, double falloff) {
+    const double x = a->x, y = a->y, theta = a->theta;
+    const double *raw = (const double *)(uintptr_t)a->raw;
+    double *out = (double *)(uintptr_t)a->out;
+    int64_t k;
+    if (a->sectors > 0) {
+        const int64_t *order = (const int64_t *)(uintptr_t)a->order;
+        const int64_t *bounds = (const int64_t *)(uintptr_t)a->bounds;
+        k = a->sectors;
+        for (int64_t s = 0; s < k; s++) {
+            int64_t lo = bounds[s], hi = s + 1 < k ? bounds[s + 1] : a->rays;
+            double acc = raw[order[lo]];
+            for (int64_t j = lo + 1; j < hi; j++) {
+                acc = np_min(acc, raw[order[j]]);
             }
-        } else {
-            k = a->rays;
-            for (int64_t j = 0; j < k; j++) {
-                out[j] = raw[j];
-            }
+            out[s] = acc;
         }
+    } else {
+        k = a->rays;
         for (int64_t j = 0; j < k; j++) {
-            out[j] = out[j] / a->range_m;
-            if (a->proximity) {
-                out[j] = 1.0 - out[j];
-            }
+            out[j] = raw[j];
         }
-        out[k] = p_sin(theta);
-        out[k + 1] = p_cos(theta);
-        const double *tg = (const double *)(uintptr_t)a->targets;
-        const uint8_t *visited = (const uint8_t *)(uintptr_t)a->visited;
-        double *goal = out + k + 2;
-        int64_t width = a->goal_width;
-        for (int64_t j = 0; j < width; j++) {
-            goal[j] = 0.0;
+    }
+    for (int64_t j = 0; j < k; j++) {
+        out[j] = out[j] / a->range_m;
+        if (a->proximity) {
+            out[j] = 1.0 - out[j];
         }
-        double c = 0.0, s = 0.0, r2 = beacon_radius * beacon_radius;
-        int trig = 0;
-        uint8_t *after = (uint8_t *)(uintptr_t)a->after;
-        for (int64_t i = 0; i < a->nt; i++) {
-            const double *z = tg + 4 * i;
-            /* visited after this step: before, or the pose inside the zone (Rect.contains) */
-            after[i] = visited[i] || (z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3]);
-            if (after[i]) {
-                continue;
-            }
-            double dx = py_min(py_max(x, z[0]), z[2]) - x;
-            double dy = py_min(py_max(y, z[1]), z[3]) - y;
-            if (dx * dx + dy * dy > r2) {
-                continue;
-            }
-            if (!trig) {
-                c = p_cos(theta);
-                s = p_sin(theta);
-                trig = 1;
-            }
-            double lateral = -s * dx + c * dy;
-            int64_t slot = a->pooled ? 0 : 2 * i;
-            if (lateral >= 0.0) {
-                goal[slot] = 1.0;
-            }
-            if (lateral <= 0.0) {
-                goal[slot + 1] = 1.0;
-            }
-        }
-        if (a->field) {
-            double *rest = goal + width;
-            /* Terrain.slopes (gradient: hill by hill, math.exp, in order): for the tilt inputs and
-             * the traction (the reference computes them twice at the same pose: the same bits) */
-            double along = 0.0, across = 0.0;
-            if (a->nhills >= 0) {
-                const double *hl = (const double *)(uintptr_t)a->hills;
-                double gx = 0.0, gy = 0.0;
-                for (int64_t i = 0; i < a->nhills; i++) {
-                    double dx = x - hl[4 * i];
-                    double dy = y - hl[4 * i + 1];
-                    double w = hl[4 * i + 3] * p_exp(-(dx * dx + dy * dy) * hl[4 * i + 2]);
-                    gx += w * dx;
-                    gy += w * dy;
-                }
-                double tc = p_cos(theta), ts = p_sin(theta);
-                along = tc * gx + ts * gy;
-                across = -ts * gx + tc * gy;
-            }
-            /* ground_traction: the last surface patch containing the pose, times slope_traction */
-            double factor = a->base_traction;
-            const double *sf = (const double *)(uintptr_t)a->surfaces;
-            for (int64_t i = 0; i < a->nsurf; i++) {
-                const double *z = sf + 5 * i;
-                if (z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3]) {
-                    factor = z[4];
-                }
-            }
-            if (a->nhills >= 0) {
-                double loss = a->uphill * py_max(along, 0.0) + a->downhill * py_max(-along, 0.0) + a->cross * fabs(across);
-                factor *= py_max(a->min_traction, 1.0 - loss);
-            }
-            *(double *)(uintptr_t)a->traction = factor;
-            if (a->tilt) {
-                double pitch = p_atan(along) / a->tilt_scale;
-                double roll = p_atan(across) / a->tilt_scale;
-                *rest++ = py_min(py_max(pitch, -1.0), 1.0);
-                *rest++ = py_min(py_max(roll, -1.0), 1.0);
-            }
-            *rest = 0.0; /* the hazard reading: FieldEnv.hazard_reading, in Python (plumes use math.hypot) */
+    }
+    out[k] = p_sin(theta);
+    out[k + 1] = p_cos(theta);
+    const double *tg = (const double *)(uintptr_t)a->targets;
+    const uint8_t *visited = (const uint8_t *)(uintptr_t)a->visited;
+    double *goal = out + k + 2;
+    int64_t width = a->goal_width;
+    for (int64_t j = 0; j < width; j++) {
+        goal[j] = 0.0;
+    }
+    double c = 0.0, s = 0.0, r2 = beacon_radius * beacon_radius;
+    int trig = 0;
+    uint8_t *after = (uint8_t *)(uintptr_t)a->after;
+    for (int64_t i = 0; i < a->nt; i++) {
+        const double *z = tg + 4 * i;
+        /* visited after this step: before, or the pose inside the zone (Rect.contains) */
+        after[i] = visited[i] || (z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3]);
+        if (after[i]) {
             continue;
         }
-        const double *hz = (const double *)(uintptr_t)a->hazards;
-        double level = 0.0;
-        for (int64_t i = 0; i < a->nh; i++) {
-            const double *z = hz + 4 * i;
-            double dx = py_max(py_max(z[0] - x, 0.0), x - z[2]);
-            double dy = py_max(py_max(z[1] - y, 0.0), y - z[3]);
-            level = py_max(level, 1.0 - p_hypot(dx, dy) / falloff);
+        double dx = py_min(py_max(x, z[0]), z[2]) - x;
+        double dy = py_min(py_max(y, z[1]), z[3]) - y;
+        if (dx * dx + dy * dy > r2) {
+            continue;
         }
-        out[k + 2 + width] = py_max(0.0, py_min(1.0, level));
+        if (!trig) {
+            c = p_cos(theta);
+            s = p_sin(theta);
+            trig = 1;
+        }
+        double lateral = -s * dx + c * dy;
+        int64_t slot = a->pooled ? 0 : 2 * i;
+        if (lateral >= 0.0) {
+            goal[slot] = 1.0;
+        }
+        if (lateral <= 0.0) {
+            goal[slot + 1] = 1.0;
+        }
+    }
+    if (a->field) {
+        double *rest = goal + width;
+        /* Terrain.slopes (gradient: hill by hill, math.exp, in order): for the tilt inputs and
+         * the traction (the reference computes them twice at the same pose: the same bits) */
+        double along = 0.0, across = 0.0;
+        if (a->nhills >= 0) {
+            const double *hl = (const double *)(uintptr_t)a->hills;
+            double gx = 0.0, gy = 0.0;
+            for (int64_t i = 0; i < a->nhills; i++) {
+                double dx = x - hl[4 * i];
+                double dy = y - hl[4 * i + 1];
+                double w = hl[4 * i + 3] * p_exp(-(dx * dx + dy * dy) * hl[4 * i + 2]);
+                gx += w * dx;
+                gy += w * dy;
+            }
+            double tc = p_cos(theta), ts = p_sin(theta);
+            along = tc * gx + ts * gy;
+            across = -ts * gx + tc * gy;
+        }
+        /* ground_traction: the last surface patch containing the pose, times slope_traction */
+        double factor = a->base_traction;
+        const double *sf = (const double *)(uintptr_t)a->surfaces;
+        for (int64_t i = 0; i < a->nsurf; i++) {
+            const double *z = sf + 5 * i;
+            if (z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3]) {
+                factor = z[4];
+            }
+        }
+        if (a->nhills >= 0) {
+            double loss = a->uphill * py_max(along, 0.0) + a->downhill * py_max(-along, 0.0) + a->cross * fabs(across);
+            factor *= py_max(a->min_traction, 1.0 - loss);
+        }
+        *(double *)(uintptr_t)a->traction = factor;
+        if (a->tilt) {
+            double pitch = p_atan(along) / a->tilt_scale;
+            double roll = p_atan(across) / a->tilt_scale;
+            *rest++ = py_min(py_max(pitch, -1.0), 1.0);
+            *rest++ = py_min(py_max(roll, -1.0), 1.0);
+        }
+        *rest = 0.0; /* the hazard reading: FieldEnv.hazard_reading, in Python (plumes use math.hypot) */
+        return;
+    }
+    const double *hz = (const double *)(uintptr_t)a->hazards;
+    double level = 0.0;
+    for (int64_t i = 0; i < a->nh; i++) {
+        const double *z = hz + 4 * i;
+        double dx = py_max(py_max(z[0] - x, 0.0), x - z[2]);
+        double dy = py_max(py_max(z[1] - y, 0.0), y - z[3]);
+        level = py_max(level, 1.0 - p_hypot(dx, dy) / falloff);
+    }
+    out[k + 2 + width] = py_max(0.0, py_min(1.0, level));
+}
+
+void rb_observe_batch(const char *args, int64_t count, int64_t stride, double beacon_radius, double falloff) {
+    for (int64_t q = 0; q < count; q++) {
+        observe_one((const rb_obs_args *)(const void *)(args + q * stride), beacon_radius, falloff);
     }
 }
 
 int64_t rb_obs_args_size(void) { return (int64_t)sizeof(rb_obs_args); }
+
+/* ---- lean mode: a whole control step of many rovers, bookkeeping included --------------------
+ *
+ * Why: in the engine's ordinary step every rover's bookkeeping (targets, cells, hazards,
+ * stagnation, fitness, info) is its env's Python, about half of a rover-step, and the arguments of
+ * the kernels are packed per rover per step. In lean mode (BatchEngine.step_lean) the episode state
+ * of each rover lives in one rb_lean block, written once per episode by sim/batch.py; a step is
+ * rb_lean_physics (set-point, substeps, obstacles; the displacement and the plume offsets whose
+ * lengths need CPython's math.hypot, which stays Python), then rb_lean_finish (grid cell, rl_scan,
+ * the observation, then FieldEnv/RoverIndoorEnv._after_physics and EpisodeStateMixin._finish_step
+ * ported operation for operation). sim/batch.py writes the state back into the env objects at an
+ * episode's end (or on request) and builds the info with the env's own _info.
+ * Every block field is 8 bytes: the ctypes mirror in sim/batch.py has the same layout. */
+
+typedef struct {
+    /* physics (per episode; time, clocks, drive[4] (traction), drive[5] (touching), vw, pose per step) */
+    uint64_t space, shape, body;
+    double h;
+    int64_t substeps;
+    double time;
+    int64_t nobst;
+    uint64_t obst;   /* const double[nobst][16] */
+    uint64_t bodies; /* const uint64_t[nobst] */
+    uint64_t clocks; /* double[nobst] */
+    uint64_t boxes;  /* double[nobst][4] */
+    double drive[6];
+    double vw[2];
+    double pose[5];
+    /* LIDAR grid (LidarGrid.native_block): table int64[nx * ny][3] of (block, columns, everything) */
+    uint64_t grid;
+    double gx0, gy0, gcell;
+    int64_t gnx, gny;
+    uint64_t every_block;
+    int64_t every_cols;
+    int64_t scan_mode; /* the ray mode bits of rl_args.flags (mode << 1) */
+    rl_args scan;      /* per episode: mask .. inv_step and out; per step: pose, block, boxes, flags */
+    rb_obs_args obs;   /* per episode: all but x, y, theta (raw: scan.out) */
+    /* the hypot hand-over: hq[0..1] displacement, then (dx, dy) per plume; hr the lengths */
+    uint64_t hq, hr;
+    /* bookkeeping */
+    int64_t field;         /* 0: RoverIndoorEnv, 1: FieldEnv */
+    int64_t success_rule;  /* 0 indoor, 1 field: returned, 2 field: visited >= success_count */
+    int64_t need_return;   /* FieldEnv.targets_for_return */
+    int64_t success_count;
+    double start_zone[4];
+    uint64_t visited; /* uint8[nt] (the env's own bool array) */
+    int64_t nt;
+    uint64_t targets; /* const double[nt][4] */
+    uint64_t hazards; /* const double[nh][4] */
+    int64_t nh;
+    uint64_t in_hazard; /* uint8[nh] */
+    int64_t nplumes;
+    uint64_t plumes;    /* const double[np][8]: origin x, y, direction x, y, speed, length, radius, phase_m */
+    uint64_t in_plume;  /* uint8[np] */
+    uint64_t cells;     /* uint8[rows * cols] (the env's own bool array) */
+    uint64_t reachable; /* const uint8[rows * cols] */
+    int64_t rows, cols;
+    double cell_size;
+    int64_t explored;
+    int64_t steps;
+    double control_dt, max_time_s;
+    int64_t charge_early_end;
+    int64_t collisions, success, returned;
+    int64_t window;
+    double min_disp;
+    uint64_t hist; /* double[window + 1][2]: the stagnation window, a ring */
+    int64_t hist_len, hist_head;
+    int64_t since_goal;
+    double c[8]; /* goal, return_bonus, exploration_per_cell, time_per_s, distance_per_m, collision, hazard_entry, stagnation */
+    int64_t cap, cells_rewarded;
+    double totals[8], terms[8];
+    int64_t impacts, severe; /* this step's collision events (from the Python monitor) */
+    double reward;
+    int64_t terminated, truncated, stuck;
+    uint64_t after; /* uint8[nt] scratch of the observation */
+    uint64_t trail; /* double[trail_cap][2]: the poses env.trail gets at the next write-back */
+    int64_t trail_cap, trail_len;
+} rb_lean;
+
+int64_t rb_lean_size(void) { return (int64_t)sizeof(rb_lean); }
+
+/* Offsets of a few fields, for the layout check of the ctypes mirror. */
+void rb_lean_offsets(int64_t *out) {
+    out[0] = (int64_t)offsetof(rb_lean, scan);
+    out[1] = (int64_t)offsetof(rb_lean, obs);
+    out[2] = (int64_t)offsetof(rb_lean, hq);
+    out[3] = (int64_t)offsetof(rb_lean, totals);
+    out[4] = (int64_t)offsetof(rb_lean, after);
+}
+
+static uint64_t p_set_func, p_rover_velocity, p_python_velocity;
+
+/* cpBodySetVelocityUpdateFunc and the two velocity functions: rb_velocity for the engine's
+ * substeps, pymunk's Python trampoline back after each rover's step (env.step works as before). */
+void rb_init_lean(uint64_t set_func, uint64_t python_velocity) {
+    p_set_func = set_func;
+    p_rover_velocity = (uint64_t)(uintptr_t)&rb_velocity;
+    p_python_velocity = python_velocity;
+}
+
+static double (*volatile p_pow)(double, double) = pow;
+
+/* Python's float ** 2 (float_pow: 0 and 1 handled first, the sign dropped, then libm's pow). */
+static double py_square(double v) {
+    if (v != v) {
+        return v;
+    }
+    if (v == 0.0) {
+        return 0.0;
+    }
+    double a = fabs(v);
+    if (a == 1.0) {
+        return 1.0;
+    }
+    return p_pow(a, 2.0);
+}
+
+/* Python's float // (float_floor_div, _float_div_mod). */
+static double py_floordiv(double vx, double wx) {
+    double mod = fmod(vx, wx);
+    double div = (vx - mod) / wx;
+    if (mod) {
+        if ((wx < 0) != (mod < 0)) {
+            div -= 1.0;
+        }
+    }
+    double floordiv;
+    if (div) {
+        floordiv = floor(div);
+        if (div - floordiv > 0.5) {
+            floordiv += 1.0;
+        }
+    } else {
+        floordiv = copysign(0.0, vx / wx);
+    }
+    return floordiv;
+}
+
+/* min(max(int(v // size), 0), n - 1) of World.cell_of (v finite). */
+static int64_t cell_index(double v, double size, int64_t n) {
+    double f = py_floordiv(v, size);
+    if (f < 0.0) {
+        return 0;
+    }
+    if (f > (double)(n - 1)) {
+        return n - 1;
+    }
+    return (int64_t)f;
+}
+
+static int rect_contains(const double *z, double x, double y) {
+    return z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3];
+}
+
+/* Phase 1 of a lean step for rovers index[0..count-1] of the blocks at `state`: the set-point from
+ * act[2b..2b+1] (touching[i]: the monitor's count), the substeps with the obstacles, then the hypot
+ * requests: the displacement, and per plume (x - cx, y - cy) at the step's sim time. */
+void rb_lean_physics(char *state, const int64_t *index, int64_t count, const double *act,
+                     const int64_t *touching, double standoff) {
+    rb_set_func_fn set = (rb_set_func_fn)(uintptr_t)p_set_func;
+    for (int64_t i = 0; i < count; i++) {
+        rb_lean *r = (rb_lean *)(void *)(state + index[i] * (int64_t)sizeof(rb_lean));
+        void *body = (void *)(uintptr_t)r->body;
+        r->drive[5] = (double)touching[i];
+        set(body, (void *)(uintptr_t)p_rover_velocity);
+        physics_one((void *)(uintptr_t)r->space, (void *)(uintptr_t)r->shape, body, r->vw, r->h, r->substeps,
+                    &r->time, r->nobst, (const double *)(uintptr_t)r->obst, (const uint64_t *)(uintptr_t)r->bodies,
+                    (double *)(uintptr_t)r->clocks, standoff, r->pose, (double *)(uintptr_t)r->boxes,
+                    act + 2 * index[i], r->drive);
+        set(body, (void *)(uintptr_t)p_python_velocity);
+        double *hq = (double *)(uintptr_t)r->hq;
+        const double x = r->pose[2], y = r->pose[3];
+        hq[0] = x - r->pose[0];
+        hq[1] = y - r->pose[1];
+        if (r->nplumes > 0) {
+            double t = (double)(r->steps + 1) * r->control_dt; /* sim_time after this step */
+            const double *pl = (const double *)(uintptr_t)r->plumes;
+            for (int64_t k = 0; k < r->nplumes; k++) {
+                const double *p = pl + 8 * k;
+                /* Plume.centre: s = (phase_m + speed * t) % length, origin + direction * s */
+                double s = py_mod(p[7] + p[4] * t, p[5]);
+                double cx = p[0] + p[2] * s, cy = p[1] + p[3] * s;
+                hq[2 + 2 * k] = x - cx;
+                hq[3 + 2 * k] = y - cy;
+            }
+        }
+    }
+}
+
+/* Phase 2 for rovers index[0..count-1]: scan, observation, bookkeeping. hr holds the lengths of
+ * phase 1's requests (math.hypot), impacts/severe are set. status[i]: 0 done, -1 the grid cell is
+ * not built yet (nothing done: sim/batch.py builds it and calls again), else rl_scan's code. */
+void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *status, double beacon_radius,
+                    double falloff) {
+    for (int64_t i = 0; i < count; i++) {
+        rb_lean *r = (rb_lean *)(void *)(state + index[i] * (int64_t)sizeof(rb_lean));
+        const double x = r->pose[2], y = r->pose[3], theta = r->pose[4];
+        /* LidarGrid.native_block */
+        const int64_t *cellref;
+        uint64_t block;
+        int64_t ncols, every;
+        double fi = (x - r->gx0) / r->gcell, fj = (y - r->gy0) / r->gcell;
+        if (!(0.0 <= fi && fi < (double)r->gnx && 0.0 <= fj && fj < (double)r->gny)) {
+            block = r->every_block, ncols = r->every_cols, every = 1;
+        } else {
+            cellref = (const int64_t *)(uintptr_t)r->grid + 3 * ((int64_t)fj * r->gnx + (int64_t)fi);
+            if (cellref[0] == 0) {
+                status[i] = -1;
+                continue;
+            }
+            block = (uint64_t)cellref[0], ncols = cellref[1], every = cellref[2];
+        }
+        rl_args *a = &r->scan;
+        a->x = x;
+        a->y = y;
+        a->c = p_cos(theta);
+        a->s = p_sin(theta);
+        a->block = block;
+        a->nblock = ncols;
+        a->dyn = 0;
+        a->ndyn = 0;
+        a->boxes = r->boxes;
+        a->nbox = r->nobst;
+        a->flags = ((every || theta != theta) ? 1 : 0) | r->scan_mode;
+        int code = rl_scan(a);
+        status[i] = code;
+        if (code != 0) {
+            continue;
+        }
+        rb_obs_args *o = &r->obs;
+        o->x = x;
+        o->y = y;
+        o->theta = theta;
+        o->raw = a->out;
+        o->traction = (uint64_t)(uintptr_t)&r->drive[4];
+        o->after = r->after;
+        observe_one(o, beacon_radius, falloff);
+
+        /* _after_physics */
+        const double *hr = (const double *)(uintptr_t)r->hr;
+        const double travelled = hr[0];
+        r->steps += 1;
+        if (r->trail_len < r->trail_cap) {
+            double *tr = (double *)(uintptr_t)r->trail;
+            tr[2 * r->trail_len] = x;
+            tr[2 * r->trail_len + 1] = y;
+        }
+        r->trail_len += 1;
+        r->collisions += r->impacts;
+        int64_t new_targets = 0, nvisited = 0;
+        uint8_t *visited = (uint8_t *)(uintptr_t)r->visited;
+        const double *tg = (const double *)(uintptr_t)r->targets;
+        for (int64_t k = 0; k < r->nt; k++) {
+            if (!visited[k] && rect_contains(tg + 4 * k, x, y)) {
+                visited[k] = 1;
+                new_targets += 1;
+            }
+            nvisited += visited[k] ? 1 : 0;
+        }
+        int returned;
+        if (!r->field) {
+            returned = !r->success && nvisited == r->nt && rect_contains(r->start_zone, x, y);
+            r->success = r->success || returned;
+        } else {
+            returned = !r->returned && nvisited >= r->need_return && rect_contains(r->start_zone, x, y);
+            r->returned = r->returned || returned;
+            r->success = r->success_rule == 1 ? r->returned : nvisited >= r->success_count;
+        }
+        /* _visit_cell */
+        int64_t new_cells = 0;
+        int64_t cell = cell_index(y, r->cell_size, r->rows) * r->cols + cell_index(x, r->cell_size, r->cols);
+        uint8_t *cells = (uint8_t *)(uintptr_t)r->cells;
+        if (!cells[cell]) {
+            cells[cell] = 1;
+            r->explored += ((const uint8_t *)(uintptr_t)r->reachable)[cell] ? 1 : 0;
+            new_cells = 1;
+        }
+        /* hazard entries: the zones, then (field) the plumes; and the field's hazard reading */
+        int64_t entries = 0;
+        uint8_t *in_hazard = (uint8_t *)(uintptr_t)r->in_hazard;
+        const double *hz = (const double *)(uintptr_t)r->hazards;
+        for (int64_t k = 0; k < r->nh; k++) {
+            int inside = rect_contains(hz + 4 * k, x, y);
+            entries += (inside && !in_hazard[k]) ? 1 : 0;
+            in_hazard[k] = (uint8_t)inside;
+        }
+        if (r->field) {
+            double level = 0.0;
+            if (r->nh > 0) { /* hazard_level (Rect.distance: libm's hypot, as np.hypot) */
+                for (int64_t k = 0; k < r->nh; k++) {
+                    const double *z = hz + 4 * k;
+                    double dx = py_max(py_max(z[0] - x, 0.0), x - z[2]);
+                    double dy = py_max(py_max(z[1] - y, 0.0), y - z[3]);
+                    level = py_max(level, 1.0 - p_hypot(dx, dy) / falloff);
+                }
+                level = py_max(0.0, py_min(1.0, level));
+            }
+            if (r->nplumes > 0) {
+                uint8_t *in_plume = (uint8_t *)(uintptr_t)r->in_plume;
+                const double *pl = (const double *)(uintptr_t)r->plumes;
+                double plume = 0.0;
+                for (int64_t k = 0; k < r->nplumes; k++) {
+                    double d = hr[1 + k] - pl[8 * k + 6]; /* Plume.distance */
+                    int inside = d < 0.0;
+                    entries += (inside && !in_plume[k]) ? 1 : 0;
+                    in_plume[k] = (uint8_t)inside;
+                    plume = py_max(plume, 1.0 - d / falloff);
+                }
+                level = py_max(level, py_max(0.0, py_min(1.0, plume)));
+            }
+            double *out = (double *)(uintptr_t)o->out;
+            int64_t k = o->sectors > 0 ? o->sectors : o->rays;
+            out[k + 2 + o->goal_width + (o->tilt ? 2 : 0)] = level;
+        }
+        /* _finish_step: StagnationDetector.update */
+        int goal_reached = new_targets > 0 || returned;
+        double *hist = (double *)(uintptr_t)r->hist;
+        int64_t cap = r->window + 1;
+        if (r->hist_len == cap) {
+            r->hist_head = (r->hist_head + 1) % cap;
+        } else {
+            r->hist_len += 1;
+        }
+        int64_t last = (r->hist_head + r->hist_len - 1) % cap;
+        hist[2 * last] = x;
+        hist[2 * last + 1] = y;
+        r->since_goal = goal_reached ? 0 : r->since_goal + 1;
+        int stuck = 0;
+        if (!(r->hist_len <= r->window || r->since_goal < r->window)) {
+            double x0 = hist[2 * r->hist_head], y0 = hist[2 * r->hist_head + 1];
+            stuck = py_square(x - x0) + py_square(y - y0) < py_square(r->min_disp);
+        }
+        stuck = stuck && !returned;
+        /* FitnessAccumulator.step */
+        int64_t room = r->cap - r->cells_rewarded;
+        room = room > 0 ? room : 0;
+        int64_t rewarded = new_cells < room ? new_cells : room;
+        r->cells_rewarded += rewarded;
+        double *t = r->terms;
+        t[0] = r->c[0] * (double)new_targets;
+        t[1] = returned ? r->c[1] : 0.0;
+        t[2] = r->c[2] * (double)rewarded;
+        t[3] = r->c[3] * r->control_dt;
+        t[4] = r->c[4] * travelled;
+        t[5] = r->c[5] * (double)r->impacts;
+        t[6] = r->c[6] * (double)entries;
+        t[7] = stuck ? r->c[7] : 0.0;
+        for (int k = 0; k < 8; k++) {
+            r->totals[k] += t[k];
+        }
+        int terminated = returned || r->severe || stuck;
+        double sim_time = (double)r->steps * r->control_dt;
+        if (terminated && !returned && r->charge_early_end) { /* FitnessAccumulator.charge_time */
+            double charge = r->c[3] * py_max(0.0, r->max_time_s - sim_time);
+            r->totals[3] += charge;
+            t[3] += charge;
+        }
+        r->truncated = !terminated && sim_time >= r->max_time_s - 1e-9;
+        r->terminated = terminated;
+        r->stuck = stuck;
+        double reward = 0.0 + t[0]; /* float(sum(terms.values())): 0, then the terms in order */
+        for (int k = 1; k < 8; k++) {
+            reward += t[k];
+        }
+        r->reward = reward;
+    }
+}
