@@ -3,12 +3,12 @@
 Two kinds, both following the ``policy(obs) -> action`` + ``reset()`` protocol:
 
 * ``"heuristic"`` (the default): the research's rule-based comparison row, built on the rover's
-  own sensors only (``sim.reactive_baselines``): greedy to the nearest lit target room beacon
+  own sensors only (``sim.heuristics``): greedy to the nearest lit target room beacon
   with reactive LIDAR avoidance (indoor), an outward spiral sweep from the base by dead
   reckoning (rescue), greedy to the nearest checkpoint bearing (inspection). They see the
   observation vector the NEAT network sees and keep their own memory; nothing else.
-* ``"planner"``: the privileged reference (``sim.heuristic``, ``sim.heuristic_rescue``,
-  ``sim.heuristic_inspection``): reads the map, plans on a grid, knows the patrol schedule.
+* ``"planner"``: the privileged reference (``sim.planners``: ``indoor``, ``rescue``,
+  ``inspection``): reads the map, plans on a grid, knows the patrol schedule.
   An upper bound on this simulator, not a fair opponent for a sensor-driven network.
 
 ``make_baseline(env)`` keeps working and means ``make_baseline(env, "heuristic")``.

@@ -68,20 +68,20 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         name="indoor", env_id="RoverIndoor-v0", env_entry_point="sim.envs.indoor:RoverIndoorEnv",
         task="visit every target room, then return to the exit",
         max_time_s=300.0, fitness=FITNESS, targets=5, lidar_range_m=INDOOR_RANGE_M, tilt=False,
-        heuristic="sim.reactive_baselines:ReactiveRoomSearch", planner="sim.heuristic:GreedyRoomHeuristic"),
+        heuristic="sim.heuristics.indoor:ReactiveRoomSearch", planner="sim.planners.indoor:GreedyRoomHeuristic"),
     Scenario(
         name="rescue", env_id="RoverRescue-v0", env_entry_point="sim.envs.rescue:RoverRescueEnv",
         task="reach at least 3 of 4 survivors, then return to the base",
         # 300 s on the 100 m map leaves no time to reach the far survivors
         max_time_s=1200.0, fitness=RESCUE_FITNESS, targets=4, lidar_range_m=OUTDOOR_RANGE_M, tilt=True,
-        heuristic="sim.reactive_baselines:ReactiveSpiralSearch",
-        planner="sim.heuristic_rescue:SpiralSweepHeuristic"),
+        heuristic="sim.heuristics.rescue:ReactiveSpiralSearch",
+        planner="sim.planners.rescue:SpiralSweepHeuristic"),
     Scenario(
         name="inspection", env_id="RoverInspection-v0", env_entry_point="sim.envs.inspection:RoverInspectionEnv",
         task="all five checkpoints in any order, then back to the start",
         max_time_s=1500.0, fitness=INSPECTION_FITNESS, targets=5, lidar_range_m=OUTDOOR_RANGE_M, tilt=True,
-        heuristic="sim.reactive_baselines:ReactiveCheckpointSearch",
-        planner="sim.heuristic_inspection:GreedyCheckpointHeuristic"),
+        heuristic="sim.heuristics.inspection:ReactiveCheckpointSearch",
+        planner="sim.planners.inspection:GreedyCheckpointHeuristic"),
 )}
 
 SCENARIO_NAMES: tuple[str, ...] = tuple(SCENARIOS)

@@ -1,8 +1,9 @@
 """The square spiral both rescue baselines sweep along.
 
-One generator for the planner (`sim.heuristic_rescue`, map frame, clipped to the map) and the
-sensor-only heuristic (`sim.reactive_baselines`, odometry frame, unbounded): the sweep pattern is
-the research's, and two copies of it could drift apart.
+One generator for the planner (`sim.planners.rescue`, map frame, clipped to the map) and the
+sensor-only heuristic (`sim.heuristics.rescue`, odometry frame, unbounded): the sweep pattern is
+the research's, and two copies of it could drift apart. It lives outside both packages because
+both use it, and a heuristic must import nothing of a planner's.
 """
 
 from __future__ import annotations

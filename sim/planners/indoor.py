@@ -1,4 +1,4 @@
-"""Reference controller: the research's greedy "nearest unvisited target room, then home".
+"""The indoor planner: the research's greedy "nearest unvisited target room, then home", privileged.
 
 It cheats on purpose (privileged map knowledge) so the results table has an upper-ish
 reference row: it reads the floor plan, plans on a 0.25 m grid that avoids debris and fire and
@@ -307,22 +307,3 @@ class GreedyRoomHeuristic:
         self._waiting_since = None
         return False
 
-
-FIELD_PLAN_RESOLUTION_M = 0.5
-
-
-class FieldPlanner(GreedyRoomHeuristic):
-    """The indoor planner tuned for open ground: the base of the rescue and inspection planners.
-
-    Rubble beside a path must not slow a sweep to a crawl (narrow front cone), piles are kept well
-    clear of, the planning grid is coarser on the much larger field maps, and a stall backs away.
-    """
-
-    front_cone_rad = math.radians(30.0)
-    unstick_speed = 0.5
-    plan_clearances = (0.7, 0.55, 0.42, 0.36)
-    unstick_away = True
-    stagnation_warning_s = 2.0
-
-    def __init__(self, env: gym.Env, speed: float = 1.0) -> None:
-        super().__init__(env, speed=speed, resolution=FIELD_PLAN_RESOLUTION_M, bounded_fields=True)

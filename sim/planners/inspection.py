@@ -1,4 +1,4 @@
-"""Scenario C baseline: greedy nearest checkpoint, then home (the research's inspection heuristic).
+"""The inspection planner: greedy nearest checkpoint, then home (the research's rule), privileged.
 
 The indoor planner already is "nearest unvisited target by path length, then the start": its
 multi-source distance field descends to whichever target is closest along the ground. What the
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.heuristic import FieldPlanner
+from sim.planners.field import FieldPlanner
 from sim.worlds.features import ScheduledGate
 from sim.worlds.world import Rect, World
 

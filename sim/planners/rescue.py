@@ -1,4 +1,4 @@
-"""Scenario B baseline: an outward square spiral sweep from the base (the research's heuristic).
+"""The rescue planner: an outward square spiral sweep from the base (the research's sweep), privileged.
 
 Survivor positions are *not* known in advance: the sweep's lanes are 10 m apart, twice the 5 m
 beacon range, so every point of open ground comes within beacon range of some lane. When a
@@ -17,7 +17,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from sim.heuristic import FieldPlanner
+from sim.planners.field import FieldPlanner
 from sim.sensors import BEACON_RADIUS_M
 from sim.spiral import square_spiral
 from sim.worlds.grid import distance_field

@@ -4,8 +4,8 @@ import numpy as np
 
 from sim.envs import RoverIndoorEnv
 from sim.episode import run_episode
-from sim.heuristic import GreedyRoomHeuristic
 from sim.layout import make_layout
+from sim.planners.indoor import GreedyRoomHeuristic
 
 
 class CountingPolicy:

@@ -290,7 +290,7 @@ def test_gate_schedule_blocks_then_lets_through():
 
 
 def test_spiral_sweep_finds_three_survivors():
-    from sim.heuristic_rescue import SpiralSweepHeuristic, spiral_points
+    from sim.planners.rescue import SpiralSweepHeuristic, spiral_points
 
     pts = spiral_points(50.0, 50.0, 100.0, 100.0)
     assert pts[:3] == [(50.0, 50.0), (60.0, 50.0), (60.0, 60.0)] and len(pts) > 80
@@ -305,7 +305,7 @@ def test_spiral_sweep_finds_three_survivors():
 
 
 def test_greedy_checkpoint_plans_around_shut_gates_and_completes():
-    from sim.heuristic_inspection import GreedyCheckpointHeuristic
+    from sim.planners.inspection import GreedyCheckpointHeuristic
 
     # a wall across a 40 m x 20 m yard at x = 20 with a gated opening in the middle (shut for
     # 500 s) and a permanently open one near the top; checkpoints on both sides; a forklift
@@ -350,9 +350,9 @@ def test_stuck_and_time_limit_terms(cls):
 
 def test_make_baseline_picks_the_scenario_heuristic():
     from sim.baselines import make_baseline
-    from sim.heuristic import GreedyRoomHeuristic
-    from sim.heuristic_inspection import GreedyCheckpointHeuristic
-    from sim.heuristic_rescue import SpiralSweepHeuristic
+    from sim.planners.indoor import GreedyRoomHeuristic
+    from sim.planners.inspection import GreedyCheckpointHeuristic
+    from sim.planners.rescue import SpiralSweepHeuristic
 
     assert type(make_baseline(RoverIndoorEnv(), kind="planner")) is GreedyRoomHeuristic
     assert type(make_baseline(gym.make("RoverRescue-v0"), kind="planner")) is SpiralSweepHeuristic
@@ -382,7 +382,7 @@ def test_proximity_encoding_is_one_minus_the_range_inputs(cls):
 
     Both envs go through SensorLayout.encode_lidar, and the reactive decoder gets the same metres back.
     """
-    from sim.reactive_baselines import ObservationDecoder
+    from sim.heuristics.memory import ObservationDecoder
 
     layouts = [make_layout(cls.scenario, 4, "vector", lidar_range_m=10.0, lidar_encoding=e)
                for e in ("range", "proximity")]

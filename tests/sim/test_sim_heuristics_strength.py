@@ -11,8 +11,9 @@ import pytest
 from sim.baselines import make_baseline
 from sim.envs import RoverIndoorEnv, RoverInspectionEnv, RoverRescueEnv
 from sim.episode import run_episode
+from sim.heuristics.inspection import ReactiveCheckpointSearch
+from sim.heuristics.rescue import ReactiveSpiralSearch, square_rings
 from sim.layout import make_layout
-from sim.reactive_baselines import ReactiveCheckpointSearch, ReactiveSpiralSearch, square_rings
 
 SHORT = [
     (RoverIndoorEnv, {"layout": make_layout("indoor")}, 5_000_000),

@@ -1,36 +1,38 @@
-"""The sensor-only baselines (``sim.reactive_baselines``): they read nothing but the observation,
-are deterministic per seed, decode every layout, and reach targets on real maps."""
+"""The sensor-only baselines (``sim.heuristics``): they read nothing but the observation,
+are deterministic per seed, decode every layout, and reach targets on real maps; and every
+baseline, heuristic or planner, still drives the episodes it was recorded driving."""
 
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import sim  # noqa: F401  (registers the env ids)
-from sim import reactive_baselines
+import sim.heuristics
 from sim.baselines import BASELINE_KINDS, make_baseline
 from sim.envs import RoverIndoorEnv, RoverInspectionEnv, RoverRescueEnv
 from sim.episode import run_episode
-from sim.heuristic import GreedyRoomHeuristic
-from sim.heuristic_inspection import GreedyCheckpointHeuristic
-from sim.heuristic_rescue import SpiralSweepHeuristic
+from sim.heuristics.angles import DIRECTIONS, wrap
+from sim.heuristics.indoor import ReactiveRoomSearch
+from sim.heuristics.inspection import ReactiveCheckpointSearch
+from sim.heuristics.memory import FreeSpaceMap, ObservationDecoder, TargetTracker
+from sim.heuristics.rescue import ReactiveSpiralSearch
 from sim.layout import make_layout
-from sim.reactive_baselines import (
-    DIRECTIONS,
-    FreeSpaceMap,
-    ObservationDecoder,
-    ReactiveCheckpointSearch,
-    ReactiveRoomSearch,
-    ReactiveSpiralSearch,
-    TargetTracker,
-    wrap,
-)
+from sim.planners.indoor import GreedyRoomHeuristic
+from sim.planners.inspection import GreedyCheckpointHeuristic
+from sim.planners.rescue import SpiralSweepHeuristic
+from sim.scenarios import SCENARIOS
 from sim.sensors import beacons
 from sim.worlds.world import Rect
+
+# every module of the sensor-only package (the guard below refuses env-state reads made from any)
+HEURISTIC_FILES = frozenset(str(p) for p in Path(sim.heuristics.__file__).parent.glob("*.py"))
 
 
 class PrivilegedAccess(AssertionError):
@@ -58,7 +60,7 @@ class ConfigOnlyEnv:
 
 class GuardedFromControllers:
     """Wraps an env attribute (world, physics, sensors): the env uses it as before, but an access
-    made from ``sim/reactive_baselines.py`` raises."""
+    made from a module of ``sim/heuristics/`` raises."""
 
     def __init__(self, obj: object) -> None:
         object.__setattr__(self, "_obj", obj)
@@ -66,7 +68,7 @@ class GuardedFromControllers:
     def __getattr__(self, name: str) -> object:
         frame = sys._getframe(1)
         while frame is not None:
-            if frame.f_code.co_filename == reactive_baselines.__file__:
+            if frame.f_code.co_filename in HEURISTIC_FILES:
                 raise PrivilegedAccess(f"a sensor-only controller read .{name} of the env's state")
             frame = frame.f_back
         return getattr(object.__getattribute__(self, "_obj"), name)
@@ -88,6 +90,7 @@ CLASSES = {"indoor": ReactiveRoomSearch, "rescue": ReactiveSpiralSearch, "inspec
 def test_controllers_see_only_the_observation(scenario: str, layout_kw: dict, steps: int) -> None:
     env = ENVS[scenario](layout=make_layout(scenario, **layout_kw))
     cls = CLASSES[scenario]
+    assert sys.modules[cls.__module__].__file__ in HEURISTIC_FILES  # the guard below covers its module
     blind = cls(ConfigOnlyEnv(env))  # cannot reach the world, the pose or the visit flags at all
     normal = cls(env)
     # it keeps no reference to the env (or anything of its state) after construction
@@ -230,12 +233,43 @@ def test_rescue_finds_survivors_and_inspection_reaches_checkpoints() -> None:
 
 
 def test_pooled_beacon_layouts_are_refused_with_the_twin_to_use():
-    from sim.envs import RoverRescueEnv
-    from sim.layout import make_layout
-    from sim.reactive_baselines import ObservationDecoder
-
     pooled = make_layout("rescue", 16, "beacons", pooled_beacons=True)
     with pytest.raises(ValueError, match="pools its beacons.*per_target_twin"):
         ObservationDecoder(pooled)
     with pytest.raises(ValueError, match="pools its beacons"):
         make_baseline(RoverRescueEnv(layout=pooled), "heuristic")
+
+
+# (scenario, goal mode, kind) -> (summed reward, final pose, first 16 hex digits of the sha256 of the
+# action bytes) of one 120 s episode on seed 7, recorded before the baselines moved into
+# sim/heuristics and sim/planners: a refactoring of either package must drive the same episodes
+# bit for bit. A deliberate change of behaviour re-records them (and says so in its commit).
+RECORDED = {
+    ("indoor", "beacons", "heuristic"): (1870.9204683611752, (27.302709069188428, 15.460355865569223, -2.619287692644395), "e4575febe3e596a5"),
+    ("indoor", "beacons", "planner"): (4962.265747754101, (34.24395873967547, 15.08304513843702, -9.478157511909806), "05cc0060087e383b"),
+    ("indoor", "vector", "heuristic"): (3951.4084976738573, (36.3212228101382, 12.946222206725306, 4.610513601348208), "3fcbf11d31d943b4"),
+    ("rescue", "beacons", "heuristic"): (1080.8208471245619, (42.42132732659024, 70.26898621875895, 4.7979061296651375), "1942c204751852e6"),
+    ("rescue", "beacons", "planner"): (58.65211122292407, (85.50253599299343, 70.80297706190883, 8.603140511147497), "3fa5e76fb40761ba"),
+    ("rescue", "vector", "heuristic"): (2090.404526505348, (84.67682600389536, 26.611524777039044, -2.5341062262804153), "e1b888475c9ec7b3"),
+    ("inspection", "beacons", "heuristic"): (-31.056862061609078, (105.62639501575931, 3.90857802925848, 19.111346348659243), "dce158f7bb5c0a9a"),
+    ("inspection", "beacons", "planner"): (589.9131376183487, (156.80397059388835, 57.52225724982887, 0.7444537159951614), "5bae622d25aa4660"),
+    ("inspection", "vector", "heuristic"): (517.5310375609458, (141.58658267459842, 44.807278100011196, 0.8726646259971638), "296204d6565fdb24"),
+}
+
+
+@pytest.mark.parametrize(("scenario", "mode", "kind"), list(RECORDED))
+def test_baselines_drive_their_recorded_episodes(scenario: str, mode: str, kind: str) -> None:
+    env = SCENARIOS[scenario].env_class()(layout=make_layout(scenario, goal_mode=mode), max_time_s=120.0)
+    controller = make_baseline(env, kind)
+    obs, info = env.reset(seed=7)
+    controller.reset()
+    total, actions = 0.0, hashlib.sha256()
+    while True:
+        action = np.asarray(controller(obs), dtype=np.float64).reshape(2)
+        actions.update(action.tobytes())
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += reward
+        if terminated or truncated:
+            break
+    pose = tuple(float(v) for v in info["pose"])
+    assert (total, pose, actions.hexdigest()[:16]) == RECORDED[(scenario, mode, kind)]
