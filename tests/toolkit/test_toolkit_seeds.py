@@ -97,3 +97,11 @@ def test_eval_records_the_maps_and_warns_on_a_spent_block(tmp_path: Path, capsys
     assert data["maps"] == "report" and data["heldout_seeds"] == S.report_seeds(1000, 2)
     assert "spent for choosing" in data["spent"] and "spent for choosing" in out.err
     assert "2 report maps (--maps report --seed 1000)" in out.out
+
+
+def test_champion_notes_say_which_maps_chose_them() -> None:
+    # issue 23: each shipped champion's note names the spent report block and where choices happen now
+    for name in ("indoor", "rescue", "inspection"):
+        text = (ROOT / "champions" / f"{name}.md").read_text()
+        assert "Which maps chose this champion" in text and "spent for choosing" in text, name
+        assert "--maps screening" in text and "SPENT_REPORT_BLOCKS" in text, name
