@@ -169,13 +169,13 @@ def run_champion_batch(env: Any, spec: EnvSpec, config_text: str, genome: Any, s
     Why: a row's maps are independent episodes of one genome, so they batch like a population's
     (`toolkit.lockstep`): all networks in one native call per step (`LockstepNetworks`, one fresh
     network per map, as `NetworkPolicy` is per trial) and physics, LIDAR and observations of all
-    rovers in one native call each. Records are `run_trial`'s champion records bit for bit (the
+    rovers in one native call each. Maps whose trajectory is kept (`keep`) need every step's pose,
+    so they run on `BatchEngine.step` (per-step infos); the others on `step_lean` (no per-step
+    info, only each episode's last). Records are `run_trial`'s champion records bit for bit (the
     engine is exact; every env is reset with its map seed after `seed_globals`, as
     `run_policy_episode` does). `env` (the evaluator's) is the first map's env; `on_done(k)` is
     called as k more episodes end (the progress bar, in-process only). Module-level for pool workers.
     """
-    from sim.batch import BatchEngine  # lazy: sim registers the Gymnasium envs on import
-    from toolkit.lockstep import LockstepNetworks
     from toolkit.neat_config import config_from_text
 
     n = len(seeds)
@@ -186,51 +186,77 @@ def run_champion_batch(env: Any, spec: EnvSpec, config_text: str, genome: Any, s
         config = _CONFIG_CACHE.setdefault(config_text, config_from_text(config_text))
     own = [spec.make() for _ in range(n - 1)]
     envs = [env, *own]
+    records: list[dict[str, Any] | None] = [None] * n
     try:
-        nets = LockstepNetworks.from_genomes([genome] * n, config)
-        engine = BatchEngine(envs)
-        obs = np.empty((n, nets.num_inputs), dtype=np.float64)
-        poses: list[list[Any] | None] = [[] if keep[g] else None for g in range(n)]
-        for g, seed in enumerate(seeds):
-            seed_globals(int(seed))
-            first, info = engine.reset(g, seed=int(seed))
-            obs[g] = first
-            if poses[g] is not None:
-                poses[g].append(info["pose"])
-        if not config.genome_config.feed_forward:
-            nets.reset()  # NetworkPolicy.reset at the episode start (fresh networks are reset anyway)
-        running = list(range(n))
-        nets.select(running)
-        steps = [0] * n
-        records: list[dict[str, Any] | None] = [None] * n
-        full = np.zeros((n, 2), dtype=np.float64)
-        while running:
-            actions = np.clip(nets.activate(obs), -1.0, 1.0).reshape(len(running), 2)
-            full[running] = actions
-            res = engine.step(full)
-            ended: list[int] = []
-            for r, g in enumerate(running):
-                info = res.infos[g]
-                steps[g] += 1
-                if poses[g] is not None:
-                    poses[g].append(info["pose"])
-                if res.terminated[g] or res.truncated[g]:
-                    ended.append(r)
-                    records[g] = _info_record(info, steps[g], poses[g])
-                else:
-                    obs[r] = res.obs[g]
-            if ended:
-                alive = np.ones(len(running), dtype=bool)
-                alive[ended] = False
-                obs = np.ascontiguousarray(obs[alive])
-                running = [g for g, a in zip(running, alive.tolist(), strict=True) if a]
-                nets.select(running)
-                if on_done is not None:
-                    on_done(len(ended))
-        return [r for r in records if r is not None]
+        for group, lean in (([i for i in range(n) if keep[i]], False), ([i for i in range(n) if not keep[i]], True)):
+            if group:
+                out = _batch_group([envs[i] for i in group], config, genome, [seeds[i] for i in group], lean, on_done)
+                for i, rec in zip(group, out, strict=True):
+                    records[i] = rec
     finally:
         for e in own:
             e.close()
+    return [r for r in records if r is not None]
+
+
+def _batch_group(envs: list[Any], config: Any, genome: Any, seeds: list[int], lean: bool,
+                 on_done: Callable[[int], Any] | None) -> list[dict[str, Any]]:
+    """`run_champion_batch` for one engine: every map of `seeds`, with poses unless `lean`."""
+    from sim.batch import BatchEngine  # lazy: sim registers the Gymnasium envs on import
+    from toolkit.lockstep import LockstepNetworks
+
+    n = len(seeds)
+    nets = LockstepNetworks.from_genomes([genome] * n, config)
+    engine = BatchEngine(envs)
+    obs = np.empty((n, nets.num_inputs), dtype=np.float64)
+    poses: list[list[Any] | None] = [None if lean else [] for _ in range(n)]
+    for g, seed in enumerate(seeds):
+        seed_globals(int(seed))
+        first, info = engine.reset(g, seed=int(seed))
+        obs[g] = first
+        if poses[g] is not None:
+            poses[g].append(info["pose"])
+    if not config.genome_config.feed_forward:
+        nets.reset()  # NetworkPolicy.reset at the episode start (fresh networks are reset anyway)
+    running = list(range(n))
+    nets.select(running)
+    steps = [0] * n
+    records: list[dict[str, Any] | None] = [None] * n
+    full = np.zeros((n, 2), dtype=np.float64)
+    while running:
+        actions = np.clip(nets.activate(obs), -1.0, 1.0).reshape(len(running), 2)
+        full[running] = actions
+        ended: list[int] = []
+        if lean:
+            res = engine.step_lean(full)
+            for r, g in enumerate(running):
+                steps[g] += 1
+                if res.terminated[g] or res.truncated[g]:
+                    ended.append(r)
+                    records[g] = _info_record(res.infos[g], steps[g], None)
+        else:
+            full_res = engine.step(full)
+            for r, g in enumerate(running):
+                info = full_res.infos[g]
+                steps[g] += 1
+                poses[g].append(info["pose"])
+                if full_res.terminated[g] or full_res.truncated[g]:
+                    ended.append(r)
+                    records[g] = _info_record(info, steps[g], poses[g])
+                else:
+                    obs[r] = full_res.obs[g]
+        if ended:
+            alive = np.ones(len(running), dtype=bool)
+            alive[ended] = False
+            running = [g for g, a in zip(running, alive.tolist(), strict=True) if a]
+            nets.select(running)
+            if not lean:
+                obs = np.ascontiguousarray(obs[alive])
+            if on_done is not None:
+                on_done(len(ended))
+        if lean and running:
+            obs = np.ascontiguousarray(res.obs[running])  # the engine's buffer: rows of the rovers still running
+    return [r for r in records if r is not None]
 
 
 def _chunks(items: list[Any], parts: int) -> list[list[Any]]:
