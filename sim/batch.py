@@ -192,6 +192,7 @@ class _Kernel:
         lib.rb_lean_finish.argtypes = [ptr, ptr, i64, ptr, ctypes.c_double, ctypes.c_double]
         lib.rb_lean_finish.restype = None
         self.lean_physics = lib.rb_lean_physics
+        self.lean = True  # lean mode reproduced the reference (the self-test may say otherwise)
         self.lean_finish = lib.rb_lean_finish
         self.step_spaces = lib.rb_step_spaces
         self.set_velocity_funcs = lib.rb_set_velocity_funcs
@@ -270,25 +271,50 @@ def _self_test(found: _Kernel) -> bool:
             make.append(RoverRescueEnv(layout=field_layout, world_factory=field, max_time_s=6.0))
             make += [RoverIndoorEnv(layout=layout, world_factory=room, max_time_s=6.0) for _ in range(2)]
             make.append(RoverRescueEnv(layout=field_layout, world_factory=field, max_time_s=6.0))
-            engine, refs = BatchEngine(make[:3], native=False), make[3:]
-            engine._kernel = found
-            for b in range(3):
-                engine.reset(b, seed=b)
-                refs[b].reset(seed=b)
-            for k in range(40):
-                actions = [np.array([1.0 - 0.3 * b, math.sin(0.15 * k + b)]) for b in range(3)]
-                out = engine.step(actions)
-                for b in range(3):
-                    if not out.stepped[b]:
-                        continue
-                    o, r, term, trunc, info = refs[b].step(actions[b])
-                    if (o.tobytes() != out.obs[b].tobytes() or float(r).hex() != float(out.rewards[b]).hex()
-                            or term != out.terminated[b] or trunc != out.truncated[b]
-                            or info["pose"] != out.infos[b]["pose"]):
-                        return False
+            if not _self_test_run(found, make[:3], make[3:], lean=False):
+                return False
+            # lean mode, one observation width per engine: the indoor pair, then the field rover
+            fresh = [type(env)(layout=env.layout, world_factory=env.world_factory, max_time_s=6.0) for env in make]
+            try:
+                found.lean = (_self_test_run(found, fresh[:2], fresh[3:5], lean=True)
+                              and _self_test_run(found, fresh[2:3], fresh[5:], lean=True))
+            except Exception:  # noqa: BLE001 - a failure of lean mode only turns lean mode off
+                found.lean = False
+        if not found.lean:
+            warnings.warn("rover-toolkit: the batch kernel's lean mode does not reproduce the reference env's "
+                          "bits on this platform; step_lean steps through step", RuntimeWarning, stacklevel=2)
         return True
     except Exception:  # noqa: BLE001 - any failure of the kernel path means: do not use it
         return False
+
+
+def _self_test_run(found: _Kernel, envs: list, refs: list, lean: bool) -> bool:
+    """One engine over ``envs`` against ``refs`` stepped alone, 70 steps (past the 6 s episodes'
+    end): every observation, reward and end, and the pose and fitness of every info (lean mode:
+    of the final ones), compared."""
+    n = len(envs)
+    engine = BatchEngine(envs, native=False)
+    engine._kernel = found
+    for b in range(n):
+        engine.reset(b, seed=b)
+        refs[b].reset(seed=b)
+    for k in range(70):
+        actions = [np.array([1.0 - 0.3 * b, math.sin(0.15 * k + b)]) for b in range(n)]
+        out = engine.step_lean(actions) if lean else engine.step(actions)
+        if lean and k == 0 and not all(keep is not None and keep["ok"] for keep in engine._lean_keep):
+            return False  # (not run by the lean kernel)
+        for b in range(n):
+            if not out.stepped[b]:
+                continue
+            o, r, term, trunc, info = refs[b].step(actions[b])
+            mine = out.infos.get(b) if lean else out.infos[b]
+            if (o.tobytes() != out.obs[b].tobytes() or float(r).hex() != float(out.rewards[b]).hex()
+                    or term != out.terminated[b] or trunc != out.truncated[b]):
+                return False
+            if (not lean or term or trunc) and (mine is None or mine["pose"] != info["pose"]
+                                                or float(mine["fitness"]).hex() != float(info["fitness"]).hex()):
+                return False
+    return True
 
 
 def _ray_selection(lidar: Any, rays_needed: Any) -> tuple[int, int, int, int]:
@@ -1106,7 +1132,7 @@ class BatchEngine:
         env = self.envs[b]
         kern = self._kernel
         cls = type(env)
-        if kern is None or cls not in (RoverIndoorEnv, RoverRescueEnv, RoverInspectionEnv) or env.physics is None:
+        if kern is None or not getattr(kern, "lean", False) or cls not in (RoverIndoorEnv, RoverRescueEnv, RoverInspectionEnv) or env.physics is None:
             return False
         physics = env.physics
         if physics._cbodies is None or env.goal_progress or (cls is RoverIndoorEnv and env._tilt):

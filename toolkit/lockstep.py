@@ -187,6 +187,25 @@ def run_lockstep_episode(nets: LockstepNetworks, envs: Sequence[Any], seed: int,
         # NetworkPolicy.__call__ + run_episode: clip to the action box, then reshape(2) per row
         actions = np.clip(nets.activate(obs), -1.0, 1.0).reshape(len(running), 2)
         ended: list[int] = []
+        if engine is not None and not record:
+            # lean mode: no per-step infos; each episode's final info, the same dict, at its end
+            full = np.zeros((n, 2), dtype=np.float64)
+            full[running] = actions
+            res = engine.step_lean(full)
+            ends = res.terminated | res.truncated
+            for r, g in enumerate(running):
+                steps[g] += 1
+                if ends[g]:
+                    ended.append(r)
+                    results[g] = (float(res.infos[g]["fitness"]), steps[g])
+            if len(ended) < len(running):
+                obs = res.obs[[g for g in running if not ends[g]]]  # (a copy, C-contiguous)
+                if obs.shape[1] != nets.num_inputs:
+                    raise ValueError(f"observations of width {obs.shape[1]} for networks of {nets.num_inputs} inputs")
+            if ended:
+                running = [g for g in running if not ends[g]]
+                nets.select(running)
+            continue
         if engine is not None:
             full = np.zeros((n, 2), dtype=np.float64)
             full[running] = actions

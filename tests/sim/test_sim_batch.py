@@ -67,9 +67,25 @@ def _driver(kind: str, rng: np.random.Generator, k: int, obs: np.ndarray, width:
 DRIVERS = ("random", "ram", "weave", "spin")
 
 
+def _env_state(env: gym.Env) -> list:
+    """What a step leaves in an env object (and its physics, rover, sensors), for comparison."""
+    e = env.unwrapped
+    p = e.physics
+    state = [e.steps, e.explored, e.collisions, e.success, list(e.in_hazard), list(e.trail), dict(e.fitness.totals),
+             e.fitness.cells_rewarded, list(e.stagnation.history), e.stagnation.steps_since_goal, p.time,
+             list(p.obstacle_clocks), p.rover.v, p.rover.omega, e.visited.copy(), e.cells.copy(),
+             e.sensors.last_ranges, p.rover.pose, p.rover.monitor.touching]
+    if hasattr(e, "returned"):
+        state += [e.returned, e.traction, list(e.in_plume)]
+    return state
+
+
 def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native: bool | None = None,
-             reset_every_other: bool = True) -> dict[str, int]:
-    """Engine vs one ``gymnasium.make`` env per rover; asserts bit-identity; returns counts."""
+             reset_every_other: bool = True, lean: bool = False, lean_native: bool = True) -> dict[str, int]:
+    """Engine vs one ``gymnasium.make`` env per rover; asserts bit-identity; returns counts.
+    ``lean``: the engine steps with ``step_lean`` (no per-step infos: the final info of each
+    episode and the env objects' state at its end are compared; ``lean_native``: and asserts that the
+    lean kernel, not the fallback, ran them)."""
     engine = BatchEngine([gym.make(IDS[s], **kw) for s, kw in specs], native=native)
     refs = [gym.make(IDS[s], **kw) for s, kw in specs]
     rngs = [np.random.default_rng(1000 + b) for b in range(len(specs))]
@@ -85,18 +101,27 @@ def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native
     for k in range(steps):
         actions = [_driver(DRIVERS[b % len(DRIVERS)], rngs[b], k, obs[b], widths[b]) for b in range(len(specs))]
         was_active = engine.active.copy()
-        out = engine.step(actions)
+        out = engine.step_lean(actions) if lean else engine.step(actions)
+        if lean and lean_native and k == 0 and native is not False and kernel() is not None and kernel().lean:
+            assert all(keep is not None and keep["ok"] for keep in engine._lean_keep)
         for b in range(len(specs)):
             if not was_active[b]:
-                assert not out.stepped[b] and out.infos[b] is None and out.rewards[b] == 0.0
+                assert not out.stepped[b] and out.rewards[b] == 0.0
+                assert (b not in out.infos) if lean else (out.infos[b] is None)
                 continue
             assert out.stepped[b]
             ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
             where = f"rover {b} ({specs[b][0]}) step {k}"
-            assert _same(out.obs[b], ro), where
+            assert _same(np.array(out.obs[b]), ro), where
             assert _same(float(out.rewards[b]), float(rr)), where
             assert bool(out.terminated[b]) == rterm and bool(out.truncated[b]) == rtrunc, where
-            assert _same(out.infos[b], rinfo), where
+            if not lean:
+                assert _same(out.infos[b], rinfo), where
+            elif rterm or rtrunc:
+                assert _same(out.infos[b], rinfo), where
+                assert _same(_env_state(engine.envs[b]), _env_state(refs[b])), where
+            else:
+                assert b not in out.infos, where
             obs[b] = ro
             counts["steps"] += 1
             counts["collisions"] += rinfo["reward_terms"]["collision"] < 0
@@ -476,3 +501,125 @@ def test_planner_driven_rovers(scenario):
                 want = refs[b].step(actions[b])
                 assert _same((out.obs[b], out.infos[b]), (want[0], want[4])), f"rover {b} step {k}"
                 obs[b], ref_obs[b] = out.obs[b], want[0]
+
+
+# ---- lean mode (BatchEngine.step_lean) ----------------------------------------------------------
+
+
+def test_lean_mode_runs_in_the_kernel(monkeypatch):
+    # the point of lean mode: no per-rover Python in a step -- no env bookkeeping, no scan or
+    # observation call, no Python velocity callback, no info dict
+    if kernel() is None or not kernel().lean:
+        pytest.skip("batch kernel (lean mode) not available")
+    import pymunk
+
+    import sim.envs.episode_state
+    import sim.envs.field
+    import sim.envs.indoor
+    from sim.lidar import FastLidar
+    from sim.physics import WorldPhysics
+    from sim.rover import Rover
+
+    engine = BatchEngine([gym.make("RoverIndoor-v0"), gym.make("RoverRescue-v0"), gym.make("RoverIndoor-v0")])
+    for b in range(3):  # (default layouts: one observation width, 29)
+        engine.reset(b, seed=0)
+
+    def forbidden(*args: object, **kwargs: object) -> None:
+        raise AssertionError("lean mode fell back to a per-rover path")
+
+    for cls, name in ((FastLidar, "scan"), (pymunk.Space, "step"), (Rover, "_velocity_update"),
+                      (WorldPhysics, "move_obstacles"), (WorldPhysics, "step"), (BatchEngine, "step"),
+                      (sim.envs.indoor.RoverIndoorEnv, "_after_physics"), (sim.envs.field.FieldEnv, "_after_physics"),
+                      (sim.envs.episode_state.EpisodeStateMixin, "_info"), (sim.envs.field.FieldEnv, "_info"),
+                      (sim.envs.field.FieldEnv, "_observe"), (sim.envs.indoor.RoverIndoorEnv, "_observe")):
+        monkeypatch.setattr(cls, name, forbidden)
+    calls = []
+    for env in engine.envs:
+        env.physics.rover.body._velocity_func = lambda *args: calls.append(args)
+    for _ in range(3):
+        out = engine.step_lean(np.array([[0.5, 0.2]] * 3))
+        assert out.stepped.all() and not out.infos
+    assert not calls and all(keep["ok"] for keep in engine._lean_keep)
+
+
+def test_lean_batch_of_one_indoor():
+    assert lockstep(_specs("indoor", 1, 6.0), [3], 90, lean=True)["ends"] >= 1
+
+
+@pytest.mark.parametrize("scenario", ["indoor", "rescue", "inspection"])
+def test_lean_batch_of_seven_every_end_cause(scenario):
+    seeds = {"indoor": [0, 1, 2, 3, 4, 5, 6], "rescue": [1, 0, 2, 3, 5, 4, 6],
+             "inspection": [0, 1, 1, 0, 0, 1, 1]}[scenario]
+    counts = lockstep(_specs(scenario, 7, 2.0, long_scripts=True), seeds, 150, lean=True)
+    assert counts["ends"] >= 7 and counts["resets"] >= 4
+    assert counts["collisions"] >= 1 and counts["truncated"] >= 1
+    assert counts["severe"] + counts["stuck"] >= 1
+
+
+def test_lean_mixed_scenarios_and_training_options():
+    # one observation width (29: indoor and rescue default layouts), other substeps, reverse,
+    # the training options (charged early ends, another collision cost, another exploration cap)
+    specs = [("indoor", {"max_time_s": 3.0}), ("rescue", {"max_time_s": 2.5}),
+             ("indoor", {"max_time_s": 2.5, "control_dt": 0.05}),
+             ("rescue", {"max_time_s": 3.0, "allow_reverse": True}),
+             ("indoor", {"max_time_s": 3.0, "allow_reverse": True, "charge_early_end": True}),
+             ("rescue", {"max_time_s": 6.0, "charge_early_end": True, "collision_penalty": 20.0}),
+             ("indoor", {"max_time_s": 6.0, "collision_penalty": 0.0, "exploration_cap": 1}),
+             ("indoor", {"max_time_s": 15.0, "charge_early_end": True})]
+    counts = lockstep(specs, [0, 1, 2, 1, 3, 0, 5, 1], 130, lean=True)
+    assert counts["ends"] >= 8
+
+
+def test_lean_batch_of_hundred_short_run():
+    specs = _specs("indoor", 88, 0.3, spread=0.2) + _specs("rescue", 12, 0.3, spread=0.2)
+    seeds = [b % 4 for b in range(88)] + [b % 2 for b in range(12)]
+    assert lockstep(specs, seeds, 14, lean=True)["ends"] >= 100
+
+
+def test_lean_fallback_for_layouts_it_does_not_run():
+    # a goal-vector layout (and the reference path): step_lean steps through step, same values
+    layout = make_layout("indoor", lidar_sectors=16, goal_mode="vector")
+    lockstep(_specs("indoor", 3, 1.5, (layout,)), [0, 1, 2], 25, lean=True, lean_native=False)
+    lockstep(_specs("indoor", 3, 1.5), [0, 1, 2], 25, native=False, lean=True)
+
+
+def test_lean_and_full_steps_mixed_in_one_episode():
+    # step / step_lean alternate in runs within episodes: the lean blocks are written from the
+    # envs mid-episode and the envs written back before a full step, every output the reference's
+    specs = [("indoor", {"max_time_s": 20.0}), ("rescue", {"max_time_s": 20.0}), ("indoor", {"max_time_s": 4.0})]
+    engine = BatchEngine([gym.make(IDS[s], **kw) for s, kw in specs])
+    refs = [gym.make(IDS[s], **kw) for s, kw in specs]
+    for b in range(3):
+        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+    rng = np.random.default_rng(4)
+    for k in range(120):
+        actions = rng.uniform(-0.2, 1.0, (3, 2))
+        lean = (k // 7) % 2 == 1
+        out = engine.step_lean(actions) if lean else engine.step(actions)
+        for b in range(3):
+            if not out.stepped[b]:
+                continue
+            ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
+            assert _same(np.array(out.obs[b]), ro) and _same(float(out.rewards[b]), float(rr)), f"{b} {k}"
+            assert (bool(out.terminated[b]), bool(out.truncated[b])) == (rterm, rtrunc)
+            if not lean or rterm or rtrunc:
+                assert _same(out.infos[b], rinfo), f"{b} {k}"
+        if k % 10 == 9:  # sync on request: the env objects are the reference's at any step
+            for b in range(3):
+                engine.sync(b)
+                assert _same(_env_state(engine.envs[b]), _env_state(refs[b])), f"{b} {k}"
+
+
+def test_lean_obstacles_that_wait_for_the_rover():
+    from sim_worlds_fixtures import box_world
+
+    from sim.worlds.features import ScheduledGate
+
+    def world(seed: int):
+        return box_world(obstacles=[MovingObstacle(0.3, 0.3, (4.0, 2.0), (4.0, 8.0), 0.5, phase_m=2.5 + 0.1 * seed),
+                                    ScheduledGate(0.2, 1.0, (7.0, 5.0), (7.0, 7.5), 0.6, 1.0, 1.5, phase_s=0.3 * seed)],
+                         seed=seed)
+
+    layout = make_layout("indoor", lidar_sectors=16, num_targets=1)
+    specs = [("indoor", {"world_factory": world, "layout": layout, "max_time_s": 14.0}) for _ in range(4)]
+    lockstep(specs, [0, 1, 2, 3], 150, lean=True)
