@@ -209,12 +209,12 @@ def _batch_group(envs: list[Any], config: Any, genome: Any, seeds: list[int], le
     nets = LockstepNetworks.from_genomes([genome] * n, config)
     engine = BatchEngine(envs)
     obs = np.empty((n, nets.num_inputs), dtype=np.float64)
-    poses: list[list[Any] | None] = [None if lean else [] for _ in range(n)]
+    poses: list[list[Any]] = [[] for _ in range(n)]  # (lean: left empty, no per-step pose)
     for g, seed in enumerate(seeds):
         seed_globals(int(seed))
         first, info = engine.reset(g, seed=int(seed))
         obs[g] = first
-        if poses[g] is not None:
+        if not lean:
             poses[g].append(info["pose"])
     if not config.genome_config.feed_forward:
         nets.reset()  # NetworkPolicy.reset at the episode start (fresh networks are reset anyway)
