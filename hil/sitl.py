@@ -314,26 +314,14 @@ class _Lockstep:
 
     def run(self) -> None:
         """The lockstep loop. Raises FirmwareError when the firmware cannot be (re)started."""
-        opts, plan, proc, env, tr = self.opts, self.plan, self.proc, self.env, self.trace
-        self.start_firmware()
-        obs, tr.info = env.reset(seed=opts.seed)
-        self.ref.reset()
-        self.model = self.new_model()
-        tr.trajectory.append(list(map(float, tr.info["pose"])))
+        opts, env, tr = self.opts, self.env, self.trace
+        obs = self._begin()
         max_steps = opts.steps if opts.steps is not None else math.inf
         step = ep_start = 0  # global step (fault windows); frame = step within the episode + 1
-        self.last_fresh_ms: int | None = None  # sim time of the last FRESH reply of this firmware
-        self.in_failsafe = False
-        self.last_action, self.last_cmd_ms = (0.0, 0.0), 0  # the rover side's held command
         t_wall0 = time.monotonic()
         while step < max_steps:
             t_ms = _t_ms(tr.info)
-            if plan.kill_at(step):
-                proc.kill()
-            if plan.restart_at(step):
-                self.start_firmware()
-                self.model = self.new_model()  # a fresh firmware knows nothing, and neither does its model
-                self.last_fresh_ms = None
+            self._process_faults(step)
             reply, expected = self._exchange(step, step - ep_start + 1, t_ms, obs)
             tr.t_ms.append(t_ms)
             if reply is not None:
@@ -344,26 +332,57 @@ class _Lockstep:
             obs, _r, terminated, truncated, tr.info = env.step(np.asarray(action, dtype=np.float64))
             tr.trajectory.append(list(map(float, tr.info["pose"])))
             step += 1
-            if proc.alive() and step % 500 == 0:
-                r = proc.rss_kib()
-                if r is not None:
-                    tr.rss.append(r)
-            if opts.realtime:
-                ahead = (t_wall0 + step * self.control_dt) - time.monotonic()
-                if ahead > 0:
-                    time.sleep(ahead)
+            self._between_steps(step, t_wall0)
             if terminated or truncated:
                 tr.episodes.append(self._episode_record(step, ep_start))
                 if len(tr.episodes) >= opts.episodes:
                     break
-                # next episode, same firmware: its frame counter goes back to 1, which the
-                # firmware must read as "the simulator restarted" (reset, boot state)
-                obs, tr.info = env.reset(seed=opts.seed + len(tr.episodes))
+                obs = self._next_episode()
                 ep_start = step
-                self.in_failsafe = False
-                self.last_fresh_ms = None
         if step > ep_start and sum(e["steps"] for e in tr.episodes) < step:
             tr.episodes.append(self._episode_record(step, ep_start, complete=False))
+
+    def _begin(self) -> Any:
+        """Firmware up, first episode reset, model and rover side at boot; the first observation."""
+        tr = self.trace
+        self.start_firmware()
+        obs, tr.info = self.env.reset(seed=self.opts.seed)
+        self.ref.reset()
+        self.model = self.new_model()
+        tr.trajectory.append(list(map(float, tr.info["pose"])))
+        self.last_fresh_ms: int | None = None  # sim time of the last FRESH reply of this firmware
+        self.in_failsafe = False
+        self.last_action, self.last_cmd_ms = (0.0, 0.0), 0  # the rover side's held command
+        return obs
+
+    def _process_faults(self, step: int) -> None:
+        """The fault plan's kills and restarts of the firmware process at this step."""
+        if self.plan.kill_at(step):
+            self.proc.kill()
+        if self.plan.restart_at(step):
+            self.start_firmware()
+            self.model = self.new_model()  # a fresh firmware knows nothing, and neither does its model
+            self.last_fresh_ms = None
+
+    def _between_steps(self, step: int, t_wall0: float) -> None:
+        """After ``step`` steps: sample the firmware's memory now and then; keep to wall time if realtime."""
+        if self.proc.alive() and step % 500 == 0:
+            r = self.proc.rss_kib()
+            if r is not None:
+                self.trace.rss.append(r)
+        if self.opts.realtime:
+            ahead = (t_wall0 + step * self.control_dt) - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+
+    def _next_episode(self) -> Any:
+        """Next episode, same firmware: its frame counter goes back to 1, which the firmware must
+        read as "the simulator restarted" (reset, boot state). The first observation."""
+        tr = self.trace
+        obs, tr.info = self.env.reset(seed=self.opts.seed + len(tr.episodes))
+        self.in_failsafe = False
+        self.last_fresh_ms = None
+        return obs
 
     def _exchange(self, step: int, frame: int, t_ms: int, obs: Any) -> tuple[Any, Any]:
         """Send what the fault plan delivers of this step's frames; (reply or None, expected reply).
@@ -467,111 +486,112 @@ def fault_record(
     before what follows it could be seen: a kill's restart, a stop's failsafe or resumption).
     Effect fields are present only when the run reached the point that gives them meaning.
     """
-    n = tr.steps
-    a = f.start
-    b = f.end if f.end is not None else n  # the window as far as this run goes
-    seen = range(a, min(b, n))
-    rec: dict[str, Any] = {"requested": f.describe(), "kind": f.kind, "window": [f.start, f.end]}
-    exercised: dict[str, Any] = {"steps": plan.steps_active[index]}
-    effect: dict[str, Any] = {}
-    why: list[str] = []
-    incomplete: list[str] = []
-    g = _grace_steps(deadline_ms, dt_ms)
+    return _FaultJudge(f, index, plan, tr, deadline_ms, dt_ms).record()
 
-    def zero_in(steps: range) -> bool:
-        return all(tr.stopped(i) for i in steps)
 
-    def others_active(steps: range) -> bool:
-        """Another fault acting in `steps`: it, not this one, may be what holds control back."""
-        return any(other.active(i) for j, other in enumerate(plan.faults) if j != index for i in steps)
+class _FaultJudge:
+    """``fault_record``'s work, one method per kind of fault, on the state they all share.
 
-    def no_resume(what: str) -> None:
-        if others_active(range(b, n)):
-            incomplete.append(f"{what}, with other faults acting after the window")
-        else:
-            why.append(what)
+    The window [a, b) as far as this run of ``n`` steps goes; what the fault did (``exercised``)
+    and what followed (``effect``); the reasons for a fail (``why``) or an incomplete verdict.
+    """
 
-    def not_exercised() -> dict[str, Any]:
-        """The record of a kill or stop the run never reached (it ended first)."""
-        rec.update(exercised=exercised, verdict=VERDICT_NOT_EXERCISED,
-                   why=[f"the run ended at step {n}, before the {f.kind} at step {a}"])
-        return rec
+    def __init__(self, f: Fault, index: int, plan: FaultPlan, tr: Trace, deadline_ms: int, dt_ms: float
+                 ) -> None:
+        self.f, self.index, self.plan, self.tr = f, index, plan, tr
+        self.n = n = tr.steps
+        self.a = a = f.start
+        self.b = b = f.end if f.end is not None else n  # the window as far as this run goes
+        self.seen = range(a, min(b, n))
+        self.rec: dict[str, Any] = {"requested": f.describe(), "kind": f.kind, "window": [f.start, f.end]}
+        self.exercised: dict[str, Any] = {"steps": plan.steps_active[index]}
+        self.effect: dict[str, Any] = {}
+        self.why: list[str] = []
+        self.incomplete: list[str] = []
+        self.g = _grace_steps(deadline_ms, dt_ms)
+        self.events_in = [(i, e) for i, e in enumerate(tr.failsafe_events) if e[0] is not None and a <= e[0] < b]
 
-    def check_resumed(failure: str) -> None:
-        """After the window (the run went past step b): did fresh control come back, and when."""
-        fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
-        if fresh is not None:
-            effect["control_resumed"] = True
-            effect["resumed_at_step"] = fresh
-            effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
-        else:
-            if not others_active(range(b, n)):
-                effect["control_resumed"] = False
-            no_resume(failure)
+    def record(self) -> dict[str, Any]:
+        if self.events_in:
+            self.effect["failsafe_events"] = [e for _, e in self.events_in]
+            self.effect["failsafe_latency_ms"] = [self.tr.failsafe_latency_ms[i] for i, _ in self.events_in]
+        judge = {"kill": self._kill, "stop": self._stop}.get(self.f.kind, self._frames)
+        early = judge()
+        if early is not None:
+            return early
+        self._window_checks()
+        return self._verdict()
 
-    events_in = [(i, e) for i, e in enumerate(tr.failsafe_events) if e[0] is not None and a <= e[0] < b]
-    if events_in:
-        effect["failsafe_events"] = [e for _, e in events_in]
-        effect["failsafe_latency_ms"] = [tr.failsafe_latency_ms[i] for i, _ in events_in]
-
-    if f.kind == "kill":
-        exercised["killed"] = n > a
+    # -- the kinds ------------------------------------------------------------------------------
+    def _kill(self) -> dict[str, Any] | None:
+        """The rover stopped while the firmware was down, and the restarted firmware drove it again."""
+        tr, a, b, n, g, effect = self.tr, self.a, self.b, self.n, self.g, self.effect
+        self.exercised["killed"] = n > a
         if n <= a:
-            return not_exercised()
+            return self._not_exercised()
         down = range(a + g, min(b, n))  # each window with its own grace after its own kill
         if len(down):
-            effect["stopped_while_firmware_down"] = zero_in(down)
+            effect["stopped_while_firmware_down"] = self._zero_in(down)
             if not effect["stopped_while_firmware_down"]:
-                why.append(f"the rover moved in steps {a + g}..{min(b, n) - 1} with the firmware down")
+                self.why.append(f"the rover moved in steps {a + g}..{min(b, n) - 1} with the firmware down")
         stop_at = _first(range(a, min(b, n)), tr.stopped)
         if stop_at is not None and a > 0:
             effect["rover_stopped_after_ms"] = tr.t_ms[stop_at] - tr.t_ms[a - 1]
-        exercised["restarted"] = n > b
+        self.exercised["restarted"] = n > b
         if n > b:
-            check_resumed(f"the restarted firmware never drove the rover (steps {b}..{n - 1})")
+            self._check_resumed(f"the restarted firmware never drove the rover (steps {b}..{n - 1})")
         else:
-            incomplete.append(
+            self.incomplete.append(
                 f"the run ended at step {n}, inside the window: restart and resumed control not seen"
             )
-    elif f.kind == "stop":
-        exercised["frames"] = plan.touched[index]
+        return None
+
+    def _stop(self) -> dict[str, Any] | None:
+        """The failsafe came when due and held the rover still; control resumed after the window."""
+        tr, a, b, n, g, effect = self.tr, self.a, self.b, self.n, self.g, self.effect
+        self.exercised["frames"] = self.plan.touched[self.index]
         if n <= a:
-            return not_exercised()
+            return self._not_exercised()
         # a failsafe is due `g` steps after the last complete set, when the stream was healthy
         expect_at = a - 1 + g
         if a >= 1 and tr.modes[a - 1] == wire.MODE_FRESH and expect_at < b:
             effect["failsafe_expected_at_step"] = expect_at
             if n <= expect_at:
-                incomplete.append(
+                self.incomplete.append(
                     f"the run ended at step {n}, before the failsafe was due at step {expect_at}"
                 )
             elif not any(tr.modes[i] is not None for i in range(expect_at, min(b, n))):
                 # the firmware answered no SYNC from then on (other faults): nothing to see
-                incomplete.append(f"no reply from step {expect_at} on in the window to show the failsafe")
+                self.incomplete.append(f"no reply from step {expect_at} on in the window to show the failsafe")
             else:
-                fs = next((e for _, e in events_in), None)
+                fs = next((e for _, e in self.events_in), None)
                 effect["failsafe_entered"] = fs is not None
                 if fs is None:
-                    why.append(f"no failsafe in the window, due at step {expect_at}")
+                    self.why.append(f"no failsafe in the window, due at step {expect_at}")
                 else:
                     assert fs[0] is not None
-                    effect["stopped_in_failsafe"] = zero_in(range(fs[0], min(b, n)))
+                    effect["stopped_in_failsafe"] = self._zero_in(range(fs[0], min(b, n)))
                     if not effect["stopped_in_failsafe"]:
-                        why.append("the rover moved during the failsafe")
+                        self.why.append("the rover moved during the failsafe")
         if n > b:
-            check_resumed(f"control did not resume after the stream came back at step {b}")
+            self._check_resumed(f"control did not resume after the stream came back at step {b}")
         else:
-            incomplete.append(f"the run ended at step {n}, inside the window: resumed control not seen")
-    else:  # drop, dup, corrupt, delay: frames drawn by probability (delay: every sensor frame)
-        exercised["frames"] = plan.touched[index]
-        if plan.touched[index] == 0:
+            self.incomplete.append(f"the run ended at step {n}, inside the window: resumed control not seen")
+        return None
+
+    def _frames(self) -> dict[str, Any] | None:
+        """drop, dup, corrupt, delay: frames drawn by probability (delay: every sensor frame)."""
+        f, plan, a, b, n = self.f, self.plan, self.a, self.b, self.n
+        self.exercised["frames"] = plan.touched[self.index]
+        if plan.touched[self.index] == 0:
             reason = (
                 f"the run ended at step {n}, before step {a}"
                 if n <= a
-                else f"no frame was {_DONE[f.kind]} in {len(seen)} steps at {f.value:g}"
+                else f"no frame was {_DONE[f.kind]} in {len(self.seen)} steps at {f.value:g}"
             )
-            rec.update(exercised=exercised, verdict=VERDICT_NOT_EXERCISED, why=[reason])
-            return rec
+            self.rec.update(exercised=self.exercised, verdict=VERDICT_NOT_EXERCISED, why=[reason])
+            return self.rec
+        events_in = self.events_in
         if events_in:
             # every failsafe that began in the window was left again; only the last can still be
             # running, and when the run ended inside the window that one has no outcome yet
@@ -579,34 +599,74 @@ def fault_record(
             if ongoing and (f.end is None or n <= f.end):
                 events_in = events_in[:-1]
                 ongoing = False
-            if events_in and not (ongoing and others_active(range(b, n))):
-                effect["control_resumed"] = not ongoing
+            if events_in and not (ongoing and self._others_active(range(b, n))):
+                self.effect["control_resumed"] = not ongoing
             if ongoing:
-                no_resume(f"the failsafe entered at step {events_in[-1][1][0]} was never left")
-    # the checks every fault shares, over the steps of its window this run reached
-    in_window = [i for i in tr.mismatch_steps if a <= i < b]
-    if in_window:
-        why.append(
-            f"{len(in_window)} replies in the window differ from the model (first at step {in_window[0]})"
-        )
-    late = [i for i in tr.watchdog_violations if a <= i < b]
-    if late:
-        why.append(f"failsafe not at the deadline at steps {late[:5]}")
-    moving = [i for i in seen if tr.modes[i] == wire.MODE_FAILSAFE and not tr.stopped(i)]
-    if moving:
-        why.append(f"non-zero command in FAILSAFE at steps {moving[:5]}")
-    lost = [i for i in tr.timeout_steps if a <= i < b]
-    if lost:
-        why.append(f"{len(lost)} due replies never came (first at step {lost[0]})")
-    rec["exercised"] = exercised
-    rec["effect"] = effect
-    if why:
-        rec["verdict"], rec["why"] = VERDICT_FAIL, why
-    elif incomplete:
-        rec["verdict"], rec["why"] = VERDICT_INCOMPLETE, incomplete
-    else:
-        rec["verdict"] = VERDICT_PASS
-    return rec
+                self._no_resume(f"the failsafe entered at step {events_in[-1][1][0]} was never left")
+        return None
+
+    # -- the checks every fault shares, over the steps of its window this run reached ----------
+    def _window_checks(self) -> None:
+        tr, a, b, why = self.tr, self.a, self.b, self.why
+        in_window = [i for i in tr.mismatch_steps if a <= i < b]
+        if in_window:
+            why.append(
+                f"{len(in_window)} replies in the window differ from the model (first at step {in_window[0]})"
+            )
+        late = [i for i in tr.watchdog_violations if a <= i < b]
+        if late:
+            why.append(f"failsafe not at the deadline at steps {late[:5]}")
+        moving = [i for i in self.seen if tr.modes[i] == wire.MODE_FAILSAFE and not tr.stopped(i)]
+        if moving:
+            why.append(f"non-zero command in FAILSAFE at steps {moving[:5]}")
+        lost = [i for i in tr.timeout_steps if a <= i < b]
+        if lost:
+            why.append(f"{len(lost)} due replies never came (first at step {lost[0]})")
+
+    def _verdict(self) -> dict[str, Any]:
+        rec = self.rec
+        rec["exercised"] = self.exercised
+        rec["effect"] = self.effect
+        if self.why:
+            rec["verdict"], rec["why"] = VERDICT_FAIL, self.why
+        elif self.incomplete:
+            rec["verdict"], rec["why"] = VERDICT_INCOMPLETE, self.incomplete
+        else:
+            rec["verdict"] = VERDICT_PASS
+        return rec
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _zero_in(self, steps: range) -> bool:
+        return all(self.tr.stopped(i) for i in steps)
+
+    def _others_active(self, steps: range) -> bool:
+        """Another fault acting in `steps`: it, not this one, may be what holds control back."""
+        return any(other.active(i) for j, other in enumerate(self.plan.faults) if j != self.index for i in steps)
+
+    def _no_resume(self, what: str) -> None:
+        if self._others_active(range(self.b, self.n)):
+            self.incomplete.append(f"{what}, with other faults acting after the window")
+        else:
+            self.why.append(what)
+
+    def _not_exercised(self) -> dict[str, Any]:
+        """The record of a kill or stop the run never reached (it ended first)."""
+        self.rec.update(exercised=self.exercised, verdict=VERDICT_NOT_EXERCISED,
+                        why=[f"the run ended at step {self.n}, before the {self.f.kind} at step {self.a}"])
+        return self.rec
+
+    def _check_resumed(self, failure: str) -> None:
+        """After the window (the run went past step b): did fresh control come back, and when."""
+        tr, b, n = self.tr, self.b, self.n
+        fresh = _first(range(b, n), lambda i: tr.modes[i] == wire.MODE_FRESH)
+        if fresh is not None:
+            self.effect["control_resumed"] = True
+            self.effect["resumed_at_step"] = fresh
+            self.effect["resume_latency_ms"] = tr.t_ms[fresh] - tr.t_ms[b]
+        else:
+            if not self._others_active(range(b, n)):
+                self.effect["control_resumed"] = False
+            self._no_resume(failure)
 
 
 def overall_fault_verdict(records: list[dict[str, Any]]) -> str | None:
@@ -639,17 +699,62 @@ def _fault_summary(records: list[dict[str, Any]], tr: Trace) -> dict[str, Any]:
 
 
 def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
-    """One SITL run; returns the report (see docs/sitl.md). Never hangs, never raises on faults."""
+    """One SITL run; returns the report (see docs/sitl.md). Never hangs, never raises on faults.
+
+    Four stages, each its own function: what can be refused before a build is refused
+    (``check_options``), the firmware is built, the lockstep loop runs to its end
+    (``_Lockstep``, ``_run_to_end``), and the report is written from what it left (``_report``,
+    with the faults judged by ``fault_record`` and the in-process rerun by ``_inprocess``).
+    """
+    wl = check_options(ctrl, opts)
+    scales = wire.MavScales(opts.v_max_mps, opts.omega_max_rps)
+    fw = build_firmware(ctrl.sources, wl, opts.bus, scales, build_root=opts.build_root)
+    run = _Lockstep(ctrl, opts, wl, fw.exe)
+    episode = episode_settings(ctrl, opts)
+    outcome = _run_to_end(run)
+    report = _report(ctrl, opts, run, fw.exe, episode, outcome)
+    tr = run.trace
+    bit_identical = (
+        outcome.error is None and not outcome.crashed and not tr.mismatch_steps and not tr.timeout_steps
+        and tr.compared > 0
+    )
+    if opts.compare_inprocess and not run.plan.faults and outcome.error is None and opts.episodes == 1:
+        report["inprocess"] = _inprocess(ctrl, opts, tr, report["fitness"])
+        bit_identical = bit_identical and all(
+            report["inprocess"][k] for k in ("trajectory_identical", "actions_identical", "fitness_identical")
+        )
+    report["bit_identical"] = bool(bit_identical)
+    report["trajectory_end"] = tr.trajectory[-1] if tr.trajectory else None
+    return report
+
+
+def check_options(ctrl: Controller, opts: SitlOptions) -> wire.WireLayout:
+    """Refuse, before a firmware is built, what no build could run: the wire layout to build for.
+
+    A deadline out of range, a layout the bus cannot carry, a fault spec that does not parse.
+    """
     lo, hi = DEADLINE_MS_RANGE
     if not lo <= opts.deadline_ms <= hi:
         raise ValueError(f"deadline_ms must be in [{lo}, {hi}], got {opts.deadline_ms}")
     wl = wire.wire_layout(ctrl.layout, fd=opts.fd)
     wire.require_bus(wl, opts.bus)  # before a firmware is built for a wire that cannot carry it
     parse_faults(opts.faults)  # a bad spec fails here, before the build
-    scales = wire.MavScales(opts.v_max_mps, opts.omega_max_rps)
-    fw = build_firmware(ctrl.sources, wl, opts.bus, scales, build_root=opts.build_root)
-    run = _Lockstep(ctrl, opts, wl, fw.exe)
-    episode = episode_settings(ctrl, opts)
+    return wl
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """How the loop ended: a firmware error (or None), crash statuses, the last exit status, wall time."""
+
+    error: str | None
+    crashed: list[int]
+    rc: int | None
+    wall_s: float
+
+
+def _run_to_end(run: _Lockstep) -> _Outcome:
+    """Run the loop and always close it: a firmware that cannot be (re)started is an error in the
+    report, not an exception."""
     t_wall0 = time.monotonic()
     error: str | None = None
     try:
@@ -658,8 +763,14 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         error = str(exc)
     finally:
         crashed, rc = run.close()
-    wall = time.monotonic() - t_wall0
+    return _Outcome(error, crashed, rc, time.monotonic() - t_wall0)
+
+
+def _report(ctrl: Controller, opts: SitlOptions, run: _Lockstep, exe: Path, episode: dict[str, Any],
+            outcome: _Outcome) -> dict[str, Any]:
+    """The report of a finished run, without the in-process comparison and the overall verdict."""
     tr, plan, link, proc = run.trace, run.plan, run.link, run.proc
+    wall, crashed = outcome.wall_s, outcome.crashed
     dt_ms = episode["control_dt_s"] * 1000.0
     records = [fault_record(f, i, plan, tr, opts.deadline_ms, dt_ms) for i, f in enumerate(plan.faults)]
     steps_done = tr.steps
@@ -677,8 +788,8 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         "faults": records,
         "deadline_ms": opts.deadline_ms,
         "realtime": opts.realtime,
-        "firmware": str(fw.exe),
-        "layout": wl.to_dict(),
+        "firmware": str(exe),
+        "layout": run.wl.to_dict(),
         "steps": steps_done,
         "compared_steps": tr.compared,
         "mismatched_steps": len(tr.mismatch_steps),
@@ -698,14 +809,14 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
         "firmware_kills": proc.kills,
         "firmware_crashed": bool(crashed),
         "firmware_crash_status": crashed,
-        "firmware_exit_status": rc,
+        "firmware_exit_status": outcome.rc,
         "firmware_rss_kib": tr.rss,
         "episodes": tr.episodes,
         "fitness": float(info.get("fitness", 0.0)),
         "success": bool(info.get("success", False)),
         "wall_s": round(wall, 3),
         "steps_per_s": round(steps_done / wall, 1) if wall > 0 else None,
-        "error": error,
+        "error": outcome.error,
         "signed_messages_received": getattr(link, "signed_seen", None),
         "modes": {wire.MODE_NAMES[m]: tr.modes.count(m) for m in wire.MODE_NAMES},
     }
@@ -714,30 +825,27 @@ def run_sitl(ctrl: Controller, opts: SitlOptions) -> dict[str, Any]:
             "timestamp_units": "10 us since 2015-01-01 00:00:00 UTC",
             "clock": "wall" if opts.realtime else "wall, or start + simulated time where later",
         }
-    bit_identical = (
-        error is None and not crashed and not tr.mismatch_steps and not tr.timeout_steps and tr.compared > 0
-    )
-    if opts.compare_inprocess and not plan.faults and error is None and opts.episodes == 1:
-        ep = run_inprocess(ctrl, opts, steps=steps_done)
-        traj = np.asarray(tr.trajectory, dtype=np.float64)
-        same_traj = ep.trajectory.shape == traj.shape and bool(
-            np.array_equal(ep.trajectory.view(np.uint64), traj.view(np.uint64))
-        )
-        same_actions = bool(
-            np.array_equal(
-                np.asarray(tr.actions, dtype=np.float64).view(np.uint64), ep.actions.view(np.uint64)
-            )
-        )
-        same_fit = float(ep.fitness).hex() == float(report["fitness"]).hex()
-        report["inprocess"] = {
-            "fitness": float(ep.fitness),
-            "success": bool(ep.success),
-            "steps": int(ep.steps),
-            "trajectory_identical": same_traj,
-            "actions_identical": same_actions,
-            "fitness_identical": same_fit,
-        }
-        bit_identical = bit_identical and same_traj and same_actions and same_fit
-    report["bit_identical"] = bool(bit_identical)
-    report["trajectory_end"] = tr.trajectory[-1] if tr.trajectory else None
     return report
+
+
+def _inprocess(ctrl: Controller, opts: SitlOptions, tr: Trace, fitness: float) -> dict[str, Any]:
+    """The same episode in-process (bus quantisation modelled), compared bit for bit with the run."""
+    ep = run_inprocess(ctrl, opts, steps=tr.steps)
+    traj = np.asarray(tr.trajectory, dtype=np.float64)
+    same_traj = ep.trajectory.shape == traj.shape and bool(
+        np.array_equal(ep.trajectory.view(np.uint64), traj.view(np.uint64))
+    )
+    same_actions = bool(
+        np.array_equal(
+            np.asarray(tr.actions, dtype=np.float64).view(np.uint64), ep.actions.view(np.uint64)
+        )
+    )
+    same_fit = float(ep.fitness).hex() == float(fitness).hex()
+    return {
+        "fitness": float(ep.fitness),
+        "success": bool(ep.success),
+        "steps": int(ep.steps),
+        "trajectory_identical": same_traj,
+        "actions_identical": same_actions,
+        "fitness_identical": same_fit,
+    }
