@@ -4,7 +4,9 @@ reference env, measured in the same run (issue 22's target: >= 10x, indoor, 720 
 ``python bench/bench_batch.py [--quick] [--breakdown]``
 
 * **engine vs reference**, per scenario (indoor, rescue, inspection), 720 rays, B = 100 rovers on
-  one map (seed 0), episode resets included (to the same map, as evolution replays its maps).
+  one map (seed 0), episode resets included (to the same map, as evolution replays its maps);
+  the engine twice: ``step`` (per-step infos, what the vector envs need) and ``step_lean`` (final
+  infos only, what evolution and evaluation use).
   Every rover drives an open-loop wander (forward 0.7, a random turn in [-0.3, 0.3] each step),
   the same action streams for both, so both run the very same episodes (checked: the summed
   rewards must be equal bit for bit). The reference is B ``gymnasium.make`` envs (unwrapped)
@@ -66,9 +68,10 @@ class _Reference:
 
 
 class _Engine:
-    def __init__(self, env_id: str, rovers: int, layout: object) -> None:
+    def __init__(self, env_id: str, rovers: int, layout: object, lean: bool = False) -> None:
         self.engine = BatchEngine.make(env_id, rovers, layout=layout)
         self.engine.reset_all([0] * rovers)
+        self.lean = lean
         self.cpu = 0.0
         self.steps = 0
         self.total = 0.0
@@ -77,8 +80,9 @@ class _Engine:
         engine = self.engine
         t0 = time.process_time()
         total = 0.0
+        step = engine.step_lean if self.lean else engine.step
         for row in actions:
-            out = engine.step(row)
+            out = step(row)
             for b in range(engine.num):  # the same summation order as the reference loop
                 total += out.rewards[b]
                 if out.terminated[b] or out.truncated[b]:
@@ -88,22 +92,24 @@ class _Engine:
         self.total += total
 
 
-def bench_scenario(scenario: str, rovers: int, steps: int, chunks: int) -> tuple[float, float]:
+def bench_scenario(scenario: str, rovers: int, steps: int, chunks: int) -> tuple[float, float, float]:
+    """Rover-steps per CPU second: reference, engine ``step``, engine ``step_lean``."""
     layout = make_layout(scenario, lidar_sectors=None)
     ref, eng = _Reference(IDS[scenario], rovers, layout), _Engine(IDS[scenario], rovers, layout)
+    lean = _Engine(IDS[scenario], rovers, layout, lean=True)
     rng = np.random.default_rng(7)
     warm = _actions(rng, 3, rovers)
-    ref.run(warm)
-    eng.run(warm)
-    ref.cpu = eng.cpu = 0.0
-    ref.steps = eng.steps = 0
+    for runner in (ref, eng, lean):
+        runner.run(warm)
+        runner.cpu, runner.steps = 0.0, 0
     for _ in range(chunks):
         actions = _actions(rng, steps // chunks, rovers)
-        ref.run(actions)
-        eng.run(actions)
-    if float(ref.total).hex() != float(eng.total).hex():
-        raise SystemExit(f"{scenario}: engine and reference episodes differ ({ref.total!r} vs {eng.total!r})")
-    return ref.steps / ref.cpu, eng.steps / eng.cpu
+        for runner in (ref, eng, lean):
+            runner.run(actions)
+    for name, runner in (("engine", eng), ("lean engine", lean)):
+        if float(ref.total).hex() != float(runner.total).hex():
+            raise SystemExit(f"{scenario}: {name} and reference episodes differ ({ref.total!r} vs {runner.total!r})")
+    return ref.steps / ref.cpu, eng.steps / eng.cpu, lean.steps / lean.cpu
 
 
 def _five_floors(seed: int) -> object:
@@ -187,6 +193,45 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
     return out
 
 
+def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
+    """Wall microseconds per rover-step of each phase of ``BatchEngine.step_lean`` (short run)."""
+    eng = _Engine(IDS[scenario], rovers, make_layout(scenario, lidar_sectors=None), lean=True)
+    engine = eng.engine
+    kern = engine._kernel
+    names = ("physics kernel (set-points, substeps, obstacles, cpSpaceStep)",
+             "finish kernel (grid cell, LIDAR, observation, bookkeeping)", "episode ends (write-back, info)",
+             "resets", "Python per step (actions, monitors, math.hypot, outputs)")
+    times = dict.fromkeys(names, 0.0)
+
+    def timed(name: str, fn: object) -> object:
+        def wrapper(*args: object) -> object:
+            t0 = time.perf_counter()
+            out = fn(*args)  # type: ignore[operator]
+            times[name] += time.perf_counter() - t0
+            return out
+        return wrapper
+
+    physics, finish = kern.lean_physics, kern.lean_finish
+    kern.lean_physics, kern.lean_finish = timed(names[0], physics), timed(names[1], finish)
+    engine._lean_end = timed(names[2], engine._lean_end)
+    engine.reset = timed(names[3], engine.reset)
+    rng = np.random.default_rng(11)
+    try:
+        eng.run(_actions(rng, 3, rovers))
+        for key in times:
+            times[key] = 0.0
+        t0 = time.perf_counter()
+        eng.run(_actions(rng, steps, rovers))
+        wall = time.perf_counter() - t0
+    finally:
+        kern.lean_physics, kern.lean_finish = physics, finish
+    times[names[4]] = wall - sum(times.values())
+    n = steps * rovers
+    out = {k: v / n * 1e6 for k, v in times.items()}
+    out["total"] = wall / n * 1e6
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps")
@@ -196,21 +241,26 @@ def main(argv: list[str] | None = None) -> int:
     steps = 40 if args.quick else 160  # control steps per rover (x rovers rover-steps)
     chunks = 4
     engine = BatchEngine.make("RoverIndoor-v0", 1)
-    print(f"batched engine: native kernel {'on' if engine.native else 'OFF (reference path)'}; "
-          f"B = {args.rovers}, 720 rays, one map, CPU seconds per core")
-    print(f"{'scenario':<12} {'reference':>14} {'engine':>14} {'ratio':>7}")
+    lean = engine.native and engine._kernel.lean
+    print(f"batched engine: native kernel {'on' if engine.native else 'OFF (reference path)'}, lean mode "
+          f"{'on' if lean else 'OFF (step)'}; B = {args.rovers}, 720 rays, one map, CPU seconds per core")
+    print(f"{'scenario':<12} {'reference':>12} {'step':>12} {'ratio':>7} {'step_lean':>12} {'ratio':>7}")
     for scenario in IDS:
-        ref, eng = bench_scenario(scenario, args.rovers, steps, chunks)
-        print(f"{scenario:<12} {ref:>10.0f} /s {eng:>10.0f} /s {eng / ref:>6.2f}x")
+        ref, eng, fast = bench_scenario(scenario, args.rovers, steps, chunks)
+        print(f"{scenario:<12} {ref:>10.0f}/s {eng:>10.0f}/s {eng / ref:>6.2f}x {fast:>10.0f}/s {fast / ref:>6.2f}x")
     one, vec = bench_vector(16, 4 * steps, chunks)
-    print(f"{'vector x16':<12} {one:>10.0f} /s {vec:>10.0f} /s {vec / one:>6.2f}x   "
-          f"(RoverVectorEnv(16) vs one reference env, indoor default layout)")
+    print(f"{'vector x16':<12} {one:>10.0f}/s {vec:>10.0f}/s {vec / one:>6.2f}x   "
+          f"(RoverVectorEnv(16) vs one reference env, indoor default layout; per-step infos: step)")
     if args.breakdown:
         for scenario in IDS:
             parts = breakdown(scenario, args.rovers, max(20, steps // 4))
             total = parts.pop("total")
             text = ", ".join(f"{k} {v:.1f}" for k, v in parts.items())
-            print(f"{scenario}: {total:.1f} us per rover-step (wall): {text}")
+            print(f"{scenario} step: {total:.1f} us per rover-step (wall): {text}")
+            parts = breakdown_lean(scenario, args.rovers, max(20, steps // 4))
+            total = parts.pop("total")
+            text = ", ".join(f"{k} {v:.1f}" for k, v in parts.items())
+            print(f"{scenario} step_lean: {total:.1f} us per rover-step (wall): {text}")
     return 0
 
 

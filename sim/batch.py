@@ -455,6 +455,9 @@ class BatchEngine:
         self._lean_f = np.frombuffer(self._lean_arr, dtype=np.float64).reshape(max(1, self.num), _LEAN_WORDS)
         self._lean_i = np.frombuffer(self._lean_arr, dtype=np.int64).reshape(max(1, self.num), _LEAN_WORDS)
         self._lean_keep: list[dict[str, Any] | None] = [None] * self.num  # what each block points at
+        # the block is written for the env's current episode and state (cleared by reset and step)
+        self._lean_ready_mask = np.zeros(self.num, dtype=bool)
+        self._lean_all = np.arange(self.num, dtype=np.int64)
         self._lean_live = np.zeros(self.num, dtype=bool)  # the block is newer than the env object
         self._lean_act = np.zeros((self.num, 2))
         self._lean_monitors: list[Any] = [None] * self.num
@@ -490,6 +493,7 @@ class BatchEngine:
         obs, info = self.envs[index].reset(seed=seed, options=options)
         self._lean_live[index] = False  # (the env starts afresh: a lean block is rewritten at its next step)
         self._lean_keep[index] = None
+        self._lean_ready_mask[index] = False
         self.active[index] = True
         self.last_obs[index] = obs
         return obs, info
@@ -520,6 +524,7 @@ class BatchEngine:
                 self.sync(b)
         for b in index:  # (their lean blocks, if any, fall behind the envs now)
             self._lean_keep[b] = None
+        self._lean_ready_mask[index] = False
         if index:
             with _LOCK:
                 travelled = None
@@ -955,7 +960,8 @@ class BatchEngine:
         packing) was most of the engine's time. Here each rover's episode state lives in a kernel
         block (``rb_lean``), written once per episode; a step is two kernel calls and a few
         batch-wide numpy operations (see batch_kernel.c). The env objects are written back at an
-        episode's end (or by ``sync``); between, read the engine, not the envs. A batch with a
+        episode's end (or by ``sync``); between, read the engine, not the envs, and reset or step
+        rovers only through the engine (``reset``, ``step``, ``step_lean``). A batch with a
         rover the lean kernel cannot run (another env class, a tilt layout indoors, goal-progress
         shaping, obstacles or zones that are not plain floats, no native kernel) is stepped by
         ``step`` and the result converted: the same values, no gain.
@@ -971,7 +977,8 @@ class BatchEngine:
         if not index:
             return LeanStep(self._lean_obs_buffer(), rewards, terminated, truncated, stepped, infos)
         with _LOCK:
-            if not all(self._lean_ready(b) for b in index):
+            ready = self._lean_ready_mask
+            if not ready[index].all() and not all([self._lean_ready(b) for b in index]):
                 return self._lean_fallback(actions, index)
             kern = self._kernel
             act = self._lean_act
@@ -980,9 +987,12 @@ class BatchEngine:
             except (ValueError, TypeError):
                 act[:] = [np.asarray(actions[b] if self.active[b] else (0.0, 0.0), dtype=np.float64).reshape(2)
                           for b in range(self.num)]
-            idx = np.array(index, dtype=np.int64)
-            monitors = self._lean_monitors
-            touching = np.array([monitors[b].touching for b in index], dtype=np.int64)
+            if len(index) == self.num:
+                idx, monitors = self._lean_all, self._lean_monitors
+            else:
+                idx = np.array(index, dtype=np.int64)
+                monitors = [self._lean_monitors[b] for b in index]
+            touching = np.array([m.touching for m in monitors], dtype=np.int64)
             kern.lean_physics(self._lean_addr, idx.ctypes.data, len(index), act.ctypes.data, touching.ctypes.data,
                               OBSTACLE_STANDOFF_M)
             # the lengths CPython's math.hypot gives (its own algorithm, not libm's hypot)
@@ -993,8 +1003,8 @@ class BatchEngine:
             words = self._lean_i
             words[idx, _W_IMPACTS] = 0
             words[idx, _W_SEVERE] = 0
-            for b in [b for b in index if monitors[b].events]:  # (rare: a contact began)
-                impacts = monitors[b].drain()
+            for b, monitor in [(b, m) for b, m in zip(index, monitors, strict=True) if m.events]:  # (rare)
+                impacts = monitor.drain()
                 words[b, _W_IMPACTS] = len(impacts)
                 words[b, _W_SEVERE] = int(any(speed >= SEVERE_IMPACT_SPEED for speed in impacts))
             self._lean_finish(idx)
@@ -1116,7 +1126,7 @@ class BatchEngine:
         env = self.envs[b]
         if keep is not None and keep["physics"] is env.physics:
             return keep["ok"]
-        self._lean_live[b] = False
+        self._lean_live[b] = self._lean_ready_mask[b] = False
         ok = False
         try:
             ok = self._lean_setup(b)
@@ -1263,6 +1273,7 @@ class BatchEngine:
         block.trail, block.trail_cap, block.trail_len = keep["trail"].ctypes.data, keep["trail"].shape[0], 0
         self._lean_keep[b] = keep
         self._lean_monitors[b] = rover.monitor
+        self._lean_ready_mask[b] = True
         return True
 
     def _lean_plume_room(self, plumes: int) -> None:
