@@ -23,8 +23,9 @@ import time
 from sim.baselines import make_baseline
 from sim.episode import run_episode
 from sim.layout import make_layout
+from sim.scenarios import SCENARIO_NAMES
 from toolkit.errors import ToolkitError
-from toolkit.evaluators import ENV_IDS, EnvSpec
+from toolkit.evaluators import EnvSpec
 from toolkit.seeds import check_seeds, report_seeds, screening_seeds, spent_warning
 from toolkit.spec import scenario_max_time
 from toolkit.stats import wilson_interval
@@ -59,7 +60,7 @@ def pick_seeds(a: argparse.Namespace) -> list[int]:
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("scenario", choices=sorted(ENV_IDS))
+    p.add_argument("scenario", choices=SCENARIO_NAMES)
     p.add_argument("--n", type=int, default=20)
     p.add_argument("--seed", type=int, default=0, help="block of screening (or, with --report, report) maps")
     p.add_argument("--start", type=int, default=None, help="raw screening map seeds start..start+n-1 instead")

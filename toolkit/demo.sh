@@ -3,7 +3,7 @@
 # (after `make install`), ending with one summary table and $out/README.md explaining every output.
 #   1. a short NEAT run from scratch (evolution working end to end; not a useful controller);
 #   2. the shipped indoor champion against the sensor-only heuristic and the privileged planner on
-#      held-out maps at the task's real episode length (300 s);
+#      screening maps (held out from training; report maps are kept for reports) at the task's real episode length (300 s);
 #   3-6. the indoor champion through inspect/export, bit-exact verification (host C, the MicroPython
 #      module under CPython, an emulated Cortex-M4F, the real MicroPython VM) and CAN SITL;
 #   7. the shipped rescue and inspection champions at their real time limits (1200 s, 1500 s),
@@ -55,12 +55,13 @@ echo "best fitness $best (seconds of evolution: not a controller; the shipped ch
 row "1 evolve" "NEAT runs end to end" "champion bundle written" "$(secs "$t0")" "evolve/champion.pkl"
 [ -f "$champ" ] || champ="$out/evolve/champion.pkl"
 
-title "2/8 eval: $champ vs heuristic and planner, $maps held-out maps at 300 s (the task's limit)"
-SHOW_STDERR=1 run eval $tk eval "$champ" --scenario indoor --trials "$maps" --seed 1000 --workers "$workers" \
+# Screening maps: a demo only looks, and looking at report maps would spend a report block (docs/evolution.md).
+title "2/8 eval: $champ vs heuristic and planner, $maps screening maps at 300 s (the task's limit)"
+SHOW_STDERR=1 run eval $tk eval "$champ" --scenario indoor --trials "$maps" --maps screening --seed 1 --workers "$workers" \
     --json "$out/eval.json" --plot "$out/trajectories.png"
 awk '/^------/ {print prev; on=1} on && /^  [a-z]/ {exit} on {print} {prev=$0}' "$out/logs/eval.log"
 res=$(json "$out/eval.json" '" / ".join(k + " " + pct(v["success_rate"]) for k, v in r["rows"].items())')
-row "2 eval indoor" "success on $maps held-out maps, 300 s" "$res" "$(secs "$t0")" "eval.json, trajectories.png"
+row "2 eval indoor" "success on $maps screening maps, 300 s" "$res" "$(secs "$t0")" "eval.json, trajectories.png"
 
 title "3/8 inspect + export: pruned IR -> dependency-free C, MicroPython, a Cortex-M4 float32 project"
 run inspect $tk inspect "$champ" --graph "$out/network.svg"
@@ -110,14 +111,14 @@ title "7/8 the field scenarios: shipped rescue and inspection champions"
 for sc in rescue inspection; do
   c="champions/$sc.pkl"
   [ -f "$c" ] || { echo "no $c shipped; skipping"; continue; }
-  limit=$([ "$sc" = rescue ] && echo 1200 || echo 1500)
   t1=$(now)
   # The sensor-only heuristic and the planner take about a minute per map at these lengths, so this
   # reruns the champion alone and prints the shipped 50-map (rescue) / 30-map (inspection) table beside it.
-  SHOW_STDERR=1 run "eval-$sc" $tk eval "$c" --scenario "$sc" --trials "$field_maps" --seed 1000 --max-time "$limit" \
+  SHOW_STDERR=1 run "eval-$sc" $tk eval "$c" --scenario "$sc" --trials "$field_maps" --maps screening --seed 1 \
       --baselines none --workers "$workers" --json "$out/eval-$sc.json"
   json "$out/eval-$sc.json" '"{}: champion {} on {} maps at {:g} s here".format(r["scenario"], pct(r["rows"]["champion"]["success_rate"]), r["trials"], r["max_time_s"])'
   json "champions/$sc-eval.json" '"  shipped eval (champions/'"$sc"'-eval.json, {} maps at {:g} s): ".format(r["trials"], r["max_time_s"]) + ", ".join(k + " " + pct(v["success_rate"]) for k, v in r["rows"].items())'
+  limit=$(json "$out/eval-$sc.json" '"{:g}".format(r["max_time_s"])')  # eval's default: the task's limit
   row "7 eval $sc" "champion, $field_maps maps at $limit s" \
       "$(json "$out/eval-$sc.json" 'pct(r["rows"]["champion"]["success_rate"])')" "$(secs "$t1")" "eval-$sc.json"
   t1=$(now)
@@ -157,7 +158,7 @@ Every command's full output is in \`logs/<step>.log\`; the champion used is \`$c
 | path | what it is |
 | --- | --- |
 | \`evolve/\` | step 1: a ${DEMO_GENERATIONS:-3}-generation NEAT run from scratch (\`champion.pkl\` bundle, \`run.json\`, checkpoints): evolution working, not a useful controller |
-| \`eval.json\` | step 2: the indoor champion, the sensor-only heuristic and the privileged planner on $maps held-out maps at 300 s; every episode's record |
+| \`eval.json\` | step 2: the indoor champion, the sensor-only heuristic and the privileged planner on $maps screening maps at 300 s; every episode's record |
 | \`trajectories.png\` | step 2: each controller's path on the first of those maps (title: your \`--seed\` and the map's derived seed) |
 | \`network.svg\` | step 3: the pruned network (\`toolkit inspect --graph\`) |
 | \`c/\` | step 3: \`controller.h\`/\`controller.c\`, float64 (libm), plus \`controller.manifest.json\`; the header lists every input's name, unit and range and defines \`CONTROLLER_IN_<NAME>\` (docs/manifest.md) |
@@ -169,7 +170,7 @@ Every command's full output is in \`logs/<step>.log\`; the champion used is \`$c
 | \`verify-f32-m4.json\` | step 5: float32 C cross-compiled for the Cortex-M4F and run in Unicorn, against the numpy float32 reference; instruction and stack counts |
 | \`verify-mpy-vm.json\` | step 5: the portable float64 module as \`.py\` and \`.mpy\` in the real MicroPython 1.27 VM (WebAssembly under Node) |
 | \`sitl-can.json\` | step 6: the firmware as its own process over a virtual CAN bus, 600 control steps (60 s of the 300 s task, so \`success\` is not a verdict) |
-| \`eval-rescue.json\`, \`eval-inspection.json\` | step 7: the field champions alone on $field_maps held-out maps at their real time limits (1200 s, 1500 s); the baselines' rows are in the shipped \`champions/*-eval.json\` |
+| \`eval-rescue.json\`, \`eval-inspection.json\` | step 7: the field champions alone on $field_maps screening maps at their real time limits (1200 s, 1500 s); the baselines' rows are in the shipped \`champions/*-eval.json\` |
 | \`c-rescue/\`, \`c-inspection/\` | step 7: their C exports (with proximity LIDAR encodings and ranges in the header) |
 | \`verify-c-rescue.json\`, \`verify-c-inspection.json\` | step 7: their C (gcc -O2) against neat-python |
 | \`sitl-mavlink-rescue.json\`, \`sitl-mavlink-inspection.json\` | step 7: the firmware over MAVLink (UDP), 200 steps each |

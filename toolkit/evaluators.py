@@ -32,8 +32,6 @@ from toolkit.seeds import (  # noqa: F401  (re-exported: the seeds' old home)
     validation_seeds,
 )
 
-ENV_IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
-
 
 @dataclass(frozen=True)
 class EnvSpec:
@@ -53,11 +51,12 @@ class EnvSpec:
         import gymnasium  # lazy, as sim below: only a process that builds an env pays for them
 
         import sim  # noqa: F401  (registers the RoverXxx-v0 ids)
+        from sim.scenarios import UnknownScenario, get_scenario
 
         try:
-            env_id = ENV_IDS[self.scenario]
-        except KeyError:
-            raise ToolkitError(f"unknown scenario {self.scenario!r} (known: {', '.join(ENV_IDS)})") from None
+            env_id = get_scenario(self.scenario).env_id
+        except UnknownScenario as exc:
+            raise ToolkitError(str(exc)) from None
         kwargs: dict[str, Any] = {"layout": self.layout, "max_time_s": self.max_time_s, "control_dt": self.control_dt}
         if self.charge_early_end:
             kwargs["charge_early_end"] = True
