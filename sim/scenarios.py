@@ -19,7 +19,13 @@ import importlib
 from dataclasses import dataclass
 from typing import Any
 
-from sim.fitness import FITNESS, INSPECTION_FITNESS, RESCUE_FITNESS, FitnessConstants
+from sim.fitness import (
+    FITNESS,
+    INSPECTION_FITNESS,
+    RESCUE_FITNESS,
+    RESCUE_SURVIVORS_FOR_SUCCESS,
+    FitnessConstants,
+)
 
 INDOOR_RANGE_M = 10.0  # the rooms are smaller than the LIDAR's 20 m reach: full scale at 10 m
 OUTDOOR_RANGE_M = 20.0
@@ -51,6 +57,12 @@ class Scenario:
     tilt: bool  # whether the default layout carries the tilt inputs (the indoor floor is flat)
     heuristic: str
     planner: str
+    success_targets: int | None = None  # targets a success needs (None: every target of the map)
+    success_needs_return: bool = True  # whether a success also needs the rover back at the start
+
+    def targets_needed(self, num_targets: int) -> int:
+        """Targets a success needs on a map with `num_targets` (the env's own rule, for reports)."""
+        return num_targets if self.success_targets is None else min(self.success_targets, num_targets)
 
     def env_class(self) -> type:
         """The env class (imports gymnasium and pymunk: not for start-up paths)."""
@@ -71,10 +83,11 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         heuristic="sim.heuristics.indoor:ReactiveRoomSearch", planner="sim.planners.indoor:GreedyRoomHeuristic"),
     Scenario(
         name="rescue", env_id="RoverRescue-v0", env_entry_point="sim.envs.rescue:RoverRescueEnv",
-        task="reach at least 3 of 4 survivors, then return to the base",
+        task="reach at least 3 of 4 survivors (coming back to the base after pays a bonus)",
         # 300 s on the 100 m map leaves no time to reach the far survivors
         max_time_s=1200.0, fitness=RESCUE_FITNESS, targets=4, lidar_range_m=OUTDOOR_RANGE_M, tilt=True,
         heuristic="sim.heuristics.rescue:ReactiveSpiralSearch",
+        success_targets=RESCUE_SURVIVORS_FOR_SUCCESS, success_needs_return=False,
         planner="sim.planners.rescue:SpiralSweepHeuristic"),
     Scenario(
         name="inspection", env_id="RoverInspection-v0", env_entry_point="sim.envs.inspection:RoverInspectionEnv",

@@ -44,6 +44,7 @@ import numpy as np
 from toolkit.bundle import ChampionBundle
 from toolkit.errors import ToolkitError
 from toolkit.evaluators import EnvSpec, GenomeEvaluator, NetworkPolicy, run_policy_episode
+from toolkit.failures import format_taxonomy, taxonomy
 from toolkit.seeds import MAP_BLOCKS, map_seeds, seed_globals, spent_warning
 from toolkit.stats import mcnemar_exact, wilson_interval
 
@@ -451,6 +452,8 @@ class EvalReport:
             "rows": self.rows,
             # exact McNemar per row vs the champion: a_only = maps only the champion succeeded on
             "paired_tests": self.paired_tests(),
+            # failed episodes by class (stuck, crashed, no_return, partial, nothing): toolkit.failures
+            "failures": self.failures() if self.trials else {},
             "episodes": trials,
         }
 
@@ -487,7 +490,15 @@ class EvalReport:
         lines.append("success: rate (successes/maps) [95% Wilson interval]"
                      + ("; vs champion: exact McNemar p on the same maps (+maps only the champion "
                         "succeeded on / -maps only that row did)" if paired else ""))
+        if self.trials:
+            lines += ["", format_taxonomy(self.failures(), {c: self.title(c) for c in self.controllers},
+                                          len(self.trials))]
         return "\n".join(lines)
+
+    def failures(self) -> dict[str, dict[str, int]]:
+        """{row: {failure class: episodes}} (toolkit.failures): why the failed episodes failed."""
+        return {c: taxonomy([t[c] for t in self.trials], self.scenario, self.max_time_s, self.control_dt)
+                for c in self.controllers}
 
 
 def progress_default() -> bool:

@@ -45,6 +45,9 @@ def test_eval_cli_json_table_and_plot(serial_run: Path, tmp_path: Path, capsys) 
         wins = [e["time_s"] for e in eps if e["success"]]
         assert row["avg_time_to_complete_s"] == (sum(wins) / len(wins) if wins else None)
         assert abs(row["targets_mean"] - sum(e["targets_visited"] for e in eps) / 3) < 1e-12
+        # why the others failed: every failed episode in one class (toolkit.failures), in JSON and table
+        assert sum(data["failures"][name].values()) == 3 - row["successes"]
+    assert "all targets, not back" in out and "failures (of 3 maps)" in out
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
