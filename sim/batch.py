@@ -197,6 +197,12 @@ class _Kernel:
         self.step_spaces = lib.rb_step_spaces
         self.set_velocity_funcs = lib.rb_set_velocity_funcs
         self.scan_batch = lib.rb_scan_batch
+        lib.rb_scan_batch_pruned.argtypes = [ptr, i64, i64, ptr]
+        lib.rb_scan_batch_pruned.restype = None
+        self.scan_batch_pruned = lib.rb_scan_batch_pruned
+        lib.rb_set_scan_pruned.argtypes = [i64]
+        lib.rb_set_scan_pruned.restype = None
+        self.set_scan_pruned = lib.rb_set_scan_pruned
 
     @staticmethod
     def _address(name: str) -> int:

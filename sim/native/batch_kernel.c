@@ -461,6 +461,180 @@ void rb_observe_batch(const char *args, int64_t count, int64_t stride, double be
 
 int64_t rb_obs_args_size(void) { return (int64_t)sizeof(rb_obs_args); }
 
+/* ---- rl_scan with occlusion pruning (lean mode) -----------------------------------------------
+ *
+ * rb_scan_pruned returns rl_scan's bits with fewer divisions. rl_scan tests every ray of a
+ * segment's window (two divisions a test) and keeps per ray the minimum of the hit ranges (in
+ * three slots for the wrapped windows, merged at the end). Here the same segments, windows and
+ * per-ray operations (ray_hit's den, tt, num, uu, the same hit rule), but:
+ *  - one minimum per ray instead of three slots: the hits are never NaN (tt >= 0 fails for NaN)
+ *    and a minimum of non-NaN doubles is one of them whatever the order, except for the sign of a
+ *    zero tie; a range of exactly 0 needs a = 0 x e, so a segment with |a x e| that small sends
+ *    the whole scan to rl_scan;
+ *  - segments roughly in order of their distance from the rover (nearest first, 32 buckets), and a ray's test is
+ *    skipped when no hit of this segment can be below the ray's best range so far: with lb a
+ *    lower bound of every hit range of the segment, lb > best means min(best, tt) == best.
+ *    lb = d * (1 - 1e-7) - 1e-9 * (1 + |a|_1 + |e|_1), d the computed distance from the rover to
+ *    the segment, is such a bound for segments with |a x e| >= 1e-3 |a|_1 |e|_1 (else lb = -inf):
+ *    where den does not cancel (|den| > 2^-20 (|dx ey| + |dy ex|)) a x e and den are within 1e-9
+ *    relative of their exact values, so a computed hit (0 <= uu <= 1, tt >= 0) is the exact
+ *    intersection of the ray with the segment's line within 1e-9 relative, at a point within
+ *    1e-12 relative of the segment, hence at least d (1 - 1e-9) away; where den cancels,
+ *    |tt| >= 2^20 |a x e| / |e|_1 >= 1000 |a|_1 > d. A segment with lb > range_m changes no ray
+ *    and is dropped before its window (its coordinates are finite: rl_scan's window is valid).
+ * Dense mode (a few needed rays) is rl_scan itself. */
+int rb_scan_pruned(const rl_args *a) {
+    const int mode = (int)((a->flags >> 1) & 3);
+    const int64_t n = a->rays;
+    const int64_t nblock = a->nblock, ndyn = a->ndyn, nbox = a->nbox;
+    const int64_t total = nblock + ndyn + 4 * nbox;
+    if (mode == MODE_DENSE || total == 0) {
+        return rl_scan(a);
+    }
+    const double nd = (double)n;
+    const int cull = (int)(a->flags & 1);
+    const double *block = (const double *)(uintptr_t)a->block;
+    const double *dyn = (const double *)(uintptr_t)a->dyn;
+    const double *boxes = (const double *)(uintptr_t)a->boxes;
+    const double *cos_t = (const double *)(uintptr_t)a->cos_t;
+    const double *sin_t = (const double *)(uintptr_t)a->sin_t;
+    const double range_m = a->range_m;
+    double *out = (double *)(uintptr_t)a->out;
+    int64_t i, j, m = 0;
+    /* rows ax, ay, ex, ey, a x e, k0, lb of the segments kept, their window counts, bucket, order */
+    enum { NB = 32 };
+    double *F = (double *)malloc((size_t)(7 * total) * sizeof(double) + (size_t)(3 * total) * sizeof(int64_t));
+    if (F == NULL) {
+        return RL_NO_MEMORY;
+    }
+    double *Fax = F, *Fay = F + total, *Fex = F + 2 * total, *Fey = F + 3 * total;
+    double *Faxe = F + 4 * total, *Fk0 = F + 5 * total, *Flb = F + 6 * total;
+    int64_t *Fcount = (int64_t *)(void *)(F + 7 * total), *Fbucket = Fcount + total, *order = Fbucket + total;
+    int64_t filled[NB + 1] = {0};
+    const double x = a->x, y = a->y, c = a->c, s = a->s, mx = -x;
+
+    for (j = 0; j < total; j++) {
+        double b[8];
+        if (j < nblock) {
+            for (int r = 0; r < 8; r++) {
+                b[r] = block[r * nblock + j];
+            }
+        } else if (j < nblock + ndyn) {
+            const double *d = dyn + 4 * (j - nblock);
+            b[0] = d[0], b[1] = d[1], b[2] = d[2], b[3] = d[3];
+            b[4] = d[1], b[5] = -d[0], b[6] = d[3], b[7] = -d[2];
+        } else {
+            static const double edge[4][4] = {{-1, -1, 1, -1}, {1, -1, 1, 1}, {1, 1, -1, 1}, {-1, 1, -1, -1}};
+            int64_t q = j - nblock - ndyn;
+            const double *box = boxes + 4 * (q / 4);
+            const double *e = edge[q % 4];
+            double cx = box[0], cy = box[1], hw = box[2], hh = box[3];
+            b[0] = cx * 1.0 + hw * e[0];
+            b[1] = cy * 1.0 + hh * e[1];
+            b[2] = cx * 1.0 + hw * e[2];
+            b[3] = cy * 1.0 + hh * e[3];
+            b[4] = cy * 1.0 + hh * e[1];
+            b[5] = cx * -1.0 + hw * -e[0];
+            b[6] = cy * 1.0 + hh * e[3];
+            b[7] = cx * -1.0 + hw * -e[2];
+        }
+        double ax = (b[0] - x) * c + (b[4] - y) * s;
+        double ay = (b[1] - y) * c + (b[5] - mx) * s;
+        double bx = (b[2] - x) * c + (b[6] - y) * s;
+        double by = (b[3] - y) * c + (b[7] - mx) * s;
+        double ex = bx - ax;
+        double ey = by - ay;
+        if (cull && !near_enough(ax, ay, ex, ey, a->range_m2)) {
+            continue;
+        }
+        double axe = ax * ey - ay * ex;
+        double l1a = fabs(ax) + fabs(ay), l1e = fabs(ex) + fabs(ey);
+        if (!(fabs(axe) > 1e-150)) {
+            free(F);
+            return rl_scan(a); /* (a range of 0, or NaN: the reference's own code) */
+        }
+        double lb = -INFINITY;
+        double ee = ex * ex + ey * ey;
+        if (fabs(axe) >= 1e-3 * l1a * l1e && ee > 0.0 && isfinite(ee) && isfinite(l1a)) {
+            double tc = -(ax * ex + ay * ey) / ee;
+            tc = tc < 0.0 ? 0.0 : (tc > 1.0 ? 1.0 : tc);
+            double cx = ax + tc * ex, cy = ay + tc * ey;
+            lb = sqrt(cx * cx + cy * cy) * (1.0 - 1e-7) - 1e-9 * (1.0 + l1a + l1e);
+            if (lb > range_m) {
+                continue; /* beyond every ray's range: no test can change a ray (finite: a valid window) */
+            }
+        }
+        double k0;
+        int64_t count;
+        if (!window(atan2(ay, ax) * a->inv_step, atan2(by, bx) * a->inv_step, nd, &k0, &count)) {
+            free(F);
+            return RL_BAD_WINDOW;
+        }
+        Fax[m] = ax;
+        Fay[m] = ay;
+        Fex[m] = ex;
+        Fey[m] = ey;
+        Faxe[m] = axe;
+        Fk0[m] = k0;
+        Fcount[m] = count;
+        Flb[m] = lb;
+        int64_t bucket = lb > 0.0 ? (int64_t)(lb / range_m * (NB - 1)) : 0;
+        Fbucket[m] = bucket;
+        filled[bucket + 1] += 1;
+        m++;
+    }
+    for (int q = 0; q < NB; q++) { /* nearest first: counting sort by distance bucket */
+        filled[q + 1] += filled[q];
+    }
+    for (j = 0; j < m; j++) {
+        order[filled[Fbucket[j]]++] = j;
+    }
+
+    const uint8_t *mask = mode == MODE_MASKED ? (const uint8_t *)(uintptr_t)a->mask : NULL;
+    for (i = 0; i < n; i++) {
+        out[i] = range_m;
+    }
+    for (int64_t q = 0; q < m; q++) {
+        j = order[q];
+        const double ax = Fax[j], ay = Fay[j], ex = Fex[j], ey = Fey[j], axe = Faxe[j], lb = Flb[j];
+        const int64_t count = Fcount[j];
+        int64_t r3 = (int64_t)(Fk0[j] + nd);
+        for (int64_t w = 0; w < count; w++, r3++) {
+            if (r3 < 0 || r3 >= 3 * n) {
+                continue;
+            }
+            int64_t r = r3 >= 2 * n ? r3 - 2 * n : (r3 >= n ? r3 - n : r3);
+            if (lb > out[r] || (mask != NULL && !mask[r])) {
+                continue; /* no hit of this segment can be below the ray's best */
+            }
+            const double dx = cos_t[r], dy = sin_t[r];
+            double den = dx * ey;
+            den -= dy * ex;
+            double tt = axe / den;
+            double num = ax * dy;
+            num -= ay * dx;
+            double uu = num / den;
+            if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
+                out[r] = np_min(out[r], tt);
+            }
+        }
+    }
+    free(F);
+    return 0;
+}
+
+static int g_scan_pruned = 1;
+
+/* Which scan lean mode runs: 1 rb_scan_pruned, 0 rl_scan (the same bits; for benchmarks). */
+void rb_set_scan_pruned(int64_t on) { g_scan_pruned = (int)on; }
+
+/* rb_scan_pruned on `count` argument blocks (as rb_scan_batch), for the tests. */
+void rb_scan_batch_pruned(const char *args, int64_t count, int64_t stride, int32_t *status) {
+    for (int64_t i = 0; i < count; i++) {
+        status[i] = rb_scan_pruned((const rl_args *)(const void *)(args + i * stride));
+    }
+}
+
 /* ---- lean mode: a whole control step of many rovers, bookkeeping included --------------------
  *
  * Why: in the engine's ordinary step every rover's bookkeeping (targets, cells, hazards,
@@ -684,7 +858,7 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
         a->boxes = r->boxes;
         a->nbox = r->nobst;
         a->flags = ((every || theta != theta) ? 1 : 0) | r->scan_mode;
-        int code = rl_scan(a);
+        int code = g_scan_pruned ? rb_scan_pruned(a) : rl_scan(a);
         status[i] = code;
         if (code != 0) {
             continue;

@@ -623,3 +623,37 @@ def test_lean_obstacles_that_wait_for_the_rover():
     layout = make_layout("indoor", lidar_sectors=16, num_targets=1)
     specs = [("indoor", {"world_factory": world, "layout": layout, "max_time_s": 14.0}) for _ in range(4)]
     lockstep(specs, [0, 1, 2, 3], 150, lean=True)
+
+
+@pytest.mark.parametrize("scenario", ["indoor", "rescue", "inspection"])
+def test_pruned_scan_is_rl_scan(scenario):
+    # lean mode's scan (rb_scan_pruned: nearest segments first, tests that cannot win skipped) is
+    # rl_scan bit for bit: random poses over the whole map and beyond it (the grid's cells and its
+    # everything block), moving obstacles' boxes, every ray and a masked half
+    if kernel() is None:
+        pytest.skip("batch kernel not available")
+    from sim.batch import _ARGS, _ARGS_SIZE, _ray_selection
+
+    env = gym.make(IDS[scenario], layout=make_layout(scenario, lidar_sectors=None)).unwrapped
+    env.reset(seed=0)
+    lidar, world = env.sensors.lidar, env.world
+    boxes = np.ascontiguousarray(env.physics.obstacle_boxes() if env.physics.obstacle_bodies else np.zeros((0, 4)))
+    n = 600
+    for needed in (None, np.arange(lidar.rays) % 2 == 0):
+        mode, mask_addr, idx_addr, nidx = _ray_selection(lidar, needed)
+        args = np.zeros(n * _ARGS_SIZE, dtype=np.uint8)
+        outs = [np.zeros((n, lidar.rays)), np.zeros((n, lidar.rays))]
+        rng = np.random.default_rng(3)
+        poses = np.column_stack([rng.uniform(-2, world.width + 2, n), rng.uniform(-2, world.height + 2, n),
+                                 rng.uniform(-4, 4, n)])
+        for out, cast in zip(outs, (kernel().scan_batch, kernel().scan_batch_pruned), strict=True):
+            for i, (x, y, theta) in enumerate(poses.tolist()):
+                addr, ncols, every = lidar._grid.native_block(x, y)
+                _ARGS.pack_into(args, i * _ARGS_SIZE, x, y, math.cos(theta), math.sin(theta), addr, ncols, 0, 0,
+                                boxes.ctypes.data, len(boxes), int(every) | (mode << 1), mask_addr, idx_addr, nidx,
+                                lidar._kernel._cos.ctypes.data, lidar._kernel._sin.ctypes.data, lidar.rays,
+                                out[i].ctypes.data, lidar.range_m, lidar.range_m2, lidar.inv_step)
+            status = np.zeros(n, dtype=np.int32)
+            cast(args.ctypes.data, n, _ARGS_SIZE, status.ctypes.data)
+            assert not status.any()
+        assert outs[0].tobytes() == outs[1].tobytes()
