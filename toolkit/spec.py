@@ -753,10 +753,15 @@ def from_command(command: str, scenario: str, config_text: str) -> RunSpec:
 # ---- files and stages --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Stage:
-    """One run of a staged spec: a name (its subdirectory) and the spec it runs."""
+    """One run of a staged spec: a name (its subdirectory), the spec it runs, and its screening.
+
+    `screen` (a stage's `screen = {seeds = [...], ...}`, toolkit.screening): the stage runs once
+    per seed and keeps the champion that does best on screening maps.
+    """
 
     name: str
     spec: RunSpec
+    screen: Any = None  # toolkit.screening.Screen | None
 
 
 def load_spec_file(path: str | Path) -> tuple[RunSpec, list[tuple[str, dict[str, Any]]]]:
@@ -793,13 +798,18 @@ def expand_stages(base: RunSpec, stages: list[tuple[str, dict[str, Any]]], out: 
     """
     if not stages:
         return [Stage("", apply(base, cli))]
+    from toolkit.screening import parse_screen
+
     runs: list[Stage] = []
     for n, (name, table) in enumerate(stages):
-        spec = _merge(base, table, "", f"{source} [[stage]] {name}")
+        table = dict(table)
+        where = f"{source} [[stage]] {name}"
+        screen = parse_screen(table.pop("screen"), where) if "screen" in table else None
+        spec = _merge(base, table, "", where)
         own_init = "search" in table and "init_from" in table["search"].get("transfer", {})
         if n > 0 and not own_init:
             spec = spec.replace({"search.transfer.init_from": str(out / runs[-1].name / "champion.pkl")})
-        runs.append(Stage(name, apply(spec, cli)))
+        runs.append(Stage(name, apply(spec, cli), screen))
     return runs
 
 
@@ -874,5 +884,10 @@ def spec_table() -> str:
         "A spec may chain runs. Each `[[stage]]` table has a `name` (its subdirectory of `--out`) and any "
         "of the tables above, applied over the file's own; a stage after the first is seeded from the previous "
         "stage's champion (`search.transfer.init_from`) unless it names its own. `--set` and the flags apply "
-        "to every stage. The shipped champions' recipes are `champions/<scenario>.toml`.\n"
+        "to every stage. The shipped champions' recipes are `champions/<scenario>.toml`.\n\n"
+        "A stage may be **screened**: `screen = {seeds = [1, 2, 3, 4], maps = 20, block = 1}` runs it once per "
+        "`run.seed` listed (into `<name>/seed-<s>`), evaluates each champion on `maps` screening maps (`toolkit "
+        "eval --maps screening --seed BLOCK`; optional `max_time`, default the task's limit) and keeps the one "
+        "with the most successes, then the highest mean reward, as the stage's champion "
+        "(`<name>/screen.json` records every candidate; toolkit/screening.py).\n"
     )

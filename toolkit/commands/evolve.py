@@ -120,6 +120,9 @@ def run(args: argparse.Namespace) -> int:
         for stage in stages:
             if stage.name:
                 print(f"# ---- stage {stage.name}")
+            if stage.screen is not None:
+                print(f"# screened: one run per run.seed in {list(stage.screen.seeds)}, the best on "
+                      f"{stage.screen.maps} screening maps (block {stage.screen.block}) kept")
             print(stage.spec.resolved().to_toml(), end="")
         return 0
     workers = args.workers
@@ -130,6 +133,11 @@ def run(args: argparse.Namespace) -> int:
     factory = _evaluator_factory(args)
     for n, stage in enumerate(stages):
         out = args.out / stage.name if stage.name else args.out
+        if stage.screen is not None:
+            print(f"stage {n + 1}/{len(stages)}: {stage.name} -> {out}, screened over seeds "
+                  f"{', '.join(map(str, stage.screen.seeds))}")
+            _run_screened(stage, out, args, workers, factory)
+            continue
         if stage.name:
             if _finished(out, stage.spec):
                 print(f"stage {n + 1}/{len(stages)}: {stage.name}: {out} already holds this stage's finished run")
@@ -137,6 +145,28 @@ def run(args: argparse.Namespace) -> int:
             print(f"stage {n + 1}/{len(stages)}: {stage.name} -> {out}")
         _run_one(stage.spec, out, args, workers, factory)
     return 0
+
+
+def _run_screened(stage: Stage, out: Path, args: argparse.Namespace, workers: int, factory: Any) -> None:
+    """One run per screening seed (each skipped if already finished), then the screening that keeps one."""
+    from toolkit.screening import candidate_dir, format_screen, screen_candidates, screened
+
+    screen = stage.screen
+    if screened(out, screen) and all(_finished(candidate_dir(out, s), stage.spec.replace({"run.seed": s}))
+                                     for s in screen.seeds):
+        print(f"  {out} already holds this stage's screened champion")
+        return
+    for seed in screen.seeds:
+        spec = stage.spec.replace({"run.seed": seed})
+        sub = candidate_dir(out, seed)
+        if _finished(sub, spec):
+            print(f"  seed {seed}: {sub} already holds this run")
+            continue
+        print(f"  seed {seed} -> {sub}")
+        _run_one(spec, sub, args, workers, factory)
+    record = screen_candidates(out, screen, workers, progress=not args.no_progress)
+    print(format_screen(record))
+    print(f"kept seed {record['chosen_seed']}: wrote {out / 'champion.pkl'}, {out / 'screen.json'}")
 
 
 def _finished(out: Path, spec: RunSpec) -> bool:
