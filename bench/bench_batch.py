@@ -83,9 +83,11 @@ class _Engine:
         step = engine.step_lean if self.lean else engine.step
         for row in actions:
             out = step(row)
+            rewards = out.rewards.tolist()  # (Python floats: the same additions, no numpy scalars)
+            ends = (out.terminated | out.truncated).tolist()
             for b in range(engine.num):  # the same summation order as the reference loop
-                total += out.rewards[b]
-                if out.terminated[b] or out.truncated[b]:
+                total += rewards[b]
+                if ends[b]:
                     engine.reset(b, seed=0)
         self.cpu += time.process_time() - t0
         self.steps += actions.shape[0] * actions.shape[1]
@@ -201,6 +203,7 @@ def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
     names = ("physics kernel (set-points, substeps, obstacles, cpSpaceStep)",
              "finish kernel (grid cell, LIDAR, observation, bookkeeping)", "episode ends (write-back, info)",
              "resets", "Python per step (actions, monitors, math.hypot, outputs)")
+    inner = np.zeros(3)
     times = dict.fromkeys(names, 0.0)
 
     def timed(name: str, fn: object) -> object:
@@ -220,14 +223,18 @@ def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
         eng.run(_actions(rng, 3, rovers))
         for key in times:
             times[key] = 0.0
+        kern.lean_profile(1, None)
         t0 = time.perf_counter()
         eng.run(_actions(rng, steps, rovers))
         wall = time.perf_counter() - t0
     finally:
+        kern.lean_profile(0, inner.ctypes.data)
         kern.lean_physics, kern.lean_finish = physics, finish
     times[names[4]] = wall - sum(times.values())
     n = steps * rovers
     out = {k: v / n * 1e6 for k, v in times.items()}
+    for name, value in zip(("- of which LIDAR (rb_scan_pruned)", "- observation", "- bookkeeping"), inner, strict=True):
+        out[name] = value / n * 1e6
     out["total"] = wall / n * 1e6
     return out
 

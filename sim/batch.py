@@ -200,6 +200,9 @@ class _Kernel:
         lib.rb_scan_batch_pruned.argtypes = [ptr, i64, i64, ptr]
         lib.rb_scan_batch_pruned.restype = None
         self.scan_batch_pruned = lib.rb_scan_batch_pruned
+        lib.rb_lean_profile.argtypes = [i64, ptr]
+        lib.rb_lean_profile.restype = None
+        self.lean_profile = lib.rb_lean_profile
         lib.rb_set_scan_pruned.argtypes = [i64]
         lib.rb_set_scan_pruned.restype = None
         self.set_scan_pruned = lib.rb_set_scan_pruned

@@ -26,6 +26,7 @@
  * FastLidar uses) on an array of argument blocks: the same function on the same arguments as
  * one FastLidar.scan per rover, so the same bits, for one ctypes call per batch.
  */
+#define _POSIX_C_SOURCE 200809L /* clock_gettime, for the optional phase timers */
 #include "lidar_kernel.c"
 #include <stddef.h>
 
@@ -467,6 +468,8 @@ int64_t rb_obs_args_size(void) { return (int64_t)sizeof(rb_obs_args); }
  * segment's window (two divisions a test) and keeps per ray the minimum of the hit ranges (in
  * three slots for the wrapped windows, merged at the end). Here the same segments, windows and
  * per-ray operations (ray_hit's den, tt, num, uu, the same hit rule), but:
+ *  - the hit rule decided by comparisons where they settle it (see the loop), dividing only for
+ *    the range of a hit;
  *  - one minimum per ray instead of three slots: the hits are never NaN (tt >= 0 fails for NaN)
  *    and a minimum of non-NaN doubles is one of them whatever the order, except for the sign of a
  *    zero tie; a range of exactly 0 needs a = 0 x e, so a segment with |a x e| that small sends
@@ -610,12 +613,36 @@ int rb_scan_pruned(const rl_args *a) {
             const double dx = cos_t[r], dy = sin_t[r];
             double den = dx * ey;
             den -= dy * ex;
-            double tt = axe / den;
             double num = ax * dy;
             num -= ay * dx;
-            double uu = num / den;
-            if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
-                out[r] = np_min(out[r], tt);
+            /* the hit rule (uu >= 0, uu <= 1, tt >= 0) without dividing where it is settled:
+             * num / den == (-num) / (-den) exactly, so with dp = |den| in [2^-900, 1e10] and
+             * |a x e| > 1e-150 (no underflow to a signed zero): tt >= 0 iff ap >= 0, uu >= 0 iff
+             * np >= 0 (np <= -1e-250), uu <= 1 iff np <= dp (1 - 2^-50), not if np >= dp (1 + 2^-50) */
+            int hit = -1;
+            double dp = den, np = num, ap = axe;
+            if (den < 0.0) {
+                dp = -den, np = -num, ap = -axe;
+            }
+            if (dp > 0x1p-900 && dp < 1e10) {
+                if (ap < 0.0 || np <= -1e-250) {
+                    hit = 0;
+                } else if (np >= 0.0) {
+                    if (np <= dp * (1.0 - 0x1p-50)) {
+                        hit = 1;
+                    } else if (np >= dp * (1.0 + 0x1p-50)) {
+                        hit = 0;
+                    }
+                }
+            }
+            if (hit == 1) {
+                out[r] = np_min(out[r], axe / den);
+            } else if (hit < 0) { /* the reference's operations */
+                double tt = axe / den;
+                double uu = num / den;
+                if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
+                    out[r] = np_min(out[r], tt);
+                }
             }
         }
     }
@@ -735,6 +762,27 @@ void rb_init_lean(uint64_t set_func, uint64_t python_velocity) {
 }
 
 static double (*volatile p_pow)(double, double) = pow;
+
+/* Optional phase timers of rb_lean_finish (bench/bench_batch.py --breakdown): seconds spent in
+ * the scans, the observations and the bookkeeping while g_profile is set. */
+#include <time.h>
+static int g_profile = 0;
+static double g_phase[3];
+
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Turn the timers on (1) or off (0); out (3 doubles, may be NULL) receives and resets them. */
+void rb_lean_profile(int64_t on, double *out) {
+    g_profile = (int)on;
+    if (out != NULL) {
+        out[0] = g_phase[0], out[1] = g_phase[1], out[2] = g_phase[2];
+    }
+    g_phase[0] = g_phase[1] = g_phase[2] = 0.0;
+}
 
 /* Python's float ** 2 (float_pow: 0 and 1 handled first, the sign dropped, then libm's pow). */
 static double py_square(double v) {
@@ -858,7 +906,9 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
         a->boxes = r->boxes;
         a->nbox = r->nobst;
         a->flags = ((every || theta != theta) ? 1 : 0) | r->scan_mode;
+        double t0 = g_profile ? now_s() : 0.0;
         int code = g_scan_pruned ? rb_scan_pruned(a) : rl_scan(a);
+        double t1 = g_profile ? now_s() : 0.0;
         status[i] = code;
         if (code != 0) {
             continue;
@@ -871,6 +921,7 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
         o->traction = (uint64_t)(uintptr_t)&r->drive[4];
         o->after = r->after;
         observe_one(o, beacon_radius, falloff);
+        double t2 = g_profile ? now_s() : 0.0;
 
         /* _after_physics */
         const double *hr = (const double *)(uintptr_t)r->hr;
@@ -999,5 +1050,10 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
             reward += t[k];
         }
         r->reward = reward;
+        if (g_profile) {
+            g_phase[0] += t1 - t0;
+            g_phase[1] += t2 - t1;
+            g_phase[2] += now_s() - t2;
+        }
     }
 }
