@@ -20,7 +20,144 @@ from sim.heuristics.base import ReactiveBaseline
 from sim.sensors import GOAL_VECTOR_SCALE_M
 
 
-class ReactiveRoomSearch(ReactiveBaseline):
+class HallwayBypass:
+    """Getting round a hallway that debris has closed: follow walls through the rooms.
+
+    Part of ``ReactiveRoomSearch`` (its state: ``_explore_dir``, ``_reversals``, ``_resume``,
+    ``_bypass``, ``_bypassed``, ``_dead_ends``, ``state``), kept apart because it is its own
+    manoeuvre with its own patience and exits.
+    """
+
+    def _start_bypass(self) -> bool:
+        """At a dead end with targets still missing: try to get round it through the rooms.
+
+        Debris can close the hallway; the floor stays solvable through doors between rooms, so
+        the rover follows walls (left-hand rule, then right-hand) until it comes out beyond the
+        dead end, for a limited time: the second time it reaches that dead end (the first time it
+        sweeps the hallway back, in case a door was missed), not at the exit end, once per dead end.
+        """
+        x, y = self.odo.x, self.odo.y
+        done = self.tracker.visited.all() if self.decoder.beacons is not None else self.vector_visits >= self.num_targets
+        if done or math.hypot(x, y) < 6.0:
+            return False
+        if any(math.hypot(px - x, py - y) < 4.0 for px, py in self._bypassed):
+            return False
+        if not any(math.hypot(px - x, py - y) < 4.0 for px, py in self._dead_ends):
+            self._dead_ends.append((x, y))  # first time here: sweep the hallway back first
+            return False
+        self._bypassed.append((x, y))
+        d = self._explore_dir
+        goal = (x + 8.0 * math.cos(d), y + 8.0 * math.sin(d))
+        self._bypass = {"goal": goal, "end": (x, y), "since": self.t, "dir": d}
+        self.state = "bypass"
+        self._goal_key = None
+        return True
+
+    def _do_bypass(self) -> tuple[float, float] | None:
+        b = self._bypass
+        x, y = self.odo.x, self.odo.y
+        ex, ey = b["end"]
+        beyond = (x - ex) * math.cos(b["dir"]) + (y - ey) * math.sin(b["dir"])
+        aside = -(x - ex) * math.sin(b["dir"]) + (y - ey) * math.cos(b["dir"])
+        if beyond > 1.5 and abs(aside) < 1.0:  # back on the hallway's line beyond the dead end: explore on
+            self.state, self._bypass = "explore", None
+            return None
+        if self.t - b["since"] > self.bypass_patience_s:  # no way round: back to the dead end, turn back
+            self._explore_dir = wrap(b["dir"] + math.pi)
+            self._reversals += 1
+            self._resume = b["end"]
+            self.state, self._bypass = "exit", None
+            return None
+        tr = self.tracker
+        lit = [i for i in range(tr.n) if tr.lit[i] and not tr.visited[i]]
+        if lit:  # a target lit beside the walls being followed: step in towards it (if open) for a while
+            i = lit[0]
+            if b.get("target") != i or self.t > b["step_until"] + 6.0:
+                d = self.heading + tr.side[i] * math.radians(80.0)
+                open_ = self.roomy[dir_index(d)] >= 2.0
+                b["target"], b["step_until"] = i, self.t + (8.0 if open_ else 0.0)
+                b["step"] = (x + 2.5 * math.cos(d), y + 2.5 * math.sin(d))
+            if self.t < b["step_until"]:
+                return self.navigate(b["step"], speed=0.5, key=("bypass-step", i, b["step"]), bug=False)
+        side = 1.0 if self.t - b["since"] < 0.5 * self.bypass_patience_s else -1.0
+        return self.wall_follow(side)
+
+
+class VectorHallway:
+    """The hallway routine of ``ReactiveRoomSearch`` for goal-vector layouts (no beacons to scan)."""
+
+    def _decide_vector(self) -> tuple[float, float]:
+        """Goal-vector layouts: the same hallway routine, with the goal's bearing given by the sensor.
+
+        The vector points at the nearest unvisited room's centre (then home): drive the hallway
+        towards it; at an opening on its side whose direction is within ``match_rad`` of its
+        bearing, go in; when the goal jumps (that room is done, or another is now nearer) go back
+        to the hallway; at a dead end, the bypass as with beacons.
+        """
+        x, y = self.odo.x, self.odo.y
+        gx, gy = self.goal_point
+        axis = self.home_heading
+        along = (gx - x) * math.cos(axis) + (gy - y) * math.sin(axis)
+        lateral = -(gx - x) * math.sin(axis) + (gy - y) * math.cos(axis)
+        if self.vector_jump and self.state == "enter":
+            self.state = "exit"
+        if self.state == "bypass":
+            out = self._do_bypass()
+            if out is not None:
+                return out
+        if self.state == "enter":
+            sx, sy = self._resume
+            through = (x - sx) * math.cos(self._enter_dir) + (y - sy) * math.sin(self._enter_dir)
+            if (self.t - self._enter_since > 8.0 and through < 1.5) or self.t - self._enter_since > 40.0:
+                self._rejected.append((sx, sy, 0.0))
+                self.state = "exit"
+            else:
+                return self.navigate((gx, gy), speed=0.6, key=("enter-vector", self._resume))
+        if self.state == "exit":
+            if self._exit_since is None:
+                self._exit_since = self.t
+            near = 0.8 if self.t - self._exit_since < 20.0 else 2.0
+            if math.hypot(self._resume[0] - x, self._resume[1] - y) >= near:
+                return self.navigate(self._trail_goal(self._resume), key=("exit", self._resume), bug=False)
+            self._exit_since = None
+        self.state = "explore"
+        # which way along the hallway: towards the goal (home at the end, which lies on the hallway)
+        if abs(along) > 5.0:  # well past it (rooms are ~10 m wide: its door is within about 4 m of it)
+            want = axis if along > 0.0 else wrap(axis + math.pi)
+            if abs(wrap(want - self._explore_dir)) > 0.5 * math.pi:
+                self._explore_dir = want  # (not a dead end: the ordinary arc turn will do)
+                self._reversals += 1
+        aligned = abs(wrap(self.heading - self._explore_dir)) < math.radians(25.0) and self._in_hallway()
+        for side in (1.0, -1.0):
+            if aligned:
+                self._side_dists[side].append(float(self.free[dir_index(self._explore_dir + side * 0.5 * math.pi)]))
+            else:
+                self._side_dists[side].clear()
+        # the goal's side of the hallway, relative to the way it is being driven
+        goal_side = (1.0 if lateral > 0.0 else -1.0) * (1.0 if abs(wrap(self._explore_dir - axis)) < 0.5 * math.pi else -1.0)
+        if aligned and abs(lateral) > 2.5:  # the goal is in a room on that side: its door?
+            o = self._opening(goal_side)
+            bearing = math.atan2(gy - y, gx - x)
+            if o is not None and abs(wrap(bearing - o)) < self.match_rad and not any(
+                    ps in (goal_side, 0.0) and math.hypot(px - x, py - y) < 1.5 for px, py, ps in self._rejected):
+                self._resume = (x, y)
+                self._enter_dir = o
+                self._enter_since = self.t
+                self.state = "enter"
+                return self.navigate((gx, gy), speed=0.6, key=("enter-vector", self._resume))
+        if abs(lateral) <= 2.5 and math.hypot(gx - x, gy - y) < 3.0:  # on the hallway and close: go there
+            return self.navigate((gx, gy), speed=0.6, key=("vector-goal", round(gx), round(gy)))
+        across = max(float(self.free[dir_index(self._explore_dir + math.radians(a))]) for a in range(-35, 40, 5))
+        if abs(wrap(self._explore_dir - self.heading)) < math.radians(30.0) and across < 2.2 \
+                and float(self.ranges[0]) < 2.8:
+            if self._start_bypass():
+                return self._do_bypass()
+        speed = self.seek_speed if math.hypot(gx - x, gy - y) < GOAL_VECTOR_SCALE_M else self.cruise_speed
+        return self.navigate_dir(self._explore_dir, ("explore", self._reversals), speed=speed,
+                                 window=math.radians(60.0), centre=True)
+
+
+class ReactiveRoomSearch(VectorHallway, HallwayBypass, ReactiveBaseline):
     """Indoor: down the hallway, into rooms whose beacon lights, back out, home along the breadcrumbs.
 
     Beacons light through walls and a 5 m beacon spans more than one door, so lit targets are
@@ -113,76 +250,6 @@ class ReactiveRoomSearch(ReactiveBaseline):
                                          window=math.radians(60.0), centre=True)
         self.state = "home"
         return self._home(trail=True)
-
-    def _decide_vector(self) -> tuple[float, float]:
-        """Goal-vector layouts: the same hallway routine, with the goal's bearing given by the sensor.
-
-        The vector points at the nearest unvisited room's centre (then home): drive the hallway
-        towards it; at an opening on its side whose direction is within ``match_rad`` of its
-        bearing, go in; when the goal jumps (that room is done, or another is now nearer) go back
-        to the hallway; at a dead end, the bypass as with beacons.
-        """
-        x, y = self.odo.x, self.odo.y
-        gx, gy = self.goal_point
-        axis = self.home_heading
-        along = (gx - x) * math.cos(axis) + (gy - y) * math.sin(axis)
-        lateral = -(gx - x) * math.sin(axis) + (gy - y) * math.cos(axis)
-        if self.vector_jump and self.state == "enter":
-            self.state = "exit"
-        if self.state == "bypass":
-            out = self._do_bypass()
-            if out is not None:
-                return out
-        if self.state == "enter":
-            sx, sy = self._resume
-            through = (x - sx) * math.cos(self._enter_dir) + (y - sy) * math.sin(self._enter_dir)
-            if (self.t - self._enter_since > 8.0 and through < 1.5) or self.t - self._enter_since > 40.0:
-                self._rejected.append((sx, sy, 0.0))
-                self.state = "exit"
-            else:
-                return self.navigate((gx, gy), speed=0.6, key=("enter-vector", self._resume))
-        if self.state == "exit":
-            if self._exit_since is None:
-                self._exit_since = self.t
-            near = 0.8 if self.t - self._exit_since < 20.0 else 2.0
-            if math.hypot(self._resume[0] - x, self._resume[1] - y) >= near:
-                return self.navigate(self._trail_goal(self._resume), key=("exit", self._resume), bug=False)
-            self._exit_since = None
-        self.state = "explore"
-        # which way along the hallway: towards the goal (home at the end, which lies on the hallway)
-        if abs(along) > 5.0:  # well past it (rooms are ~10 m wide: its door is within about 4 m of it)
-            want = axis if along > 0.0 else wrap(axis + math.pi)
-            if abs(wrap(want - self._explore_dir)) > 0.5 * math.pi:
-                self._explore_dir = want  # (not a dead end: the ordinary arc turn will do)
-                self._reversals += 1
-        aligned = abs(wrap(self.heading - self._explore_dir)) < math.radians(25.0) and self._in_hallway()
-        for side in (1.0, -1.0):
-            if aligned:
-                self._side_dists[side].append(float(self.free[dir_index(self._explore_dir + side * 0.5 * math.pi)]))
-            else:
-                self._side_dists[side].clear()
-        # the goal's side of the hallway, relative to the way it is being driven
-        goal_side = (1.0 if lateral > 0.0 else -1.0) * (1.0 if abs(wrap(self._explore_dir - axis)) < 0.5 * math.pi else -1.0)
-        if aligned and abs(lateral) > 2.5:  # the goal is in a room on that side: its door?
-            o = self._opening(goal_side)
-            bearing = math.atan2(gy - y, gx - x)
-            if o is not None and abs(wrap(bearing - o)) < self.match_rad and not any(
-                    ps in (goal_side, 0.0) and math.hypot(px - x, py - y) < 1.5 for px, py, ps in self._rejected):
-                self._resume = (x, y)
-                self._enter_dir = o
-                self._enter_since = self.t
-                self.state = "enter"
-                return self.navigate((gx, gy), speed=0.6, key=("enter-vector", self._resume))
-        if abs(lateral) <= 2.5 and math.hypot(gx - x, gy - y) < 3.0:  # on the hallway and close: go there
-            return self.navigate((gx, gy), speed=0.6, key=("vector-goal", round(gx), round(gy)))
-        across = max(float(self.free[dir_index(self._explore_dir + math.radians(a))]) for a in range(-35, 40, 5))
-        if abs(wrap(self._explore_dir - self.heading)) < math.radians(30.0) and across < 2.2 \
-                and float(self.ranges[0]) < 2.8:
-            if self._start_bypass():
-                return self._do_bypass()
-        speed = self.seek_speed if math.hypot(gx - x, gy - y) < GOAL_VECTOR_SCALE_M else self.cruise_speed
-        return self.navigate_dir(self._explore_dir, ("explore", self._reversals), speed=speed,
-                                 window=math.radians(60.0), centre=True)
 
     def _lit_sides(self) -> dict[float, list[int]]:
         """Lit, unvisited targets by side of the hallway (+1 left of the way explored, -1 right)."""
@@ -289,60 +356,6 @@ class ReactiveRoomSearch(ReactiveBaseline):
             d = self._enter_dir
             goal = (x + 3.0 * math.cos(d), y + 3.0 * math.sin(d))
         return self.navigate(goal, speed=0.6, key=("enter", i))
-
-    def _start_bypass(self) -> bool:
-        """At a dead end with targets still missing: try to get round it through the rooms.
-
-        Debris can close the hallway; the floor stays solvable through doors between rooms, so
-        the rover follows walls (left-hand rule, then right-hand) until it comes out beyond the
-        dead end, for a limited time: the second time it reaches that dead end (the first time it
-        sweeps the hallway back, in case a door was missed), not at the exit end, once per dead end.
-        """
-        x, y = self.odo.x, self.odo.y
-        done = self.tracker.visited.all() if self.decoder.beacons is not None else self.vector_visits >= self.num_targets
-        if done or math.hypot(x, y) < 6.0:
-            return False
-        if any(math.hypot(px - x, py - y) < 4.0 for px, py in self._bypassed):
-            return False
-        if not any(math.hypot(px - x, py - y) < 4.0 for px, py in self._dead_ends):
-            self._dead_ends.append((x, y))  # first time here: sweep the hallway back first
-            return False
-        self._bypassed.append((x, y))
-        d = self._explore_dir
-        goal = (x + 8.0 * math.cos(d), y + 8.0 * math.sin(d))
-        self._bypass = {"goal": goal, "end": (x, y), "since": self.t, "dir": d}
-        self.state = "bypass"
-        self._goal_key = None
-        return True
-
-    def _do_bypass(self) -> tuple[float, float] | None:
-        b = self._bypass
-        x, y = self.odo.x, self.odo.y
-        ex, ey = b["end"]
-        beyond = (x - ex) * math.cos(b["dir"]) + (y - ey) * math.sin(b["dir"])
-        aside = -(x - ex) * math.sin(b["dir"]) + (y - ey) * math.cos(b["dir"])
-        if beyond > 1.5 and abs(aside) < 1.0:  # back on the hallway's line beyond the dead end: explore on
-            self.state, self._bypass = "explore", None
-            return None
-        if self.t - b["since"] > self.bypass_patience_s:  # no way round: back to the dead end, turn back
-            self._explore_dir = wrap(b["dir"] + math.pi)
-            self._reversals += 1
-            self._resume = b["end"]
-            self.state, self._bypass = "exit", None
-            return None
-        tr = self.tracker
-        lit = [i for i in range(tr.n) if tr.lit[i] and not tr.visited[i]]
-        if lit:  # a target lit beside the walls being followed: step in towards it (if open) for a while
-            i = lit[0]
-            if b.get("target") != i or self.t > b["step_until"] + 6.0:
-                d = self.heading + tr.side[i] * math.radians(80.0)
-                open_ = self.roomy[dir_index(d)] >= 2.0
-                b["target"], b["step_until"] = i, self.t + (8.0 if open_ else 0.0)
-                b["step"] = (x + 2.5 * math.cos(d), y + 2.5 * math.sin(d))
-            if self.t < b["step_until"]:
-                return self.navigate(b["step"], speed=0.5, key=("bypass-step", i, b["step"]), bug=False)
-        side = 1.0 if self.t - b["since"] < 0.5 * self.bypass_patience_s else -1.0
-        return self.wall_follow(side)
 
     def _opening(self, side: float) -> float | None:
         """World direction of a doorway on ``side`` of the hallway, once the rover is abreast of its middle.
