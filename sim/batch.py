@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import operator
 import struct
 import threading
 import warnings
@@ -132,6 +133,7 @@ class _Lean(ctypes.Structure):
 
 
 _LEAN_WORDS = ctypes.sizeof(_Lean) // 8
+_TOUCHING, _EVENTS = operator.attrgetter("touching"), operator.attrgetter("events")
 # word offsets (float64 / int64 columns of the blocks seen as a (B, words) array)
 _W_REWARD = _Lean.reward.offset // 8
 _W_TERMINATED = _Lean.terminated.offset // 8
@@ -1001,7 +1003,7 @@ class BatchEngine:
             else:
                 idx = np.array(index, dtype=np.int64)
                 monitors = [self._lean_monitors[b] for b in index]
-            touching = np.array([m.touching for m in monitors], dtype=np.int64)
+            touching = np.fromiter(map(_TOUCHING, monitors), dtype=np.int64, count=len(index))
             kern.lean_physics(self._lean_addr, idx.ctypes.data, len(index), act.ctypes.data, touching.ctypes.data,
                               OBSTACLE_STANDOFF_M)
             # the lengths CPython's math.hypot gives (its own algorithm, not libm's hypot)
@@ -1012,8 +1014,8 @@ class BatchEngine:
             words = self._lean_i
             words[idx, _W_IMPACTS] = 0
             words[idx, _W_SEVERE] = 0
-            for b, monitor in [(b, m) for b, m in zip(index, monitors, strict=True) if m.events]:  # (rare)
-                impacts = monitor.drain()
+            for i in [i for i, events in enumerate(map(_EVENTS, monitors)) if events]:  # (rare: a contact began)
+                b, impacts = index[i], monitors[i].drain()
                 words[b, _W_IMPACTS] = len(impacts)
                 words[b, _W_SEVERE] = int(any(speed >= SEVERE_IMPACT_SPEED for speed in impacts))
             self._lean_finish(idx)

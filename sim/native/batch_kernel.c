@@ -29,6 +29,9 @@
 #define _POSIX_C_SOURCE 200809L /* clock_gettime, for the optional phase timers */
 #include "lidar_kernel.c"
 #include <stddef.h>
+#ifdef __SSE2__
+#include <emmintrin.h>
+#endif
 
 typedef struct {
     double x, y;
@@ -357,10 +360,26 @@ static void observe_one(const rb_obs_args *a, double beacon_radius, double fallo
             out[j] = raw[j];
         }
     }
-    for (int64_t j = 0; j < k; j++) {
-        out[j] = out[j] / a->range_m;
-        if (a->proximity) {
-            out[j] = 1.0 - out[j];
+    {
+        const double range_m = a->range_m;
+        int64_t j = 0;
+#ifdef __SSE2__
+        /* two lanes at a time: SSE2's divpd / subpd are IEEE double operations per lane (the same
+         * bits as the scalar loop below; no FMA exists in SSE2) */
+        const __m128d rr = _mm_set1_pd(range_m), one = _mm_set1_pd(1.0);
+        for (; j + 2 <= k; j += 2) {
+            __m128d v = _mm_div_pd(_mm_loadu_pd(out + j), rr);
+            if (a->proximity) {
+                v = _mm_sub_pd(one, v);
+            }
+            _mm_storeu_pd(out + j, v);
+        }
+#endif
+        for (; j < k; j++) {
+            out[j] = out[j] / range_m;
+            if (a->proximity) {
+                out[j] = 1.0 - out[j];
+            }
         }
     }
     out[k] = p_sin(theta);
