@@ -25,6 +25,18 @@ TILT_NAMES = ("tilt_pitch", "tilt_roll")
 # How a LIDAR distance d becomes an input: "range" d/R (1 = nothing within R), or "proximity"
 # 1 - d/R (0 = nothing within R), the Braitenberg convention in which a weight acts only near things.
 LIDAR_ENCODINGS = ("range", "proximity")
+# On-board inputs (opt-in, after ``hazard``): what the rover's own computer knows without any
+# external sensor -- its dead-reckoned way home, the mission clock and the mission's progress.
+# The heuristics have them (their own odometry and memory); a layout option gives them to a network.
+HOME_NAMES = ("home_dx", "home_dy")
+CLOCK_NAME = "mission_clock"
+LEFT_NAME = "targets_left"
+HOME_VECTOR_SCALE_M = 10.0  # the home vector saturates (keeps its direction) beyond this distance, as the goal vector
+# The dead reckoning's error model (sim.sensors.DeadReckoning), here because the home inputs'
+# descriptions state it: per episode, an odometer scale error and a heading drift rate, each
+# normal with this standard deviation and clipped at three of them.
+ODOMETRY_SCALE_SD = 0.02  # 2 % of the distance travelled (wheel radius, slip calibration)
+ODOMETRY_DRIFT_SD_DEG_S = 0.01  # heading bias growing at 0.01 deg/s (36 deg/h: an uncalibrated MEMS gyro)
 
 
 @dataclass(frozen=True)
@@ -59,7 +71,7 @@ class InputSpec:
 
 @dataclass(frozen=True)
 class SensorLayout:
-    """What a controller sees, in order: lidar, compass, goal inputs, hazard."""
+    """What a controller sees, in order: lidar, compass, goal inputs, [tilt], hazard, [on-board inputs]."""
 
     name: str
     scenario: str
@@ -113,6 +125,28 @@ class SensorLayout:
     def tilt(self) -> bool:
         """Whether the layout has the tilt inputs (derived from the inputs, so old dicts still load)."""
         return TILT_NAMES[0] in self.names
+
+    # The on-board options are derived from the input names too (as ``tilt``): no new dict keys, so
+    # every layout dict, bundle and champion saved before them reads and writes exactly as it did.
+    @property
+    def home_vector(self) -> bool:
+        """Whether the layout has the dead-reckoned home vector inputs ``home_dx``, ``home_dy``."""
+        return HOME_NAMES[0] in self.names
+
+    @property
+    def mission_clock(self) -> bool:
+        """Whether the layout has the ``mission_clock`` input (sim time / time limit)."""
+        return CLOCK_NAME in self.names
+
+    @property
+    def targets_left(self) -> bool:
+        """Whether the layout has the ``targets_left`` input (targets still needed / needed)."""
+        return LEFT_NAME in self.names
+
+    @property
+    def onboard_width(self) -> int:
+        """How many of the trailing inputs (after ``hazard``) are on-board inputs."""
+        return 2 * self.home_vector + int(self.mission_clock) + int(self.targets_left)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict (str, int, float, None, list, dict only) for bundles.
@@ -242,6 +276,31 @@ def _tilt_inputs() -> list[InputSpec]:
     ]
 
 
+def _onboard_inputs(home_vector: bool, mission_clock: bool, targets_left: bool) -> list[InputSpec]:
+    """The on-board inputs, in their fixed order after ``hazard``; the descriptions document the
+    model (docs/contracts.md, "On-board inputs", gives the same in more words)."""
+    specs: list[InputSpec] = []
+    full = f"fraction of {HOME_VECTOR_SCALE_M:g} m"
+    drift = ("dead reckoning from the measured motion each control step, with a per-episode odometer "
+             f"scale error (sd {100 * ODOMETRY_SCALE_SD:g} %) and heading drift (sd {ODOMETRY_DRIFT_SD_DEG_S:g} "
+             "deg/s) drawn from the episode seed")
+    if home_vector:
+        specs.append(InputSpec(HOME_NAMES[0], -1.0, 1.0, full,
+                               f"forward component of the vector to the start (saturates at "
+                               f"{HOME_VECTOR_SCALE_M:g} m; {drift})"))
+        specs.append(InputSpec(HOME_NAMES[1], -1.0, 1.0, full,
+                               f"leftward component of the vector to the start (saturates at "
+                               f"{HOME_VECTOR_SCALE_M:g} m; {drift})"))
+    if mission_clock:
+        specs.append(InputSpec(CLOCK_NAME, 0.0, 1.0, "fraction of the time limit",
+                               "mission clock: simulated time since the start over the episode's time limit"))
+    if targets_left:
+        specs.append(InputSpec(LEFT_NAME, 0.0, 1.0, "fraction of the targets needed",
+                               "targets still to visit before the return pays, over that number "
+                               "(all targets; rescue: 3 of 4 survivors); 0 = go home"))
+    return specs
+
+
 def default_lidar_range_m(scenario: str) -> float:
     """The LIDAR's full scale when a layout names none: the indoor rooms are smaller than its 20 m reach."""
     entry = SCENARIOS.get(scenario)
@@ -258,12 +317,16 @@ def make_layout(
     lidar_range_m: float | None = None,
     lidar_encoding: str = "range",
     pooled_beacons: bool = False,
+    home_vector: bool = False,
+    mission_clock: bool = False,
+    targets_left: bool = False,
 ) -> SensorLayout:
     """Build the layout for a scenario; ``lidar_sectors=None`` keeps all rays.
 
     ``num_targets`` defaults to the scenario's beacon count (5 indoor, 4 rescue survivors,
     5 inspection checkpoints); ``tilt`` defaults to on for rescue and inspection, off indoors,
-    and adds ``tilt_pitch``, ``tilt_roll`` just before ``hazard`` (which stays last). A
+    and adds ``tilt_pitch``, ``tilt_roll`` just before ``hazard`` (the last sensor input: only the
+    opt-in on-board inputs below follow it). A
     controller transfers between scenarios only when the layouts match input for input: use
     ``goal_mode="vector"`` (two inputs whatever the target count) and the same ``tilt`` and
     ``lidar_sectors`` everywhere (indoor with ``tilt=True`` reads zeros there).
@@ -283,6 +346,19 @@ def make_layout(
     a pair per target only multiplies the weights to find; with one pair "steer to a lit beacon"
     is two weights, and every target found rewards the same two. ``num_targets`` is then 1 (the
     pairs on the inputs and on the wire), whatever the world holds.
+
+    The on-board options add inputs after ``hazard`` (in this order), each what the rover's own
+    computer knows on a real board. Why: the heuristics read their own odometry and memory beside
+    the observation; without these a network cannot know where the start is once the targets are
+    done, nor how much time or how many targets are left.
+
+    * ``home_vector``: ``home_dx``, ``home_dy``, the start in the rover's frame from dead reckoning
+      (``sim.sensors.DeadReckoning``: the measured motion integrated each control step, with a
+      per-episode scale error and heading drift drawn from the episode seed), scaled and saturated
+      as the goal vector (10 m);
+    * ``mission_clock``: simulated time over the episode's time limit, in [0, 1];
+    * ``targets_left``: the targets still needed before the return pays over that number (all of
+      them; in rescue 3 of the 4 survivors), in [0, 1]; 0 means "go home".
     """
     if num_targets is None:
         num_targets = SCENARIOS[scenario].targets if scenario in SCENARIOS else FALLBACK_TARGETS
@@ -308,13 +384,16 @@ def make_layout(
     if tilt:
         inputs.extend(_tilt_inputs())
     inputs.append(InputSpec("hazard", 0.0, 1.0, "level", "heat/gas level at the rover's position"))
+    inputs.extend(_onboard_inputs(home_vector, mission_clock, targets_left))
+    onboard_tag = ("-home" if home_vector else "") + ("-clock" if mission_clock else "") + ("-left" if targets_left else "")
     lidar_tag = f"r{lidar_rays}" if lidar_sectors is None else f"s{lidar_sectors}"
     if range_m != default_range:
         lidar_tag += f"-{range_m:g}m"
     if lidar_encoding == "proximity":
         lidar_tag += "-prox"
     return SensorLayout(
-        name=f"{scenario}-{lidar_tag}-{goal_mode}" + ("-pooled" if pooled_beacons else "") + ("-tilt" if tilt else ""),
+        name=f"{scenario}-{lidar_tag}-{goal_mode}" + ("-pooled" if pooled_beacons else "") + ("-tilt" if tilt else "")
+        + onboard_tag,
         scenario=scenario,
         lidar_rays=lidar_rays,
         lidar_range_m=range_m,
@@ -339,7 +418,8 @@ def per_target_twin(layout: SensorLayout) -> SensorLayout:
         return layout
     return make_layout(layout.scenario, lidar_sectors=layout.lidar_sectors, goal_mode=layout.goal_mode,
                        lidar_rays=layout.lidar_rays, tilt=layout.tilt, lidar_range_m=layout.lidar_range_m,
-                       lidar_encoding=layout.lidar_encoding)
+                       lidar_encoding=layout.lidar_encoding, home_vector=layout.home_vector,
+                       mission_clock=layout.mission_clock, targets_left=layout.targets_left)
 
 
 def coerce_layout(layout: SensorLayout | dict[str, Any] | None, scenario: str = "indoor") -> SensorLayout:

@@ -2,7 +2,8 @@
 
 Nothing here reveals the rover's global position: the compass gives heading only, the goal
 inputs are relative (left/right beacons or a rover-frame vector), the hazard detector reads a
-local heat level.
+local heat level, and the opt-in on-board home vector is the rover's own dead reckoning, with
+its errors (``DeadReckoning``).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim.layout import SensorLayout
+from sim.layout import HOME_VECTOR_SCALE_M, ODOMETRY_DRIFT_SD_DEG_S, ODOMETRY_SCALE_SD, SensorLayout
 from sim.lidar import FastLidar, sector_index
 from sim.physics import WorldPhysics
 from sim.worlds.world import Rect, World
@@ -95,6 +96,61 @@ def goal_vector(x: float, y: float, theta: float, goal: tuple[float, float],
     if norm > 1.0:
         fwd, left = fwd / norm, left / norm
     return (fwd, left)
+
+
+# The dead reckoning's random stream: a SeedSequence of this tag and the episode seed, never the
+# env's np_random, so that switching the home vector on changes nothing else in an episode.
+ODOMETRY_STREAM = 0x0D0_4E7E
+ODOMETRY_CLIP_SD = 3.0  # the per-episode errors are clipped at three standard deviations
+
+
+def odometry_errors(seed: int) -> tuple[float, float]:
+    """(scale error, heading drift in rad/s) of the episode with this seed: deterministic, and
+    independent of every other random draw of the episode."""
+    rng = np.random.default_rng(np.random.SeedSequence([ODOMETRY_STREAM, int(seed) % 2**64]))
+    draws = rng.standard_normal(2)
+    scale = min(max(float(draws[0]), -ODOMETRY_CLIP_SD), ODOMETRY_CLIP_SD) * ODOMETRY_SCALE_SD
+    drift = min(max(float(draws[1]), -ODOMETRY_CLIP_SD), ODOMETRY_CLIP_SD) * math.radians(ODOMETRY_DRIFT_SD_DEG_S)
+    return scale, drift
+
+
+class DeadReckoning:
+    """The rover's own estimate of where it started, integrated from its measured motion.
+
+    The model (docs/contracts.md, "On-board inputs"): each control step the rover measures its
+    displacement (the true one: wheel odometry fused with the compass, contacts included), and
+    integrates it with two per-episode errors drawn by ``odometry_errors`` from the episode seed:
+
+    * an odometer scale error ``e``: every displacement counts ``1 + e`` times its length;
+    * a heading drift ``w`` (rad/s): the displacement of the step ending at time ``t`` is
+      integrated in a frame turned by ``b = w t`` (a gyro bias growing with time).
+
+    So the estimate ``p`` (in the odometry frame, start = origin) gains ``(1 + e) R(b) d`` per
+    step, and the home vector is ``-p`` in the frame of the believed heading ``theta + b``: a
+    constant heading offset would cancel, only the drift over the episode misleads, and the
+    error grows with the distance driven and the time taken, as a real rover's does.
+    ``errors`` overrides the draw (``(0.0, 0.0)``: exact dead reckoning).
+    """
+
+    def __init__(self, seed: int, x: float, y: float, errors: tuple[float, float] | None = None) -> None:
+        self.scale_error, self.drift = odometry_errors(seed) if errors is None else errors
+        self.gain = 1.0 + self.scale_error
+        self.px = self.py = 0.0
+        self.bias = 0.0
+        self._x, self._y = x, y
+
+    def advance(self, x: float, y: float, t: float) -> None:
+        """One control step ended at pose (x, y) and simulated time ``t``."""
+        dx, dy = x - self._x, y - self._y
+        self._x, self._y = x, y
+        self.bias = b = self.drift * t
+        c, s = math.cos(b), math.sin(b)
+        self.px += self.gain * (c * dx - s * dy)
+        self.py += self.gain * (s * dx + c * dy)
+
+    def home_vector(self, theta: float) -> tuple[float, float]:
+        """(forward, left) of the start over 10 m in the believed rover frame, norm capped at 1."""
+        return goal_vector(self.px, self.py, theta + self.bias, (0.0, 0.0), HOME_VECTOR_SCALE_M)
 
 
 def hazard_level(x: float, y: float, hazards: list[Rect], falloff: float = HEAT_FALLOFF_M) -> float:
@@ -183,6 +239,45 @@ class SensorSuite:
         obs[k + 2:k + 2 + width] = goal
         obs[-1] = hazard_level(x, y, self.world.hazards)
         return obs
+
+
+class OnboardSensorSuite(SensorSuite):
+    """The suite of a layout with on-board inputs: the exteroceptive sensors plus the rover's own
+    computer (dead reckoning, mission clock, mission progress), appended after ``hazard``.
+
+    Why a type of its own: the batched engine (``sim.batch``) assembles the observation of a plain
+    ``SensorSuite`` in its kernel and, in lean mode, keeps the episode state in kernel blocks that
+    know nothing of the odometer; it leaves the observation of any other suite type to the env (and
+    steps such a rover through ``step``), so these inputs are always the env's own, bit for bit.
+    """
+
+    odometry: DeadReckoning | None = None
+
+    def start_episode(self, seed: int, x: float, y: float) -> None:
+        """A new episode from pose (x, y): the odometer starts at the origin with the episode's errors."""
+        self.odometry = DeadReckoning(seed, x, y) if self.layout.home_vector else None
+
+    def advance(self, x: float, y: float, t: float) -> None:
+        """A control step ended at (x, y), simulated time ``t``."""
+        if self.odometry is not None:
+            self.odometry.advance(x, y, t)
+
+    def onboard_inputs(self, theta: float, clock: float, left: float) -> np.ndarray:
+        """The on-board inputs in layout order: home_dx, home_dy, mission_clock, targets_left (those present)."""
+        layout = self.layout
+        out: list[float] = []
+        if layout.home_vector:
+            out.extend(self.odometry.home_vector(theta))
+        if layout.mission_clock:
+            out.append(min(max(clock, 0.0), 1.0))
+        if layout.targets_left:
+            out.append(min(max(left, 0.0), 1.0))
+        return np.array(out)
+
+
+def make_suite(layout: SensorLayout, world: World) -> SensorSuite:
+    """The suite a layout needs: ``OnboardSensorSuite`` when it has on-board inputs, else the plain one."""
+    return OnboardSensorSuite(layout, world) if layout.onboard_width else SensorSuite(layout, world)
 
 
 def rays_for_inputs(layout: SensorLayout, used_inputs: Sequence[int]) -> np.ndarray:

@@ -139,7 +139,15 @@ def validate_layout(layout: Any, where: str) -> Any:
     and descriptions) end up in firmware headers, DBC files and pictures. Requiring the dict to be
     the toolkit's own layout for its parameters means none of those strings came from the file.
     """
-    from sim.layout import GOAL_MODES, LIDAR_ENCODINGS, TILT_NAMES, make_layout
+    from sim.layout import (
+        CLOCK_NAME,
+        GOAL_MODES,
+        HOME_NAMES,
+        LEFT_NAME,
+        LIDAR_ENCODINGS,
+        TILT_NAMES,
+        make_layout,
+    )
 
     if not isinstance(layout, dict):
         raise ToolkitError(f"{where} is a {type(layout).__name__}, not a dict")
@@ -165,11 +173,16 @@ def validate_layout(layout: Any, where: str) -> Any:
     inputs = layout.get("inputs")
     if not isinstance(inputs, list) or not all(isinstance(item, dict) for item in inputs):
         raise ToolkitError(f"{where} inputs is not a list of input descriptions")
-    tilt = any(isinstance(item.get("name"), str) and item.get("name") == TILT_NAMES[0] for item in inputs)
+    names = {item.get("name") for item in inputs if isinstance(item.get("name"), str)}
+    # the options a layout dict records only by its input names (as SensorLayout derives them);
+    # the comparison below then requires those inputs where and as the toolkit writes them
+    tilt = TILT_NAMES[0] in names
+    onboard = {"home_vector": HOME_NAMES[0] in names, "mission_clock": CLOCK_NAME in names,
+               "targets_left": LEFT_NAME in names}
     try:
         canonical = make_layout(scenario, lidar_sectors=sectors, goal_mode=goal_mode, lidar_rays=rays,
                                 num_targets=targets, tilt=tilt, lidar_range_m=float(rng),
-                                lidar_encoding=encoding, pooled_beacons=pooled)
+                                lidar_encoding=encoding, pooled_beacons=pooled, **onboard)
     except ValueError as exc:
         raise ToolkitError(f"{where}: {exc}") from None
     def norm(d: dict[str, Any]) -> dict[str, Any]:

@@ -16,13 +16,15 @@ import numpy as np
 import pymunk
 
 from sim.fitness import FitnessConstants
-from sim.sensors import next_goal
+from sim.sensors import OnboardSensorSuite, next_goal
 
 
 class EpisodeStateMixin:
     """Expects the env to hold world, cells, explored, reachable, stagnation, fitness, control_dt,
     max_time_s, success, collisions, visited, physics, steps and gymnasium's np_random, and the
     training options set by ``_set_training_options``."""
+
+    _onboard: bool = False  # the layout has on-board inputs (set by ``_start_onboard`` at reset)
 
     @property
     def space(self) -> pymunk.Space:
@@ -57,6 +59,27 @@ class EpisodeStateMixin:
                                             or exploration_cap < 0):
             raise ValueError(f"exploration_cap must be a whole number of cells >= 0, got {exploration_cap!r}")
         self.exploration_cap = None if exploration_cap is None else int(exploration_cap)
+
+    def targets_for_return(self) -> int:
+        """How many targets must be visited before coming home pays (indoors: all of them)."""
+        return len(self.world.targets)
+
+    def _start_onboard(self, seed: int | None, x: float, y: float) -> None:
+        """At reset: the on-board inputs' episode state (the odometer from the start pose).
+
+        The odometer's errors are drawn from the reset seed (the world's seed when reset without
+        one), not from ``np_random``, so a layout with a home vector changes nothing else.
+        """
+        self._onboard = isinstance(self.sensors, OnboardSensorSuite)
+        if self._onboard:
+            self.sensors.start_episode(self.world.seed if seed is None else int(seed), x, y)
+
+    def _onboard_inputs(self, theta: float) -> np.ndarray:
+        """The layout's on-board inputs now (``sensors.onboard_inputs``): the home vector, the
+        clock over the time limit, the targets still needed over their number (0 when none are)."""
+        needed = self.targets_for_return()
+        left = max(0, needed - int(np.count_nonzero(self.visited))) / needed if needed else 0.0
+        return self.sensors.onboard_inputs(theta, self.sim_time / self.max_time_s, left)
 
     def _goal_distance(self, x: float, y: float, visited: np.ndarray) -> float:
         gx, gy = next_goal(x, y, self.world, visited)
@@ -137,6 +160,8 @@ class EpisodeStateMixin:
         if self.goal_progress:
             self._add_goal_progress(x, y, new_targets, terms)
         truncated = not terminated and self.sim_time >= self.max_time_s - 1e-9
+        if self._onboard:
+            self.sensors.advance(x, y, self.sim_time)
         obs = self._observe()
         info = self._info(terms)
         info["severe_collision"] = severe

@@ -37,6 +37,7 @@ from sim.sensors import (
     compass,
     goal_vector,
     hazard_level,
+    make_suite,
     next_goal,
     pool_beacons,
 )
@@ -126,7 +127,7 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
                              f"{self.layout.num_targets}")
         self.physics = WorldPhysics(self.world, self.limits)
         if self.sensors is None or self.sensors.world is not self.world:
-            self.sensors = SensorSuite(self.layout, self.world)
+            self.sensors = make_suite(self.layout, self.world)
         self.visited = np.zeros(n, dtype=bool)
         self.cells = np.zeros(self.world.grid_shape, dtype=bool)
         x, y, theta = self.physics.rover.pose
@@ -145,6 +146,7 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
         self.success = False
         self.traction = ground_traction(self.world, x, y, theta)
         self.trail = [(x, y)]
+        self._start_onboard(seed, x, y)
         return self._observe(), self._info(dict.fromkeys(TERMS, 0.0))
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -230,7 +232,7 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
             if pre[0] is raw and pre[1] == self.visited.tolist():
                 obs = pre[2]
                 obs[-1] = self.hazard_reading(x, y)
-                return obs
+                return np.concatenate((obs, self._onboard_inputs(theta))) if self._onboard else obs
         if layout.lidar_sectors is not None:
             ranges = layout.encode_lidar(np.minimum.reduceat(raw[self._order], self._bounds))
         else:
@@ -249,6 +251,8 @@ class FieldEnv(EpisodeStateMixin, gym.Env):
             along, across = world.terrain.slopes(x, y, theta) if world.terrain is not None else (0.0, 0.0)
             parts.append(np.array(tilt_inputs(along, across)))
         parts.append(np.array([self.hazard_reading(x, y)]))
+        if self._onboard:  # (after hazard: the rover's own dead reckoning, clock and progress)
+            parts.append(self._onboard_inputs(theta))
         return np.concatenate(parts)
 
     def _info(self, terms: dict[str, float]) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from sim.physics import WorldPhysics
 from sim.render import render_world
 from sim.rover import SEVERE_IMPACT_SPEED, DriveLimits
 from sim.scenarios import SCENARIOS
-from sim.sensors import SensorSuite
+from sim.sensors import SensorSuite, make_suite
 from sim.worlds.indoor import generate_indoor
 from sim.worlds.world import World
 
@@ -76,7 +76,7 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
                              f"{self.layout.name!r} expects {self.layout.num_targets}")
         self.physics = WorldPhysics(self.world, self.limits)
         if self.sensors is None or self.sensors.world is not self.world:
-            self.sensors = SensorSuite(self.layout, self.world)
+            self.sensors = make_suite(self.layout, self.world)
         n = len(self.world.targets)
         self.visited = np.zeros(n, dtype=bool)
         self.cells = np.zeros(self.world.grid_shape, dtype=bool)
@@ -93,6 +93,7 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         self.collisions = 0
         self.success = False
         self.trail = [(x, y)]
+        self._start_onboard(seed, x, y)
         obs = self._observe()
         return obs, self._info(dict.fromkeys(TERMS, 0.0))
 
@@ -147,6 +148,8 @@ class RoverIndoorEnv(EpisodeStateMixin, gym.Env):
         obs = self.sensors.observe(self.physics, self.visited)
         if self._tilt:  # the floor is flat: a tilt layout (for transfer) reads zeros
             obs = np.concatenate((obs[:-1], np.zeros(2), obs[-1:]))
+        if self._onboard:  # (after hazard: the rover's own dead reckoning, clock and progress)
+            obs = np.concatenate((obs, self._onboard_inputs(self.physics.rover.pose[2])))
         return obs
 
     def render(self) -> np.ndarray | None:
