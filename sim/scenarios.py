@@ -3,12 +3,12 @@
 Before this module the same knowledge lived in about ten tables (env ids in ``sim/__init__``, the
 toolkit's evaluators and a bench script; time limits in ``sim.fitness``, ``hil.sitl`` and
 ``toolkit.spec``; target counts and tilt in ``sim.layout``; baseline classes in ``sim.baselines``
-and ``sim.reactive_baselines``; env classes in ``sim.speed``), and adding a scenario meant
+and the heuristics' own module; env classes in ``sim.speed``), and adding a scenario meant
 editing all of them in step. Now an entry here is the scenario: its env id and class, episode
 limit, reward constants, sensor defaults and its two baselines.
 
-Importing this module is cheap on purpose (no gymnasium, no pymunk, no numpy): the command line
-and ``sim.layout`` read it at start-up. Classes are named as ``"module:attribute"`` strings and
+This module itself imports nothing heavy (no gymnasium, no pymunk, no numpy): ``sim.layout`` and
+the command line read it at start-up. Classes are named as ``"module:attribute"`` strings and
 imported on use (``Scenario.env_class()``, ``.heuristic_class()``, ``.planner_class()``), as
 Gymnasium's own ``entry_point`` strings are.
 """

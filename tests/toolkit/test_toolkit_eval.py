@@ -122,8 +122,9 @@ def test_report_add_row_refuses_mismatched_episodes(serial_run: Path) -> None:
     report.add_row("copy", "a copy", eps)
     assert report.controllers == ["champion", "copy"] and report.title("copy") == "a copy"
     lines = report.table().splitlines()
-    assert lines[-2].startswith("a copy") and "p=1 (+0/-0)" in lines[-2]  # a copy agrees on every map
-    assert lines[-1].startswith("success: rate (successes/maps) [95% Wilson interval]")
+    legend = next(i for i, line in enumerate(lines) if line.startswith("success: rate (successes/maps) [95% Wilson"))
+    assert lines[legend - 1].startswith("a copy") and "p=1 (+0/-0)" in lines[legend - 1]  # agrees on every map
+    assert lines[legend + 2].startswith("failures (of 2 maps)") and lines[-1].startswith("a copy")
 
 
 def test_eval_table_has_the_scenario_target_column() -> None:
