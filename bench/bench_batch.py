@@ -203,7 +203,7 @@ def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
     names = ("physics kernel (set-points, substeps, obstacles, cpSpaceStep)",
              "finish kernel (grid cell, LIDAR, observation, bookkeeping)", "episode ends (write-back, info)",
              "resets", "Python per step (actions, monitors, math.hypot, outputs)")
-    inner = np.zeros(3)
+    inner = np.zeros(7)
     times = dict.fromkeys(names, 0.0)
 
     def timed(name: str, fn: object) -> object:
@@ -233,8 +233,11 @@ def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
     times[names[4]] = wall - sum(times.values())
     n = steps * rovers
     out = {k: v / n * 1e6 for k, v in times.items()}
-    for name, value in zip(("- of which LIDAR (rb_scan_pruned)", "- observation", "- bookkeeping"), inner, strict=True):
+    for name, value in zip(("- of which LIDAR (rb_scan_pruned)", "- observation", "- bookkeeping"), inner, strict=False):
         out[name] = value / n * 1e6
+    counts = inner[3:] / n
+    out["scan counts"] = (f"{counts[0]:.0f} segments, {counts[1]:.0f} ray tests ({counts[2]:.0f} skipped), "
+                          f"{counts[3]:.0f} divisions per scan")
     out["total"] = wall / n * 1e6
     return out
 
@@ -266,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{scenario} step: {total:.1f} us per rover-step (wall): {text}")
             parts = breakdown_lean(scenario, args.rovers, max(20, steps // 4))
             total = parts.pop("total")
-            text = ", ".join(f"{k} {v:.1f}" for k, v in parts.items())
+            text = ", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k}: {v}" for k, v in parts.items())
             print(f"{scenario} step_lean: {total:.1f} us per rover-step (wall): {text}")
     return 0
 

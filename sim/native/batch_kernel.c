@@ -481,6 +481,31 @@ void rb_observe_batch(const char *args, int64_t count, int64_t stride, double be
 
 int64_t rb_obs_args_size(void) { return (int64_t)sizeof(rb_obs_args); }
 
+/* Optional phase timers of rb_lean_finish (bench/bench_batch.py --breakdown): seconds spent in
+ * the scans, the observations and the bookkeeping while g_profile is set. */
+#include <time.h>
+static int g_profile = 0;
+static double g_phase[3];
+static double g_count[4]; /* rb_scan_pruned: segments windowed, ray tests, tests skipped, divisions */
+
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Turn the timers on (1) or off (0); out (7 doubles, may be NULL) receives and resets them and
+ * the scan counters. */
+void rb_lean_profile(int64_t on, double *out) {
+    g_profile = (int)on;
+    if (out != NULL) {
+        out[0] = g_phase[0], out[1] = g_phase[1], out[2] = g_phase[2];
+        out[3] = g_count[0], out[4] = g_count[1], out[5] = g_count[2], out[6] = g_count[3];
+    }
+    g_phase[0] = g_phase[1] = g_phase[2] = 0.0;
+    g_count[0] = g_count[1] = g_count[2] = g_count[3] = 0.0;
+}
+
 /* ---- rl_scan with occlusion pruning (lean mode) -----------------------------------------------
  *
  * rb_scan_pruned returns rl_scan's bits with fewer divisions. rl_scan tests every ray of a
@@ -621,12 +646,15 @@ int rb_scan_pruned(const rl_args *a) {
         const double ax = Fax[j], ay = Fay[j], ex = Fex[j], ey = Fey[j], axe = Faxe[j], lb = Flb[j];
         const int64_t count = Fcount[j];
         int64_t r3 = (int64_t)(Fk0[j] + nd);
+        int64_t tests = 0, skipped = 0, divs = 0;
         for (int64_t w = 0; w < count; w++, r3++) {
             if (r3 < 0 || r3 >= 3 * n) {
                 continue;
             }
             int64_t r = r3 >= 2 * n ? r3 - 2 * n : (r3 >= n ? r3 - n : r3);
+            tests++;
             if (lb > out[r] || (mask != NULL && !mask[r])) {
+                skipped++;
                 continue; /* no hit of this segment can be below the ray's best */
             }
             const double dx = cos_t[r], dy = sin_t[r];
@@ -655,8 +683,10 @@ int rb_scan_pruned(const rl_args *a) {
                 }
             }
             if (hit == 1) {
+                divs++;
                 out[r] = np_min(out[r], axe / den);
             } else if (hit < 0) { /* the reference's operations */
+                divs += 2;
                 double tt = axe / den;
                 double uu = num / den;
                 if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
@@ -664,6 +694,12 @@ int rb_scan_pruned(const rl_args *a) {
                 }
             }
         }
+        if (g_profile) {
+            g_count[1] += (double)tests, g_count[2] += (double)skipped, g_count[3] += (double)divs;
+        }
+    }
+    if (g_profile) {
+        g_count[0] += (double)m;
     }
     free(F);
     return 0;
@@ -782,26 +818,7 @@ void rb_init_lean(uint64_t set_func, uint64_t python_velocity) {
 
 static double (*volatile p_pow)(double, double) = pow;
 
-/* Optional phase timers of rb_lean_finish (bench/bench_batch.py --breakdown): seconds spent in
- * the scans, the observations and the bookkeeping while g_profile is set. */
-#include <time.h>
-static int g_profile = 0;
-static double g_phase[3];
 
-static double now_s(void) {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
-/* Turn the timers on (1) or off (0); out (3 doubles, may be NULL) receives and resets them. */
-void rb_lean_profile(int64_t on, double *out) {
-    g_profile = (int)on;
-    if (out != NULL) {
-        out[0] = g_phase[0], out[1] = g_phase[1], out[2] = g_phase[2];
-    }
-    g_phase[0] = g_phase[1] = g_phase[2] = 0.0;
-}
 
 /* Python's float ** 2 (float_pow: 0 and 1 handled first, the sign dropped, then libm's pow). */
 static double py_square(double v) {
