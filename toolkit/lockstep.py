@@ -20,9 +20,11 @@ row computes what ``NetworkPolicy.__call__`` computes (NativePopulation row g ==
 neat-python, bit for bit), and the actions are clipped by the same ``np.clip``.
 
 What it saves: per-step network overhead (one ctypes call and one clip for the chunk instead of one
-per genome). Env stepping (physics, LIDAR, fitness) is unchanged and still per env, so the gain is
-bounded by the network's share of a step; measured on 2 cores it is within noise end to end
-(docs/performance.md, section 3, "Lockstep evaluation of whole episodes").
+per genome), and with ``batch=True`` (the default) the env stepping too: the chunk's envs are one
+`sim.batch.BatchEngine`, stepped in its lean mode (`step_lean`: physics, LIDAR, observations and
+the fitness bookkeeping of all rovers in two native calls a step, each episode's final info the
+env's own) unless ``record`` asks for every step's pose (then `step`). docs/performance.md,
+sections 3 and 5.
 """
 
 from __future__ import annotations
