@@ -28,6 +28,10 @@ IDS = {
     "GOAL_VECTOR": 0x122,
     "HAZARD": 0x123,
     "TILT": 0x124,  # only in layouts with the tilt inputs
+    # only in layouts with the on-board inputs (sim.layout.make_layout home_vector, mission_clock, targets_left)
+    "HOME_VECTOR": 0x125,
+    "MISSION_CLOCK": 0x126,
+    "TARGETS_LEFT": 0x127,
     "LIDAR_BASE": 0x200,
 }
 
@@ -73,6 +77,9 @@ def render_dbc(wl: WireLayout, version: str = "0.1.0") -> str:
         layout_name=wl.name,
         fd=wl.fd,
         tilt=wl.tilt,
+        home_vector=wl.home_vector,
+        mission_clock=wl.mission_clock,
+        targets_left=wl.targets_left,
     )
 
 
@@ -155,6 +162,13 @@ class CanWire:
                 raw["TILT_ROLL"] = wire.unit_to_raw(obs[part.first + 1])
             elif part.kind == "hazard":
                 raw["HAZARD"] = wire.hazard_to_raw(obs[part.first])
+            elif part.kind == "home_vector":
+                raw["HOME_DX"] = wire.unit_to_raw(obs[part.first])
+                raw["HOME_DY"] = wire.unit_to_raw(obs[part.first + 1])
+            elif part.kind == "mission_clock":
+                raw["MISSION_CLOCK"] = wire.fraction_to_raw(obs[part.first])
+            elif part.kind == "targets_left":
+                raw["TARGETS_LEFT"] = wire.fraction_to_raw(obs[part.first])
             out.append(self._encode(self.frame_id(part), raw))
         return out
 
@@ -193,6 +207,12 @@ class CanWire:
             vals = [wire.raw_to_unit(int(raw["GOAL_DX"])), wire.raw_to_unit(int(raw["GOAL_DY"]))]
         elif part.kind == "tilt":
             vals = [wire.raw_to_unit(int(raw["TILT_PITCH"])), wire.raw_to_unit(int(raw["TILT_ROLL"]))]
+        elif part.kind == "home_vector":
+            vals = [wire.raw_to_unit(int(raw["HOME_DX"])), wire.raw_to_unit(int(raw["HOME_DY"]))]
+        elif part.kind == "mission_clock":
+            vals = [wire.raw_to_fraction(min(int(raw["MISSION_CLOCK"]), wire.HAZARD_SCALE))]
+        elif part.kind == "targets_left":
+            vals = [wire.raw_to_fraction(min(int(raw["TARGETS_LEFT"]), wire.HAZARD_SCALE))]
         else:
             vals = [wire.raw_to_hazard(min(int(raw["HAZARD"]), wire.HAZARD_SCALE))]
         return SensorFrame(i, int(raw["SEQ"]), vals)
@@ -239,4 +259,11 @@ def quantise_observation_can(obs, wl: WireLayout) -> list[float]:
         out[t + 1] = wire.raw_to_unit(wire.unit_to_raw(obs[t + 1]))
     h = wl.hazard_index
     out[h] = wire.raw_to_hazard(wire.hazard_to_raw(obs[h]))
+    if wl.home_vector:
+        k = wl.home_index
+        out[k] = wire.raw_to_unit(wire.unit_to_raw(obs[k]))
+        out[k + 1] = wire.raw_to_unit(wire.unit_to_raw(obs[k + 1]))
+    for present, k in ((wl.mission_clock, wl.clock_index), (wl.targets_left, wl.left_index)):
+        if present:
+            out[k] = wire.raw_to_fraction(wire.fraction_to_raw(obs[k]))
     return out

@@ -2,7 +2,8 @@
 
 Message mapping (also in link_mavlink.c and docs/sitl.md): OBSTACLE_DISTANCE for the lidar (body
 FRD, clockwise, several messages with increment_f/angle_offset), ATTITUDE.yaw for the heading
-(and, in tilt layouts, ATTITUDE.pitch/roll for the tilt inputs: radians, 30 deg = 1), NAMED_VALUE_INT "BEACONS"/"SIM_SYNC", NAMED_VALUE_FLOAT "GOAL_DX"/"GOAL_DY"/"HAZARD". Commands
+(and, in tilt layouts, ATTITUDE.pitch/roll for the tilt inputs: radians, 30 deg = 1), NAMED_VALUE_INT "BEACONS"/"SIM_SYNC", NAMED_VALUE_FLOAT "GOAL_DX"/"GOAL_DY"/"HAZARD" (and, in layouts with the on-board
+inputs, "HOME_DX"/"HOME_DY"/"MSN_CLOCK"/"TGT_LEFT"). Commands
 come back as SET_POSITION_TARGET_LOCAL_NED (body frame, vx + yaw_rate). The simulator is MAVLink
 system 51; the firmware is the vehicle, system 1, component 1 (autopilot).
 """
@@ -74,6 +75,8 @@ def quantise_observation_mavlink(obs: Any, wl: wire.WireLayout) -> list[float]:
     else:
         out[g], out[g + 1] = wire.f32(obs[g]), wire.f32(obs[g + 1])
     out[wl.hazard_index] = wire.f32(obs[wl.hazard_index])
+    for k in range(wl.hazard_index + 1, wl.width):  # the on-board inputs: NAMED_VALUE_FLOAT each
+        out[k] = wire.f32(obs[k])
     return out
 
 
@@ -118,6 +121,7 @@ class MavlinkSimLink:
             self.rx.signing.link_id = SIM_LINK_ID
             self.rx.signing.timestamp = signing_now()
         self.chunks = mavlink_lidar_chunks(wl)
+        self.onboard = [p for p in wl.parts_mavlink if p.first > wl.hazard_index]  # after HAZARD
         self.increment = mavlink_increment(wl)
         # a .tlog (MAVProxy's format: 8-byte big-endian Unix microseconds, then one packet), stamped
         # log_epoch_s + simulated time (hil.sitl.log_epoch: fixed in lockstep, the real start time
@@ -203,6 +207,8 @@ class MavlinkSimLink:
             out.append(tx.named_value_float_encode(t_ms, b"GOAL_DX", float(obs[g])).pack(tx))
             out.append(tx.named_value_float_encode(t_ms, b"GOAL_DY", float(obs[g + 1])).pack(tx))
         out.append(tx.named_value_float_encode(t_ms, b"HAZARD", float(obs[wl.hazard_index])).pack(tx))
+        for part in self.onboard:  # NAMED_VALUE_FLOAT named as the part: HOME_DX, HOME_DY, MSN_CLOCK, TGT_LEFT
+            out.append(tx.named_value_float_encode(t_ms, part.name.encode(), float(obs[part.first])).pack(tx))
         return out
 
     def sync_payload(self, frame: int, t_ms: int) -> bytes:

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.layout import LIDAR_ENCODINGS, TILT_FULL_SCALE_DEG, TILT_NAMES
+from sim.layout import CLOCK_NAME, HOME_NAMES, LEFT_NAME, LIDAR_ENCODINGS, TILT_FULL_SCALE_DEG, TILT_NAMES
 
 # Fixed-point scales of the CAN wire: powers of two so that raw * scale is exact.
-UNIT_SCALE = 16384  # heading sin/cos, goal vector, command (v, omega): int16, 2**-14 per LSB
-HAZARD_SCALE = 32768  # hazard in [0, 1]: uint16, 2**-15 per LSB
+UNIT_SCALE = 16384  # heading sin/cos, goal and home vectors, command (v, omega): int16, 2**-14 per LSB
+HAZARD_SCALE = 32768  # hazard, mission clock, targets left in [0, 1]: uint16, 2**-15 per LSB
 # MAVLink ATTITUDE.pitch/roll are radians: a tilt input is the angle over this double (30 deg),
 # rendered into fw_layout.h as a hex float so the firmware divides by the very same value.
 TILT_FULL_SCALE_RAD = math.radians(TILT_FULL_SCALE_DEG)
@@ -43,7 +43,8 @@ class Part:
     """One sensor message of a complete set: which inputs it carries."""
 
     name: str
-    # "lidar" | "compass" | "beacons" | "goal_vector" | "tilt" | "hazard" (mavlink: + "goal_dx"/"goal_dy")
+    # "lidar" | "compass" | "beacons" | "goal_vector" | "tilt" | "hazard" | "home_vector" | "mission_clock"
+    # | "targets_left" (mavlink: "goal_dx"/"goal_dy" and "home_dx"/"home_dy" instead of the vectors)
     kind: str
     first: int  # index of the first input it fills
     count: int  # number of inputs it fills
@@ -74,6 +75,11 @@ class WireLayout:
     lidar_proximity: bool = False
     # the layout has tilt_pitch, tilt_roll just before hazard (the field scenarios' default)
     tilt: bool = False
+    # the on-board inputs after hazard (sim.layout.make_layout's home_vector, mission_clock,
+    # targets_left): computed on the rover side, carried as sensor messages of their own
+    home_vector: bool = False
+    mission_clock: bool = False
+    targets_left: bool = False
 
     @property
     def lidar_range_mm(self) -> int:
@@ -97,13 +103,33 @@ class WireLayout:
         return self.n_lidar + 2
 
     @property
+    def onboard_width(self) -> int:
+        """How many inputs follow hazard (the on-board inputs)."""
+        return 2 * self.home_vector + int(self.mission_clock) + int(self.targets_left)
+
+    @property
     def tilt_index(self) -> int:
         """First of the two tilt inputs (meaningful only when `tilt`): just before hazard."""
-        return self.width - 3
+        return self.hazard_index - 2
 
     @property
     def hazard_index(self) -> int:
-        return self.width - 1
+        return self.width - 1 - self.onboard_width
+
+    @property
+    def home_index(self) -> int:
+        """First of home_dx, home_dy (meaningful only when `home_vector`): just after hazard."""
+        return self.hazard_index + 1
+
+    @property
+    def clock_index(self) -> int:
+        """The mission_clock input (meaningful only when `mission_clock`)."""
+        return self.hazard_index + 1 + 2 * self.home_vector
+
+    @property
+    def left_index(self) -> int:
+        """The targets_left input (meaningful only when `targets_left`): the last one."""
+        return self.clock_index + int(self.mission_clock)
 
     def to_dict(self) -> dict:
         return {
@@ -119,6 +145,9 @@ class WireLayout:
             "mavlink_parts": len(self.parts_mavlink),
             **({"lidar_encoding": "proximity"} if self.lidar_proximity else {}),
             **({"tilt": True} if self.tilt else {}),
+            **({"home_vector": True} if self.home_vector else {}),
+            **({"mission_clock": True} if self.mission_clock else {}),
+            **({"targets_left": True} if self.targets_left else {}),
         }
 
 
@@ -132,23 +161,31 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
     names = tuple(str(i["name"] if isinstance(i, dict) else i[0]) for i in layout.get("inputs", ()))
     # derived from the names, as SensorLayout.tilt is, so every layout dict ever saved reads the same
     tilt = TILT_NAMES[0] in names
+    home, clock, left = HOME_NAMES[0] in names, CLOCK_NAME in names, LEFT_NAME in names
+    onboard = (HOME_NAMES if home else ()) + ((CLOCK_NAME,) if clock else ()) + ((LEFT_NAME,) if left else ())
     goal_width = 2 * num_targets if goal_mode == "beacons" else 2
-    width = n_lidar + 2 + goal_width + (2 if tilt else 0) + 1
+    base = n_lidar + 2 + goal_width + (2 if tilt else 0) + 1  # up to hazard
+    width = base + len(onboard)
     if names and len(names) != width:
         raise WireError(
             f"layout has {len(names)} inputs, the wire expects {width} "
-            f"(lidar+compass+goal{'+tilt' if tilt else ''}+hazard)"
+            f"(lidar+compass+goal{'+tilt' if tilt else ''}+hazard{'+on-board' if onboard else ''})"
         )
-    if names and (names[n_lidar] != "heading_sin" or names[-1] != "hazard"):
-        raise WireError(f"layout input order differs from the contract: {names[n_lidar]!r} .. {names[-1]!r}")
-    if tilt and names[width - 3 : width - 1] != TILT_NAMES:
+    if names and (names[n_lidar] != "heading_sin" or names[base - 1] != "hazard"):
+        raise WireError(f"layout input order differs from the contract: {names[n_lidar]!r} .. {names[base - 1]!r}")
+    if tilt and names[base - 3 : base - 1] != TILT_NAMES:
         raise WireError(
             f"layout input order differs from the contract: tilt inputs must come just before hazard, "
-            f"found {names[width - 3 : width - 1]!r}"
+            f"found {names[base - 3 : base - 1]!r}"
+        )
+    if names and names[base:] != onboard:
+        raise WireError(
+            f"layout input order differs from the contract: after hazard come {', '.join(onboard) or 'no inputs'}, "
+            f"found {', '.join(names[base:])}"
         )
     if goal_mode == "beacons" and num_targets > MAX_BEACON_TARGETS_CAN:
         raise WireError(f"the CAN BEACONS frame carries at most {MAX_BEACON_TARGETS_CAN} targets")
-    tilt_index = width - 3
+    tilt_index = base - 3
     per = 31 if fd else 3
     parts_can: list[Part] = []
     for k in range(math.ceil(n_lidar / per)):
@@ -162,7 +199,24 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
         parts_can.append(Part("GOAL_VECTOR", "goal_vector", n_lidar + 2, 2))
     if tilt:
         parts_can.append(Part("TILT", "tilt", tilt_index, 2))
-    parts_can.append(Part("HAZARD", "hazard", width - 1, 1))
+    parts_can.append(Part("HAZARD", "hazard", base - 1, 1))
+    # the on-board inputs: one frame (CAN) / message per option (MAVLink NAMED_VALUE_FLOAT, whose
+    # name is the part's), after HAZARD, so every layout without them keeps its parts and indices
+    k = base
+    onboard_can: list[Part] = []
+    onboard_mav: list[Part] = []
+    if home:
+        onboard_can.append(Part("HOME_VECTOR", "home_vector", k, 2))
+        onboard_mav += [Part("HOME_DX", "home_dx", k, 1), Part("HOME_DY", "home_dy", k + 1, 1)]
+        k += 2
+    if clock:
+        onboard_can.append(Part("MISSION_CLOCK", "mission_clock", k, 1))
+        onboard_mav.append(Part("MSN_CLOCK", "mission_clock", k, 1))
+        k += 1
+    if left:
+        onboard_can.append(Part("TARGETS_LEFT", "targets_left", k, 1))
+        onboard_mav.append(Part("TGT_LEFT", "targets_left", k, 1))
+    parts_can += onboard_can
     parts_mav: list[Part] = []
     for k in range(math.ceil(n_lidar / MAVLINK_LIDAR_SLOTS)):
         first = k * MAVLINK_LIDAR_SLOTS
@@ -179,7 +233,8 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
     else:
         parts_mav.append(Part("GOAL_DX", "goal_dx", n_lidar + 2, 1))
         parts_mav.append(Part("GOAL_DY", "goal_dy", n_lidar + 3, 1))
-    parts_mav.append(Part("HAZARD", "hazard", width - 1, 1))
+    parts_mav.append(Part("HAZARD", "hazard", base - 1, 1))
+    parts_mav += onboard_mav
     return WireLayout(
         name=str(layout.get("name", "layout")),
         n_lidar=n_lidar,
@@ -193,6 +248,9 @@ def wire_layout(layout: dict, fd: bool = False) -> WireLayout:
         parts_mavlink=tuple(parts_mav),
         lidar_proximity=_proximity(layout),
         tilt=tilt,
+        home_vector=home,
+        mission_clock=clock,
+        targets_left=left,
     )
 
 
@@ -263,6 +321,11 @@ def hazard_to_raw(x: float) -> int:
 
 def raw_to_hazard(raw: int) -> float:
     return float(raw) / float(HAZARD_SCALE)
+
+
+# The mission clock and targets left are fractions in [0, 1] as the hazard is: the same uint16.
+fraction_to_raw = hazard_to_raw
+raw_to_fraction = raw_to_hazard
 
 
 def beacon_bit(x: float) -> int:

@@ -8,6 +8,7 @@
  *   ATTITUDE.pitch, .roll (radians / FW_TILT_FULL_SCALE_RAD, clamped; tilt layouts) tilt pitch, roll
  *   NAMED_VALUE_INT "BEACONS" (left bits 0..14, right bits 16..30)                 beacons
  *   NAMED_VALUE_FLOAT "GOAL_DX", "GOAL_DY", "HAZARD"                               goal vector, hazard
+ *   NAMED_VALUE_FLOAT "HOME_DX", "HOME_DY", "MSN_CLOCK", "TGT_LEFT"               on-board inputs (layouts with them)
  *   NAMED_VALUE_INT "SIM_SYNC" (value = frame counter)                             closes the exchange
  * Every sensor message carries the exchange's simulated time (time_usec / time_boot_ms), the key
  * that ties a set together. Replies, in one datagram: SET_POSITION_TARGET_LOCAL_NED (body frame,
@@ -260,6 +261,23 @@ static void on_message(fw_t *fw, const mavlink_message_t *m)
             fw_core_part(c, FW_MAV_PART_GOAL_DX, nv.time_boot_ms, FW_GOAL_INDEX, v, 1u);
         } else if (name_is(nv.name, "GOAL_DY")) {
             fw_core_part(c, FW_MAV_PART_GOAL_DY, nv.time_boot_ms, FW_GOAL_INDEX + 1u, v, 1u);
+        }
+#endif
+#ifdef FW_MAV_PART_HOME_DX
+        else if (name_is(nv.name, "HOME_DX")) {
+            fw_core_part(c, FW_MAV_PART_HOME_DX, nv.time_boot_ms, FW_HOME_INDEX, v, 1u);
+        } else if (name_is(nv.name, "HOME_DY")) {
+            fw_core_part(c, FW_MAV_PART_HOME_DY, nv.time_boot_ms, FW_HOME_INDEX + 1u, v, 1u);
+        }
+#endif
+#ifdef FW_MAV_PART_MSN_CLOCK
+        else if (name_is(nv.name, "MSN_CLOCK")) {
+            fw_core_part(c, FW_MAV_PART_MSN_CLOCK, nv.time_boot_ms, FW_CLOCK_INDEX, v, 1u);
+        }
+#endif
+#ifdef FW_MAV_PART_TGT_LEFT
+        else if (name_is(nv.name, "TGT_LEFT")) {
+            fw_core_part(c, FW_MAV_PART_TGT_LEFT, nv.time_boot_ms, FW_LEFT_INDEX, v, 1u);
         }
 #endif
         break;
