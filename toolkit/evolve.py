@@ -156,7 +156,9 @@ def make_layout_for(sensors: SensorSettings, scenario: str) -> Any:
     try:
         return make_layout(scenario, lidar_sectors=None if sensors.lidar_sectors == 0 else sensors.lidar_sectors,
                            goal_mode=sensors.goal_mode, lidar_range_m=sensors.lidar_range,
-                           lidar_encoding=sensors.lidar_encoding, pooled_beacons=sensors.pooled_beacons)
+                           lidar_encoding=sensors.lidar_encoding, pooled_beacons=sensors.pooled_beacons,
+                           home_vector=sensors.home_vector, mission_clock=sensors.mission_clock,
+                           targets_left=sensors.targets_left)
     except ValueError as exc:
         raise ToolkitError(str(exc)) from None
 

@@ -147,6 +147,12 @@ class SensorSettings:
                           "next target", choices=GOAL_MODES, flag="--goal-mode")
     pooled_beacons: bool = knob(False, "with beacons: one left/right pair lit by any unvisited target instead "
                                 "of a pair per target", flag="--pooled-beacons", const=True)
+    # on-board inputs (after hazard): what the rover's own computer knows; see sim.layout.make_layout
+    home_vector: bool = knob(False, "inputs home_dx, home_dy: the start in the rover's frame from dead reckoning "
+                             "(odometer scale error and heading drift per episode; saturates at 10 m)")
+    mission_clock: bool = knob(False, "input mission_clock: simulated time over the episode's time limit")
+    targets_left: bool = knob(False, "input targets_left: targets still needed before the return pays, over "
+                              "that number (0 = go home)")
 
 
 @dataclass(frozen=True)
