@@ -644,53 +644,90 @@ int rb_scan_pruned(const rl_args *a) {
     for (int64_t q = 0; q < m; q++) {
         j = order[q];
         const double ax = Fax[j], ay = Fay[j], ex = Fex[j], ey = Fey[j], axe = Faxe[j], lb = Flb[j];
-        const int64_t count = Fcount[j];
-        int64_t r3 = (int64_t)(Fk0[j] + nd);
         int64_t tests = 0, skipped = 0, divs = 0;
-        for (int64_t w = 0; w < count; w++, r3++) {
-            if (r3 < 0 || r3 >= 3 * n) {
-                continue;
+        /* the window's rays r3 = k0 + n .. k0 + n + count - 1 (those in [0, 3n)), as runs of
+         * consecutive rays r = r3 mod n */
+        int64_t lo3 = (int64_t)(Fk0[j] + nd), hi3 = lo3 + Fcount[j];
+        lo3 = lo3 < 0 ? 0 : lo3;
+        hi3 = hi3 > 3 * n ? 3 * n : hi3;
+        for (int64_t r3 = lo3; r3 < hi3;) {
+            int64_t base = r3 >= 2 * n ? 2 * n : (r3 >= n ? n : 0);
+            int64_t stop = hi3 < base + n ? hi3 : base + n;
+            int64_t r = r3 - base, rend = stop - base;
+            r3 = stop;
+#ifdef __SSE2__
+            /* two rays at a time, the reference's own expressions (den, tt, num, uu, the hit
+             * rule, numpy's minimum): SSE2's mulpd/subpd/divpd/cmppd are IEEE per lane. A lane
+             * the bound prunes is computed anyway (it cannot change the ray: the same result);
+             * rays the mask leaves out are never written. */
+            const __m128d vax = _mm_set1_pd(ax), vay = _mm_set1_pd(ay), vex = _mm_set1_pd(ex), vey = _mm_set1_pd(ey);
+            const __m128d vaxe = _mm_set1_pd(axe), vlb = _mm_set1_pd(lb), zero = _mm_setzero_pd(), one = _mm_set1_pd(1.0);
+            for (; r + 2 <= rend; r += 2) {
+                __m128d best = _mm_loadu_pd(out + r);
+                int need = mask == NULL ? 3 : ((mask[r] ? 1 : 0) | (mask[r + 1] ? 2 : 0));
+                int live = need & ~_mm_movemask_pd(_mm_cmpgt_pd(vlb, best));
+                tests += 2;
+                if (!live) {
+                    skipped += 2;
+                    continue;
+                }
+                divs += 4;
+                __m128d dx = _mm_loadu_pd(cos_t + r), dy = _mm_loadu_pd(sin_t + r);
+                __m128d den = _mm_sub_pd(_mm_mul_pd(dx, vey), _mm_mul_pd(dy, vex));
+                __m128d tt = _mm_div_pd(vaxe, den);
+                __m128d num = _mm_sub_pd(_mm_mul_pd(vax, dy), _mm_mul_pd(vay, dx));
+                __m128d uu = _mm_div_pd(num, den);
+                __m128d hit = _mm_and_pd(_mm_and_pd(_mm_cmpge_pd(uu, zero), _mm_cmple_pd(uu, one)), _mm_cmpge_pd(tt, zero));
+                if (need != 3) {
+                    hit = _mm_and_pd(hit, _mm_castsi128_pd(_mm_set_epi64x(need & 2 ? -1 : 0, need & 1 ? -1 : 0)));
+                }
+                /* np_min(best, tt) = best < tt ? best : tt (best is never NaN) */
+                __m128d keep = _mm_cmplt_pd(best, tt);
+                __m128d low = _mm_or_pd(_mm_and_pd(keep, best), _mm_andnot_pd(keep, tt));
+                _mm_storeu_pd(out + r, _mm_or_pd(_mm_and_pd(hit, low), _mm_andnot_pd(hit, best)));
             }
-            int64_t r = r3 >= 2 * n ? r3 - 2 * n : (r3 >= n ? r3 - n : r3);
-            tests++;
-            if (lb > out[r] || (mask != NULL && !mask[r])) {
-                skipped++;
-                continue; /* no hit of this segment can be below the ray's best */
-            }
-            const double dx = cos_t[r], dy = sin_t[r];
-            double den = dx * ey;
-            den -= dy * ex;
-            double num = ax * dy;
-            num -= ay * dx;
-            /* the hit rule (uu >= 0, uu <= 1, tt >= 0) without dividing where it is settled:
-             * num / den == (-num) / (-den) exactly, so with dp = |den| in [2^-900, 1e10] and
-             * |a x e| > 1e-150 (no underflow to a signed zero): tt >= 0 iff ap >= 0, uu >= 0 iff
-             * np >= 0 (np <= -1e-250), uu <= 1 iff np <= dp (1 - 2^-50), not if np >= dp (1 + 2^-50) */
-            int hit = -1;
-            double dp = den, np = num, ap = axe;
-            if (den < 0.0) {
-                dp = -den, np = -num, ap = -axe;
-            }
-            if (dp > 0x1p-900 && dp < 1e10) {
-                if (ap < 0.0 || np <= -1e-250) {
-                    hit = 0;
-                } else if (np >= 0.0) {
-                    if (np <= dp * (1.0 - 0x1p-50)) {
-                        hit = 1;
-                    } else if (np >= dp * (1.0 + 0x1p-50)) {
+#endif
+            for (; r < rend; r++) {
+                tests++;
+                if (lb > out[r] || (mask != NULL && !mask[r])) {
+                    skipped++;
+                    continue; /* no hit of this segment can be below the ray's best */
+                }
+                const double dx = cos_t[r], dy = sin_t[r];
+                double den = dx * ey;
+                den -= dy * ex;
+                double num = ax * dy;
+                num -= ay * dx;
+                /* the hit rule (uu >= 0, uu <= 1, tt >= 0) without dividing where it is settled:
+                 * num / den == (-num) / (-den) exactly, so with dp = |den| in [2^-900, 1e10] and
+                 * |a x e| > 1e-150 (no underflow to a signed zero): tt >= 0 iff ap >= 0, uu >= 0 iff
+                 * np >= 0 (np <= -1e-250), uu <= 1 iff np <= dp (1 - 2^-50), not if np >= dp (1 + 2^-50) */
+                int hit = -1;
+                double dp = den, np = num, ap = axe;
+                if (den < 0.0) {
+                    dp = -den, np = -num, ap = -axe;
+                }
+                if (dp > 0x1p-900 && dp < 1e10) {
+                    if (ap < 0.0 || np <= -1e-250) {
                         hit = 0;
+                    } else if (np >= 0.0) {
+                        if (np <= dp * (1.0 - 0x1p-50)) {
+                            hit = 1;
+                        } else if (np >= dp * (1.0 + 0x1p-50)) {
+                            hit = 0;
+                        }
                     }
                 }
-            }
-            if (hit == 1) {
-                divs++;
-                out[r] = np_min(out[r], axe / den);
-            } else if (hit < 0) { /* the reference's operations */
-                divs += 2;
-                double tt = axe / den;
-                double uu = num / den;
-                if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
-                    out[r] = np_min(out[r], tt);
+                if (hit == 1) {
+                    divs++;
+                    out[r] = np_min(out[r], axe / den);
+                } else if (hit < 0) { /* the reference's operations */
+                    divs += 2;
+                    double tt = axe / den;
+                    double uu = num / den;
+                    if (uu >= 0.0 && uu <= 1.0 && tt >= 0.0) {
+                        out[r] = np_min(out[r], tt);
+                    }
                 }
             }
         }
