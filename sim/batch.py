@@ -135,9 +135,6 @@ class _Lean(ctypes.Structure):
 _LEAN_WORDS = ctypes.sizeof(_Lean) // 8
 _TOUCHING, _EVENTS = operator.attrgetter("touching"), operator.attrgetter("events")
 # word offsets (float64 / int64 columns of the blocks seen as a (B, words) array)
-_W_REWARD = _Lean.reward.offset // 8
-_W_TERMINATED = _Lean.terminated.offset // 8
-_W_TRUNCATED = _Lean.truncated.offset // 8
 _W_IMPACTS = _Lean.impacts.offset // 8
 _W_SEVERE = _Lean.severe.offset // 8
 _W_POSE = _Lean.pose.offset // 8
@@ -191,7 +188,7 @@ class _Kernel:
         lib.rb_init_lean(self.set_func, self.python_velocity_fn)
         lib.rb_lean_physics.argtypes = [ptr, ptr, i64, ptr, ptr, ctypes.c_double]
         lib.rb_lean_physics.restype = None
-        lib.rb_lean_finish.argtypes = [ptr, ptr, i64, ptr, ctypes.c_double, ctypes.c_double]
+        lib.rb_lean_finish.argtypes = [ptr, ptr, i64, ptr, ctypes.c_double, ctypes.c_double, ptr, ptr, ptr]
         lib.rb_lean_finish.restype = None
         self.lean_physics = lib.rb_lean_physics
         self.lean = True  # lean mode reproduced the reference (the self-test may say otherwise)
@@ -469,6 +466,8 @@ class BatchEngine:
         # the block is written for the env's current episode and state (cleared by reset and step)
         self._lean_ready_mask = np.zeros(self.num, dtype=bool)
         self._lean_all = np.arange(self.num, dtype=np.int64)
+        self._lean_all_list = list(range(self.num))
+        self._lean_hits: list[int] = []  # rovers whose block holds collision events of the last step
         self._lean_live = np.zeros(self.num, dtype=bool)  # the block is newer than the env object
         self._lean_act = np.zeros((self.num, 2))
         self._lean_monitors: list[Any] = [None] * self.num
@@ -979,63 +978,66 @@ class BatchEngine:
         """
         if len(actions) != self.num:
             raise ValueError(f"{len(actions)} actions for {self.num} rovers")
-        index = np.flatnonzero(self.active).tolist()
+        active = self.active
+        everyone = bool(active.all())
+        index = self._lean_all_list if everyone else np.flatnonzero(active).tolist()
         rewards = np.zeros(self.num)
         terminated = np.zeros(self.num, dtype=bool)
         truncated = np.zeros(self.num, dtype=bool)
-        stepped = np.zeros(self.num, dtype=bool)
         infos: dict[int, dict[str, Any]] = {}
         if not index:
-            return LeanStep(self._lean_obs_buffer(), rewards, terminated, truncated, stepped, infos)
+            return LeanStep(self._lean_obs_buffer(), rewards, terminated, truncated, active.copy(), infos)
         with _LOCK:
             ready = self._lean_ready_mask
-            if not ready[index].all() and not all([self._lean_ready(b) for b in index]):
+            if not (ready.all() if everyone else ready[index].all()) and not all([self._lean_ready(b) for b in index]):
                 return self._lean_fallback(actions, index)
+            stepped = active.copy()
             kern = self._kernel
             act = self._lean_act
             try:
                 act[:] = actions
             except (ValueError, TypeError):
-                act[:] = [np.asarray(actions[b] if self.active[b] else (0.0, 0.0), dtype=np.float64).reshape(2)
+                act[:] = [np.asarray(actions[b] if active[b] else (0.0, 0.0), dtype=np.float64).reshape(2)
                           for b in range(self.num)]
-            if len(index) == self.num:
-                idx, monitors = self._lean_all, self._lean_monitors
+            if everyone:  # (slices, not gathers, for the whole batch)
+                idx, monitors, sel = self._lean_all, self._lean_monitors, slice(None)
             else:
                 idx = np.array(index, dtype=np.int64)
                 monitors = [self._lean_monitors[b] for b in index]
+                sel = idx
             touching = np.fromiter(map(_TOUCHING, monitors), dtype=np.int64, count=len(index))
             kern.lean_physics(self._lean_addr, idx.ctypes.data, len(index), act.ctypes.data, touching.ctypes.data,
                               OBSTACLE_STANDOFF_M)
             # the lengths CPython's math.hypot gives (its own algorithm, not libm's hypot)
-            q = self._lean_hq[idx]
-            hypot = math.hypot
-            self._lean_hr[idx] = np.fromiter(map(hypot, q[..., 0].ravel().tolist(), q[..., 1].ravel().tolist()),
+            q = self._lean_hq[sel]
+            self._lean_hr[sel] = np.fromiter(map(math.hypot, q[..., 0].ravel().tolist(), q[..., 1].ravel().tolist()),
                                              dtype=np.float64, count=q.shape[0] * q.shape[1]).reshape(q.shape[:2])
             words = self._lean_i
-            words[idx, _W_IMPACTS] = 0
-            words[idx, _W_SEVERE] = 0
-            for i in [i for i, events in enumerate(map(_EVENTS, monitors)) if events]:  # (rare: a contact began)
+            if self._lean_hits:  # (last step's collision events: cleared)
+                words[self._lean_hits, _W_IMPACTS] = 0
+                words[self._lean_hits, _W_SEVERE] = 0
+            hits = [i for i, events in enumerate(map(_EVENTS, monitors)) if events]  # (rare: a contact began)
+            self._lean_hits = [index[i] for i in hits]
+            for i in hits:
                 b, impacts = index[i], monitors[i].drain()
                 words[b, _W_IMPACTS] = len(impacts)
                 words[b, _W_SEVERE] = int(any(speed >= SEVERE_IMPACT_SPEED for speed in impacts))
-            self._lean_finish(idx)
-            live = self._lean_live
-            live[idx] = True
-            rewards[idx] = self._lean_f[idx, _W_REWARD]
-            terminated[idx] = words[idx, _W_TERMINATED] != 0
-            truncated[idx] = words[idx, _W_TRUNCATED] != 0
-            stepped[idx] = True
-            ended = np.flatnonzero(terminated | truncated).tolist()
-            for b in ended:
-                infos[b] = self._lean_end(b)
+            self._lean_finish(idx, rewards, terminated, truncated)
+            self._lean_live[sel] = True
+            ends = terminated | truncated
+            if ends.any():
+                for b in np.flatnonzero(ends).tolist():
+                    infos[b] = self._lean_end(b)
         return LeanStep(self._lean_obs, rewards, terminated, truncated, stepped, infos)
 
-    def _lean_finish(self, idx: np.ndarray) -> None:
-        """``rb_lean_finish`` for the rovers ``idx``; grid cells not built yet are built (Python,
-        ``LidarGrid.native_block``) and those rovers finished in a second call."""
+    def _lean_finish(self, idx: np.ndarray, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray
+                     ) -> None:
+        """``rb_lean_finish`` for the rovers ``idx`` (their outputs into the three arrays, by rover);
+        grid cells not built yet are built (Python, ``LidarGrid.native_block``) and those rovers
+        finished in a second call."""
         status = self._status[:idx.size]
         self._kernel.lean_finish(self._lean_addr, idx.ctypes.data, idx.size, status.ctypes.data, BEACON_RADIUS_M,
-                                 HEAT_FALLOFF_M)
+                                 HEAT_FALLOFF_M, rewards.ctypes.data, terminated.ctypes.data, truncated.ctypes.data)
         if not status.any():
             return
         bad = status[status > 0]
@@ -1050,7 +1052,7 @@ class BatchEngine:
             k = int((y - grid.y0) / grid.cell_m) * grid.nx + int((x - grid.x0) / grid.cell_m)
             table[k] = (addr, ncols, int(every))
         again = np.ascontiguousarray(again)
-        self._lean_finish(again)
+        self._lean_finish(again, rewards, terminated, truncated)
 
     def _lean_obs_buffer(self) -> np.ndarray:
         return self._lean_obs if self._lean_obs is not None else np.zeros((self.num, 0))

@@ -946,9 +946,10 @@ void rb_lean_physics(char *state, const int64_t *index, int64_t count, const dou
 
 /* Phase 2 for rovers index[0..count-1]: scan, observation, bookkeeping. hr holds the lengths of
  * phase 1's requests (math.hypot), impacts/severe are set. status[i]: 0 done, -1 the grid cell is
- * not built yet (nothing done: sim/batch.py builds it and calls again), else rl_scan's code. */
+ * not built yet (nothing done: sim/batch.py builds it and calls again), else rl_scan's code.
+ * rewards[b], terminated_out[b], truncated_out[b]: the step's outputs of rover b = index[i]. */
 void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *status, double beacon_radius,
-                    double falloff) {
+                    double falloff, double *rewards, uint8_t *terminated_out, uint8_t *truncated_out) {
     for (int64_t i = 0; i < count; i++) {
         rb_lean *r = (rb_lean *)(void *)(state + index[i] * (int64_t)sizeof(rb_lean));
         const double x = r->pose[2], y = r->pose[3], theta = r->pose[4];
@@ -1123,6 +1124,9 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
             reward += t[k];
         }
         r->reward = reward;
+        rewards[index[i]] = reward; /* (the step's outputs, by rover, for sim/batch.py) */
+        terminated_out[index[i]] = (uint8_t)(terminated ? 1 : 0);
+        truncated_out[index[i]] = (uint8_t)(r->truncated ? 1 : 0);
         if (g_profile) {
             g_phase[0] += t1 - t0;
             g_phase[1] += t2 - t1;
