@@ -196,7 +196,9 @@ def breakdown(scenario: str, rovers: int, steps: int) -> dict[str, float]:
 
 
 def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
-    """Wall microseconds per rover-step of each phase of ``BatchEngine.step_lean`` (short run)."""
+    """CPU microseconds per rover-step of each phase of ``BatchEngine.step_lean`` (short run; this
+    thread's CPU time, in Python and in the kernel's optional phase timers, so the other
+    processes on a shared machine do not count; the timers add ~0.1-0.3 us to the phases)."""
     eng = _Engine(IDS[scenario], rovers, make_layout(scenario, lidar_sectors=None), lean=True)
     engine = eng.engine
     kern = engine._kernel
@@ -208,9 +210,9 @@ def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
 
     def timed(name: str, fn: object) -> object:
         def wrapper(*args: object) -> object:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             out = fn(*args)  # type: ignore[operator]
-            times[name] += time.perf_counter() - t0
+            times[name] += time.thread_time() - t0
             return out
         return wrapper
 
@@ -224,9 +226,9 @@ def breakdown_lean(scenario: str, rovers: int, steps: int) -> dict[str, float]:
         for key in times:
             times[key] = 0.0
         kern.lean_profile(1, None)
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         eng.run(_actions(rng, steps, rovers))
-        wall = time.perf_counter() - t0
+        wall = time.thread_time() - t0
     finally:
         kern.lean_profile(0, inner.ctypes.data)
         kern.lean_physics, kern.lean_finish = physics, finish
@@ -270,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             parts = breakdown_lean(scenario, args.rovers, max(20, steps // 4))
             total = parts.pop("total")
             text = ", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k}: {v}" for k, v in parts.items())
-            print(f"{scenario} step_lean: {total:.1f} us per rover-step (wall): {text}")
+            print(f"{scenario} step_lean: {total:.1f} us per rover-step (CPU): {text}")
     return 0
 
 

@@ -488,9 +488,9 @@ static int g_profile = 0;
 static double g_phase[3];
 static double g_count[4]; /* rb_scan_pruned: segments windowed, ray tests, tests skipped, divisions */
 
-static double now_s(void) {
+static double now_s(void) { /* this thread's CPU time: other processes' load does not count */
     struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
