@@ -356,19 +356,18 @@ static void observe_one(const rb_obs_args *a, double beacon_radius, double fallo
         }
     } else {
         k = a->rays;
-        for (int64_t j = 0; j < k; j++) {
-            out[j] = raw[j];
-        }
     }
     {
+        /* the encoding d / R (or 1 - d / R), from the sector minima in out or the rays in raw */
         const double range_m = a->range_m;
+        const double *src = a->sectors > 0 ? out : raw;
         int64_t j = 0;
 #ifdef __SSE2__
         /* two lanes at a time: SSE2's divpd / subpd are IEEE double operations per lane (the same
          * bits as the scalar loop below; no FMA exists in SSE2) */
         const __m128d rr = _mm_set1_pd(range_m), one = _mm_set1_pd(1.0);
         for (; j + 2 <= k; j += 2) {
-            __m128d v = _mm_div_pd(_mm_loadu_pd(out + j), rr);
+            __m128d v = _mm_div_pd(_mm_loadu_pd(src + j), rr);
             if (a->proximity) {
                 v = _mm_sub_pd(one, v);
             }
@@ -376,7 +375,7 @@ static void observe_one(const rb_obs_args *a, double beacon_radius, double fallo
         }
 #endif
         for (; j < k; j++) {
-            out[j] = out[j] / range_m;
+            out[j] = src[j] / range_m;
             if (a->proximity) {
                 out[j] = 1.0 - out[j];
             }
