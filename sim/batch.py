@@ -1158,8 +1158,9 @@ class BatchEngine:
         if kern is None or not getattr(kern, "lean", False) or cls not in (RoverIndoorEnv, RoverRescueEnv, RoverInspectionEnv) or env.physics is None:
             return False
         physics = env.physics
-        if physics._cbodies is None or env.goal_progress or (cls is RoverIndoorEnv and env._tilt):
-            return False
+        if (physics._cbodies is None or env.goal_progress or (cls is RoverIndoorEnv and env._tilt)
+                or env.__dict__.get("_onboard", False) or type(env.sensors) is not SensorSuite):
+            return False  # (on-board inputs: the env's OnboardSensorSuite advances per step in Python)
         slot = self._slot(b)
         mode = slot.drive_mode(env)
         rover = physics.rover

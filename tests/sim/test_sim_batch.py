@@ -657,3 +657,20 @@ def test_pruned_scan_is_rl_scan(scenario):
             cast(args.ctypes.data, n, _ARGS_SIZE, status.ctypes.data)
             assert not status.any()
         assert outs[0].tobytes() == outs[1].tobytes()
+
+
+@pytest.mark.parametrize("scenario,encoding", [("indoor", "range"), ("rescue", "proximity"), ("inspection", "range"),
+                                               ("indoor", "proximity")])
+def test_lean_per_ray_layouts(scenario, encoding):
+    # 720 rays, one input per ray (no sector pooling): every range of every scan reaches the
+    # observation, so the pruned scan and the encoding are compared ray by ray at every step
+    layout = make_layout(scenario, lidar_sectors=None, lidar_encoding=encoding)
+    counts = lockstep(_specs(scenario, 3, 3.0, (layout,)), [0, 1, 0], 45, lean=True)
+    assert counts["ends"] >= 3
+
+
+def test_lean_leaves_on_board_inputs_to_the_env():
+    # a layout with on-board inputs (dead reckoning, clock, progress): the env's own suite
+    # advances per step, so step_lean steps through step (same values)
+    layout = make_layout("indoor", home_vector=True, mission_clock=True, targets_left=True)
+    lockstep(_specs("indoor", 2, 2.0, (layout,)), [0, 1], 25, lean=True, lean_native=False)
