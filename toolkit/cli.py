@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import NoReturn
 
@@ -82,6 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     except ToolkitError as exc:
         print(f"toolkit {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (`toolkit ... | head`): stop quietly, as a SIGPIPE-killed tool does (128 + 13),
+        # with stdout pointed at /dev/null so the interpreter's final flush cannot fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except OSError as exc:
         # Output paths are checked before long work (toolkit.paths); this is the net for the rest.
         where = f"{exc.filename}: " if exc.filename else ""
