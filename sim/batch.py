@@ -1087,6 +1087,29 @@ class BatchEngine:
         self.last_obs[b] = self._lean_obs[b].copy()
         return info
 
+    def lean_info(self, b: int) -> dict[str, Any]:
+        """The info ``step`` would have returned for rover b's last lean step (not ended: an
+        ended rover's is in ``LeanStep.infos``): the env's own ``_info`` after writing back the
+        state it reads (the scalars, the fitness totals; ``visited``, the pose and the world are
+        live), plus ``severe_collision`` and ``stuck``. Why: the vector envs' contract is a
+        per-step info, and this costs a few microseconds where a full ``sync`` costs tens."""
+        block = self._lean_arr[b]
+        env = self.envs[b]
+        env.steps = int(block.steps)
+        env.explored = int(block.explored)
+        env.collisions = int(block.collisions)
+        env.success = bool(block.success)
+        if block.field:
+            env.returned = bool(block.returned)
+            env.traction = float(block.drive[4])
+        totals = env.fitness.totals
+        for key, value in zip(TERMS, block.totals, strict=True):
+            totals[key] = value
+        info = env._info(dict(zip(TERMS, block.terms, strict=True)))
+        info["severe_collision"] = bool(block.severe)
+        info["stuck"] = bool(block.stuck)
+        return info
+
     def sync(self, b: int) -> None:
         """Write rover b's lean-mode state back into its env (and physics, rover, sensors), so the
         env object is what stepping it alone would have left; a no-op if nothing is pending."""

@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
 
-from sim.batch import BatchEngine
+from sim.batch import BatchEngine, LeanStep
 
 _SCALARS = (int, float, bool)
 
@@ -34,6 +34,10 @@ def batch_infos(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[
     same dtypes and values). It returns None where it cannot promise that (a key that is a dict
     for one env and not for another), and the caller falls back to ``_add_info``.
     """
+    if len(items) == num_envs and [i for i, _ in items] == list(range(num_envs)):
+        same = _same_keys_infos(num_envs, [info for _, info in items])
+        if same is not None:
+            return same
     groups: dict[str, tuple[list[int], list[Any]]] = {}
     for i, info in items:
         for key, value in info.items():
@@ -77,6 +81,45 @@ def batch_infos(num_envs: int, items: list[tuple[int, dict[str, Any]]]) -> dict[
     return out
 
 
+def _same_keys_infos(num_envs: int, infos: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """``batch_infos`` where env i's info is ``infos[i]`` and all have the same keys in the same
+    order (a step without resets, or with resets only): the general path's arrays, column by
+    column (its key order is then the first info's, every mask all True). None where the keys
+    differ (at any depth): the general path then builds the dict."""
+    keys = list(infos[0])
+    if any(list(info) != keys for info in infos):
+        return None
+    out: dict[str, Any] = {}
+    for key in keys:
+        values = [info[key] for info in infos]
+        types = set(map(type, values))
+        nested = [issubclass(t, dict) for t in types]
+        first = values[0]
+        if key == "final_obs" or not any(nested):
+            kind = type(first)
+            if key == "final_obs":
+                array: Any = np.full(num_envs, fill_value=None, dtype=object)
+            elif kind in _SCALARS or issubclass(kind, np.number):
+                array = np.zeros(num_envs, dtype=kind)
+            elif isinstance(first, np.ndarray):
+                array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
+            else:
+                array = np.full(num_envs, fill_value=None, dtype=object)
+            if key != "final_obs" and len(types) == 1 and kind in _SCALARS:
+                array[:] = values  # (the general path's one assignment, over every env)
+            else:
+                for i, value in enumerate(values):
+                    array[i] = value
+        else:
+            if not all(nested):
+                return None
+            array = _same_keys_infos(num_envs, values)
+            if array is None:
+                return None
+        out[key], out[f"_{key}"] = array, np.ones(num_envs, dtype=np.bool_)
+    return out
+
+
 class RoverVectorEnv(VectorEnv):
     """``num_envs`` copies of ``env_id`` (built with ``kwargs``) on one ``BatchEngine``."""
 
@@ -104,6 +147,9 @@ class RoverVectorEnv(VectorEnv):
         self._terminations = np.zeros((num_envs,), dtype=np.bool_)
         self._truncations = np.zeros((num_envs,), dtype=np.bool_)
         self._autoreset_envs = np.zeros((num_envs,), dtype=np.bool_)
+        # step through the engine's lean mode (per-step infos built from its blocks) until a step
+        # shows it does not run these envs (then through step, as before)
+        self._lean = self.engine.native and bool(getattr(self.engine._kernel, "lean", False))
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -144,24 +190,37 @@ class RoverVectorEnv(VectorEnv):
         resetting = self._autoreset_envs.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=np.bool_)
         if (~resetting & ~self.engine.active).any():
             raise RuntimeError("call reset() first")
-        out = self.engine.step([actions[i] for i in range(n)])
+        engine = self.engine
+        lean = self._lean
+        if lean:  # (the engine's lean step; each env's info from its block, see BatchEngine.lean_info)
+            out = engine.step_lean(actions if actions.shape == (n, 2) else [actions[i] for i in range(n)])
+            lean = engine._lean_live[engine.active].all()  # (False: it fell back to step for these envs)
+        else:
+            out = engine.step([actions[i] for i in range(n)])
+        rewards, terminated, truncated = out.rewards.tolist(), out.terminated.tolist(), out.truncated.tolist()
         items: list[tuple[int, dict[str, Any]]] = []
         for i in range(n):
             if resetting[i]:
-                self._env_obs[i], info = self.engine.reset(i)
+                self._env_obs[i], info = engine.reset(i)
                 self._rewards[i] = 0.0
                 self._terminations[i] = False
                 self._truncations[i] = False
             else:
-                self._env_obs[i] = out.obs[i]
-                self._rewards[i] = out.rewards[i]
-                self._terminations[i] = out.terminated[i]
-                self._truncations[i] = out.truncated[i]
-                info = out.infos[i]
-                if mode == AutoresetMode.SAME_STEP and (out.terminated[i] or out.truncated[i]):
-                    items.append((i, {"final_obs": out.obs[i], "final_info": info}))
-                    self._env_obs[i], info = self.engine.reset(i)
+                obs = out.obs[i].copy() if isinstance(out, LeanStep) else out.obs[i]
+                self._env_obs[i] = obs
+                self._rewards[i] = rewards[i]
+                self._terminations[i] = terminated[i]
+                self._truncations[i] = truncated[i]
+                ended = terminated[i] or truncated[i]
+                if isinstance(out, LeanStep):
+                    info = out.infos[i] if ended else engine.lean_info(i)
+                else:
+                    info = out.infos[i]
+                if mode == AutoresetMode.SAME_STEP and ended:
+                    items.append((i, {"final_obs": obs, "final_info": info}))
+                    self._env_obs[i], info = engine.reset(i)
             items.append((i, info))
+        self._lean = lean
         infos = batch_infos(n, items)
         if infos is None:  # (never for the rover envs' infos)
             infos = {}

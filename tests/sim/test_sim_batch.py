@@ -674,3 +674,20 @@ def test_lean_leaves_on_board_inputs_to_the_env():
     # advances per step, so step_lean steps through step (same values)
     layout = make_layout("indoor", home_vector=True, mission_clock=True, targets_left=True)
     lockstep(_specs("indoor", 2, 2.0, (layout,)), [0, 1], 25, lean=True, lean_native=False)
+
+
+def test_batch_infos_fast_path_is_add_info():
+    # every env once, in order, the same keys (a step without SAME_STEP finals): the column-wise
+    # path must build what VectorEnv._add_info builds (nested dicts, object poses, masks)
+    from sim.vector_env import RoverVectorEnv, _same_keys_infos, batch_infos
+
+    vec = RoverVectorEnv("RoverRescue-v0", 3)
+    env = gym.make("RoverRescue-v0")
+    env.reset(seed=1)
+    infos = [env.step(np.array([0.6, 0.2 * k]))[4] for k in range(3)]
+    want: dict = {}
+    for i, info in enumerate(infos):
+        want = vec._add_info(want, info, i)
+    assert _same_keys_infos(3, infos) is not None
+    assert _same_vec(batch_infos(3, list(enumerate(infos))), want)
+    assert _same_keys_infos(2, [infos[0], {"x": 1}]) is None  # (other keys: the general path)
