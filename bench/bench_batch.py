@@ -12,7 +12,8 @@ reference env, measured in the same run (issue 22's target: >= 10x, indoor, 720 
   rewards must be equal bit for bit). The reference is B ``gymnasium.make`` envs (unwrapped)
   stepped one after another with those streams.
 * **vector env**: ``RoverVectorEnv("RoverIndoor-v0", 16)`` (default layout, NextStep autoreset,
-  floors drawn from five cached ones) against one reference env, env-steps per second.
+  floors drawn from five cached ones; the engine's lean step, each env's per-step info built by
+  ``BatchEngine.lean_info``) against one reference env, env-steps per second.
 
 Times are process CPU seconds, engine and reference interleaved in chunks so both see the same
 machine load. ``--breakdown`` adds, per scenario, where the engine's time goes (wall clock of
@@ -262,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{scenario:<12} {ref:>10.0f}/s {eng:>10.0f}/s {eng / ref:>6.2f}x {fast:>10.0f}/s {fast / ref:>6.2f}x")
     one, vec = bench_vector(16, 4 * steps, chunks)
     print(f"{'vector x16':<12} {one:>10.0f}/s {vec:>10.0f}/s {vec / one:>6.2f}x   "
-          f"(RoverVectorEnv(16) vs one reference env, indoor default layout; per-step infos: step)")
+          f"(RoverVectorEnv(16) vs one reference env, indoor default layout; step_lean + per-step infos)")
     if args.breakdown:
         for scenario in IDS:
             parts = breakdown(scenario, args.rovers, max(20, steps // 4))
