@@ -24,6 +24,14 @@ the work that can be done for all rovers at once without changing a bit:
 * the rest of a step (targets, cells, hazards, plumes, stagnation, fitness, the field envs'
   observations, ``info``) is the env's own ``_after_physics``, per rover.
 
+**Lean mode** (``step_lean``, what evolution, evaluation and the vector env use): each rover's
+episode state lives in a kernel block (``rb_lean``), and a step is two native calls for the whole
+batch -- physics, then scan (``rb_scan_pruned``: ``rl_scan``'s bits with fewer operations),
+observation and the env's bookkeeping ported (targets, cells, hazards, plumes, stagnation, the
+fitness terms in ``TERMS`` order, ends) -- with CPython's ``math.hypot`` kept in Python (one
+``map``). No per-step info: the envs are written back and each final info built by the env's own
+``_info`` when an episode ends (``sync`` and ``lean_info`` on request).
+
 Separate spaces and not one shared space: chipmunk solves a body's contacts in arbiter order,
 and that order depends on what else is in the space, so rovers sharing a space would not give
 the reference's bits (a rover in a corner touches two walls).

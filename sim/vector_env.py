@@ -2,7 +2,8 @@
 
 Why: RL baselines (docs/rl.md) step many envs per update; with ``SyncVectorEnv`` each sub-env
 pays its whole Python step alone. This vector env steps all sub-envs through ``sim.batch``
-(native physics substeps and one LIDAR call for all of them) and returns exactly what
+(its lean mode: two native calls a step for all of them, each env's info from its kernel block
+by the env's own ``_info``; ``step`` where lean mode does not run the envs) and returns exactly what
 ``gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make(env_id, **kwargs)] * n)`` returns, bit
 for bit -- observations, rewards, terminations, truncations, the info dict with its ``_key``
 masks in the same key order, and the same autoreset (``NEXT_STEP`` by default, as Gymnasium
