@@ -142,6 +142,7 @@ class _Lean(ctypes.Structure):
 
 _LEAN_WORDS = ctypes.sizeof(_Lean) // 8
 _TOUCHING, _EVENTS = operator.attrgetter("touching"), operator.attrgetter("events")
+_CELL_MISSING = 1  # rb_lean_finish's status for a rover whose LIDAR grid cell is not built yet
 # word offsets (float64 / int64 columns of the blocks seen as a (B, words) array)
 _W_IMPACTS = _Lean.impacts.offset // 8
 _W_SEVERE = _Lean.severe.offset // 8
@@ -1048,10 +1049,10 @@ class BatchEngine:
                                  HEAT_FALLOFF_M, rewards.ctypes.data, terminated.ctypes.data, truncated.ctypes.data)
         if not status.any():
             return
-        bad = status[status > 0]
+        bad = status[status < 0]  # (the scan's errors: as FastLidar.scan raises them)
         if bad.size:
             _check(int(bad[0]))
-        again = idx[status < 0]
+        again = idx[status == _CELL_MISSING]
         poses = self._lean_f[again, _W_POSE + 2:_W_POSE + 4].tolist()
         for b, (x, y) in zip(again.tolist(), poses, strict=True):
             keep = self._lean_keep[b]

@@ -844,6 +844,8 @@ void rb_lean_offsets(int64_t *out) {
 
 static uint64_t p_set_func, p_rover_velocity, p_python_velocity;
 
+#define RB_CELL_MISSING 1 /* rb_lean_finish: the rover's LIDAR grid cell is not built yet */
+
 /* cpBodySetVelocityUpdateFunc and the two velocity functions: rb_velocity for the engine's
  * substeps, pymunk's Python trampoline back after each rover's step (env.step works as before). */
 void rb_init_lean(uint64_t set_func, uint64_t python_velocity) {
@@ -944,8 +946,9 @@ void rb_lean_physics(char *state, const int64_t *index, int64_t count, const dou
 }
 
 /* Phase 2 for rovers index[0..count-1]: scan, observation, bookkeeping. hr holds the lengths of
- * phase 1's requests (math.hypot), impacts/severe are set. status[i]: 0 done, -1 the grid cell is
- * not built yet (nothing done: sim/batch.py builds it and calls again), else rl_scan's code.
+ * phase 1's requests (math.hypot), impacts/severe are set. status[i]: 0 done, RB_CELL_MISSING the
+ * grid cell is not built yet (nothing done: sim/batch.py builds it and calls again), else the
+ * scan's error code (RL_NO_MEMORY, RL_BAD_WINDOW: negative).
  * rewards[b], terminated_out[b], truncated_out[b]: the step's outputs of rover b = index[i]. */
 void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *status, double beacon_radius,
                     double falloff, double *rewards, uint8_t *terminated_out, uint8_t *truncated_out) {
@@ -962,7 +965,7 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
         } else {
             cellref = (const int64_t *)(uintptr_t)r->grid + 3 * ((int64_t)fj * r->gnx + (int64_t)fi);
             if (cellref[0] == 0) {
-                status[i] = -1;
+                status[i] = RB_CELL_MISSING;
                 continue;
             }
             block = (uint64_t)cellref[0], ncols = cellref[1], every = cellref[2];
