@@ -142,6 +142,7 @@ class _Lean(ctypes.Structure):
 
 _LEAN_WORDS = ctypes.sizeof(_Lean) // 8
 _TOUCHING, _EVENTS = operator.attrgetter("touching"), operator.attrgetter("events")
+_SHARED_SCAN = True  # lean rovers cast into one shared buffer (False: one each; the same bits)
 _CELL_MISSING = 1  # rb_lean_finish's status for a rover whose LIDAR grid cell is not built yet
 # word offsets (float64 / int64 columns of the blocks seen as a (B, words) array)
 _W_IMPACTS = _Lean.impacts.offset // 8
@@ -484,6 +485,7 @@ class BatchEngine:
         self._lean_hr = np.zeros((self.num, 1))
         self._lean_obs: np.ndarray | None = None  # (B, width), allocated by the first lean rover
         self._grid_tables: dict[int, tuple] = {}
+        self._scratch: dict[int, np.ndarray] = {}  # rays -> the lean scans' shared buffer
 
     def _slot(self, b: int) -> _Slot:
         """Rover b's slot for its current episode. Kept here, keyed by the very physics object
@@ -1163,7 +1165,7 @@ class BatchEngine:
         rover = physics.rover
         rover.v, rover.omega = float(block.vw[0]), float(block.vw[1])
         if block.steps > keep["steps0"]:  # (the last scan, as the env's observation leaves it)
-            env.sensors.last_ranges = keep["ranges"].copy()
+            env.sensors.last_ranges = self._last_scan(b, keep)
 
     def _lean_ready(self, b: int) -> bool:
         """Whether rover b runs in the lean kernel; its block is (re)written for a new episode."""
@@ -1256,7 +1258,7 @@ class BatchEngine:
         keep: dict[str, Any] = {
             "physics": physics, "ok": True, "grid": grid, "table": table, "sched": slot.sched,
             "cbodies": slot.cbodies, "clocks": np.array(physics.obstacle_clocks, dtype=np.float64),
-            "boxes": np.zeros((max(1, nobst), 4)), "ranges": np.zeros(rays),
+            "boxes": np.zeros((max(1, nobst), 4)), "ranges": self._scan_scratch(rays) if _SHARED_SCAN else np.zeros(rays),
             "in_hazard": np.array(env.in_hazard, dtype=np.uint8).reshape(-1),
             "in_plume": np.array(env.in_plume if field else [], dtype=np.uint8).reshape(-1),
             "plumes": np.array(rec, dtype=np.float64).reshape(-1, 8),
@@ -1321,6 +1323,29 @@ class BatchEngine:
         self._lean_monitors[b] = rover.monitor
         self._lean_ready_mask[b] = True
         return True
+
+    def _scan_scratch(self, rays: int) -> np.ndarray:
+        """The one buffer every lean rover's scan of ``rays`` rays is cast into: the observation
+        reads it at once, so it need not outlive the rover's step, and one buffer for the batch
+        stays in cache where B buffers would not (``_last_scan`` recasts a kept scan)."""
+        buf = self._scratch.get(rays)
+        if buf is None:
+            buf = self._scratch[rays] = np.zeros(rays)
+        return buf
+
+    def _last_scan(self, b: int, keep: dict[str, Any]) -> np.ndarray:
+        """Rover b's last scan as its own array: cast again by the same function with the block's
+        arguments of that step (pose, cell, boxes, rays) where the batch shares one buffer."""
+        if not _SHARED_SCAN:
+            return keep["ranges"].copy()
+        block = self._lean_arr[b]
+        out = np.zeros(keep["ranges"].size)
+        args = _RlArgs.from_buffer_copy(block.scan)
+        args.out = out.ctypes.data
+        status = np.zeros(1, dtype=np.int32)
+        self._kernel.scan_batch_pruned(ctypes.addressof(args), 1, ctypes.sizeof(_RlArgs), status.ctypes.data)
+        _check(int(status[0]))
+        return out
 
     def _lean_plume_room(self, plumes: int) -> None:
         """The hypot hand-over arrays hold 1 + ``plumes`` lengths per rover (grown, and every
