@@ -137,7 +137,7 @@ class _Lean(ctypes.Structure):
                 ("hist_len", _I), ("hist_head", _I), ("since_goal", _I), ("c", _D * 8), ("cap", _I),
                 ("cells_rewarded", _I), ("totals", _D * 8), ("terms", _D * 8), ("impacts", _I), ("severe", _I),
                 ("reward", _D), ("terminated", _I), ("truncated", _I), ("stuck", _I), ("after", _Q),
-                ("trail", _Q), ("trail_cap", _I), ("trail_len", _I)]
+                ("trail", _Q), ("trail_cap", _I), ("trail_len", _I), ("nvisited", _I)]
 
 
 _LEAN_WORDS = ctypes.sizeof(_Lean) // 8
@@ -148,6 +148,9 @@ _CELL_MISSING = 1  # rb_lean_finish's status for a rover whose LIDAR grid cell i
 _W_IMPACTS = _Lean.impacts.offset // 8
 _W_SEVERE = _Lean.severe.offset // 8
 _W_POSE = _Lean.pose.offset // 8
+_W = {name: getattr(_Lean, name).offset // 8 for name in (
+    "terms", "totals", "success", "collisions", "nvisited", "nt", "explored", "steps", "control_dt", "returned",
+    "drive", "severe", "stuck")}
 
 
 class _Kernel:
@@ -477,6 +480,7 @@ class BatchEngine:
         self._lean_ready_mask = np.zeros(self.num, dtype=bool)
         self._lean_all = np.arange(self.num, dtype=np.int64)
         self._lean_all_list = list(range(self.num))
+        self.lean_ran = False  # whether the last step_lean ran in the lean kernel (False: it fell back to step)
         self._lean_hits: list[int] = []  # rovers whose block holds collision events of the last step
         self._lean_live = np.zeros(self.num, dtype=bool)  # the block is newer than the env object
         self._lean_act = np.zeros((self.num, 2))
@@ -486,6 +490,8 @@ class BatchEngine:
         self._lean_obs: np.ndarray | None = None  # (B, width), allocated by the first lean rover
         self._grid_tables: dict[int, tuple] = {}
         self._scratch: dict[int, np.ndarray] = {}  # rays -> the lean scans' shared buffer
+        self._lean_reach = np.zeros(self.num, dtype=np.int64)  # env.reachable of each lean episode
+        self._lean_seed = np.zeros(self.num, dtype=np.int64)  # and its world's seed
 
     def _slot(self, b: int) -> _Slot:
         """Rover b's slot for its current episode. Kept here, keyed by the very physics object
@@ -1001,7 +1007,9 @@ class BatchEngine:
         with _LOCK:
             ready = self._lean_ready_mask
             if not (ready.all() if everyone else ready[index].all()) and not all([self._lean_ready(b) for b in index]):
+                self.lean_ran = False
                 return self._lean_fallback(actions, index)
+            self.lean_ran = True
             stepped = active.copy()
             kern = self._kernel
             act = self._lean_act
@@ -1120,6 +1128,45 @@ class BatchEngine:
         info["severe_collision"] = bool(block.severe)
         info["stuck"] = bool(block.stuck)
         return info
+
+    def lean_info_columns(self, index: list[int]) -> dict[str, Any]:
+        """The per-step infos of the lean rovers ``index`` (all stepped, not ended, envs of one
+        class) as columns: key -> array over ``index`` (a dict of arrays for the two term dicts),
+        keys in ``_info``'s order, each column what ``lean_info``'s dicts hold, batch-wide. Why:
+        a vector env batches the infos into exactly such columns; building them from the blocks
+        skips a dict per env. The caller checks the key order against a real info of the env."""
+        idx = np.asarray(index, dtype=np.int64)
+        f, i = self._lean_f[idx], self._lean_i[idx]
+        terms, totals = f[:, _W["terms"]:_W["terms"] + 8], f[:, _W["totals"]:_W["totals"] + 8]
+        fitness = 0.0 + totals[:, 0]  # float(sum(totals.values())): 0, then the terms in order
+        for k in range(1, 8):
+            fitness = fitness + totals[:, k]
+        visited = i[:, _W["nvisited"]].copy()
+        reach, explored = self._lean_reach[idx], i[:, _W["explored"]]
+        area = np.zeros(idx.size)
+        np.divide(explored, reach, out=area, where=reach != 0)  # (int / int: correctly rounded, as Python's)
+        poses = np.full(idx.size, None, dtype=object)
+        for r, pose in enumerate(f[:, _W_POSE + 2:_W_POSE + 5].tolist()):
+            poses[r] = tuple(pose)
+        out: dict[str, Any] = {
+            "reward_terms": {key: terms[:, k].copy() for k, key in enumerate(TERMS)},
+            "fitness_terms": {key: totals[:, k].copy() for k, key in enumerate(TERMS)},
+            "fitness": fitness, "success": i[:, _W["success"]] != 0, "collisions": i[:, _W["collisions"]].copy(),
+            "targets_visited": visited, "num_targets": i[:, _W["nt"]].copy(), "area_explored": area,
+            "sim_time": i[:, _W["steps"]].astype(np.float64) * f[:, _W["control_dt"]],
+            "pose": poses, "world_seed": self._lean_seed[idx].copy(),
+        }
+        env = self.envs[index[0]]
+        if isinstance(env, FieldEnv):
+            out["returned"] = i[:, _W["returned"]] != 0
+            out["traction"] = f[:, _W["drive"] + 4].copy()
+            if type(env) is RoverRescueEnv:
+                out["survivors_found"] = visited.copy()
+            elif type(env) is RoverInspectionEnv:
+                out["checkpoints_visited"] = visited.copy()
+        out["severe_collision"] = i[:, _W["severe"]] != 0
+        out["stuck"] = i[:, _W["stuck"]] != 0
+        return out
 
     def sync(self, b: int) -> None:
         """Write rover b's lean-mode state back into its env (and physics, rover, sensors), so the
@@ -1319,6 +1366,8 @@ class BatchEngine:
         block.totals[:] = totals
         block.after = keep["after"].ctypes.data
         block.trail, block.trail_cap, block.trail_len = keep["trail"].ctypes.data, keep["trail"].shape[0], 0
+        block.nvisited = int(np.count_nonzero(visited))
+        self._lean_reach[b], self._lean_seed[b] = env.reachable, env.world.seed
         self._lean_keep[b] = keep
         self._lean_monitors[b] = rover.monitor
         self._lean_ready_mask[b] = True

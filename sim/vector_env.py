@@ -121,6 +121,91 @@ def _same_keys_infos(num_envs: int, infos: list[dict[str, Any]]) -> dict[str, An
     return out
 
 
+def merge_infos(num_envs: int, order: list[str], col_index: list[int], columns: dict[str, Any],
+                items: list[tuple[int, dict[str, Any]]]) -> dict[str, Any]:
+    """``batch_infos`` of env infos given partly as columns (``columns[key][r]`` is env
+    ``col_index[r]``'s value, as ``BatchEngine.lean_info_columns`` builds them; these envs have
+    every key of ``order``) and partly as dicts (``items``: the other envs, each once; their keys
+    a subsequence of ``order``), keys in ``order``: the same arrays, dtypes (from the first env
+    that has the key, in env order, as there) and masks. Why: in a lean vector step only the envs
+    that ended or were reset have a dict."""
+    if not items and len(col_index) == num_envs and col_index == list(range(num_envs)):
+        # every env a column, in order: the columns are the arrays (fresh ones, as there)
+        direct: dict[str, Any] = {}
+        for key in order:
+            column = columns[key]
+            direct[key] = (merge_infos(num_envs, list(column), col_index, column, []) if isinstance(column, dict)
+                           else column)
+            direct[f"_{key}"] = np.ones(num_envs, dtype=np.bool_)
+        return direct
+    first_col = col_index[0] if col_index else num_envs
+    out: dict[str, Any] = {}
+    for key in order:
+        has = [(i, info[key]) for i, info in items if key in info]
+        if not has and not col_index:
+            continue
+        column = columns[key] if col_index else None
+        if isinstance(column, dict) or (column is None and isinstance(has[0][1], dict)):
+            sub = column if isinstance(column, dict) else {}
+            out[key] = merge_infos(num_envs, list(sub) if sub else list(has[0][1]), col_index if sub else [], sub, has)
+        else:
+            lead = min(has, key=lambda iv: iv[0]) if has else None
+            if lead is not None and lead[0] < first_col:
+                value = lead[1]
+                kind = type(value)
+                if kind in _SCALARS or issubclass(kind, np.number):
+                    array: Any = np.zeros(num_envs, dtype=kind)
+                elif isinstance(value, np.ndarray):
+                    array = np.zeros((num_envs, *value.shape), dtype=value.dtype)
+                else:
+                    array = np.full(num_envs, fill_value=None, dtype=object)
+            elif column.dtype == object:
+                array = np.full(num_envs, fill_value=None, dtype=object)
+            else:
+                array = np.zeros(num_envs, dtype=column.dtype)
+            if col_index:
+                if array.dtype == object:
+                    for r, i in enumerate(col_index):
+                        array[i] = column[r]
+                else:
+                    array[col_index] = column
+            for i, value in has:
+                array[i] = value
+            out[key] = array
+        out[f"_{key}"] = _mask(num_envs, [*col_index, *(i for i, _ in has)])
+    return out
+
+
+def _same_info(real: dict[str, Any], columns: dict[str, Any], r: int) -> bool:
+    """Whether row r of ``columns`` holds ``real``'s values: the same keys in order and, per key,
+    the same value and type once put in an array the way ``batch_infos`` does."""
+    if list(real) != list(columns):
+        return False
+    for key, value in real.items():
+        column = columns[key]
+        if isinstance(value, dict):
+            if not isinstance(column, dict) or not _same_info(value, column, r):
+                return False
+            continue
+        if isinstance(column, dict):
+            return False
+        kind = type(value)
+        if kind in _SCALARS:
+            want = np.zeros(1, dtype=kind)
+            want[0] = value
+            if column.dtype != want.dtype or column[r:r + 1].tobytes() != want.tobytes():
+                return False
+        elif column.dtype != object or type(column[r]) is not kind or column[r] != value:
+            return False
+    return True
+
+
+def _mask(num_envs: int, index: list[int]) -> np.ndarray:
+    mask = np.zeros(num_envs, dtype=np.bool_)
+    mask[index] = True
+    return mask
+
+
 class RoverVectorEnv(VectorEnv):
     """``num_envs`` copies of ``env_id`` (built with ``kwargs``) on one ``BatchEngine``."""
 
@@ -151,6 +236,7 @@ class RoverVectorEnv(VectorEnv):
         # step through the engine's lean mode (per-step infos built from its blocks) until a step
         # shows it does not run these envs (then through step, as before)
         self._lean = self.engine.native and bool(getattr(self.engine._kernel, "lean", False))
+        self._columns: bool | None = None  # infos as columns from the blocks: None until checked once
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -195,10 +281,12 @@ class RoverVectorEnv(VectorEnv):
         lean = self._lean
         if lean:  # (the engine's lean step; each env's info from its block, see BatchEngine.lean_info)
             out = engine.step_lean(actions if actions.shape == (n, 2) else [actions[i] for i in range(n)])
-            lean = engine._lean_live[engine.active].all()  # (False: it fell back to step for these envs)
+            lean = engine.lean_ran  # (False: it fell back to step for these envs: use step from now on)
         else:
             out = engine.step([actions[i] for i in range(n)])
         rewards, terminated, truncated = out.rewards.tolist(), out.terminated.tolist(), out.truncated.tolist()
+        if lean and isinstance(out, LeanStep) and mode != AutoresetMode.SAME_STEP and self._columns is not False:
+            return self._step_columns(out, resetting, rewards, terminated, truncated)
         items: list[tuple[int, dict[str, Any]]] = []
         for i in range(n):
             if resetting[i]:
@@ -229,6 +317,45 @@ class RoverVectorEnv(VectorEnv):
                 infos = self._add_info(infos, info, i)
         self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
+        return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
+                np.copy(self._truncations), infos)
+
+    def _step_columns(self, out: LeanStep, resetting: np.ndarray, rewards: list[float], terminated: list[bool],
+                      truncated: list[bool]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """The rest of a lean step (NEXT_STEP or DISABLED autoreset) with the running envs' infos
+        as columns from the engine's blocks (``BatchEngine.lean_info_columns``) merged with the
+        dicts of the envs that ended or were reset: what the per-env dicts give, without them."""
+        n, engine = self.num_envs, self.engine
+        col_index: list[int] = []
+        items: list[tuple[int, dict[str, Any]]] = []
+        for i in range(n):
+            if resetting[i]:
+                self._env_obs[i], info = engine.reset(i)
+                self._rewards[i] = 0.0
+                self._terminations[i] = False
+                self._truncations[i] = False
+                items.append((i, info))
+                continue
+            self._env_obs[i] = out.obs[i].copy()
+            self._rewards[i] = rewards[i]
+            self._terminations[i] = terminated[i]
+            self._truncations[i] = truncated[i]
+            if terminated[i] or truncated[i]:
+                items.append((i, out.infos[i]))
+            else:
+                col_index.append(i)
+        columns = engine.lean_info_columns(col_index) if col_index else {}
+        if col_index and self._columns is None:  # (once: the columns against a real info, key by key)
+            real = engine.lean_info(col_index[0])
+            self._columns = list(real) == list(columns) and _same_info(real, columns, 0)
+            if not self._columns:
+                items += [(i, engine.lean_info(i)) for i in col_index]
+                col_index, columns = [], {}
+        order = list(columns) if col_index else list(max((info for _, info in items), key=len))
+        infos = merge_infos(n, order, col_index, columns, sorted(items, key=lambda item: item[0]))
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
+        self._lean = engine.lean_ran
         return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
                 np.copy(self._truncations), infos)
 

@@ -829,6 +829,7 @@ typedef struct {
     uint64_t after; /* uint8[nt] scratch of the observation */
     uint64_t trail; /* double[trail_cap][2]: the poses env.trail gets at the next write-back */
     int64_t trail_cap, trail_len;
+    int64_t nvisited; /* targets visited after this step (info["targets_visited"]) */
 } rb_lean;
 
 int64_t rb_lean_size(void) { return (int64_t)sizeof(rb_lean); }
@@ -1020,6 +1021,7 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
             }
             nvisited += visited[k] ? 1 : 0;
         }
+        r->nvisited = nvisited;
         int returned;
         if (!r->field) {
             returned = !r->success && nvisited == r->nt && rect_contains(r->start_zone, x, y);

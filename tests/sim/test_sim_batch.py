@@ -691,3 +691,50 @@ def test_batch_infos_fast_path_is_add_info():
     assert _same_keys_infos(3, infos) is not None
     assert _same_vec(batch_infos(3, list(enumerate(infos))), want)
     assert _same_keys_infos(2, [infos[0], {"x": 1}]) is None  # (other keys: the general path)
+
+
+@pytest.mark.parametrize("env_id,max_time", [("RoverRescue-v0", 0.9), ("RoverInspection-v0", 0.7)])
+@pytest.mark.parametrize("mode", ["NextStep", "Disabled"])
+def test_vector_env_field_scenarios_with_resets(env_id, max_time, mode):
+    # the lean vector step with its info columns (BatchEngine.lean_info_columns merged with the
+    # ended and reset envs' dicts) against SyncVectorEnv: field keys, autoresets, reset masks
+    from gymnasium.vector import SyncVectorEnv
+
+    from sim.vector_env import RoverVectorEnv
+
+    n, kw = 5, {"max_time_s": max_time}
+    ours = RoverVectorEnv(env_id, n, autoreset_mode=mode, **kw)
+    ref = SyncVectorEnv([lambda: gym.make(env_id, **kw) for _ in range(n)], autoreset_mode=mode)
+    assert _same_vec(ours.reset(seed=3), ref.reset(seed=3))
+    ours.action_space.seed(1)
+    for k in range(25):
+        if mode == "Disabled" and ours._autoreset_envs.any():
+            mask = ours._autoreset_envs.copy()
+            seeds = [k + i for i in range(n)]
+            assert _same_vec(ours.reset(seed=seeds, options={"reset_mask": mask}),
+                             ref.reset(seed=seeds, options={"reset_mask": mask}))
+        actions = ours.action_space.sample()
+        for x, y in zip(ours.step(actions), ref.step(actions), strict=True):
+            assert _same_vec(x, y), f"step {k}"
+    if kernel() is not None and kernel().lean:
+        assert ours._columns is True and ours._lean  # (the column path ran, lean throughout)
+
+
+def test_merge_infos_is_batch_infos():
+    # columns for some envs, dicts (an ended env's step info, a reset env's info) for the others
+    from sim.batch import BatchEngine
+    from sim.vector_env import batch_infos, merge_infos
+
+    if kernel() is None or not kernel().lean:
+        pytest.skip("lean mode not available")
+    engine = BatchEngine([gym.make("RoverRescue-v0") for _ in range(4)])
+    for b in range(4):
+        engine.reset(b, seed=b)
+    engine.step_lean(np.tile([0.7, 0.2], (4, 1)))
+    dicts = {b: engine.lean_info(b) for b in range(4)}
+    _, reset_info = gym.make("RoverRescue-v0").reset(seed=9)
+    for cols in ([0, 2], [1, 3], [2], [0, 1, 2, 3]):
+        items = [(b, dicts[b] if b != 1 else reset_info) for b in range(4) if b not in cols]
+        merged = merge_infos(4, list(dicts[0]), cols, engine.lean_info_columns(cols), items)
+        want = batch_infos(4, sorted([*items, *((b, dicts[b]) for b in cols)], key=lambda item: item[0]))
+        assert _same_vec(merged, want), cols
