@@ -28,8 +28,10 @@ the work that can be done for all rovers at once without changing a bit:
 episode state lives in a kernel block (``rb_lean``), and a step is two native calls for the whole
 batch -- physics, then scan (``rb_scan_pruned``: ``rl_scan``'s bits with fewer operations),
 observation and the env's bookkeeping ported (targets, cells, hazards, plumes, stagnation, the
-fitness terms in ``TERMS`` order, ends) -- with CPython's ``math.hypot`` kept in Python (one
-``map``). No per-step info: the envs are written back and each final info built by the env's own
+fitness terms in ``TERMS`` order, goal-progress shaping, the goal vector, the on-board inputs'
+dead reckoning, clock and targets left, ends) -- with CPython's ``math.hypot`` kept in Python (one
+``map`` over every length a step needs: displacement, plume offsets, goal distances, goal and home
+vectors). No per-step info: the envs are written back and each final info built by the env's own
 ``_info`` when an episode ends (``sync`` and ``lean_info`` on request).
 
 Separate spaces and not one shared space: chipmunk solves a body's contacts in arbiter order,
@@ -66,11 +68,19 @@ from sim.envs.indoor import RoverIndoorEnv
 from sim.envs.inspection import RoverInspectionEnv
 from sim.envs.rescue import RoverRescueEnv
 from sim.fitness import RESCUE_SURVIVORS_FOR_SUCCESS, TERMS, FitnessAccumulator, StagnationDetector
+from sim.layout import HOME_VECTOR_SCALE_M
 from sim.lidar import _ARGS_CONST, _ARGS_SCAN, _DENSE_MAX_RAYS, _MODE_DENSE, _MODE_MASKED, _check
 from sim.native import build as _build
 from sim.physics import OBSTACLE_STANDOFF_M, WorldPhysics, substep_plan
 from sim.rover import SEVERE_IMPACT_SPEED, CollisionMonitor, DriveLimits, Rover, _cp
-from sim.sensors import BEACON_RADIUS_M, HEAT_FALLOFF_M, SensorSuite
+from sim.sensors import (
+    BEACON_RADIUS_M,
+    GOAL_VECTOR_SCALE_M,
+    HEAT_FALLOFF_M,
+    DeadReckoning,
+    OnboardSensorSuite,
+    SensorSuite,
+)
 from sim.worlds.features import (
     CROSS_SLOPE_LOSS,
     DOWNHILL_LOSS,
@@ -137,7 +147,10 @@ class _Lean(ctypes.Structure):
                 ("hist_len", _I), ("hist_head", _I), ("since_goal", _I), ("c", _D * 8), ("cap", _I),
                 ("cells_rewarded", _I), ("totals", _D * 8), ("terms", _D * 8), ("impacts", _I), ("severe", _I),
                 ("reward", _D), ("terminated", _I), ("truncated", _I), ("stuck", _I), ("after", _Q),
-                ("trail", _Q), ("trail_cap", _I), ("trail_len", _I), ("nvisited", _I)]
+                ("trail", _Q), ("trail_cap", _I), ("trail_len", _I), ("nvisited", _I),
+                ("gp_slot", _I), ("gp", _D), ("progress_d", _D), ("start_xy", _D * 2), ("gv_slot", _I),
+                ("gv_scale", _D), ("ob_offset", _I), ("hv_slot", _I), ("hv_scale", _D), ("odo", _D * 7),
+                ("ob_clock", _I), ("ob_left", _I), ("need_left", _I)]
 
 
 _LEAN_WORDS = ctypes.sizeof(_Lean) // 8
@@ -295,10 +308,22 @@ def _self_test(found: _Kernel) -> bool:
             if not _self_test_run(found, make[:3], make[3:], lean=False):
                 return False
             # lean mode, one observation width per engine: the indoor pair, then the field rover
-            fresh = [type(env)(layout=env.layout, world_factory=env.world_factory, max_time_s=6.0) for env in make]
+            # (goal-progress shaping on one of each), then a goal-vector layout with every on-board
+            # input indoors and in the field (dead reckoning, clock, targets left; math.hypot's lengths)
+            def fresh(k: int, layout: Any = None, **kw: Any) -> Any:
+                env = make[k]
+                return type(env)(layout=layout or env.layout, world_factory=env.world_factory, max_time_s=6.0, **kw)
+
+            onboard = {"goal_mode": "vector", "home_vector": True, "mission_clock": True, "targets_left": True}
+            vec = make_layout("indoor", lidar_sectors=16, num_targets=1, **onboard)
+            field_vec = make_layout("rescue", lidar_sectors=16, num_targets=1, tilt=False, **onboard)
             try:
-                found.lean = (_self_test_run(found, fresh[:2], fresh[3:5], lean=True)
-                              and _self_test_run(found, fresh[2:3], fresh[5:], lean=True))
+                found.lean = (_self_test_run(found, [fresh(0, goal_progress=10.0), fresh(1)],
+                                             [fresh(0, goal_progress=10.0), fresh(1)], lean=True)
+                              and _self_test_run(found, [fresh(2, goal_progress=10.0)], [fresh(2, goal_progress=10.0)],
+                                                 lean=True)
+                              and _self_test_run(found, [fresh(0, vec, goal_progress=10.0), fresh(2, field_vec)],
+                                                 [fresh(0, vec, goal_progress=10.0), fresh(2, field_vec)], lean=True))
             except Exception:  # noqa: BLE001 - a failure of lean mode only turns lean mode off
                 found.lean = False
         if not found.lean:
@@ -753,10 +778,12 @@ class BatchEngine:
             if lidar._kernel is not None:
                 _, cos_a, sin_a, rays, range_m, range_m2, inv_step, _ = self._constants(lidar)
                 lidar_static = (cos_a, sin_a, rays, range_m, range_m2, inv_step)
-                if self._observes(env):
+                if self._observes(env, lean=True):
                     obs_static = self._obs_static(env, rays)
+            # [6]: whether ``step`` hands the kernel's observation over (beacons layouts only: the
+            # goal vector needs math.hypot, which only lean mode's hand-over provides)
             entry = self._static[b] = (env.physics, sensors, lidar, lidar_static, obs_static,
-                                       isinstance(env, RoverIndoorEnv))
+                                       isinstance(env, RoverIndoorEnv), self._observes(env))
         return entry
 
     def _obs_static(self, env: Any, rays: int) -> tuple | None:
@@ -766,7 +793,8 @@ class BatchEngine:
             return None
         layout = env.layout
         field = type(env) is not RoverIndoorEnv
-        goal = 2 if layout.pooled_beacons else 2 * (layout.num_targets if field else n_t)
+        vector = layout.goal_mode == "vector"  # (lean mode only: two goal inputs, written after observe_one)
+        goal = 2 if layout.pooled_beacons or vector else 2 * (layout.num_targets if field else n_t)
         tilt = bool(field and env._tilt)
         sectors = layout.lidar_sectors or 0
         order_addr = bounds_addr = 0
@@ -825,16 +853,19 @@ class BatchEngine:
         for env, st, x, y, theta, rays_needed, ro, rays in jobs:
             ranges = out[ro:ro + rays].copy()  # (its own array, as FastLidar.scan returns)
             env.sensors.prescan = (x, y, theta, rays_needed, ranges)
-            if st[4] is not None:
+            if st[4] is not None and st[6]:
                 observe.append((env, st[4], x, y, theta, ranges, out_addr + 8 * ro))
         if observe:
             self._observe_all(observe)
 
-    def _observes(self, env: Any) -> bool:
-        """Whether the kernel assembles this env's observation: a beacons layout, the env's and the
-        suite's own observation code (indoor: ``SensorSuite.observe``; field: ``FieldEnv._observe``)."""
+    def _observes(self, env: Any, lean: bool = False) -> bool:
+        """Whether the kernel assembles this env's observation: a beacons layout (``lean``: or a
+        goal-vector one), the env's and the suite's own observation code (indoor:
+        ``SensorSuite.observe``, which ``OnboardSensorSuite`` inherits: its on-board inputs are
+        appended by the env after it; field: ``FieldEnv._observe``)."""
         layout = env.layout
-        if (type(env.sensors) is not SensorSuite or layout.goal_mode != "beacons"
+        modes = ("beacons", "vector") if lean else ("beacons",)
+        if (type(env.sensors) not in (SensorSuite, OnboardSensorSuite) or layout.goal_mode not in modes
                 or layout.lidar_encoding not in ("range", "proximity")):
             return False
         if type(env) is RoverIndoorEnv:
@@ -989,8 +1020,8 @@ class BatchEngine:
         batch-wide numpy operations (see batch_kernel.c). The env objects are written back at an
         episode's end (or by ``sync``); between, read the engine, not the envs, and reset or step
         rovers only through the engine (``reset``, ``step``, ``step_lean``). A batch with a
-        rover the lean kernel cannot run (another env class, a tilt layout indoors, goal-progress
-        shaping, obstacles or zones that are not plain floats, no native kernel) is stepped by
+        rover the lean kernel cannot run (another env class, a tilt layout indoors, obstacles or
+        zones that are not plain floats, mixed observation widths, no native kernel) is stepped by
         ``step`` and the result converted: the same values, no gain.
         """
         if len(actions) != self.num:
@@ -1211,6 +1242,13 @@ class BatchEngine:
         physics._boxes = None
         rover = physics.rover
         rover.v, rover.omega = float(block.vw[0]), float(block.vw[1])
+        if block.gp_slot >= 0:  # (goal progress: the step's goal is the visited flags' now)
+            env._progress_d = float(block.progress_d)
+            env._progress_visited = env.visited.copy()
+        if block.hv_slot >= 0:
+            od = env.sensors.odometry
+            od.px, od.py, od.bias = float(block.odo[2]), float(block.odo[3]), float(block.odo[4])
+            od._x, od._y = float(block.odo[5]), float(block.odo[6])
         if block.steps > keep["steps0"]:  # (the last scan, as the env's observation leaves it)
             env.sensors.last_ranges = self._last_scan(b, keep)
 
@@ -1239,9 +1277,11 @@ class BatchEngine:
         if kern is None or not getattr(kern, "lean", False) or cls not in (RoverIndoorEnv, RoverRescueEnv, RoverInspectionEnv) or env.physics is None:
             return False
         physics = env.physics
-        if (physics._cbodies is None or env.goal_progress or (cls is RoverIndoorEnv and env._tilt)
-                or env.__dict__.get("_onboard", False) or type(env.sensors) is not SensorSuite):
-            return False  # (on-board inputs: the env's OnboardSensorSuite advances per step in Python)
+        sensors = env.sensors
+        onboard = bool(env.__dict__.get("_onboard", False))
+        if (physics._cbodies is None or (cls is RoverIndoorEnv and env._tilt)
+                or type(sensors) is not (OnboardSensorSuite if onboard else SensorSuite)):
+            return False
         slot = self._slot(b)
         mode = slot.drive_mode(env)
         rover = physics.rover
@@ -1251,7 +1291,9 @@ class BatchEngine:
         lidar_static, obs_static = st[3], st[4]
         if lidar_static is None or obs_static is None:
             return False
-        s1, s2, s3, width, n_t, field = obs_static
+        s1, s2, s3, base_width, n_t, field = obs_static
+        layout = env.layout
+        width = base_width + (layout.onboard_width if onboard else 0)
         if self._lean_obs is None:
             self._lean_obs = np.zeros((self.num, width))  # (kept: blocks point into it)
         if self._lean_obs.shape[1] != width:
@@ -1315,7 +1357,18 @@ class BatchEngine:
         }
         if len(env.in_hazard) != n_h or (field and len(env.in_plume) != len(plumes)):
             return False
-        self._lean_plume_room(len(plumes))
+        extra = self._lean_extras(env, onboard, visited)
+        if extra is None:
+            return False
+        slots = 1 + len(plumes)  # hypot requests: displacement, plumes, then gp (2), gv, hv
+        gp_slot = gv_slot = hv_slot = -1
+        if extra["gp"]:
+            gp_slot, slots = slots, slots + 2
+        if layout.goal_mode == "vector":
+            gv_slot, slots = slots, slots + 1
+        if extra["odometry"] is not None:
+            hv_slot, slots = slots, slots + 1
+        self._lean_plume_room(slots)
         hq, hr = self._lean_hq, self._lean_hr
         block.space, block.shape, block.body = slot.space, slot.shape, slot.body
         block.h, block.substeps, block.time = h, substeps, physics.time
@@ -1340,6 +1393,18 @@ class BatchEngine:
         (obs.goal_width, obs.field, obs.tilt, obs.hills, obs.nhills, obs.tilt_scale, obs.surfaces, obs.nsurf,
          obs.base_traction, obs.uphill, obs.downhill, obs.cross, obs.min_traction) = s3
         obs.out = self._lean_obs[b].ctypes.data
+        if gv_slot >= 0:
+            obs.nt = 0  # (observe_one lights no beacons; the finish kernel writes the goal vector)
+        block.gp_slot, block.gp, block.progress_d = gp_slot, extra["gp"], extra["progress_d"]
+        block.start_xy[:] = extra["start"]
+        block.gv_slot, block.gv_scale = gv_slot, GOAL_VECTOR_SCALE_M
+        block.ob_offset = base_width if onboard else -1
+        block.hv_slot, block.hv_scale = hv_slot, HOME_VECTOR_SCALE_M
+        if extra["odometry"] is not None:
+            block.odo[:] = extra["odometry"]
+        block.ob_clock = int(onboard and layout.mission_clock)
+        block.ob_left = int(onboard and layout.targets_left)
+        block.need_left = env.targets_for_return()
         block.hq, block.hr = hq[b].ctypes.data, hr[b].ctypes.data
         block.field = int(field)
         if cls is RoverRescueEnv:
@@ -1373,6 +1438,35 @@ class BatchEngine:
         self._lean_ready_mask[b] = True
         return True
 
+    @staticmethod
+    def _lean_extras(env: Any, onboard: bool, visited: np.ndarray) -> dict[str, Any] | None:
+        """Goal-progress, goal-vector and odometry state of rover b's env for its block, or None
+        where the kernel could not reproduce it (numbers that are not Python floats, a goal
+        progress whose visited flags are not the env's)."""
+        world = env.world
+        start = [world.start[0], world.start[1]]
+        gp = env.goal_progress
+        progress_d = 0.0
+        if type(gp) is not float or any(type(v) is not float for v in start):
+            return None
+        if gp:
+            progress_d = env._progress_d
+            # (the step's goal is next_goal of _progress_visited: the env keeps it equal to visited)
+            pv = env._progress_visited
+            if type(progress_d) is not float or pv.shape != visited.shape or not np.array_equal(pv, visited):
+                return None
+        odometry = None
+        if onboard and env.layout.home_vector:
+            od = env.sensors.odometry
+            if type(od) is not DeadReckoning:
+                return None
+            odometry = [od.gain, od.drift, od.px, od.py, od.bias, od._x, od._y]
+            if any(type(v) is not float for v in odometry):
+                return None
+        if type(env.targets_for_return()) is not int:
+            return None
+        return {"gp": gp, "progress_d": progress_d, "start": start, "odometry": odometry}
+
     def _scan_scratch(self, rays: int) -> np.ndarray:
         """The one buffer every lean rover's scan of ``rays`` rays is cast into: the observation
         reads it at once, so it need not outlive the rover's step, and one buffer for the batch
@@ -1396,13 +1490,14 @@ class BatchEngine:
         _check(int(status[0]))
         return out
 
-    def _lean_plume_room(self, plumes: int) -> None:
-        """The hypot hand-over arrays hold 1 + ``plumes`` lengths per rover (grown, and every
-        block re-pointed, when a rover needs more)."""
-        if self._lean_hr.shape[1] >= 1 + plumes:
+    def _lean_plume_room(self, slots: int) -> None:
+        """The hypot hand-over arrays hold ``slots`` requests per rover (the displacement, the
+        plumes, the goal distances and vectors; grown, and every block re-pointed, when a rover
+        needs more; a rover's unused slots are computed too, and never read)."""
+        if self._lean_hr.shape[1] >= slots:
             return
-        hq = np.zeros((self.num, 1 + plumes, 2))
-        hr = np.zeros((self.num, 1 + plumes))
+        hq = np.zeros((self.num, slots, 2))
+        hr = np.zeros((self.num, slots))
         self._lean_hq, self._lean_hr = hq, hr
         for b in range(self.num):
             self._lean_arr[b].hq, self._lean_arr[b].hr = hq[b].ctypes.data, hr[b].ctypes.data

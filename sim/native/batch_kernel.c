@@ -830,6 +830,21 @@ typedef struct {
     uint64_t trail; /* double[trail_cap][2]: the poses env.trail gets at the next write-back */
     int64_t trail_cap, trail_len;
     int64_t nvisited; /* targets visited after this step (info["targets_visited"]) */
+    /* goal-progress shaping, the goal vector and the on-board inputs. Each needs lengths by
+     * CPython's math.hypot (its own algorithm, not libm's), so rb_lean_physics leaves their
+     * vectors in hq at these slots (-1: the rover has none) and rb_lean_finish reads hr. */
+    int64_t gp_slot;     /* goal distance, visited flags before (gp_slot) / after (gp_slot + 1) the step */
+    double gp;           /* goal_progress: reward per metre closed on the goal */
+    double progress_d;   /* EpisodeStateMixin._progress_d */
+    double start_xy[2];  /* world.start: next_goal's goal once every target is visited */
+    int64_t gv_slot;     /* goal vector (goal_mode "vector"): (fwd, left) before the cap, and its norm */
+    double gv_scale;     /* GOAL_VECTOR_SCALE_M */
+    int64_t ob_offset;   /* index of the first on-board input in the observation (-1: none) */
+    int64_t hv_slot;     /* home vector (DeadReckoning.home_vector) */
+    double hv_scale;     /* HOME_VECTOR_SCALE_M */
+    double odo[7];       /* DeadReckoning: gain, drift, px, py, bias, last x, last y */
+    int64_t ob_clock, ob_left;
+    int64_t need_left;   /* targets_for_return, for the targets_left input */
 } rb_lean;
 
 int64_t rb_lean_size(void) { return (int64_t)sizeof(rb_lean); }
@@ -911,6 +926,54 @@ static int rect_contains(const double *z, double x, double y) {
     return z[0] <= x && x <= z[2] && z[1] <= y && y <= z[3];
 }
 
+/* sim.sensors.next_goal: the centre of the nearest unvisited target (d2 by Python's float ** 2,
+ * the first of equals), else the start. `after`: the flags after this step's visits at (x, y)
+ * (Rect.contains), which rb_lean_finish then sets by the same test. */
+static void next_goal(const rb_lean *r, double x, double y, int after, double *gx, double *gy) {
+    const double *tg = (const double *)(uintptr_t)r->targets;
+    const uint8_t *visited = (const uint8_t *)(uintptr_t)r->visited;
+    int found = 0;
+    double best = INFINITY, bx = 0.0, by = 0.0;
+    for (int64_t i = 0; i < r->nt; i++) {
+        const double *z = tg + 4 * i;
+        if (visited[i] || (after && rect_contains(z, x, y))) {
+            continue;
+        }
+        double cx = 0.5 * (z[0] + z[2]), cy = 0.5 * (z[1] + z[3]);
+        double d2 = py_square(cx - x) + py_square(cy - y);
+        if (d2 < best) {
+            found = 1;
+            best = d2;
+            bx = cx;
+            by = cy;
+        }
+    }
+    if (!found) {
+        bx = r->start_xy[0];
+        by = r->start_xy[1];
+    }
+    *gx = bx;
+    *gy = by;
+}
+
+/* sim.sensors.goal_vector up to its norm: the rover-frame (forward, left) over `scale`. */
+static void goal_frame(double dx, double dy, double theta, double scale, double *out) {
+    double c = p_cos(theta), s = p_sin(theta);
+    out[0] = (c * dx + s * dy) / scale;
+    out[1] = (-s * dx + c * dy) / scale;
+}
+
+/* goal_vector's cap: (fwd, left) / norm where the norm (math.hypot, from Python) exceeds 1. */
+static void goal_cap(const double *v, double norm, double *out) {
+    double fwd = v[0], left = v[1];
+    if (norm > 1.0) {
+        fwd = fwd / norm;
+        left = left / norm;
+    }
+    out[0] = fwd;
+    out[1] = left;
+}
+
 /* Phase 1 of a lean step for rovers index[0..count-1] of the blocks at `state`: the set-point from
  * act[2b..2b+1] (touching[i]: the monitor's count), the substeps with the obstacles, then the hypot
  * requests: the displacement, and per plume (x - cx, y - cy) at the step's sim time. */
@@ -942,6 +1005,36 @@ void rb_lean_physics(char *state, const int64_t *index, int64_t count, const dou
                 hq[2 + 2 * k] = x - cx;
                 hq[3 + 2 * k] = y - cy;
             }
+        }
+        if (r->gp_slot >= 0 || r->gv_slot >= 0) {
+            double ax, ay; /* the goal of the observation: the flags after this step's visits */
+            next_goal(r, x, y, 1, &ax, &ay);
+            if (r->gp_slot >= 0) { /* _goal_distance before (the step's goal) and after the visits */
+                double bx, by;
+                next_goal(r, x, y, 0, &bx, &by);
+                hq[2 * r->gp_slot] = bx - x;
+                hq[2 * r->gp_slot + 1] = by - y;
+                hq[2 * r->gp_slot + 2] = ax - x;
+                hq[2 * r->gp_slot + 3] = ay - y;
+            }
+            if (r->gv_slot >= 0) {
+                goal_frame(ax - x, ay - y, r->pose[4], r->gv_scale, hq + 2 * r->gv_slot);
+            }
+        }
+        if (r->hv_slot >= 0) {
+            /* OnboardSensorSuite.advance (DeadReckoning.advance at this step's end and sim time),
+             * then home_vector: goal_vector(px, py, theta + bias, (0, 0), HOME_VECTOR_SCALE_M) */
+            double *od = r->odo;
+            double t = (double)(r->steps + 1) * r->control_dt;
+            double dx = x - od[5], dy = y - od[6];
+            od[5] = x;
+            od[6] = y;
+            double b = od[1] * t;
+            od[4] = b;
+            double c = p_cos(b), s = p_sin(b);
+            od[2] += od[0] * (c * dx - s * dy);
+            od[3] += od[0] * (s * dx + c * dy);
+            goal_frame(0.0 - od[2], 0.0 - od[3], r->pose[4] + od[4], r->hv_scale, hq + 2 * r->hv_slot);
         }
     }
 }
@@ -1002,6 +1095,12 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
 
         /* _after_physics */
         const double *hr = (const double *)(uintptr_t)r->hr;
+        const double *hq = (const double *)(uintptr_t)r->hq;
+        double *obs_out = (double *)(uintptr_t)o->out;
+        const int64_t obs_k = o->sectors > 0 ? o->sectors : o->rays;
+        if (r->gv_slot >= 0) { /* (observe_one left the goal slots at 0: nt is 0 for it) */
+            goal_cap(hq + 2 * r->gv_slot, hr[r->gv_slot], obs_out + obs_k + 2);
+        }
         const double travelled = hr[0];
         r->steps += 1;
         if (r->trail_len < r->trail_cap) {
@@ -1073,9 +1172,7 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
                 }
                 level = py_max(level, py_max(0.0, py_min(1.0, plume)));
             }
-            double *out = (double *)(uintptr_t)o->out;
-            int64_t k = o->sectors > 0 ? o->sectors : o->rays;
-            out[k + 2 + o->goal_width + (o->tilt ? 2 : 0)] = level;
+            obs_out[obs_k + 2 + o->goal_width + (o->tilt ? 2 : 0)] = level;
         }
         /* _finish_step: StagnationDetector.update */
         int goal_reached = new_targets > 0 || returned;
@@ -1120,6 +1217,16 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
             r->totals[3] += charge;
             t[3] += charge;
         }
+        if (r->gp_slot >= 0) { /* _add_goal_progress: fitness.add_shaping("goal", ...), then the goal term */
+            double d = hr[r->gp_slot];
+            double v = r->gp * (r->progress_d - d);
+            r->totals[0] += v;
+            t[0] += v;
+            if (new_targets) {
+                d = hr[r->gp_slot + 1]; /* (the goal of the flags after the visits) */
+            }
+            r->progress_d = d;
+        }
         r->truncated = !terminated && sim_time >= r->max_time_s - 1e-9;
         r->terminated = terminated;
         r->stuck = stuck;
@@ -1128,6 +1235,24 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
             reward += t[k];
         }
         r->reward = reward;
+        if (r->ob_offset >= 0) { /* EpisodeStateMixin._onboard_inputs, after hazard */
+            double *ob = obs_out + r->ob_offset;
+            if (r->hv_slot >= 0) {
+                goal_cap(hq + 2 * r->hv_slot, hr[r->hv_slot], ob);
+                ob += 2;
+            }
+            if (r->ob_clock) {
+                *ob++ = py_min(py_max(sim_time / r->max_time_s, 0.0), 1.0);
+            }
+            if (r->ob_left) {
+                double left = 0.0;
+                if (r->need_left) { /* max(0, needed - visited) / needed: int / int, correctly rounded */
+                    int64_t m = r->need_left - nvisited;
+                    left = (double)(m > 0 ? m : 0) / (double)r->need_left;
+                }
+                *ob++ = py_min(py_max(left, 0.0), 1.0);
+            }
+        }
         rewards[index[i]] = reward; /* (the step's outputs, by rover, for sim/batch.py) */
         terminated_out[index[i]] = (uint8_t)(terminated ? 1 : 0);
         truncated_out[index[i]] = (uint8_t)(r->truncated ? 1 : 0);

@@ -77,12 +77,19 @@ def _env_state(env: gym.Env) -> list:
              e.sensors.last_ranges, p.rover.pose, p.rover.monitor.touching]
     if hasattr(e, "returned"):
         state += [e.returned, e.traction, list(e.in_plume)]
+    if e.goal_progress:  # (goal-progress shaping: the potential and the step's goal)
+        state += [e._progress_d, e._progress_visited.copy()]
+    od = getattr(e.sensors, "odometry", None)
+    if od is not None:  # (the home vector's dead reckoning)
+        state += [od.gain, od.drift, od.px, od.py, od.bias, od._x, od._y]
     return state
 
 
 def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native: bool | None = None,
-             reset_every_other: bool = True, lean: bool = False, lean_native: bool = True) -> dict[str, int]:
+             reset_every_other: bool = True, lean: bool = False, lean_native: bool = True,
+             drive: object = None) -> dict[str, int]:
     """Engine vs one ``gymnasium.make`` env per rover; asserts bit-identity; returns counts.
+    ``drive``: (rover, step) -> action instead of the drivers.
     ``lean``: the engine steps with ``step_lean`` (no per-step infos: the final info of each
     episode and the env objects' state at its end are compared; ``lean_native``: and asserts that the
     lean kernel, not the fallback, ran them)."""
@@ -96,10 +103,12 @@ def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native
         ro, rinfo = refs[b].reset(seed=seed)
         assert _same(o, ro) and _same(info, rinfo)
         obs.append(o)
-    counts = {"steps": 0, "ends": 0, "resets": 0, "collisions": 0, "severe": 0, "stuck": 0, "truncated": 0}
+    counts = {"steps": 0, "ends": 0, "resets": 0, "collisions": 0, "severe": 0, "stuck": 0, "truncated": 0,
+              "visits": 0}
     ended_once = [False] * len(specs)
     for k in range(steps):
-        actions = [_driver(DRIVERS[b % len(DRIVERS)], rngs[b], k, obs[b], widths[b]) for b in range(len(specs))]
+        actions = [_driver(DRIVERS[b % len(DRIVERS)], rngs[b], k, obs[b], widths[b]) if drive is None
+                   else drive(b, k) for b in range(len(specs))]
         was_active = engine.active.copy()
         out = engine.step_lean(actions) if lean else engine.step(actions)
         if lean and lean_native and k == 0 and native is not False and kernel() is not None and kernel().lean:
@@ -125,6 +134,7 @@ def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native
             obs[b] = ro
             counts["steps"] += 1
             counts["collisions"] += rinfo["reward_terms"]["collision"] < 0
+            counts["visits"] += rinfo["reward_terms"]["goal"] >= 100.0  # (a target reached: +500 or more)
             if rterm or rtrunc:
                 counts["ends"] += 1
                 counts["severe"] += rinfo["severe_collision"]
@@ -577,8 +587,12 @@ def test_lean_batch_of_hundred_short_run():
 
 
 def test_lean_fallback_for_layouts_it_does_not_run():
-    # a goal-vector layout (and the reference path): step_lean steps through step, same values
-    layout = make_layout("indoor", lidar_sectors=16, goal_mode="vector")
+    # an indoor tilt layout (and the reference path): step_lean steps through step, same values
+    layout = make_layout("indoor", lidar_sectors=16, tilt=True)
+    engine = BatchEngine([gym.make("RoverIndoor-v0", layout=layout)])
+    engine.reset(0, seed=0)
+    engine.step_lean(np.array([[0.5, 0.1]]))
+    assert not engine.lean_ran  # (the point of the case: it is a fallback)
     lockstep(_specs("indoor", 3, 1.5, (layout,)), [0, 1, 2], 25, lean=True, lean_native=False)
     lockstep(_specs("indoor", 3, 1.5), [0, 1, 2], 25, native=False, lean=True)
 
@@ -669,11 +683,16 @@ def test_lean_per_ray_layouts(scenario, encoding):
     assert counts["ends"] >= 3
 
 
-def test_lean_leaves_on_board_inputs_to_the_env():
-    # a layout with on-board inputs (dead reckoning, clock, progress): the env's own suite
-    # advances per step, so step_lean steps through step (same values)
-    layout = make_layout("indoor", home_vector=True, mission_clock=True, targets_left=True)
-    lockstep(_specs("indoor", 2, 2.0, (layout,)), [0, 1], 25, lean=True, lean_native=False)
+@pytest.mark.parametrize("onboard", [{"home_vector": True}, {"mission_clock": True}, {"targets_left": True},
+                                     {"home_vector": True, "mission_clock": True, "targets_left": True}],
+                         ids=["home", "clock", "left", "all"])
+def test_lean_on_board_inputs(onboard):
+    # on-board inputs (dead reckoning, clock, progress) one by one and together, in the lean
+    # kernel: the odometer advanced per step as OnboardSensorSuite.advance, the home vector's
+    # cap by math.hypot from Python, the suffix after hazard
+    layout = make_layout("indoor", **onboard)
+    counts = lockstep(_specs("indoor", 4, 2.0, (layout,), long_scripts=True), [0, 1, 2, 3], 80, lean=True)
+    assert counts["ends"] >= 4
 
 
 def test_batch_infos_fast_path_is_add_info():
@@ -738,3 +757,168 @@ def test_merge_infos_is_batch_infos():
         merged = merge_infos(4, list(dicts[0]), cols, engine.lean_info_columns(cols), items)
         want = batch_infos(4, sorted([*items, *((b, dicts[b]) for b in cols)], key=lambda item: item[0]))
         assert _same_vec(merged, want), cols
+
+
+# ---- lean mode: goal-progress shaping, goal-vector layouts, on-board inputs ------------------------
+
+# the env settings of the shipped recipes (champions/rescue.toml, champions/inspection.toml) and of
+# the next indoor recipe's on-board inputs, as toolkit evolve builds the envs
+RECIPES = {
+    "rescue": ("rescue", {"goal_progress": 10.0, "collision_penalty": 50.0, "charge_early_end": True,
+                          "exploration_cap": 400,
+                          "layout": make_layout("rescue", lidar_sectors=16, lidar_range_m=3.0,
+                                                lidar_encoding="proximity", pooled_beacons=True)}),
+    "inspection": ("inspection", {"goal_progress": 10.0, "collision_penalty": 50.0,
+                                  "layout": make_layout("inspection", lidar_sectors=4, lidar_range_m=1.5,
+                                                        lidar_encoding="proximity", goal_mode="vector")}),
+    "indoor-onboard": ("indoor", {"goal_progress": 10.0,
+                                  "layout": make_layout("indoor", home_vector=True, mission_clock=True,
+                                                        targets_left=True)}),
+}
+SEEDS7 = {"indoor": [0, 1, 2, 3, 4, 5, 6], "rescue": [1, 0, 2, 3, 5, 4, 6], "inspection": [0, 1, 1, 0, 0, 1, 1]}
+
+
+def _recipe_specs(name: str, n: int, base_time: float, **extra: object) -> list[tuple[str, dict]]:
+    scenario, kw = RECIPES[name]
+    return [(s, {**kw, **spec, **extra}) for s, spec in _specs(scenario, n, base_time, long_scripts=True)]
+
+
+@pytest.mark.parametrize("name", list(RECIPES))
+def test_lean_recipes_batch_of_one(name):
+    scenario = RECIPES[name][0]
+    counts = lockstep(_recipe_specs(name, 1, 6.0), [SEEDS7[scenario][0]], 90, lean=True)
+    assert counts["ends"] >= 1
+
+
+@pytest.mark.parametrize("name", list(RECIPES))
+def test_lean_recipes_batch_of_seven_every_end_cause(name):
+    scenario = RECIPES[name][0]
+    counts = lockstep(_recipe_specs(name, 7, 2.0), SEEDS7[scenario], 150, lean=True)
+    assert counts["ends"] >= 7 and counts["resets"] >= 4
+    assert counts["truncated"] >= 1 and counts["severe"] + counts["stuck"] >= 1
+
+
+def _kind_layout(kind: str, scenario: str) -> dict:
+    """A rover's env keywords for one newly lean kind (in any scenario)."""
+    if kind == "goal_progress":
+        return {"goal_progress": 10.0}
+    if kind == "vector":
+        return {"layout": make_layout(scenario, lidar_sectors=16, goal_mode="vector")}
+    return {"layout": make_layout(scenario, lidar_sectors=16, goal_mode="vector", home_vector=True,
+                                  mission_clock=True, targets_left=True), "goal_progress": 3.5}
+
+
+@pytest.mark.parametrize("kind", ["goal_progress", "vector", "onboard"])
+@pytest.mark.parametrize("scenario", ["indoor", "rescue", "inspection"])
+def test_lean_new_kinds_batch_of_seven(scenario, kind):
+    # each newly lean kind in every scenario, seven rovers with every end cause; rovers 0, 3, 6 add
+    # goal-progress shaping to the vector layouts (the same width: one batch)
+    extra = _kind_layout(kind, scenario)
+    specs = [(s, {**kw, **extra, **({"goal_progress": 10.0} if b % 3 == 0 else {})})
+             for b, (s, kw) in enumerate(_specs(scenario, 7, 2.0, long_scripts=True))]
+    counts = lockstep(specs, SEEDS7[scenario], 150, lean=True)
+    assert counts["ends"] >= 7 and counts["truncated"] >= 1
+
+
+def test_lean_new_kinds_batch_of_hundred_mixed():
+    # 100 rovers, all three scenarios, one observation width (24): indoor goal vector with the clock
+    # and the targets left, rescue goal vector with the home vector (no tilt), inspection goal vector;
+    # goal-progress shaping on most, short episodes, all end, half are reset and end again
+    layouts = {"indoor": make_layout("indoor", lidar_sectors=16, goal_mode="vector", mission_clock=True,
+                                     targets_left=True),
+               "rescue": make_layout("rescue", lidar_sectors=16, goal_mode="vector", tilt=False, home_vector=True),
+               "inspection": make_layout("inspection", lidar_sectors=16, goal_mode="vector")}
+    assert len({layout.width for layout in layouts.values()}) == 1
+    specs = []
+    for scenario, n in (("indoor", 80), ("rescue", 12), ("inspection", 8)):
+        for b, (s, kw) in enumerate(_specs(scenario, n, 0.3, spread=0.2)):
+            specs.append((s, {**kw, "layout": layouts[scenario], "goal_progress": 10.0 if b % 4 else 0.0}))
+    seeds = [b % 4 for b in range(80)] + [b % 2 for b in range(12)] + [b % 2 for b in range(8)]
+    assert lockstep(specs, seeds, 14, lean=True)["ends"] >= 100
+
+
+def test_lean_goal_progress_over_target_visits():
+    # goal progress where targets are reached (the goal changes to the next one within the step) and
+    # beacons and a goal vector where they are: a hand-made room with two targets close to the start
+    from sim_worlds_fixtures import box_world
+
+    from sim.worlds.world import Rect
+
+    def world(seed: int):
+        return box_world(width=14.0, targets=[Rect(5.0, 3.5, 6.5, 6.5), Rect(9.0, 3.0, 10.5, 7.0)],
+                         hazards=[Rect(3.0, 7.0, 5.0, 9.5)], start=(2.05, 4.2 + 0.4 * seed, 0.05 * seed), seed=seed)
+
+    layouts = [make_layout("indoor", lidar_sectors=16, goal_mode="vector", num_targets=2, home_vector=True,
+                           targets_left=True),
+               make_layout("indoor", lidar_sectors=16, num_targets=2, mission_clock=True, targets_left=True,
+                           home_vector=True)]
+    for layout in layouts:
+        specs = [("indoor", {"world_factory": world, "layout": layout, "max_time_s": 14.0, "goal_progress": 10.0})
+                 for _ in range(3)]
+        counts = lockstep(specs, [0, 1, 2], 140, lean=True, reset_every_other=False,
+                          drive=lambda b, k: np.array([0.8, 0.1 * math.sin(0.04 * k + b)]))
+        assert counts["ends"] >= 3 and counts["visits"] >= 4, counts  # (a rover reaches both targets)
+
+
+@pytest.mark.parametrize("name", list(RECIPES))
+def test_lean_and_full_steps_mixed_with_new_kinds(name):
+    # step / step_lean alternate within episodes of the recipes' envs: the blocks are written from
+    # the envs mid-episode (goal potential, odometer) and written back, env state compared
+    scenario, kw = RECIPES[name]
+    specs = [(scenario, {**kw, "max_time_s": 20.0}), (scenario, {**kw, "max_time_s": 4.0})]
+    engine = BatchEngine([gym.make(IDS[s], **k) for s, k in specs])
+    refs = [gym.make(IDS[s], **k) for s, k in specs]
+    for b in range(2):
+        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+    rng = np.random.default_rng(4)
+    for k in range(100):
+        actions = rng.uniform(-0.2, 1.0, (2, 2))
+        lean = (k // 7) % 2 == 1
+        out = engine.step_lean(actions) if lean else engine.step(actions)
+        if lean and kernel() is not None and kernel().lean and out.stepped.any():
+            assert engine.lean_ran
+        for b in range(2):
+            if not out.stepped[b]:
+                continue
+            ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
+            assert _same(np.array(out.obs[b]), ro) and _same(float(out.rewards[b]), float(rr)), f"{b} {k}"
+            assert (bool(out.terminated[b]), bool(out.truncated[b])) == (rterm, rtrunc)
+            if not lean or rterm or rtrunc:
+                assert _same(out.infos[b], rinfo), f"{b} {k}"
+        if k % 10 == 9:
+            for b in range(2):
+                engine.sync(b)
+                assert _same(_env_state(engine.envs[b]), _env_state(refs[b])), f"{b} {k}"
+
+
+def test_lean_new_kinds_run_in_the_kernel(monkeypatch):
+    # the recipes' envs run lean: no env bookkeeping, observation, goal distance, odometer or info
+    if kernel() is None or not kernel().lean:
+        pytest.skip("batch kernel (lean mode) not available")
+    import sim.envs.episode_state
+    import sim.envs.field
+    import sim.envs.indoor
+    import sim.sensors
+
+    engines = []
+    for name in RECIPES:
+        scenario, kw = RECIPES[name]
+        engine = BatchEngine([gym.make(IDS[scenario], **kw) for _ in range(2)])
+        for b in range(2):
+            engine.reset(b, seed=0)
+        engines.append(engine)
+
+    def forbidden(*args: object, **kwargs: object) -> None:
+        raise AssertionError("lean mode fell back to a per-rover path")
+
+    for cls, name in ((sim.envs.indoor.RoverIndoorEnv, "_after_physics"), (sim.envs.field.FieldEnv, "_after_physics"),
+                      (sim.envs.episode_state.EpisodeStateMixin, "_add_goal_progress"),
+                      (sim.envs.episode_state.EpisodeStateMixin, "_onboard_inputs"),
+                      (sim.sensors.DeadReckoning, "advance"), (sim.sensors, "goal_vector"),
+                      (sim.envs.field.FieldEnv, "_observe"), (sim.envs.indoor.RoverIndoorEnv, "_observe")):
+        monkeypatch.setattr(cls, name, forbidden)
+    for engine in engines:
+        for _ in range(3):
+            out = engine.step_lean(np.array([[0.5, 0.2]] * 2))
+            assert out.stepped.all() and engine.lean_ran
+        assert all(keep["ok"] for keep in engine._lean_keep)
