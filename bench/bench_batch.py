@@ -1,7 +1,7 @@
 """Benchmark: rover-steps per second per core of the batched engine (sim/batch.py) against the
 reference env, measured in the same run (issue 22's target: >= 10x, indoor, 720 rays, B = 100).
 
-``python bench/bench_batch.py [--quick] [--breakdown]``
+``python bench/bench_batch.py [--quick] [--breakdown] [--recipes | --only-recipes]``
 
 * **engine vs reference**, per scenario (indoor, rescue, inspection), 720 rays, B = 100 rovers on
   one map (seed 0), episode resets included (to the same map, as evolution replays its maps);
@@ -46,8 +46,8 @@ def _actions(rng: np.random.Generator, steps: int, rovers: int) -> np.ndarray:
 
 
 class _Reference:
-    def __init__(self, env_id: str, rovers: int, layout: object) -> None:
-        self.envs = [gym.make(env_id, layout=layout).unwrapped for _ in range(rovers)]
+    def __init__(self, env_id: str, rovers: int, layout: object, **kwargs: object) -> None:
+        self.envs = [gym.make(env_id, layout=layout, **kwargs).unwrapped for _ in range(rovers)]
         for env in self.envs:
             env.reset(seed=0)
         self.cpu = 0.0
@@ -69,8 +69,8 @@ class _Reference:
 
 
 class _Engine:
-    def __init__(self, env_id: str, rovers: int, layout: object, lean: bool = False) -> None:
-        self.engine = BatchEngine.make(env_id, rovers, layout=layout)
+    def __init__(self, env_id: str, rovers: int, layout: object, lean: bool = False, **kwargs: object) -> None:
+        self.engine = BatchEngine.make(env_id, rovers, layout=layout, **kwargs)
         self.engine.reset_all([0] * rovers)
         self.lean = lean
         self.cpu = 0.0
@@ -95,11 +95,30 @@ class _Engine:
         self.total += total
 
 
-def bench_scenario(scenario: str, rovers: int, steps: int, chunks: int) -> tuple[float, float, float]:
-    """Rover-steps per CPU second: reference, engine ``step``, engine ``step_lean``."""
-    layout = make_layout(scenario, lidar_sectors=None)
-    ref, eng = _Reference(IDS[scenario], rovers, layout), _Engine(IDS[scenario], rovers, layout)
-    lean = _Engine(IDS[scenario], rovers, layout, lean=True)
+# ``--recipes``: the env settings of the shipped recipes (champions/rescue.toml, champions/inspection.toml:
+# goal-progress shaping, the inspection goal vector) and of the next indoor recipe's on-board inputs;
+# each still casts 720 rays (pooled into sectors). Before lean mode ran them, step_lean was step.
+RECIPES = {
+    "rescue.toml": ("rescue", {"max_time_s": 600.0, "goal_progress": 10.0, "collision_penalty": 50.0,
+                               "charge_early_end": True, "exploration_cap": 400},
+                    {"lidar_sectors": 16, "lidar_range_m": 3.0, "lidar_encoding": "proximity",
+                     "pooled_beacons": True}),
+    "inspection.toml": ("inspection", {"max_time_s": 600.0, "goal_progress": 10.0, "collision_penalty": 50.0},
+                        {"goal_mode": "vector", "lidar_sectors": 4, "lidar_range_m": 1.5,
+                         "lidar_encoding": "proximity"}),
+    "indoor-onboard": ("indoor", {"goal_progress": 10.0},
+                       {"home_vector": True, "mission_clock": True, "targets_left": True}),
+}
+
+
+def bench_scenario(scenario: str, rovers: int, steps: int, chunks: int, layout: object = None,
+                   **kwargs: object) -> tuple[float, float, float]:
+    """Rover-steps per CPU second: reference, engine ``step``, engine ``step_lean`` (720 rays, one
+    input per ray, unless ``layout``; ``kwargs``: further env keywords, the same for all three)."""
+    layout = make_layout(scenario, lidar_sectors=None) if layout is None else layout
+    ref = _Reference(IDS[scenario], rovers, layout, **kwargs)
+    eng = _Engine(IDS[scenario], rovers, layout, **kwargs)
+    lean = _Engine(IDS[scenario], rovers, layout, lean=True, **kwargs)
     rng = np.random.default_rng(7)
     warm = _actions(rng, 3, rovers)
     for runner in (ref, eng, lean):
@@ -250,6 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer steps")
     parser.add_argument("--breakdown", action="store_true", help="also time the engine's phases")
     parser.add_argument("--rovers", type=int, default=100)
+    parser.add_argument("--recipes", action="store_true",
+                        help="also the recipes' env settings (goal progress, goal vector, on-board inputs)")
+    parser.add_argument("--only-recipes", action="store_true", help="only the recipes' env settings")
     args = parser.parse_args(argv)
     steps = 40 if args.quick else 160  # control steps per rover (x rovers rover-steps)
     chunks = 4
@@ -257,12 +279,18 @@ def main(argv: list[str] | None = None) -> int:
     lean = engine.native and engine._kernel.lean
     print(f"batched engine: native kernel {'on' if engine.native else 'OFF (reference path)'}, lean mode "
           f"{'on' if lean else 'OFF (step)'}; B = {args.rovers}, 720 rays, one map, CPU seconds per core")
-    print(f"{'scenario':<12} {'reference':>12} {'step':>12} {'ratio':>7} {'step_lean':>12} {'ratio':>7}")
-    for scenario in IDS:
+    print(f"{'scenario':<16} {'reference':>10} {'step':>12} {'ratio':>7} {'step_lean':>12} {'ratio':>7}")
+    for scenario in () if args.only_recipes else IDS:
         ref, eng, fast = bench_scenario(scenario, args.rovers, steps, chunks)
-        print(f"{scenario:<12} {ref:>10.0f}/s {eng:>10.0f}/s {eng / ref:>6.2f}x {fast:>10.0f}/s {fast / ref:>6.2f}x")
+        print(f"{scenario:<16} {ref:>8.0f}/s {eng:>10.0f}/s {eng / ref:>6.2f}x {fast:>10.0f}/s {fast / ref:>6.2f}x")
+    for name, (scenario, kwargs, options) in RECIPES.items() if args.recipes or args.only_recipes else ():
+        ref, eng, fast = bench_scenario(scenario, args.rovers, steps, chunks, make_layout(scenario, **options),
+                                        **kwargs)
+        print(f"{name:<16} {ref:>8.0f}/s {eng:>10.0f}/s {eng / ref:>6.2f}x {fast:>10.0f}/s {fast / ref:>6.2f}x")
+    if args.only_recipes:
+        return 0
     one, vec = bench_vector(16, 4 * steps, chunks)
-    print(f"{'vector x16':<12} {one:>10.0f}/s {vec:>10.0f}/s {vec / one:>6.2f}x   "
+    print(f"{'vector x16':<16} {one:>8.0f}/s {vec:>10.0f}/s {vec / one:>6.2f}x   "
           f"(RoverVectorEnv(16) vs one reference env, indoor default layout; step_lean + per-step infos)")
     if args.breakdown:
         for scenario in IDS:
