@@ -150,7 +150,7 @@ class _Lean(ctypes.Structure):
                 ("trail", _Q), ("trail_cap", _I), ("trail_len", _I), ("nvisited", _I),
                 ("gp_slot", _I), ("gp", _D), ("progress_d", _D), ("start_xy", _D * 2), ("gv_slot", _I),
                 ("gv_scale", _D), ("ob_offset", _I), ("hv_slot", _I), ("hv_scale", _D), ("odo", _D * 7),
-                ("ob_clock", _I), ("ob_left", _I), ("need_left", _I)]
+                ("ob_clock", _I), ("ob_left", _I), ("need_left", _I), ("indoor_tilt", _I)]
 
 
 _LEAN_WORDS = ctypes.sizeof(_Lean) // 8
@@ -308,15 +308,15 @@ def _self_test(found: _Kernel) -> bool:
             if not _self_test_run(found, make[:3], make[3:], lean=False):
                 return False
             # lean mode, one observation width per engine: the indoor pair, then the field rover
-            # (goal-progress shaping on one of each), then a goal-vector layout with every on-board
+            # (goal-progress shaping on one of each), then a goal-vector tilt layout with every on-board
             # input indoors and in the field (dead reckoning, clock, targets left; math.hypot's lengths)
             def fresh(k: int, layout: Any = None, **kw: Any) -> Any:
                 env = make[k]
                 return type(env)(layout=layout or env.layout, world_factory=env.world_factory, max_time_s=6.0, **kw)
 
             onboard = {"goal_mode": "vector", "home_vector": True, "mission_clock": True, "targets_left": True}
-            vec = make_layout("indoor", lidar_sectors=16, num_targets=1, **onboard)
-            field_vec = make_layout("rescue", lidar_sectors=16, num_targets=1, tilt=False, **onboard)
+            vec = make_layout("indoor", lidar_sectors=16, num_targets=1, tilt=True, **onboard)  # (zero tilt inputs)
+            field_vec = make_layout("rescue", lidar_sectors=16, num_targets=1, tilt=True, **onboard)
             try:
                 found.lean = (_self_test_run(found, [fresh(0, goal_progress=10.0), fresh(1)],
                                              [fresh(0, goal_progress=10.0), fresh(1)], lean=True)
@@ -1020,8 +1020,8 @@ class BatchEngine:
         batch-wide numpy operations (see batch_kernel.c). The env objects are written back at an
         episode's end (or by ``sync``); between, read the engine, not the envs, and reset or step
         rovers only through the engine (``reset``, ``step``, ``step_lean``). A batch with a
-        rover the lean kernel cannot run (another env class, a tilt layout indoors, obstacles or
-        zones that are not plain floats, mixed observation widths, no native kernel) is stepped by
+        rover the lean kernel cannot run (another env class, obstacles or zones that are not
+        plain floats, mixed observation widths, no native kernel) is stepped by
         ``step`` and the result converted: the same values, no gain.
         """
         if len(actions) != self.num:
@@ -1279,8 +1279,7 @@ class BatchEngine:
         physics = env.physics
         sensors = env.sensors
         onboard = bool(env.__dict__.get("_onboard", False))
-        if (physics._cbodies is None or (cls is RoverIndoorEnv and env._tilt)
-                or type(sensors) is not (OnboardSensorSuite if onboard else SensorSuite)):
+        if physics._cbodies is None or type(sensors) is not (OnboardSensorSuite if onboard else SensorSuite):
             return False
         slot = self._slot(b)
         mode = slot.drive_mode(env)
@@ -1293,6 +1292,8 @@ class BatchEngine:
             return False
         s1, s2, s3, base_width, n_t, field = obs_static
         layout = env.layout
+        indoor_tilt = bool(cls is RoverIndoorEnv and env._tilt)  # (zeros inserted before hazard)
+        base_width += 2 * indoor_tilt
         width = base_width + (layout.onboard_width if onboard else 0)
         if self._lean_obs is None:
             self._lean_obs = np.zeros((self.num, width))  # (kept: blocks point into it)
@@ -1405,6 +1406,7 @@ class BatchEngine:
         block.ob_clock = int(onboard and layout.mission_clock)
         block.ob_left = int(onboard and layout.targets_left)
         block.need_left = env.targets_for_return()
+        block.indoor_tilt = int(indoor_tilt)
         block.hq, block.hr = hq[b].ctypes.data, hr[b].ctypes.data
         block.field = int(field)
         if cls is RoverRescueEnv:

@@ -845,6 +845,7 @@ typedef struct {
     double odo[7];       /* DeadReckoning: gain, drift, px, py, bias, last x, last y */
     int64_t ob_clock, ob_left;
     int64_t need_left;   /* targets_for_return, for the targets_left input */
+    int64_t indoor_tilt; /* RoverIndoorEnv with a tilt layout: two zero inputs before hazard */
 } rb_lean;
 
 int64_t rb_lean_size(void) { return (int64_t)sizeof(rb_lean); }
@@ -1100,6 +1101,12 @@ void rb_lean_finish(char *state, const int64_t *index, int64_t count, int32_t *s
         const int64_t obs_k = o->sectors > 0 ? o->sectors : o->rays;
         if (r->gv_slot >= 0) { /* (observe_one left the goal slots at 0: nt is 0 for it) */
             goal_cap(hq + 2 * r->gv_slot, hr[r->gv_slot], obs_out + obs_k + 2);
+        }
+        if (r->indoor_tilt) { /* RoverIndoorEnv._observe: the flat floor's tilt reads (0, 0), before hazard */
+            double *hz_in = obs_out + obs_k + 2 + o->goal_width;
+            hz_in[2] = hz_in[0];
+            hz_in[0] = 0.0;
+            hz_in[1] = 0.0;
         }
         const double travelled = hr[0];
         r->steps += 1;

@@ -586,15 +586,34 @@ def test_lean_batch_of_hundred_short_run():
     assert lockstep(specs, seeds, 14, lean=True)["ends"] >= 100
 
 
-def test_lean_fallback_for_layouts_it_does_not_run():
-    # an indoor tilt layout (and the reference path): step_lean steps through step, same values
-    layout = make_layout("indoor", lidar_sectors=16, tilt=True)
-    engine = BatchEngine([gym.make("RoverIndoor-v0", layout=layout)])
+def test_lean_fallback_for_rovers_it_does_not_run():
+    # an obstacle the kernel cannot move (not exactly a MovingObstacle; and the reference path):
+    # step_lean steps through step, same values
+    from sim_worlds_fixtures import box_world
+
+    def world(seed: int):
+        return box_world(obstacles=[_PythonBox(0.3, 0.3, (4.0, 2.0), (4.0, 8.0), 0.5, phase_m=2.5)], seed=seed)
+
+    specs = [("indoor", {"world_factory": world, "layout": make_layout("indoor", num_targets=1), "max_time_s": 1.5})
+             for _ in range(3)]
+    engine = BatchEngine([gym.make(IDS[s], **kw) for s, kw in specs[:1]])
     engine.reset(0, seed=0)
     engine.step_lean(np.array([[0.5, 0.1]]))
     assert not engine.lean_ran  # (the point of the case: it is a fallback)
-    lockstep(_specs("indoor", 3, 1.5, (layout,)), [0, 1, 2], 25, lean=True, lean_native=False)
+    lockstep(specs, [0, 1, 2], 25, lean=True, lean_native=False)
     lockstep(_specs("indoor", 3, 1.5), [0, 1, 2], 25, native=False, lean=True)
+
+
+@pytest.mark.parametrize("extra", [{}, {"goal_mode": "vector", "home_vector": True, "targets_left": True}],
+                         ids=["beacons", "vector-onboard"])
+def test_lean_indoor_tilt_layouts(extra):
+    # an indoor tilt layout (for transfer to the field): the flat floor's two zero inputs before
+    # hazard, then the on-board inputs; every end cause, goal progress on some rovers
+    layout = make_layout("indoor", lidar_sectors=16, tilt=True, **extra)
+    specs = [(s, {**kw, **({"goal_progress": 10.0} if b % 2 else {})})
+             for b, (s, kw) in enumerate(_specs("indoor", 7, 2.0, (layout,), long_scripts=True))]
+    counts = lockstep(specs, SEEDS7["indoor"], 150, lean=True)
+    assert counts["ends"] >= 7 and counts["truncated"] >= 1 and counts["severe"] + counts["stuck"] >= 1
 
 
 def test_lean_and_full_steps_mixed_in_one_episode():
