@@ -245,10 +245,10 @@ class OnboardSensorSuite(SensorSuite):
     """The suite of a layout with on-board inputs: the exteroceptive sensors plus the rover's own
     computer (dead reckoning, mission clock, mission progress), appended after ``hazard``.
 
-    Why a type of its own: the batched engine (``sim.batch``) assembles the observation of a plain
-    ``SensorSuite`` in its kernel and, in lean mode, keeps the episode state in kernel blocks that
-    know nothing of the odometer; it leaves the observation of any other suite type to the env (and
-    steps such a rover through ``step``), so these inputs are always the env's own, bit for bit.
+    Why a type of its own: the plain suite has no per-episode state, this one carries the odometer
+    (``DeadReckoning``), and the batched engine (``sim.batch``) has to know which rovers carry it:
+    it appends these inputs itself (the odometer in its lean-mode kernel block, written back on
+    sync), bit for bit as ``_onboard_inputs`` here (``tests/sim/test_sim_batch.py``).
     """
 
     odometry: DeadReckoning | None = None
