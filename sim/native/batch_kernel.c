@@ -561,29 +561,7 @@ int rb_scan_pruned(const rl_args *a) {
 
     for (j = 0; j < total; j++) {
         double b[8];
-        if (j < nblock) {
-            for (int r = 0; r < 8; r++) {
-                b[r] = block[r * nblock + j];
-            }
-        } else if (j < nblock + ndyn) {
-            const double *d = dyn + 4 * (j - nblock);
-            b[0] = d[0], b[1] = d[1], b[2] = d[2], b[3] = d[3];
-            b[4] = d[1], b[5] = -d[0], b[6] = d[3], b[7] = -d[2];
-        } else {
-            static const double edge[4][4] = {{-1, -1, 1, -1}, {1, -1, 1, 1}, {1, 1, -1, 1}, {-1, 1, -1, -1}};
-            int64_t q = j - nblock - ndyn;
-            const double *box = boxes + 4 * (q / 4);
-            const double *e = edge[q % 4];
-            double cx = box[0], cy = box[1], hw = box[2], hh = box[3];
-            b[0] = cx * 1.0 + hw * e[0];
-            b[1] = cy * 1.0 + hh * e[1];
-            b[2] = cx * 1.0 + hw * e[2];
-            b[3] = cy * 1.0 + hh * e[3];
-            b[4] = cy * 1.0 + hh * e[1];
-            b[5] = cx * -1.0 + hw * -e[0];
-            b[6] = cy * 1.0 + hh * e[3];
-            b[7] = cx * -1.0 + hw * -e[2];
-        }
+        rl_segment_row(j, nblock, ndyn, block, dyn, boxes, b);
         double ax = (b[0] - x) * c + (b[4] - y) * s;
         double ay = (b[1] - y) * c + (b[5] - mx) * s;
         double bx = (b[2] - x) * c + (b[6] - y) * s;
