@@ -103,7 +103,9 @@ def test_add_rl_row_puts_sac_next_to_the_champion(sac_run):
     assert list(report.rows) == ["champion", "heuristic", "sac"] and row["episodes"] == 2
     assert all("sac" in t and t["sac"]["steps"] == 30 for t in report.trials)
     lines = report.table().splitlines()
-    assert len(lines) == 6 and lines[-2].startswith("SAC MLP 256 x 256 x 256")  # the last line is the legend
+    legend = next(i for i, line in enumerate(lines) if line.startswith("success: rate"))
+    assert legend == 5 and lines[legend - 1].startswith("SAC MLP 256 x 256 x 256")  # rows, then the legend
+    assert lines[-1].startswith("SAC MLP 256 x 256 x 256")  # and the failure table's rows below it
     with pytest.raises(ToolkitError, match="already has a row"):
         add_rl_row(report, "sac", sac_run / "sac_policy.pt")
 
