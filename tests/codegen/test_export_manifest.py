@@ -99,7 +99,9 @@ def test_user_main_reads_inputs_by_name(tmp_path: Path, champion: Path, mode: st
     assert int(lidar) == man["interface"]["layout"]["lidar_inputs"]
     assert int(prox) == (man["interface"]["layout"]["lidar_encoding"] == "proximity")
     assert exactness == man["exactness"]["statement"]
-    assert man["inputs"][-1]["macro"] == "ROVER_IN_HAZARD" and man["outputs"][1]["macro"] == "ROVER_OUT_TURN_RATE"
+    assert "ROVER_IN_HAZARD" in {i["macro"] for i in man["inputs"]}  # (on-board inputs, where read, follow it)
+    assert all(i["macro"] == "ROVER_IN_" + i["name"].upper() for i in man["inputs"])
+    assert man["outputs"][1]["macro"] == "ROVER_OUT_TURN_RATE"
     assert man["source_sha256"] == __import__("hashlib").sha256(champion.read_bytes()).hexdigest()
     assert man["outputs"][0]["scale"] == 1.0 and man["outputs"][1]["scale_unit"] == "rad/s"
 

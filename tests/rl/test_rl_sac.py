@@ -12,6 +12,7 @@ pytest.importorskip("stable_baselines3")
 
 from conftest import CHAMPION  # noqa: E402
 
+from toolkit.bundle import ChampionBundle  # noqa: E402
 from toolkit.errors import ToolkitError  # noqa: E402
 from toolkit.rl.policies import evaluate_rl_policy, load_rl_policy  # noqa: E402
 
@@ -32,7 +33,8 @@ def test_outputs_and_provenance(sac_run):
         assert (sac_run / name).exists(), name
     summary = json.loads((sac_run / "baseline.json").read_text())
     assert summary["timesteps"] == 96 and summary["options"]["hidden"] == [256, 256, 256]
-    assert summary["deployed_weights"] == 29 * 256 + 256 + 2 * (256 * 256 + 256) + 256 * 2 + 2
+    width = len(ChampionBundle.load(CHAMPION).layout["inputs"])  # --like: the champion's layout
+    assert summary["deployed_weights"] == width * 256 + 256 + 2 * (256 * 256 + 256) + 256 * 2 + 2
 
 
 def test_policy_loader_matches_sb3_predict(sac_run):
@@ -41,14 +43,15 @@ def test_policy_loader_matches_sb3_predict(sac_run):
     policy = load_rl_policy(sac_run)  # the directory or the file
     assert load_rl_policy(sac_run / "sac_policy.pt").weights == policy.weights
     model = SAC.load(sac_run / "sac_model.zip", device="cpu")
+    width = len(ChampionBundle.load(CHAMPION).layout["inputs"])
     rng = np.random.default_rng(0)
     for _ in range(50):
-        obs = rng.random(29)
+        obs = rng.random(width)
         expected, _ = model.predict(obs, deterministic=True)
         got = policy(obs)
         assert got.dtype == np.float64 and np.array_equal(got, expected)
     policy.reset()
-    assert policy.scenario == "indoor" and len(policy.layout["inputs"]) == 29 and policy.max_time_s == 4.0
+    assert policy.scenario == "indoor" and len(policy.layout["inputs"]) == width and policy.max_time_s == 4.0
 
 
 def test_policy_drives_an_episode_and_gets_a_table_row(sac_run):

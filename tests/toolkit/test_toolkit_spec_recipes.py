@@ -23,8 +23,9 @@ from toolkit.neat_config import ini_items, render_config
 from toolkit.spec import RunSpec, apply, expand_stages, load_spec_file
 
 CHAMPIONS = Path(__file__).resolve().parents[2] / "champions"
-RECIPES = {"indoor": ["indoor-val", "indoor-v2", "indoor-v3", "indoor-v4"], "rescue": ["x110", "x114", "x116"],
-           "inspection": [""]}
+# recipe file stem (champions/<stem>.toml, its bundle champions/<stem>.pkl) -> its stages
+RECIPES = {"indoor": ["home", "refine"], "indoor-v4": ["indoor-val", "indoor-v2", "indoor-v3", "indoor-v4"],
+           "rescue": ["x110", "x114", "x116"], "inspection": [""]}
 TINY = [("run.generations", 1), ("run.pop", 6), ("run.episodes", 1), ("env.max_time", 5.0),
         ("run.validation_episodes", 1), ("run.validation_candidates", 1)]
 
@@ -52,7 +53,7 @@ def test_recipe_is_the_shipped_champions_experiment(scenario: str, tmp_path: Pat
     assert layout == shipped.layout
     diff = last.experiment_diff(RunSpec.from_dict(shipped.spec))
     assert [path for path, _a, _b in diff] == (["search.transfer.init_from"] if len(stages) > 1 else [])
-    if scenario == "indoor":  # the first stage is the earlier shipped champion, kept as indoor-v1.pkl
+    if scenario == "indoor-v4":  # the first stage is the earlier shipped champion, kept as indoor-v1.pkl
         v1 = ChampionBundle.load(CHAMPIONS / "indoor-v1.pkl")
         first = stages[0].spec.resolved()
         assert ini_items(_rendered(first)[0]) == ini_items(v1.config_text)
@@ -70,17 +71,24 @@ def test_recipe_runs_and_each_stage_starts_from_what_the_file_says(scenario: str
     expected = _stages(scenario, out, TINY)
     for n, stage in enumerate(expected):
         run = out / stage.name if stage.name else out
-        recorded = RunSpec.from_dict(json.loads((run / "run.json").read_text())["spec"])
-        assert recorded == stage.spec.resolved()
-        assert (run / "config.ini").read_text() == _rendered(stage.spec)[0]
-        champion = ChampionBundle.load(run / "champion.pkl")
-        assert champion.spec == recorded.to_dict() and champion.generations == 1
-        if n:
-            parent = out / expected[n - 1].name / "champion.pkl"
-            assert recorded.search.transfer.init_from == str(parent)
-            assert parent.is_file()
-        else:
-            assert recorded.search.transfer.init_from is None
+        # a screened stage is one run per seed (DIR/<stage>/seed-<s>) and the kept champion
+        runs = ([(run / f"seed-{seed}", stage.spec.replace({"run.seed": seed})) for seed in stage.screen.seeds]
+                if stage.screen is not None else [(run, stage.spec)])
+        for where, spec in runs:
+            recorded = RunSpec.from_dict(json.loads((where / "run.json").read_text())["spec"])
+            assert recorded == spec.resolved()
+            assert (where / "config.ini").read_text() == _rendered(spec)[0]
+            champion = ChampionBundle.load(where / "champion.pkl")
+            assert champion.spec == recorded.to_dict() and champion.generations == 1
+            if n:
+                parent = out / expected[n - 1].name / "champion.pkl"
+                assert recorded.search.transfer.init_from == str(parent)
+                assert parent.is_file()
+            else:  # the file's own starting point (none, or a shipped champion)
+                assert recorded.search.transfer.init_from == stage.spec.search.transfer.init_from
+        if stage.screen is not None:
+            kept = json.loads((run / "screen.json").read_text())["chosen_seed"]
+            assert (run / "champion.pkl").read_bytes() == (run / f"seed-{kept}" / "champion.pkl").read_bytes()
     if not expected[0].name:  # one run: a second start refuses to overwrite it, as any run does
         assert main(argv) == 2
         return
