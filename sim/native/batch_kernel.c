@@ -557,20 +557,13 @@ int rb_scan_pruned(const rl_args *a) {
     double *Faxe = F + 4 * total, *Fk0 = F + 5 * total, *Flb = F + 6 * total;
     int64_t *Fcount = (int64_t *)(void *)(F + 7 * total), *Fbucket = Fcount + total, *order = Fbucket + total;
     int64_t filled[NB + 1] = {0};
-    const double x = a->x, y = a->y, c = a->c, s = a->s, mx = -x;
 
     for (j = 0; j < total; j++) {
-        double b[8];
-        rl_segment_row(j, nblock, ndyn, block, dyn, boxes, b);
-        double ax = (b[0] - x) * c + (b[4] - y) * s;
-        double ay = (b[1] - y) * c + (b[5] - mx) * s;
-        double bx = (b[2] - x) * c + (b[6] - y) * s;
-        double by = (b[3] - y) * c + (b[7] - mx) * s;
-        double ex = bx - ax;
-        double ey = by - ay;
-        if (cull && !near_enough(ax, ay, ex, ey, a->range_m2)) {
+        double f[6];
+        if (!rl_frame_segment(a, j, nblock, ndyn, block, dyn, boxes, cull, f)) {
             continue;
         }
+        double ax = f[0], ay = f[1], bx = f[2], by = f[3], ex = f[4], ey = f[5];
         double axe = ax * ey - ay * ex;
         double l1a = fabs(ax) + fabs(ay), l1e = fabs(ex) + fabs(ey);
         if (!(fabs(axe) > 1e-150)) {

@@ -122,8 +122,7 @@ static int window(double ia, double ib, double n, double *k0_out, int64_t *count
 #define RL_BAD_WINDOW -2 /* non-finite segment coordinates on the windowed path */
 
 /* Row j of the scan's segment table (static block rows, then dynamic segments, then the four
-   edges of each box), as the 8 numbers FastLidar's block holds. One definition: the batch kernel
-   (which includes this file) reads its segments through it too. */
+   edges of each box), as the 8 numbers FastLidar's block holds. */
 static inline void rl_segment_row(int64_t j, int64_t nblock, int64_t ndyn, const double *block, const double *dyn,
                                   const double *boxes, double b[8]) {
     if (j < nblock) {
@@ -150,6 +149,26 @@ static inline void rl_segment_row(int64_t j, int64_t nblock, int64_t ndyn, const
         b[6] = cy * 1.0 + hh * e[3];
         b[7] = cx * -1.0 + hw * -e[2];
     }
+}
+
+/* Segment j in the rover's frame (ends ax, ay and bx, by, direction ex, ey: `f` in that order), or
+   0 when `cull` finds it beyond the range. The scans of both kernels read their segments through this. */
+static inline int rl_frame_segment(const rl_args *a, int64_t j, int64_t nblock, int64_t ndyn, const double *block,
+                                   const double *dyn, const double *boxes, int cull, double f[6]) {
+    const double x = a->x, y = a->y, c = a->c, s = a->s, mx = -x;
+    double b[8];
+    rl_segment_row(j, nblock, ndyn, block, dyn, boxes, b);
+    double ax = (b[0] - x) * c + (b[4] - y) * s;
+    double ay = (b[1] - y) * c + (b[5] - mx) * s;
+    double bx = (b[2] - x) * c + (b[6] - y) * s;
+    double by = (b[3] - y) * c + (b[7] - mx) * s;
+    double ex = bx - ax;
+    double ey = by - ay;
+    if (cull && !near_enough(ax, ay, ex, ey, a->range_m2)) {
+        return 0;
+    }
+    f[0] = ax, f[1] = ay, f[2] = bx, f[3] = by, f[4] = ex, f[5] = ey;
+    return 1;
 }
 
 /* FastLidar.scan. Returns 0, RL_NO_MEMORY or RL_BAD_WINDOW. */
@@ -183,21 +202,14 @@ int rl_scan(const rl_args *a) {
     double *Fax = F, *Fay = F + total, *Fex = F + 2 * total, *Fey = F + 3 * total;
     double *Faxe = F + 4 * total, *Fia = F + 5 * total, *Fib = F + 6 * total;
     double *out3 = F + 7 * total;
-    const double x = a->x, y = a->y, c = a->c, s = a->s, mx = -x;
     const int angles = mode != MODE_DENSE;
 
     for (j = 0; j < total; j++) {
-        double b[8];
-        rl_segment_row(j, nblock, ndyn, block, dyn, boxes, b);
-        double ax = (b[0] - x) * c + (b[4] - y) * s;
-        double ay = (b[1] - y) * c + (b[5] - mx) * s;
-        double bx = (b[2] - x) * c + (b[6] - y) * s;
-        double by = (b[3] - y) * c + (b[7] - mx) * s;
-        double ex = bx - ax;
-        double ey = by - ay;
-        if (cull && !near_enough(ax, ay, ex, ey, a->range_m2)) {
+        double f[6];
+        if (!rl_frame_segment(a, j, nblock, ndyn, block, dyn, boxes, cull, f)) {
             continue;
         }
+        double ax = f[0], ay = f[1], bx = f[2], by = f[3], ex = f[4], ey = f[5];
         Fax[m] = ax;
         Fay[m] = ay;
         Fex[m] = ex;
