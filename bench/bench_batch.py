@@ -33,9 +33,10 @@ import sim  # noqa: F401
 from sim.batch import BatchEngine
 from sim.envs.indoor import indoor_world
 from sim.layout import make_layout
+from sim.scenarios import SCENARIO_ENV_IDS
 from sim.vector_env import RoverVectorEnv
 
-IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
+IDS = SCENARIO_ENV_IDS
 
 
 def _actions(rng: np.random.Generator, steps: int, rovers: int) -> np.ndarray:

@@ -290,10 +290,7 @@ class RoverVectorEnv(VectorEnv):
         items: list[tuple[int, dict[str, Any]]] = []
         for i in range(n):
             if resetting[i]:
-                self._env_obs[i], info = engine.reset(i)
-                self._rewards[i] = 0.0
-                self._terminations[i] = False
-                self._truncations[i] = False
+                info = self._reset_slot(i)
             else:
                 obs = out.obs[i].copy() if isinstance(out, LeanStep) else out.obs[i]
                 self._env_obs[i] = obs
@@ -320,6 +317,14 @@ class RoverVectorEnv(VectorEnv):
         return (deepcopy(self._observations), np.copy(self._rewards), np.copy(self._terminations),
                 np.copy(self._truncations), infos)
 
+    def _reset_slot(self, i: int) -> dict[str, Any]:
+        """Env `i` autoreset by this step (NEXT_STEP): its first observation, zero reward, no end; its info."""
+        self._env_obs[i], info = self.engine.reset(i)
+        self._rewards[i] = 0.0
+        self._terminations[i] = False
+        self._truncations[i] = False
+        return info
+
     def _step_columns(self, out: LeanStep, resetting: np.ndarray, rewards: list[float], terminated: list[bool],
                       truncated: list[bool]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """The rest of a lean step (NEXT_STEP or DISABLED autoreset) with the running envs' infos
@@ -330,11 +335,7 @@ class RoverVectorEnv(VectorEnv):
         items: list[tuple[int, dict[str, Any]]] = []
         for i in range(n):
             if resetting[i]:
-                self._env_obs[i], info = engine.reset(i)
-                self._rewards[i] = 0.0
-                self._terminations[i] = False
-                self._truncations[i] = False
-                items.append((i, info))
+                items.append((i, self._reset_slot(i)))
                 continue
             self._env_obs[i] = out.obs[i].copy()
             self._rewards[i] = rewards[i]

@@ -20,28 +20,17 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from bit_equal import same_bits
 
 import sim  # noqa: F401  (registers the env ids)
 from sim.batch import BatchEngine, kernel
 from sim.layout import make_layout
+from sim.scenarios import SCENARIO_ENV_IDS
 from sim.worlds.world import MovingObstacle
 
-IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
+IDS = SCENARIO_ENV_IDS
 
 
-def _same(a: object, b: object) -> bool:
-    """Equal in every bit and type (floats by ``float.hex``, arrays by bytes, dicts in order)."""
-    if type(a) is not type(b):
-        return False
-    if isinstance(a, dict):
-        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    if isinstance(a, float):
-        return a.hex() == b.hex() or (math.isnan(a) and math.isnan(b))
-    if isinstance(a, np.ndarray):
-        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
-    return a == b
 
 
 def _driver(kind: str, rng: np.random.Generator, k: int, obs: np.ndarray, width: int) -> np.ndarray:
@@ -101,7 +90,7 @@ def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native
     for b, seed in enumerate(seeds):
         o, info = engine.reset(b, seed=seed)
         ro, rinfo = refs[b].reset(seed=seed)
-        assert _same(o, ro) and _same(info, rinfo)
+        assert same_bits(o, ro) and same_bits(info, rinfo)
         obs.append(o)
     counts = {"steps": 0, "ends": 0, "resets": 0, "collisions": 0, "severe": 0, "stuck": 0, "truncated": 0,
               "visits": 0}
@@ -121,14 +110,14 @@ def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native
             assert out.stepped[b]
             ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
             where = f"rover {b} ({specs[b][0]}) step {k}"
-            assert _same(np.array(out.obs[b]), ro), where
-            assert _same(float(out.rewards[b]), float(rr)), where
+            assert same_bits(np.array(out.obs[b]), ro), where
+            assert same_bits(float(out.rewards[b]), float(rr)), where
             assert bool(out.terminated[b]) == rterm and bool(out.truncated[b]) == rtrunc, where
             if not lean:
-                assert _same(out.infos[b], rinfo), where
+                assert same_bits(out.infos[b], rinfo), where
             elif rterm or rtrunc:
-                assert _same(out.infos[b], rinfo), where
-                assert _same(_env_state(engine.envs[b]), _env_state(refs[b])), where
+                assert same_bits(out.infos[b], rinfo), where
+                assert same_bits(_env_state(engine.envs[b]), _env_state(refs[b])), where
             else:
                 assert b not in out.infos, where
             obs[b] = ro
@@ -147,7 +136,7 @@ def lockstep(specs: list[tuple[str, dict]], seeds: list[int], steps: int, native
                     seed = (seeds[b] + 1 + k % 3) % (2 if specs[b][0] == "inspection" else 8)
                     o, info = engine.reset(b, seed=seed)
                     ro, rinfo = refs[b].reset(seed=seed)
-                    assert _same(o, ro) and _same(info, rinfo), f"reset of rover {b}"
+                    assert same_bits(o, ro) and same_bits(info, rinfo), f"reset of rover {b}"
                     obs[b] = ro
                     counts["resets"] += 1
                 ended_once[b] = True
@@ -254,7 +243,7 @@ def test_action_forms():
         out = engine.step(actions if k % 3 else np.array([np.asarray(a, dtype=np.float64).reshape(2) for a in actions]))
         for b in range(2):
             want = refs[b].step(np.asarray(actions[b], dtype=np.float64).reshape(2))
-            assert _same(out.obs[b], want[0]) and _same(out.infos[b], want[4]), f"rover {b} step {k}"
+            assert same_bits(out.obs[b], want[0]) and same_bits(out.infos[b], want[4]), f"rover {b} step {k}"
 
 
 def test_batch_of_hundred_short_run():
@@ -286,7 +275,7 @@ def test_env_steps_on_its_own_after_the_engine():
             refs[b].step(actions[b])
     for _ in range(10):
         for b in range(2):
-            assert _same(engine.envs[b].step(actions[b]), refs[b].step(actions[b]))
+            assert same_bits(engine.envs[b].step(actions[b]), refs[b].step(actions[b]))
 
 
 def test_step_rejects_a_wrong_number_of_actions():
@@ -306,7 +295,7 @@ def _same_vec(a: object, b: object) -> bool:
         return len(a) == len(b) and all(_same_vec(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == object:
         return b.dtype == object and a.shape == b.shape and all(_same_vec(x, y) for x, y in zip(a, b, strict=True))
-    return _same(a, b)
+    return same_bits(a, b)
 
 
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
@@ -362,7 +351,7 @@ def test_sb3_adapter_is_dummy_vec_env_bit_for_bit():
     ref = DummyVecEnv([lambda: gym.make("RoverIndoor-v0", **kw) for _ in range(n)])
     ours.seed(11)
     ref.seed(11)
-    assert _same(ours.reset(), ref.reset())
+    assert same_bits(ours.reset(), ref.reset())
     rng = np.random.default_rng(5)
     for _ in range(20):
         actions = rng.uniform(-1, 1, (n, 2))
@@ -395,14 +384,14 @@ def test_obstacles_that_wait_for_the_rover(box):
     engine = BatchEngine([gym.make(IDS[s], **kw) for s, kw in specs])
     refs = [gym.make(IDS[s], **kw) for s, kw in specs]
     for b in range(4):
-        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+        assert same_bits(engine.reset(b, seed=b), refs[b].reset(seed=b))
     waited = False
     for k in range(140):
         actions = [np.array([0.35 + 0.1 * b, 0.15 * math.sin(0.05 * k + b)]) for b in range(4)]
         out = engine.step(actions)
         for b in range(4):
             if out.stepped[b]:
-                assert _same((out.obs[b], float(out.rewards[b]), bool(out.terminated[b]), bool(out.truncated[b]),
+                assert same_bits((out.obs[b], float(out.rewards[b]), bool(out.terminated[b]), bool(out.truncated[b]),
                               out.infos[b]), refs[b].step(actions[b])), f"rover {b} step {k}"
                 physics = engine.envs[b].physics
                 assert physics.obstacle_clocks == refs[b].unwrapped.physics.obstacle_clocks
@@ -443,7 +432,7 @@ def test_pruned_lidar_rays_needed(every):
         actions = [np.array([0.9, 0.5 * math.sin(0.2 * k + b)]) for b in range(3)]
         out = engine.step(actions)
         for b in range(3):
-            assert _same((out.obs[b], out.infos[b]), (lambda r: (r[0], r[4]))(refs[b].step(actions[b])))
+            assert same_bits((out.obs[b], out.infos[b]), (lambda r: (r[0], r[4]))(refs[b].step(actions[b])))
 
 
 @pytest.mark.parametrize("pooled", [False, True])
@@ -464,7 +453,7 @@ def test_kernel_observation_with_lit_beacons_and_visits(pooled, monkeypatch):
     engine = BatchEngine([gym.make("RoverIndoor-v0", **kw) for _ in range(3)])
     refs = [gym.make("RoverIndoor-v0", **kw) for _ in range(3)]
     for b in range(3):
-        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+        assert same_bits(engine.reset(b, seed=b), refs[b].reset(seed=b))
     calls = []
     python_beacons = sim.sensors.beacons
     monkeypatch.setattr(sim.sensors, "beacons", lambda *a, **k: calls.append(1) or python_beacons(*a, **k))
@@ -479,7 +468,7 @@ def test_kernel_observation_with_lit_beacons_and_visits(pooled, monkeypatch):
         for b in range(3):
             if out.stepped[b]:
                 want = refs[b].step(actions[b])
-                assert _same((out.obs[b], float(out.rewards[b]), bool(out.terminated[b]), bool(out.truncated[b]),
+                assert same_bits((out.obs[b], float(out.rewards[b]), bool(out.terminated[b]), bool(out.truncated[b]),
                               out.infos[b]), (want[0], float(want[1]), want[2], want[3], want[4])), f"rover {b} step {k}"
                 lit += int(out.obs[b][k_beacon:-1].sum() > 0)
                 visits += int(out.infos[b]["reward_terms"]["goal"] > 0)
@@ -504,12 +493,12 @@ def test_planner_driven_rovers(scenario):
     for k in range(60):
         actions = [mine[b](obs[b]) for b in range(2)]
         for b in range(2):
-            assert _same(np.asarray(actions[b]), np.asarray(theirs[b](ref_obs[b])))
+            assert same_bits(np.asarray(actions[b]), np.asarray(theirs[b](ref_obs[b])))
         out = engine.step(actions)
         for b in range(2):
             if out.stepped[b]:
                 want = refs[b].step(actions[b])
-                assert _same((out.obs[b], out.infos[b]), (want[0], want[4])), f"rover {b} step {k}"
+                assert same_bits((out.obs[b], out.infos[b]), (want[0], want[4])), f"rover {b} step {k}"
                 obs[b], ref_obs[b] = out.obs[b], want[0]
 
 
@@ -623,7 +612,7 @@ def test_lean_and_full_steps_mixed_in_one_episode():
     engine = BatchEngine([gym.make(IDS[s], **kw) for s, kw in specs])
     refs = [gym.make(IDS[s], **kw) for s, kw in specs]
     for b in range(3):
-        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+        assert same_bits(engine.reset(b, seed=b), refs[b].reset(seed=b))
     rng = np.random.default_rng(4)
     for k in range(120):
         actions = rng.uniform(-0.2, 1.0, (3, 2))
@@ -633,14 +622,14 @@ def test_lean_and_full_steps_mixed_in_one_episode():
             if not out.stepped[b]:
                 continue
             ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
-            assert _same(np.array(out.obs[b]), ro) and _same(float(out.rewards[b]), float(rr)), f"{b} {k}"
+            assert same_bits(np.array(out.obs[b]), ro) and same_bits(float(out.rewards[b]), float(rr)), f"{b} {k}"
             assert (bool(out.terminated[b]), bool(out.truncated[b])) == (rterm, rtrunc)
             if not lean or rterm or rtrunc:
-                assert _same(out.infos[b], rinfo), f"{b} {k}"
+                assert same_bits(out.infos[b], rinfo), f"{b} {k}"
         if k % 10 == 9:  # sync on request: the env objects are the reference's at any step
             for b in range(3):
                 engine.sync(b)
-                assert _same(_env_state(engine.envs[b]), _env_state(refs[b])), f"{b} {k}"
+                assert same_bits(_env_state(engine.envs[b]), _env_state(refs[b])), f"{b} {k}"
 
 
 def test_lean_obstacles_that_wait_for_the_rover():
@@ -888,7 +877,7 @@ def test_lean_and_full_steps_mixed_with_new_kinds(name):
     engine = BatchEngine([gym.make(IDS[s], **k) for s, k in specs])
     refs = [gym.make(IDS[s], **k) for s, k in specs]
     for b in range(2):
-        assert _same(engine.reset(b, seed=b), refs[b].reset(seed=b))
+        assert same_bits(engine.reset(b, seed=b), refs[b].reset(seed=b))
     rng = np.random.default_rng(4)
     for k in range(100):
         actions = rng.uniform(-0.2, 1.0, (2, 2))
@@ -900,14 +889,14 @@ def test_lean_and_full_steps_mixed_with_new_kinds(name):
             if not out.stepped[b]:
                 continue
             ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
-            assert _same(np.array(out.obs[b]), ro) and _same(float(out.rewards[b]), float(rr)), f"{b} {k}"
+            assert same_bits(np.array(out.obs[b]), ro) and same_bits(float(out.rewards[b]), float(rr)), f"{b} {k}"
             assert (bool(out.terminated[b]), bool(out.truncated[b])) == (rterm, rtrunc)
             if not lean or rterm or rtrunc:
-                assert _same(out.infos[b], rinfo), f"{b} {k}"
+                assert same_bits(out.infos[b], rinfo), f"{b} {k}"
         if k % 10 == 9:
             for b in range(2):
                 engine.sync(b)
-                assert _same(_env_state(engine.envs[b]), _env_state(refs[b])), f"{b} {k}"
+                assert same_bits(_env_state(engine.envs[b]), _env_state(refs[b])), f"{b} {k}"
 
 
 def test_lean_new_kinds_run_in_the_kernel(monkeypatch):

@@ -15,6 +15,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from bit_equal import same_bits
 from sim_worlds_fixtures import box_world
 
 import sim  # noqa: F401  (registers the env ids)
@@ -29,27 +30,15 @@ from sim.layout import (
     make_layout,
     per_target_twin,
 )
+from sim.scenarios import SCENARIO_ENV_IDS
 from sim.sensors import DeadReckoning, OnboardSensorSuite, SensorSuite, goal_vector, odometry_errors
 from toolkit.errors import ToolkitError
 from toolkit.validation import validate_layout
 
-IDS = {"indoor": "RoverIndoor-v0", "rescue": "RoverRescue-v0", "inspection": "RoverInspection-v0"}
+IDS = SCENARIO_ENV_IDS
 ALL = {"home_vector": True, "mission_clock": True, "targets_left": True}
 
 
-def _same(a: object, b: object) -> bool:
-    """Equal in every bit and type (floats by ``float.hex``, arrays by bytes, dicts in order)."""
-    if type(a) is not type(b):
-        return False
-    if isinstance(a, dict):
-        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    if isinstance(a, float):
-        return a.hex() == b.hex() or (math.isnan(a) and math.isnan(b))
-    if isinstance(a, np.ndarray):
-        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
-    return a == b
 
 
 def _drive(k: int, rng: np.random.Generator, obs: np.ndarray, width: int) -> np.ndarray:
@@ -117,7 +106,7 @@ def test_everything_else_in_the_episode_is_unchanged(scenario):
     b = gym.make(IDS[scenario], layout=full, max_time_s=25.0).unwrapped
     oa, ia = a.reset(seed=2)
     ob, ib = b.reset(seed=2)
-    assert _same(ob[:base.width], oa) and _same(ia, ib)
+    assert same_bits(ob[:base.width], oa) and same_bits(ia, ib)
     assert a.np_random.bit_generator.state == b.np_random.bit_generator.state
     assert isinstance(b.sensors, OnboardSensorSuite) and type(a.sensors) is SensorSuite
     rng = np.random.default_rng(0)
@@ -125,7 +114,7 @@ def test_everything_else_in_the_episode_is_unchanged(scenario):
         act = _drive(k, rng, oa, base.lidar_width)
         oa, ra, ta, tra, ia = a.step(act)
         ob, rb, tb, trb, ib = b.step(act)
-        assert _same(ob[:base.width], oa) and _same(ra, rb) and (ta, tra) == (tb, trb) and _same(ia, ib), k
+        assert same_bits(ob[:base.width], oa) and same_bits(ra, rb) and (ta, tra) == (tb, trb) and same_bits(ia, ib), k
         if ta or tra:
             break
     assert a.np_random.bit_generator.state == b.np_random.bit_generator.state
@@ -275,7 +264,7 @@ def _lockstep(scenarios: list[str], layouts: list, seeds: list[int], steps: int,
     for b, seed in enumerate(seeds):
         o, info = engine.reset(b, seed=seed)
         ro, rinfo = refs[b].reset(seed=seed)
-        assert _same(o, ro) and _same(info, rinfo)
+        assert same_bits(o, ro) and same_bits(info, rinfo)
         obs.append(ro)
     rngs = [np.random.default_rng(b) for b in range(len(seeds))]
     ends = 0
@@ -288,19 +277,19 @@ def _lockstep(scenarios: list[str], layouts: list, seeds: list[int], steps: int,
                 continue
             ro, rr, rterm, rtrunc, rinfo = refs[b].step(actions[b])
             where = f"rover {b} step {k}"
-            assert _same(np.array(out.obs[b]), ro), where
-            assert _same(float(out.rewards[b]), float(rr)), where
+            assert same_bits(np.array(out.obs[b]), ro), where
+            assert same_bits(float(out.rewards[b]), float(rr)), where
             assert (bool(out.terminated[b]), bool(out.truncated[b])) == (rterm, rtrunc), where
             if not lean:
-                assert _same(out.infos[b], rinfo), where
+                assert same_bits(out.infos[b], rinfo), where
             elif rterm or rtrunc:
-                assert _same(out.infos[b], rinfo), where
+                assert same_bits(out.infos[b], rinfo), where
             obs[b] = ro
             if rterm or rtrunc:
                 ends += 1
                 o, _ = engine.reset(b, seed=seeds[b] + 1)
                 ro, _ = refs[b].reset(seed=seeds[b] + 1)
-                assert _same(o, ro)
+                assert same_bits(o, ro)
                 obs[b] = ro
     return ends
 
